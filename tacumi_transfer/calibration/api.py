@@ -1,0 +1,56 @@
+"""One call per calibration: input file in, validated calibration record out.
+
+These are what the CLI runs; scripts can call them directly.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..errors import InputError
+from ..robots import default_gripper
+from .files import FtCalibration, PivotCalibration, TrackerCalibration
+from .ft_payload import identify_payload
+from .hand_eye import HandEyeOptions, solve_hand_eye
+from .inputs import load_ft_samples, load_hand_eye_pairs, load_pivot_poses
+from .pivot import solve_pivot
+
+
+def _attributed(fn, path):
+    try:
+        return fn()
+    except InputError as exc:
+        raise exc.with_file(str(path)) from None
+
+
+def calibrate_tracker(path: str | os.PathLike, options: HandEyeOptions = HandEyeOptions()) -> TrackerCalibration:
+    """Robot-world-hand-eye from pose pairs, then ``T_tracker_tcp = X^-1 T_flange_tcp`` (gripper URDF)."""
+    A, B = load_hand_eye_pairs(path)
+    result = _attributed(lambda: solve_hand_eye(A, B, options), path)
+    T_flange_tcp = default_gripper().T("handle", "tcp")  # handle is flange-shaped: handle == flange
+    T_tracker_tcp = np.linalg.inv(result.T_flange_tracker) @ T_flange_tcp
+    return TrackerCalibration(
+        T_flange_tracker=result.T_flange_tracker.tolist(), T_base_world=result.T_base_world.tolist(),
+        T_tracker_tcp=T_tracker_tcp.tolist(), residual_rms_mm=result.rms_trans_mm,
+        residual_rms_deg=result.rms_rot_deg, n_samples=len(A), n_inliers=int(result.inliers.sum()),
+        source_files=[str(path)])
+
+
+def calibrate_pivot(path: str | os.PathLike) -> PivotCalibration:
+    T = load_pivot_poses(path)
+    result = _attributed(lambda: solve_pivot(T), path)
+    return PivotCalibration(p_tracker_tcp=result.p_tracker_tcp.tolist(), p_world_pivot=result.p_world_pivot.tolist(),
+                            residual_rms_mm=result.rms_mm, n_samples=len(T), n_inliers=int(result.inliers.sum()),
+                            source_files=[str(path)])
+
+
+def calibrate_ft(path: str | os.PathLike) -> FtCalibration:
+    T, W, gravity = load_ft_samples(path)
+    result = _attributed(lambda: identify_payload(T, W, gravity), path)
+    return FtCalibration(mass=result.mass, com=result.com.tolist(), force_bias=result.force_bias.tolist(),
+                         torque_bias=result.torque_bias.tolist(), gravity_base=gravity.tolist(),
+                         residual_rms_force_n=result.rms_force_n, residual_rms_torque_nm=result.rms_torque_nm,
+                         condition_number=result.condition_number, n_samples=len(W), n_inliers=len(W),
+                         source_files=[str(path)])

@@ -1,0 +1,105 @@
+"""Calibration results as YAML files, validated on load (pydantic, ``yaml.safe_load``).
+
+Every file has ``kind`` (``tracker``, ``pivot`` or ``ft``), the result, its
+residuals, the sample count, the date and the source files.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, Field, ValidationError, field_validator
+
+from .._atomic import write_text_atomic
+from ..errors import InputError
+from ..transforms import check_transform
+
+Matrix4 = list[list[float]]
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+def _rigid(value: Matrix4) -> Matrix4:
+    try:
+        check_transform(value)
+    except InputError as exc:
+        raise ValueError(exc.message) from None
+    return value
+
+
+class _Common(BaseModel):
+    date: str = Field(default_factory=lambda: _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+    source_files: list[str] = []
+    n_samples: int
+    n_inliers: int
+
+
+class TrackerCalibration(_Common):
+    kind: Literal["tracker"] = "tracker"
+    T_flange_tracker: Matrix4
+    T_base_world: Matrix4
+    T_tracker_tcp: Matrix4
+    residual_rms_mm: float
+    residual_rms_deg: float
+
+    _check = field_validator("T_flange_tracker", "T_base_world", "T_tracker_tcp")(_rigid)
+
+
+class PivotCalibration(_Common):
+    kind: Literal["pivot"] = "pivot"
+    p_tracker_tcp: Vector3
+    p_world_pivot: Vector3
+    residual_rms_mm: float
+
+
+class FtCalibration(_Common):
+    kind: Literal["ft"] = "ft"
+    mass: float = Field(gt=0)
+    com: Vector3
+    force_bias: Vector3
+    torque_bias: Vector3
+    gravity_base: Vector3
+    residual_rms_force_n: float
+    residual_rms_torque_nm: float
+    condition_number: float
+
+
+AnyCalibration = Annotated[Union[TrackerCalibration, PivotCalibration, FtCalibration], Field(discriminator="kind")]
+
+
+class _Envelope(BaseModel):
+    calibration: AnyCalibration
+
+
+def save_calibration(path: str | os.PathLike, calibration: BaseModel) -> Path:
+    """Write a calibration as YAML, atomically."""
+    path = Path(path)
+    write_text_atomic(path, yaml.safe_dump(calibration.model_dump(), sort_keys=False))
+    return path
+
+
+def load_calibration(path: str | os.PathLike, kind: str | None = None):
+    """Read and validate a calibration YAML file; ``kind`` demands one kind."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such calibration file", file=str(path))
+    try:
+        raw = yaml.safe_load(path.read_text())
+        cal = _Envelope.model_validate({"calibration": raw}).calibration
+    except yaml.YAMLError as exc:
+        raise InputError(f"not valid YAML: {str(exc).splitlines()[0]}", file=str(path)) from None
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"][1:])
+        raise InputError(f"invalid calibration field {loc or '(root)'}: {err['msg']}", file=str(path)) from None
+    if kind is not None and cal.kind != kind:
+        raise InputError(f"expected a {kind!r} calibration, found {cal.kind!r}", file=str(path))
+    return cal
+
+
+def as_matrix(value: Matrix4) -> np.ndarray:
+    return np.asarray(value, dtype=np.float64)

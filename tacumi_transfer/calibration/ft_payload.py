@@ -1,0 +1,127 @@
+"""F/T sensor bias and payload identification, and gravity/inertia compensation.
+
+Static model (Kubus et al. 2008, static part): in orientation ``i`` the sensor
+reads the payload's weight plus a constant bias,
+
+    f_i   = m g_i + f_b
+    tau_i = c x (m g_i) + tau_b = -[g_i]x (m c) + tau_b,     g_i = R_base_sensor_i^T g_base
+
+which is linear in ``phi = [m, m c (3), f_b (3), tau_b (3)]`` (10 parameters):
+
+    [f_i; tau_i] = [[g_i, 0, I, 0], [0, -[g_i]x, 0, I]] phi
+
+solved by least squares over all orientations. The gravity directions seen in
+the sensor frame must span 3-D or ``c`` and the biases are not separable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import DegenerateMotionError, InputError
+from ..robots import Payload
+
+
+@dataclass
+class FtCalibrationResult:
+    mass: float
+    com: np.ndarray
+    """Centre of mass of the payload in the sensor frame (m)."""
+    force_bias: np.ndarray
+    torque_bias: np.ndarray
+    residual_force_n: np.ndarray
+    """Per-sample force residual norm (N)."""
+    residual_torque_nm: np.ndarray
+    condition_number: float
+
+    @property
+    def rms_force_n(self) -> float:
+        return float(np.sqrt(np.mean(self.residual_force_n ** 2)))
+
+    @property
+    def rms_torque_nm(self) -> float:
+        return float(np.sqrt(np.mean(self.residual_torque_nm ** 2)))
+
+    def payload(self, inertia_com: np.ndarray | None = None) -> Payload:
+        return Payload(self.mass, self.com, np.zeros((3, 3)) if inertia_com is None else inertia_com)
+
+
+def regressor(g_sensor: np.ndarray) -> np.ndarray:
+    """The 6x10 matrix mapping ``phi`` to ``[f; tau]`` for gravity ``g_sensor`` (sensor frame)."""
+    Y = np.zeros((6, 10))
+    Y[:3, 0] = g_sensor
+    Y[3:, 1:4] = -pin.skew(g_sensor)
+    Y[:3, 4:7] = np.eye(3)
+    Y[3:, 7:10] = np.eye(3)
+    return Y
+
+
+def check_orientations(g_sensor: np.ndarray, min_spread: float = 0.15) -> None:
+    """Refuse orientation sets whose gravity directions (sensor frame) do not span 3-D."""
+    if len(g_sensor) < 4:
+        raise DegenerateMotionError(f"{len(g_sensor)} static orientations is too few: record at least 4 "
+                                    "(10 or more recommended) with gravity along different sensor axes")
+    directions = g_sensor / np.linalg.norm(g_sensor, axis=1, keepdims=True)
+    s = np.linalg.svd(directions, compute_uv=False)
+    if s[-1] / s[0] < min_spread:
+        raise DegenerateMotionError(
+            "gravity stays in a plane or along one direction of the sensor frame: add orientations with the "
+            "tool pointing down, sideways along x and along y, and tilted between them")
+
+
+def identify_payload(T_base_sensor, wrench_sensor, gravity_base=(0.0, 0.0, -9.81)) -> FtCalibrationResult:
+    """Least-squares bias and payload from static samples (see module docstring)."""
+    T = np.asarray(T_base_sensor, dtype=np.float64)
+    W = np.asarray(wrench_sensor, dtype=np.float64)
+    g = np.asarray(gravity_base, dtype=np.float64)
+    if len(T) != len(W):
+        raise InputError(f"{len(T)} poses for {len(W)} wrenches")
+    g_sensor = np.einsum("nji,j->ni", T[:, :3, :3], g)  # R^T g
+    check_orientations(g_sensor)
+    A = np.concatenate([regressor(gs) for gs in g_sensor])
+    b = W.reshape(-1)
+    phi = np.linalg.lstsq(A, b, rcond=None)[0]
+    mass = float(phi[0])
+    if mass <= 0:
+        raise InputError(f"identified payload mass {mass:.4f} kg is not positive: check the gravity vector "
+                         "and the sign of the wrench readings")
+    r = (A @ phi - b).reshape(-1, 6)
+    return FtCalibrationResult(mass, phi[1:4] / mass, phi[4:7], phi[7:10], np.linalg.norm(r[:, :3], axis=1),
+                               np.linalg.norm(r[:, 3:], axis=1), float(np.linalg.cond(A)))
+
+
+def gravity_wrench(payload: Payload, R_base_sensor: np.ndarray, gravity_base) -> np.ndarray:
+    """``(N, 6)`` wrench of the payload's weight on the sensor, sensor frame (Pinocchio ``Inertia * g``)."""
+    inertia = payload.as_pinocchio()
+    R = np.asarray(R_base_sensor).reshape(-1, 3, 3)
+    g = np.asarray(gravity_base, dtype=np.float64)
+    return np.stack([(inertia * pin.Motion(r.T @ g, np.zeros(3))).vector for r in R])
+
+
+def compensate(wrench_sensor, R_base_sensor, payload: Payload, force_bias, torque_bias,
+               gravity_base=(0.0, 0.0, -9.81), velocity_sensor=None, acceleration_sensor=None) -> np.ndarray:
+    """External contact wrench on the tool, in the sensor frame.
+
+    ``reading = bias + I (g - a) - v x* (I v) + w_ext``, with the payload's spatial
+    inertia ``I`` (Pinocchio), its spatial velocity ``v`` and classical spatial
+    acceleration ``a`` (sensor frame, ``[linear, angular]``), so
+    ``w_ext = reading - bias - I (g - a) + v x* (I v)``. Without velocities and
+    accelerations only gravity is removed (quasi-static).
+    """
+    W = np.asarray(wrench_sensor, dtype=np.float64).reshape(-1, 6)
+    R = np.asarray(R_base_sensor, dtype=np.float64).reshape(-1, 3, 3)
+    if len(R) == 1 and len(W) > 1:
+        R = np.repeat(R, len(W), axis=0)
+    out = W - np.concatenate([force_bias, torque_bias]) - gravity_wrench(payload, R, gravity_base)
+    if acceleration_sensor is not None:
+        inertia = payload.as_pinocchio()
+        acc = np.asarray(acceleration_sensor, dtype=np.float64).reshape(-1, 6)
+        vel = np.zeros_like(acc) if velocity_sensor is None else np.asarray(velocity_sensor).reshape(-1, 6)
+        for k in range(len(out)):
+            v = pin.Motion(vel[k])
+            inertial = inertia * pin.Motion(acc[k]) + v.cross(inertia * v)
+            out[k] += inertial.vector
+    return out

@@ -1,0 +1,141 @@
+"""Calibration inputs: plain JSON from other tools, or calibration-session episodes.
+
+JSON layouts (metres, row-major nested 4x4 lists):
+
+- tracker: ``{"pairs": [{"T_base_flange": 4x4, "T_world_tracker": 4x4}, ...]}``
+- pivot:   ``{"poses": [{"T_world_tracker": 4x4}, ...]}`` (or a list of 4x4)
+- F/T:     ``{"gravity_base": [0, 0, -9.81],
+             "samples": [{"T_base_sensor": 4x4, "wrench": [fx, fy, fz, tx, ty, tz]}, ...]}``
+
+Episode sessions: ``right/flange_pose`` and ``right/tracker_pose`` sampled at the
+same instants (tracker), ``right/tracker_pose`` alone (pivot), or
+``right/flange_pose`` and ``right/ft_wrench`` (F/T; the sensor pose follows from
+the gripper URDF, gravity from ``metadata.extra["gravity_base"]``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..episode.io import EpisodeFile
+from ..errors import InputError
+from ..robots import default_gripper
+from ..transforms import check_transform, matrix_from_xyzquat
+
+DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+
+
+def _load_json(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"not valid JSON: {exc}", file=str(path)) from None
+
+
+def _is_episode(path: Path) -> bool:
+    return h5py.is_hdf5(path)
+
+
+def _list(doc, key: str, path: Path) -> list:
+    items = doc.get(key) if isinstance(doc, dict) else None
+    if not isinstance(items, list):
+        raise InputError(f"expected a JSON object with a list {key!r}", file=str(path))
+    return items
+
+
+def _field(item, key: str, path: Path, stream: str, index: int):
+    if not isinstance(item, dict) or key not in item:
+        raise InputError(f"missing {key!r}", file=str(path), stream=stream, index=index)
+    return item[key]
+
+
+def _check_exists(path: Path) -> None:
+    if not path.is_file():
+        raise InputError("no such file", file=str(path))
+
+
+def _episode_poses(ep: EpisodeFile, key: str) -> np.ndarray:
+    stream = ep.stream(key)
+    data = np.asarray(stream.data[()], dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(data).all(axis=1))
+    if bad.size:
+        raise InputError("pose is NaN or inf", file=str(ep.path), stream=key, index=int(bad[0]))
+    return matrix_from_xyzquat(data)
+
+
+def load_hand_eye_pairs(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """``(T_base_flange (N,4,4), T_world_tracker (N,4,4))`` from JSON or a session episode."""
+    path = Path(path)
+    _check_exists(path)
+    if _is_episode(path):
+        with EpisodeFile(path) as ep:
+            A = _episode_poses(ep, "right/flange_pose")
+            B = _episode_poses(ep, "right/tracker_pose")
+        if len(A) != len(B):
+            raise InputError(f"{len(A)} flange poses for {len(B)} tracker poses", file=str(path),
+                             stream="right/tracker_pose")
+        return A, B
+    pairs = _list(_load_json(path), "pairs", path)
+    A, B = [], []
+    for i, pair in enumerate(pairs):
+        A.append(check_transform(_field(pair, "T_base_flange", path, "pairs", i), what="T_base_flange",
+                                 file=str(path), stream="pairs.T_base_flange", index=i))
+        B.append(check_transform(_field(pair, "T_world_tracker", path, "pairs", i), what="T_world_tracker",
+                                 file=str(path), stream="pairs.T_world_tracker", index=i))
+    return np.array(A).reshape(-1, 4, 4), np.array(B).reshape(-1, 4, 4)
+
+
+def load_pivot_poses(path: str | os.PathLike) -> np.ndarray:
+    """``T_world_tracker (N,4,4)`` from JSON or a session episode."""
+    path = Path(path)
+    _check_exists(path)
+    if _is_episode(path):
+        with EpisodeFile(path) as ep:
+            return _episode_poses(ep, "right/tracker_pose")
+    doc = _load_json(path)
+    poses = doc if isinstance(doc, list) else _list(doc, "poses", path)
+    out = []
+    for i, item in enumerate(poses):
+        T = item["T_world_tracker"] if isinstance(item, dict) and "T_world_tracker" in item else item
+        out.append(check_transform(T, what="T_world_tracker", file=str(path), stream="poses", index=i))
+    return np.array(out).reshape(-1, 4, 4)
+
+
+def load_ft_samples(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(T_base_sensor (N,4,4), wrench (N,6), gravity_base (3,))`` from JSON or a session episode."""
+    path = Path(path)
+    _check_exists(path)
+    if _is_episode(path):
+        with EpisodeFile(path) as ep:
+            T_flange = _episode_poses(ep, "right/flange_pose")
+            wrench = np.asarray(ep.stream("right/ft_wrench").data[()], dtype=np.float64)
+            gravity = np.asarray(ep.metadata.extra.get("gravity_base", DEFAULT_GRAVITY), dtype=np.float64)
+        if len(T_flange) != len(wrench):
+            raise InputError(f"{len(T_flange)} flange poses for {len(wrench)} wrenches", file=str(path),
+                             stream="right/ft_wrench")
+        T_flange_sensor = default_gripper().T("handle", "ft_sensor")
+        return T_flange @ T_flange_sensor, wrench, gravity
+    doc = _load_json(path)
+    samples = _list(doc, "samples", path)
+    gravity = np.asarray(doc.get("gravity_base", DEFAULT_GRAVITY), dtype=np.float64)
+    if gravity.shape != (3,) or not np.isfinite(gravity).all() or not 9.0 < np.linalg.norm(gravity) < 10.5:
+        raise InputError("gravity_base must be a finite 3-vector of about 9.81 m/s^2", file=str(path),
+                         stream="gravity_base")
+    T, W = [], []
+    for i, item in enumerate(samples):
+        T.append(check_transform(_field(item, "T_base_sensor", path, "samples", i), what="T_base_sensor",
+                                 file=str(path), stream="samples.T_base_sensor", index=i))
+        try:
+            w = np.asarray(_field(item, "wrench", path, "samples", i), dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError("wrench is not numeric", file=str(path), stream="samples.wrench", index=i) from None
+        if w.shape != (6,) or not np.isfinite(w).all():
+            raise InputError("wrench must be 6 finite numbers [fx fy fz tx ty tz]", file=str(path),
+                             stream="samples.wrench", index=i)
+        W.append(w)
+    return np.array(T).reshape(-1, 4, 4), np.array(W).reshape(-1, 6), gravity

@@ -1,0 +1,69 @@
+"""Pivot calibration: the TCP is pivoted about a fixed point while the tracker is recorded.
+
+Every pose satisfies ``R_i p_tcp + t_i = p_pivot`` with ``p_tcp`` the TCP in the
+tracker frame and ``p_pivot`` the pivot point in the tracking world; stacking
+``[R_i, -I] [p_tcp; p_pivot] = -t_i`` gives the algebraic one-step least-squares
+solution. Poses with a residual above ``outlier_factor`` x the median (and a
+floor) are dropped and the system is solved again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import DegenerateMotionError
+
+
+@dataclass
+class PivotResult:
+    p_tracker_tcp: np.ndarray
+    """TCP (pivot tip) in the tracker frame (m)."""
+    p_world_pivot: np.ndarray
+    """Pivot point in the tracking world (m)."""
+    residual_mm: np.ndarray
+    """Per pose |R_i p_tcp + t_i - p_pivot| (mm)."""
+    inliers: np.ndarray
+
+    @property
+    def rms_mm(self) -> float:
+        return float(np.sqrt(np.mean(self.residual_mm[self.inliers] ** 2)))
+
+
+def _solve(T: np.ndarray) -> np.ndarray:
+    lhs = np.concatenate([np.hstack([t[:3, :3], -np.eye(3)]) for t in T])
+    rhs = -np.concatenate([t[:3, 3] for t in T])
+    return np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+
+
+def check_pivot_motion(T_world_tracker: np.ndarray, min_poses: int = 4, min_tilt_deg: float = 10.0) -> None:
+    """Refuse pivoting that does not tilt the tool about two axes."""
+    if len(T_world_tracker) < min_poses:
+        raise DegenerateMotionError(f"{len(T_world_tracker)} poses is too few: pivot through at least {min_poses} "
+                                    "(30 or more recommended) tilted about two axes")
+    lhs = np.concatenate([np.hstack([t[:3, :3], -np.eye(3)]) for t in T_world_tracker])
+    s = np.linalg.svd(lhs, compute_uv=False)
+    spread = np.degrees(np.arcsin(np.clip(s[-1] / s[0], 0, 1)))
+    if spread < min_tilt_deg / 4:
+        raise DegenerateMotionError("the tool was not tilted enough about two axes: pivot it at least "
+                                    f"+-{min_tilt_deg:g} deg in two perpendicular directions")
+
+
+def solve_pivot(T_world_tracker, *, outlier_factor: float = 4.0, outlier_floor_mm: float = 2.0,
+                max_rounds: int = 5) -> PivotResult:
+    """Algebraic pivot calibration with outlier rejection (see module docstring)."""
+    T = np.asarray(T_world_tracker, dtype=np.float64)
+    check_pivot_motion(T)
+    inliers = np.ones(len(T), dtype=bool)
+    for _ in range(max_rounds):
+        sol = _solve(T[inliers])
+        residual = np.linalg.norm(np.einsum("nij,j->ni", T[:, :3, :3], sol[:3]) + T[:, :3, 3] - sol[3:], axis=1) * 1e3
+        limit = max(outlier_factor * np.median(residual[inliers]), outlier_floor_mm)
+        new = residual <= limit
+        if np.array_equal(new, inliers) or new.sum() < max(4, len(T) // 2):
+            break
+        inliers = new
+    sol = _solve(T[inliers])
+    residual = np.linalg.norm(np.einsum("nij,j->ni", T[:, :3, :3], sol[:3]) + T[:, :3, 3] - sol[3:], axis=1) * 1e3
+    return PivotResult(sol[:3], sol[3:], residual, inliers)

@@ -1,0 +1,262 @@
+"""The ``tacumi-transfer`` command: a thin layer over the Python API.
+
+Every user mistake surfaces as :class:`~tacumi_transfer.errors.InputError` and is
+printed as one line on stderr with exit status 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError
+
+EXIT_OK, EXIT_USAGE = 0, 2
+
+
+def _print_json(obj) -> None:
+    print(json.dumps(obj, indent=2, default=_json_default))
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(type(value).__name__)
+
+
+# --- info / validate / sync -------------------------------------------------------------------
+
+def cmd_info(args) -> int:
+    from ..episode.validate import validate_episode
+
+    report = validate_episode(args.path, max_gap_frames=float("inf"))
+    if args.json:
+        _print_json(asdict(report))
+        return EXIT_OK
+    print(f"{report.path}: platform {report.platform}, task {report.task}")
+    print(f"{'stream':28s} {'samples':>8s} {'rate Hz':>8s} {'measured':>9s} {'dur s':>7s} {'dropped':>7s}  shape")
+    for s in report.streams:
+        print(f"{s.key:28s} {s.samples:8d} {s.rate_hz:8.2f} {s.measured_rate_hz:9.2f} {s.duration_s:7.2f} "
+              f"{s.dropped_frames:7d}  {s.sample_shape}")
+    if report.label_counts:
+        counts = ", ".join(f"{k} {v}" for k, v in report.label_counts.items())
+        print(f"labels: {counts}; {report.segments} segments")
+    return EXIT_OK
+
+
+def cmd_validate(args) -> int:
+    from ..episode.validate import validate_episode
+
+    paths = _episode_paths(args.path)
+    results = [validate_episode(p, max_gap_frames=args.max_gap_frames) for p in paths]
+    if args.json:
+        _print_json({"valid": True, "episodes": [r.path for r in results]})
+    else:
+        for r in results:
+            print(f"{r.path}: ok ({len(r.streams)} streams)")
+    return EXIT_OK
+
+
+def _episode_paths(path: str) -> list[Path]:
+    p = Path(path)
+    if p.is_dir():
+        files = sorted(p.glob("*.h5"))
+        if not files:
+            raise InputError("folder holds no .h5 episodes", file=str(p))
+        return files
+    return [p]
+
+
+def cmd_sync(args) -> int:
+    from ..episode.io import EpisodeFile, write_episode
+    from ..sync import synchronise
+
+    offsets = {}
+    for item in args.offset or []:
+        key, _, value = item.partition("=")
+        try:
+            offsets[key] = float(value)
+        except ValueError:
+            raise InputError(f"--offset expects STREAM=SECONDS, got {item!r}") from None
+    with EpisodeFile(args.path) as ep:
+        if args.align:
+            offsets.update(_estimate_alignment(ep, args.align))
+        synced, report = synchronise(ep, rate_hz=args.rate, offsets_s=offsets, method=args.method)
+    write_episode(args.out, synced)
+    summary = {"out": str(args.out), "rate_hz": report.rate_hz, "frames": report.frames,
+               "t_start": report.t_start, "t_end": report.t_end, "offsets_s": offsets,
+               "streams": [asdict(s) for s in report.streams]}
+    if args.json:
+        _print_json(summary)
+    else:
+        print(f"wrote {args.out}: {report.frames} frames at {report.rate_hz:.3f} Hz "
+              f"({report.t_start:.3f}-{report.t_end:.3f} s)")
+        for s in report.streams:
+            age = "" if s.max_frame_age_s is None else f", max frame age {s.max_frame_age_s * 1e3:.1f} ms"
+            print(f"  {s.key:28s} dropped {s.dropped_frames}, longest gap {s.longest_gap_s * 1e3:.1f} ms{age}")
+    return EXIT_OK
+
+
+def _estimate_alignment(ep, spec: str) -> dict[str, float]:
+    """``--align A,B``: offset of stream B against A from speed (poses) or magnitude (others)."""
+    from ..episode.schema import STREAM_SPECS
+    from ..sync import estimate_clock_offset, pose_speed, vector_magnitude
+
+    keys = spec.split(",")
+    if len(keys) != 2:
+        raise InputError(f"--align expects two stream keys A,B, got {spec!r}")
+    signals = []
+    for key in keys:
+        stream = ep.stream(key)
+        ts, data = np.asarray(stream.timestamps[()]), np.asarray(stream.data[()])
+        kind = STREAM_SPECS[stream.name].kind
+        if kind == "image":
+            raise InputError("cannot align on an image stream", file=str(ep.path), stream=key)
+        signals.append((ts, pose_speed(ts, data) if kind == "pose" else vector_magnitude(data.reshape(len(data), -1))))
+    est = estimate_clock_offset(signals[0][0], signals[0][1], signals[1][0], signals[1][1])
+    print(f"estimated offset of {keys[1]} against {keys[0]}: {est.offset_s * 1e3:.1f} ms "
+          f"(correlation {est.correlation:.2f})", file=sys.stderr)
+    return {keys[1]: est.offset_s}
+
+
+# --- calibrate ---------------------------------------------------------------------------------
+
+def cmd_calibrate(args) -> int:
+    from ..calibration import calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
+
+    run = {"tracker": calibrate_tracker, "pivot": calibrate_pivot, "ft": calibrate_ft}[args.which]
+    cal = run(args.input)
+    if args.out:
+        save_calibration(args.out, cal)
+    if args.json:
+        _print_json(cal.model_dump())
+        return EXIT_OK
+    if cal.kind == "tracker":
+        print(f"tracker-to-TCP from {cal.n_samples} pairs ({cal.n_inliers} inliers): "
+              f"residual RMS {cal.residual_rms_mm:.3f} mm, {cal.residual_rms_deg:.4f} deg")
+        print("T_flange_tracker =\n" + _fmt(cal.T_flange_tracker) + "\nT_base_world =\n" + _fmt(cal.T_base_world))
+    elif cal.kind == "pivot":
+        print(f"pivot from {cal.n_samples} poses ({cal.n_inliers} inliers): residual RMS {cal.residual_rms_mm:.3f} mm")
+        print(f"p_tracker_tcp = {np.round(cal.p_tracker_tcp, 5).tolist()} m")
+    else:
+        print(f"F/T payload from {cal.n_samples} orientations (condition number {cal.condition_number:.1f}): "
+              f"residual RMS {cal.residual_rms_force_n:.4f} N, {cal.residual_rms_torque_nm:.5f} Nm")
+        print(f"mass {cal.mass:.4f} kg, com {np.round(np.array(cal.com) * 1e3, 2).tolist()} mm, "
+              f"force bias {np.round(cal.force_bias, 4).tolist()} N, torque bias {np.round(cal.torque_bias, 5).tolist()} Nm")
+    if args.out:
+        print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def _fmt(M) -> str:
+    return "\n".join("  " + " ".join(f"{v:+.6f}" for v in row) for row in M)
+
+
+# --- synth / demo ------------------------------------------------------------------------------
+
+def cmd_synth(args) -> int:
+    from ..calibration.synthetic import write_calibration_sessions
+
+    if args.domain != "calibration":
+        raise InputError(f"--domain {args.domain}: not available yet in this build (only 'calibration'); "
+                         "the handheld and teleop generators are still to come")
+    files = write_calibration_sessions(Path(args.out), seed=args.seed, n_pairs=args.pairs)
+    if args.json:
+        _print_json({k: str(v) for k, v in files.items()})
+    else:
+        for k, v in files.items():
+            print(f"{k}: {v}")
+    return EXIT_OK
+
+
+def cmd_demo(args) -> int:
+    from ..demo import run_demo
+
+    summary = run_demo(Path(args.out), seed=args.seed)
+    if args.json:
+        _print_json(summary)
+    return EXIT_OK
+
+
+# --- parser ------------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tacumi-transfer",
+                                     description="Will handheld TacUMI demonstrations transfer to a robot?")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("info", help="streams, rates, durations and labels of an episode")
+    p.add_argument("path", help="episode file (.h5)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("validate", help="check an episode (or a folder of episodes) against the schema")
+    p.add_argument("path", help="episode file or folder of .h5 files")
+    p.add_argument("--max-gap-frames", type=float, default=10.0,
+                   help="largest allowed gap, in nominal sample periods (default 10)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("sync", help="resample every stream onto one common clock")
+    p.add_argument("path", help="episode file (.h5)")
+    p.add_argument("--rate", type=float, default=1000.0 / 60.0, help="common clock rate in Hz (default 16.67)")
+    p.add_argument("--out", required=True, help="output episode file")
+    p.add_argument("--method", choices=("bin_mean", "lowpass"), default="bin_mean",
+                   help="anti-alias rule for fast streams (default bin_mean)")
+    p.add_argument("--offset", action="append", metavar="STREAM=SECONDS",
+                   help="subtract a known clock offset from a stream (repeatable)")
+    p.add_argument("--align", metavar="A,B", help="estimate B's offset against A by cross-correlation and apply it")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_sync)
+
+    p = sub.add_parser("calibrate", help="tracker-to-TCP, pivot or F/T payload calibration")
+    csub = p.add_subparsers(dest="which", required=True, metavar="KIND")
+    for kind, text in (("tracker", "robot-world-hand-eye: T_base_flange X = Y T_world_tracker"),
+                       ("pivot", "pivot calibration of the TCP in the tracker frame"),
+                       ("ft", "F/T bias, payload mass and centre of mass (Kubus)")):
+        c = csub.add_parser(kind, help=text, description=text)
+        c.add_argument("input", help="JSON samples or a calibration-session episode (.h5)")
+        c.add_argument("--out", help="write the calibration YAML here")
+        c.add_argument("--json", action="store_true", help="print the result as JSON")
+        c.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("synth", help="generate synthetic sessions with known ground truth")
+    p.add_argument("--domain", default="calibration", help="calibration (handheld/teleop: not yet)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--pairs", type=int, default=30, help="hand-eye pose pairs (default 30)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("demo", help="run the pipeline on the built-in simulated default")
+    p.add_argument("--out", default="tacumi_demo", help="output folder (default ./tacumi_demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--full", action="store_true", help="paper-scale dataset (once the generator exists)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"tacumi-transfer: error: {exc.one_line()}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("tacumi-transfer: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

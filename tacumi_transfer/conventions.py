@@ -1,0 +1,25 @@
+"""Names from ``docs/CONVENTIONS.md``: event classes, trigger events, hands, platforms.
+
+Every module takes these from here so the label ids are defined once.
+"""
+
+from __future__ import annotations
+
+EVENT_CLASSES: tuple[str, ...] = ("idle", "grasped", "under_linear_force", "under_torque", "released")
+"""Per-frame event classes; the index is the label id stored in episodes."""
+
+TRIGGER_EVENTS: tuple[str, ...] = ("none", "pull", "lock", "release")
+"""Trigger events on the raw F/T channel; the index is the stored id."""
+
+HANDS: tuple[str, ...] = ("left", "right")
+PLATFORMS: tuple[str, ...] = ("handheld", "teleop", "sim")
+
+IDLE = EVENT_CLASSES.index("idle")
+
+DEFAULT_COMMON_RATE_HZ = 1000.0 / 60.0
+"""The common learning clock: the tactile rate, 16.67 Hz (60 ms)."""
+
+
+def event_id(name: str) -> int:
+    """Label id of an event class name (``ValueError`` for an unknown name)."""
+    return EVENT_CLASSES.index(name)

@@ -1,0 +1,83 @@
+"""``tacumi-transfer demo``: run every stage that exists on the built-in simulated default.
+
+Stages not built yet are listed as such, so a user sees what the demo covers.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from ._atomic import write_text_atomic
+from .transforms import transform_errors
+
+PENDING_STAGES = ("handheld demonstration generator", "kinematic mapping", "retiming", "replay",
+                  "wrench comparison", "segmenter", "report and viewer")
+
+
+def run_demo(out: Path, *, seed: int = 0) -> dict:
+    from .calibration import calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
+    from .calibration.synthetic import write_calibration_sessions
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    summary: dict = {"seed": seed, "stages": {}}
+    with tqdm(total=4, desc="demo", unit="stage") as bar:
+        bar.set_postfix_str("synthesising calibration sessions")
+        files = write_calibration_sessions(out / "sessions", seed=seed)
+        truth = json.loads(Path(files["ground_truth"]).read_text())
+        bar.update()
+
+        bar.set_postfix_str("tracker calibration")
+        tracker = calibrate_tracker(files["hand_eye_episode"])
+        save_calibration(out / "calibration" / "tracker.yaml", tracker)
+        ex = transform_errors(np.array(tracker.T_flange_tracker), np.array(truth["T_flange_tracker"]))
+        ey = transform_errors(np.array(tracker.T_base_world), np.array(truth["T_base_world"]))
+        summary["stages"]["calibrate_tracker"] = {
+            "residual_rms_mm": tracker.residual_rms_mm, "residual_rms_deg": tracker.residual_rms_deg,
+            "inliers": tracker.n_inliers, "pairs": tracker.n_samples,
+            "X_error_deg": ex[0], "X_error_mm": ex[1], "Y_error_deg": ey[0], "Y_error_mm": ey[1]}
+        bar.update()
+
+        bar.set_postfix_str("pivot calibration")
+        pivot = calibrate_pivot(files["pivot_json"])
+        save_calibration(out / "calibration" / "pivot.yaml", pivot)
+        summary["stages"]["calibrate_pivot"] = {
+            "residual_rms_mm": pivot.residual_rms_mm,
+            "tcp_error_mm": float(np.linalg.norm(np.subtract(pivot.p_tracker_tcp, truth["p_tracker_tcp"])) * 1e3)}
+        bar.update()
+
+        bar.set_postfix_str("F/T payload calibration")
+        ft = calibrate_ft(files["ft_episode"])
+        save_calibration(out / "calibration" / "ft.yaml", ft)
+        summary["stages"]["calibrate_ft"] = {
+            "mass_kg": ft.mass, "mass_error_pct": 100 * (ft.mass / truth["mass"] - 1),
+            "com_error_mm": float(np.linalg.norm(np.subtract(ft.com, truth["com"])) * 1e3),
+            "force_bias_error_n": float(np.abs(np.subtract(ft.force_bias, truth["force_bias"])).max())}
+        bar.update()
+
+    summary["pending_stages"] = list(PENDING_STAGES)
+    summary["wall_time_s"] = time.perf_counter() - t0
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
+    _print_summary(out, files, summary)
+    return summary
+
+
+def _print_summary(out: Path, files: dict, summary: dict) -> None:
+    s = summary["stages"]
+    t, p, f = s["calibrate_tracker"], s["calibrate_pivot"], s["calibrate_ft"]
+    print(f"tracker: residual {t['residual_rms_mm']:.2f} mm / {t['residual_rms_deg']:.3f} deg RMS, "
+          f"{t['inliers']}/{t['pairs']} inliers; error vs truth X {t['X_error_mm']:.2f} mm {t['X_error_deg']:.3f} deg, "
+          f"Y {t['Y_error_mm']:.2f} mm {t['Y_error_deg']:.3f} deg")
+    print(f"pivot:   residual {p['residual_rms_mm']:.2f} mm RMS; TCP error {p['tcp_error_mm']:.2f} mm")
+    print(f"F/T:     mass {f['mass_kg']:.4f} kg ({f['mass_error_pct']:+.3f} %), com error {f['com_error_mm']:.3f} mm")
+    print("rerun a stage:")
+    print(f"  tacumi-transfer calibrate tracker {files['hand_eye_episode']} --out {out}/calibration/tracker.yaml")
+    print(f"  tacumi-transfer calibrate pivot {files['pivot_json']} --out {out}/calibration/pivot.yaml")
+    print(f"  tacumi-transfer calibrate ft {files['ft_episode']} --out {out}/calibration/ft.yaml")
+    print("not built yet: " + ", ".join(summary["pending_stages"]))
+    print(f"summary: {out}/summary.json ({summary['wall_time_s']:.1f} s)")

@@ -1,0 +1,226 @@
+"""Read and write episode files (one HDF5 file per demonstration).
+
+Writing is atomic (temporary file, then rename). Reading opens files read-only;
+stream data stays on disk as ``h5py.Dataset`` until indexed, so image streams of
+a large dataset never have to sit in memory at once. Images are stored
+gzip-compressed, one frame per chunk.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from .._atomic import atomic_path
+from ..errors import InputError
+from .model import Episode, EpisodeMetadata, Labels, Segment, Stream, TriggerInterval
+from .schema import (FORMAT_NAME, SCHEMA_VERSION, SEGMENT_DTYPE, STREAM_SPECS, TRIGGER_DTYPE,
+                     StreamSpec)
+
+_METADATA_FIELDS = ("platform", "task", "operator", "calibration_ref", "episode_id")
+
+
+def _spec_for(stream: Stream, path: str | os.PathLike) -> StreamSpec:
+    spec = STREAM_SPECS.get(stream.name)
+    if spec is None:
+        raise InputError(f"unknown stream name {stream.name!r} (known: {', '.join(STREAM_SPECS)})",
+                         file=str(path), stream=stream.key)
+    return spec
+
+
+def _write_stream(group: h5py.Group, stream: Stream, spec: StreamSpec) -> None:
+    timestamps = np.asarray(stream.timestamps, dtype=np.float64)
+    data = np.asarray(stream.data, dtype=spec.dtype)
+    sub = group.create_group(stream.name)
+    sub.create_dataset("timestamps", data=timestamps)
+    if spec.kind == "image":
+        chunks = (1, *data.shape[1:]) if len(data) else None
+        sub.create_dataset("data", data=data, chunks=chunks, compression="gzip",
+                           compression_opts=4, shuffle=True)
+    else:
+        sub.create_dataset("data", data=data, compression="gzip" if data.size > 4096 else None)
+    sub.attrs["unit"] = spec.unit
+    sub.attrs["frame"] = spec.frame
+    sub.attrs["rate_hz"] = float(stream.rate_hz if stream.rate_hz is not None else spec.nominal_rate_hz)
+
+
+def _write_tree(group: h5py.Group, tree: dict[str, Any]) -> None:
+    """Nested dict -> HDF5: dicts become groups, arrays datasets, scalars/strings attributes."""
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            _write_tree(group.create_group(key), value)
+        elif isinstance(value, (str, bool, int, float, np.integer, np.floating)):
+            group.attrs[key] = value
+        else:
+            group.create_dataset(key, data=np.asarray(value))
+
+
+def _read_tree(group: h5py.Group) -> dict[str, Any]:
+    out: dict[str, Any] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in group.attrs.items()}
+    for key, item in group.items():
+        out[key] = _read_tree(item) if isinstance(item, h5py.Group) else item[()]
+    return out
+
+
+def write_episode(path: str | os.PathLike, episode: Episode) -> Path:
+    """Write ``episode`` to ``path`` atomically and return the path.
+
+    Streams are validated against :data:`STREAM_SPECS` before anything is written.
+    """
+    path = Path(path)
+    for stream in episode.streams.values():
+        _spec_for(stream, path)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = FORMAT_NAME
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            meta = f.create_group("metadata")
+            for name in _METADATA_FIELDS:
+                meta.attrs[name] = getattr(episode.metadata, name)
+            meta.attrs["units"] = json.dumps({"length": "m", "angle": "rad", "time": "s", "mass": "kg",
+                                              "force": "N", "torque": "Nm"})
+            meta.attrs["extra"] = json.dumps(episode.metadata.extra)
+            streams = f.create_group("streams")
+            for stream in episode.streams.values():
+                owner = streams.require_group(stream.owner)
+                _write_stream(owner, stream, _spec_for(stream, path))
+            if episode.labels is not None:
+                _write_labels(f.create_group("labels"), episode.labels)
+            if episode.ground_truth is not None:
+                _write_tree(f.create_group("ground_truth"), episode.ground_truth)
+    return path
+
+
+def _write_labels(group: h5py.Group, labels: Labels) -> None:
+    frames = group.create_group("frames")
+    frames.create_dataset("timestamps", data=np.asarray(labels.frame_timestamps, dtype=np.float64))
+    frames.create_dataset("class_id", data=np.asarray(labels.frame_class_ids, dtype=np.int16))
+    seg = np.array([(s.start, s.end, s.class_id) for s in labels.segments], dtype=SEGMENT_DTYPE)
+    group.create_dataset("segments", data=seg)
+    trig = group.create_group("triggers")
+    for hand, intervals in labels.triggers.items():
+        trig.create_dataset(hand, data=np.array([(t.start, t.end, t.trigger_id) for t in intervals],
+                                                dtype=TRIGGER_DTYPE))
+
+
+class EpisodeFile:
+    """An episode opened read-only; use as a context manager.
+
+    Stream data is lazy (``h5py.Dataset``). Ground truth is only returned by
+    :meth:`read_ground_truth`, which pipeline stages never call.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError("no such file", file=str(self.path))
+        try:
+            self._h5 = h5py.File(self.path, "r")
+        except OSError as exc:
+            raise InputError(f"not a readable HDF5 file (truncated or corrupt?): {_short(exc)}",
+                             file=str(self.path)) from None
+        try:
+            self._check_header()
+        except BaseException:
+            self._h5.close()
+            raise
+
+    def _check_header(self) -> None:
+        attrs = self._h5.attrs
+        if attrs.get("format") != FORMAT_NAME:
+            raise InputError(f"not a {FORMAT_NAME} file (missing or wrong 'format' attribute)",
+                             file=str(self.path))
+        version = int(attrs.get("schema_version", -1))
+        if version != SCHEMA_VERSION:
+            raise InputError(f"schema version {version} is not supported (this build reads {SCHEMA_VERSION})",
+                             file=str(self.path))
+        if "metadata" not in self._h5:
+            raise InputError("missing /metadata group", file=str(self.path))
+
+    def close(self) -> None:
+        self._h5.close()
+
+    def __enter__(self) -> "EpisodeFile":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def h5(self) -> h5py.File:
+        return self._h5
+
+    @property
+    def metadata(self) -> EpisodeMetadata:
+        attrs = self._h5["metadata"].attrs
+        values = {name: str(attrs.get(name, "")) for name in _METADATA_FIELDS}
+        extra = json.loads(attrs.get("extra", "{}"))
+        return EpisodeMetadata(extra=extra, **values)
+
+    def stream_keys(self) -> list[str]:
+        if "streams" not in self._h5:
+            return []
+        return [f"{owner}/{name}" for owner, group in self._h5["streams"].items() for name in group]
+
+    def stream(self, key: str) -> Stream:
+        """The stream ``owner/name`` with lazy datasets."""
+        owner, _, name = key.partition("/")
+        try:
+            group = self._h5["streams"][owner][name]
+        except KeyError:
+            raise InputError("stream not found", file=str(self.path), stream=key) from None
+        for part in ("timestamps", "data"):
+            if part not in group or not isinstance(group[part], h5py.Dataset):
+                raise InputError(f"missing '{part}' dataset", file=str(self.path), stream=key)
+        rate = group.attrs.get("rate_hz")
+        return Stream(owner, name, group["timestamps"], group["data"], None if rate is None else float(rate))
+
+    def has_stream(self, key: str) -> bool:
+        return key in self.stream_keys()
+
+    @property
+    def labels(self) -> Labels | None:
+        if "labels" not in self._h5:
+            return None
+        g = self._h5["labels"]
+        frames = g["frames"]
+        segments = [Segment(float(s), float(e), int(c)) for s, e, c in g["segments"][()]] if "segments" in g else []
+        triggers = {}
+        if "triggers" in g:
+            for hand, ds in g["triggers"].items():
+                triggers[hand] = [TriggerInterval(float(s), float(e), int(t)) for s, e, t in ds[()]]
+        return Labels(frames["timestamps"][()], frames["class_id"][()], segments, triggers)
+
+    def read_ground_truth(self) -> dict[str, Any] | None:
+        """Simulator-only truth (true calibration, clock offsets, ...); for tests and reports."""
+        if "ground_truth" not in self._h5:
+            return None
+        return _read_tree(self._h5["ground_truth"])
+
+    def load(self, *, ground_truth: bool = False) -> Episode:
+        """The whole episode in memory (images included)."""
+        episode = Episode(self.metadata, labels=self.labels,
+                          ground_truth=self.read_ground_truth() if ground_truth else None)
+        for key in self.stream_keys():
+            episode.add(self.stream(key).load())
+        return episode
+
+
+def _short(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def open_episode(path: str | os.PathLike) -> EpisodeFile:
+    """Open an episode read-only (lazy streams)."""
+    return EpisodeFile(path)
+
+
+def read_episode(path: str | os.PathLike, *, ground_truth: bool = False) -> Episode:
+    """Read a whole episode into memory."""
+    with EpisodeFile(path) as f:
+        return f.load(ground_truth=ground_truth)

@@ -1,0 +1,73 @@
+"""Dataset manifest: a folder of episode files plus ``manifest.yaml``.
+
+::
+
+    schema_version: 1
+    task: cable_mounting
+    domain: handheld            # one of conventions.PLATFORMS
+    episodes:
+      - {file: ep_0000.h5, split: train}
+      - {file: ep_0001.h5, split: val}
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ValidationError, field_validator
+
+from .._atomic import write_text_atomic
+from ..conventions import PLATFORMS
+from ..errors import InputError
+
+MANIFEST_NAME = "manifest.yaml"
+SPLITS = ("train", "val", "test")
+
+
+class ManifestEntry(BaseModel):
+    file: str
+    split: Literal["train", "val", "test"]
+
+
+class DatasetManifest(BaseModel):
+    schema_version: int = 1
+    task: str
+    domain: str
+    episodes: list[ManifestEntry]
+
+    @field_validator("domain")
+    @classmethod
+    def _known_domain(cls, value: str) -> str:
+        if value not in PLATFORMS:
+            raise ValueError(f"domain must be one of {', '.join(PLATFORMS)}")
+        return value
+
+    def files(self, folder: str | os.PathLike, split: str | None = None) -> list[Path]:
+        """Episode paths of one split (all when ``split`` is None)."""
+        return [Path(folder) / e.file for e in self.episodes if split is None or e.split == split]
+
+
+def write_manifest(folder: str | os.PathLike, manifest: DatasetManifest) -> Path:
+    path = Path(folder) / MANIFEST_NAME
+    write_text_atomic(path, yaml.safe_dump(manifest.model_dump(), sort_keys=False))
+    return path
+
+
+def read_manifest(folder: str | os.PathLike) -> DatasetManifest:
+    path = Path(folder) / MANIFEST_NAME
+    if not path.is_file():
+        raise InputError("no manifest.yaml in dataset folder", file=str(path))
+    try:
+        raw = yaml.safe_load(path.read_text())
+        manifest = DatasetManifest.model_validate(raw)
+    except (yaml.YAMLError, ValidationError) as exc:
+        first = str(exc).splitlines()
+        raise InputError(f"invalid manifest: {' '.join(first[:3])}", file=str(path)) from None
+    for i, entry in enumerate(manifest.episodes):
+        if not (Path(folder) / entry.file).is_file():
+            raise InputError(f"episode file {entry.file!r} listed but missing", file=str(path),
+                             stream="episodes", index=i)
+    return manifest

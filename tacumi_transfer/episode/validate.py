@@ -1,0 +1,165 @@
+"""Schema and sanity checks for episode files.
+
+:func:`validate_episode` stops at the first problem and raises an
+:class:`~tacumi_transfer.errors.InputError` naming the file, stream and sample index.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import h5py
+import numpy as np
+
+from ..conventions import EVENT_CLASSES, PLATFORMS, TRIGGER_EVENTS
+from ..errors import InputError
+from .io import EpisodeFile
+from .schema import OWNERS, STREAM_SPECS
+
+DEFAULT_MAX_GAP_FRAMES = 10.0
+"""A gap longer than this many nominal sample periods is an error."""
+
+_CHUNK = 65536
+
+
+@dataclass
+class StreamSummary:
+    key: str
+    samples: int
+    rate_hz: float
+    measured_rate_hz: float
+    duration_s: float
+    sample_shape: tuple[int, ...]
+    dropped_frames: int
+    longest_gap_s: float
+
+
+@dataclass
+class ValidationReport:
+    path: str
+    platform: str
+    task: str
+    streams: list[StreamSummary] = field(default_factory=list)
+    label_counts: dict[str, int] = field(default_factory=dict)
+    segments: int = 0
+
+
+def check_timestamps(timestamps: np.ndarray, *, file: str, stream: str,
+                     rate_hz: float | None = None, max_gap_frames: float | None = None,
+                     offset: int = 0) -> None:
+    """Finite, strictly increasing timestamps, with no gap over ``max_gap_frames`` periods."""
+    ts = np.asarray(timestamps, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(ts))
+    if bad.size:
+        raise InputError("timestamp is NaN or inf", file=file, stream=stream, index=offset + int(bad[0]))
+    dt = np.diff(ts)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        what = "duplicated" if dt[bad[0]] == 0 else "non-monotonic"
+        raise InputError(f"{what} timestamp ({ts[i]:.6f} s after {ts[i - 1]:.6f} s)",
+                         file=file, stream=stream, index=offset + i)
+    if rate_hz and max_gap_frames:
+        limit = max_gap_frames / rate_hz
+        bad = np.flatnonzero(dt > limit)
+        if bad.size:
+            i = int(bad[0]) + 1
+            raise InputError(f"gap of {dt[bad[0]] * 1e3:.1f} ms exceeds {max_gap_frames:g} frames "
+                             f"at {rate_hz:g} Hz", file=file, stream=stream, index=offset + i)
+
+
+def gap_statistics(timestamps: np.ndarray, rate_hz: float) -> tuple[int, float]:
+    """(estimated dropped frames, longest gap in s) against the nominal rate."""
+    dt = np.diff(np.asarray(timestamps, dtype=np.float64))
+    if dt.size == 0:
+        return 0, 0.0
+    missing = np.rint(dt * rate_hz) - 1.0
+    return int(np.clip(missing, 0, None).sum()), float(dt.max())
+
+
+def _check_finite(ds: h5py.Dataset, *, file: str, stream: str) -> None:
+    if not np.issubdtype(ds.dtype, np.floating):
+        return
+    for start in range(0, len(ds), _CHUNK):
+        block = ds[start:start + _CHUNK]
+        flat = block.reshape(len(block), -1)
+        bad = np.flatnonzero(~np.isfinite(flat).all(axis=1))
+        if bad.size:
+            raise InputError("sample is NaN or inf", file=file, stream=stream, index=start + int(bad[0]))
+
+
+def validate_episode(path: str | os.PathLike, *, max_gap_frames: float = DEFAULT_MAX_GAP_FRAMES) -> ValidationReport:
+    """Check an episode file end to end; return a summary or raise :class:`InputError`."""
+    file = str(path)
+    with EpisodeFile(path) as ep:
+        try:
+            return _validate_open(ep, file, max_gap_frames)
+        except OSError as exc:
+            # h5py raises OSError when a dataset's bytes are cut off (truncated file).
+            raise InputError(f"unreadable data (truncated file?): {exc}", file=file) from None
+
+
+def _validate_open(ep: EpisodeFile, file: str, max_gap_frames: float) -> ValidationReport:
+    meta = ep.metadata
+    if meta.platform not in PLATFORMS:
+        raise InputError(f"metadata platform {meta.platform!r} is not one of {', '.join(PLATFORMS)}", file=file)
+    report = ValidationReport(file, meta.platform, meta.task)
+    if "streams" in ep.h5:
+        for owner in ep.h5["streams"]:
+            if owner not in OWNERS:
+                raise InputError(f"unknown stream owner {owner!r} (expected {', '.join(OWNERS)})",
+                                 file=file, stream=owner)
+    for key in ep.stream_keys():
+        report.streams.append(_validate_stream(ep, key, file, max_gap_frames))
+    labels = ep.labels
+    if labels is not None:
+        check_timestamps(labels.frame_timestamps, file=file, stream="labels/frames")
+        ids = np.asarray(labels.frame_class_ids)
+        if len(ids) != len(labels.frame_timestamps):
+            raise InputError(f"{len(ids)} class ids for {len(labels.frame_timestamps)} timestamps",
+                             file=file, stream="labels/frames")
+        bad = np.flatnonzero((ids < 0) | (ids >= len(EVENT_CLASSES)))
+        if bad.size:
+            raise InputError(f"class id {ids[bad[0]]} out of range", file=file, stream="labels/frames",
+                             index=int(bad[0]))
+        for i, seg in enumerate(labels.segments):
+            if not (seg.end > seg.start) or not 0 <= seg.class_id < len(EVENT_CLASSES):
+                raise InputError("segment must have end > start and a known class",
+                                 file=file, stream="labels/segments", index=i)
+        for hand, intervals in labels.triggers.items():
+            for i, trig in enumerate(intervals):
+                if not (trig.end > trig.start) or not 0 <= trig.trigger_id < len(TRIGGER_EVENTS):
+                    raise InputError("trigger interval must have end > start and a known trigger id",
+                                     file=file, stream=f"labels/triggers/{hand}", index=i)
+        report.label_counts = {EVENT_CLASSES[c]: int(n) for c, n in zip(*np.unique(ids, return_counts=True))}
+        report.segments = len(labels.segments)
+    return report
+
+
+def _validate_stream(ep: EpisodeFile, key: str, file: str, max_gap_frames: float) -> StreamSummary:
+    stream = ep.stream(key)
+    spec = STREAM_SPECS.get(stream.name)
+    if spec is None:
+        raise InputError(f"unknown stream name {stream.name!r}", file=file, stream=key)
+    ts_ds, data_ds = stream.timestamps, stream.data
+    if ts_ds.ndim != 1:
+        raise InputError(f"timestamps must be 1-D, got shape {ts_ds.shape}", file=file, stream=key)
+    if data_ds.shape[:1] != ts_ds.shape:
+        raise InputError(f"{data_ds.shape[0] if data_ds.ndim else 0} samples for {ts_ds.shape[0]} timestamps",
+                         file=file, stream=key)
+    if not spec.check_sample_shape(data_ds.shape[1:]):
+        want = tuple("*" if d is None else d for d in spec.sample_shape)
+        raise InputError(f"sample shape {data_ds.shape[1:]} does not match {want}", file=file, stream=key)
+    if len(ts_ds) == 0:
+        raise InputError("stream is empty", file=file, stream=key)
+    rate = stream.rate_hz or spec.nominal_rate_hz
+    ts = ts_ds[()]
+    check_timestamps(ts, file=file, stream=key, rate_hz=rate, max_gap_frames=max_gap_frames)
+    _check_finite(data_ds, file=file, stream=key)
+    if spec.kind == "image" and len(data_ds):
+        data_ds[-1]  # decompress one chunk: a cut-off file fails here, not in a later stage
+    dropped, longest = gap_statistics(ts, rate)
+    duration = float(ts[-1] - ts[0])
+    measured = (len(ts) - 1) / duration if duration > 0 else float("nan")
+    return StreamSummary(key, len(ts), rate, measured, duration, tuple(data_ds.shape[1:]), dropped, longest)

@@ -1,0 +1,119 @@
+"""Bring a whole episode onto one common clock.
+
+The result is again an :class:`~tacumi_transfer.episode.Episode` whose streams all
+share the clock's timestamps, so every later stage reads synchronised and raw
+episodes alike. Image streams carry the age of each picked frame in
+``SyncReport.frame_age_s``; gaps and dropped frames are reported per stream.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..conventions import DEFAULT_COMMON_RATE_HZ, EVENT_CLASSES
+from ..episode.io import EpisodeFile
+from ..episode.model import Episode, Labels, Stream
+from ..episode.schema import STREAM_SPECS
+from ..episode.validate import gap_statistics
+from ..errors import InputError
+from .resample import bin_mean, common_clock, interpolate_poses, lowpass_then_sample, majority_labels, nearest_previous
+
+
+@dataclass
+class StreamSyncStats:
+    key: str
+    native_rate_hz: float
+    dropped_frames: int
+    longest_gap_s: float
+    empty_bins: int = 0
+    max_frame_age_s: float | None = None
+    offset_applied_s: float = 0.0
+
+
+@dataclass
+class SyncReport:
+    rate_hz: float
+    t_start: float
+    t_end: float
+    frames: int
+    streams: list[StreamSyncStats] = field(default_factory=list)
+    frame_age_s: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def synchronise(ep: EpisodeFile, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
+                offsets_s: dict[str, float] | None = None, method: str = "bin_mean") -> tuple[Episode, SyncReport]:
+    """Resample every stream of ``ep`` onto ``rate_hz`` ticks over the streams' common span.
+
+    ``offsets_s`` maps a stream key to a clock offset (s) subtracted from its
+    timestamps first (see :mod:`tacumi_transfer.sync.offset`). ``method`` selects
+    the decimation of fast vector streams: ``bin_mean`` or ``lowpass``.
+    """
+    if method not in ("bin_mean", "lowpass"):
+        raise ValueError("method must be 'bin_mean' or 'lowpass'")
+    offsets_s = dict(offsets_s or {})
+    keys = ep.stream_keys()
+    unknown = set(offsets_s) - set(keys)
+    if unknown:
+        raise InputError(f"offset given for a stream the episode lacks", file=str(ep.path), stream=sorted(unknown)[0])
+    if not keys:
+        raise InputError("episode has no streams to synchronise", file=str(ep.path))
+    times = {k: np.asarray(ep.stream(k).timestamps[()], dtype=np.float64) - offsets_s.get(k, 0.0) for k in keys}
+    t_start = max(t[0] for t in times.values())
+    t_end = min(t[-1] for t in times.values())
+    if t_end <= t_start:
+        raise InputError("streams do not overlap in time", file=str(ep.path))
+    clock = common_clock(t_start, t_end, rate_hz)
+    out = Episode(ep.metadata)
+    out.metadata.extra = {**out.metadata.extra, "synchronised": {"rate_hz": rate_hz, "method": method,
+                                                                 "offsets_s": offsets_s}}
+    report = SyncReport(rate_hz, float(clock[0]), float(clock[-1]), len(clock))
+    for key in keys:
+        stream = ep.stream(key)
+        spec = STREAM_SPECS[stream.name]
+        ts = times[key]
+        native = stream.rate_hz or spec.nominal_rate_hz
+        dropped, longest = gap_statistics(ts, native)
+        stats = StreamSyncStats(key, native, dropped, longest, offset_applied_s=offsets_s.get(key, 0.0))
+        if spec.kind in ("wrench", "vector") and native > rate_hz * 1.5:
+            data = np.asarray(stream.data[()], dtype=np.float64)
+            if method == "bin_mean":
+                values, counts = bin_mean(ts, data, clock)
+                empty = counts == 0
+                stats.empty_bins = int(empty.sum())
+                if empty.any():  # a bin inside a dropout: fall back to interpolation
+                    values[empty] = interpolate_columns(ts, data, clock[empty])
+            else:
+                values = lowpass_then_sample(ts, data, clock, native)
+        elif spec.kind == "pose":
+            values = interpolate_poses(ts, stream.data[()], clock)
+        elif spec.kind in ("wrench", "vector"):
+            values = interpolate_columns(ts, np.asarray(stream.data[()], dtype=np.float64), clock)
+        else:  # image, state: nearest previous sample, never blended
+            idx, age = nearest_previous(ts, clock)
+            idx = np.clip(idx, 0, None)
+            values = _take_rows(stream.data, idx)
+            stats.max_frame_age_s = float(np.nanmax(age))
+            report.frame_age_s[key] = age
+        out.add(Stream(stream.owner, stream.name, clock.copy(), values, rate_hz))
+        report.streams.append(stats)
+    labels = ep.labels
+    if labels is not None and len(labels.frame_class_ids):
+        ids = majority_labels(labels.frame_timestamps, labels.frame_class_ids, clock, len(EVENT_CLASSES))
+        out.labels = Labels(clock.copy(), ids, labels.segments, labels.triggers)
+    return out, report
+
+
+def interpolate_columns(ts: np.ndarray, data: np.ndarray, clock: np.ndarray) -> np.ndarray:
+    """Linear interpolation per column (for streams already slower than the clock)."""
+    flat = data.reshape(len(data), -1)
+    cols = [np.interp(clock, ts, flat[:, j]) for j in range(flat.shape[1])]
+    return np.stack(cols, axis=1).reshape((len(clock),) + data.shape[1:])
+
+
+def _take_rows(dataset, idx: np.ndarray) -> np.ndarray:
+    """Rows ``idx`` of a (lazy) dataset, reading each distinct frame once."""
+    unique, inverse = np.unique(idx, return_inverse=True)
+    rows = np.stack([np.asarray(dataset[int(i)]) for i in unique]) if len(unique) else np.empty((0,))
+    return rows[inverse]

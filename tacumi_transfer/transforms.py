@@ -1,0 +1,87 @@
+"""Rigid-transform helpers on top of Pinocchio's SE3 (names follow CONVENTIONS.md).
+
+``T_a_b`` is the pose of frame ``b`` in frame ``a`` (4x4). Pose vectors are
+``[x y z qx qy qz qw]`` (``pinocchio.SE3ToXYZQUAT`` order).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError
+
+RIGIDITY_TOL = 1e-5
+MAX_PLAUSIBLE_TRANSLATION_M = 20.0
+"""A translation longer than this is taken as a units mistake (millimetres)."""
+
+
+def check_transform(T, *, what: str = "transform", file: str | None = None,
+                    stream: str | None = None, index: int | None = None) -> np.ndarray:
+    """Return ``T`` as a float 4x4 array after checking it is a rigid transform in metres.
+
+    Raises :class:`InputError` for a wrong shape, NaN/inf, a last row other than
+    ``[0 0 0 1]``, a rotation block that is not orthonormal with det +1, or a
+    translation so long that it must be in millimetres.
+    """
+    where = dict(file=file, stream=stream, index=index)
+    try:
+        T = np.asarray(T, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} is not a numeric 4x4 matrix", **where) from None
+    if T.shape != (4, 4):
+        raise InputError(f"{what} must be 4x4, got shape {T.shape}", **where)
+    if not np.isfinite(T).all():
+        raise InputError(f"{what} contains NaN or inf", **where)
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=RIGIDITY_TOL):
+        raise InputError(f"{what} last row must be [0, 0, 0, 1]", **where)
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=RIGIDITY_TOL) or np.linalg.det(R) < 0:
+        raise InputError(f"{what} rotation block is not a rotation (not orthonormal with det +1)", **where)
+    if np.linalg.norm(T[:3, 3]) > MAX_PLAUSIBLE_TRANSLATION_M:
+        raise InputError(f"{what} translation {np.linalg.norm(T[:3, 3]):.1f} is implausible in metres "
+                         "(millimetres given? convert to metres)", **where)
+    return T
+
+
+def se3(T: np.ndarray) -> pin.SE3:
+    """4x4 -> ``pinocchio.SE3`` (rotation re-orthonormalised against round-off)."""
+    T = np.asarray(T, dtype=np.float64)
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return pin.SE3(R, T[:3, 3].copy())
+
+
+def matrix_from_xyzquat(xyzquat: np.ndarray) -> np.ndarray:
+    """``[x y z qx qy qz qw]`` (N, 7) or (7,) -> 4x4 matrices."""
+    xyzquat = np.asarray(xyzquat, dtype=np.float64)
+    if xyzquat.ndim == 1:
+        return pin.XYZQUATToSE3(xyzquat).homogeneous
+    return np.stack([pin.XYZQUATToSE3(v).homogeneous for v in xyzquat])
+
+
+def xyzquat_from_matrix(T: np.ndarray) -> np.ndarray:
+    """4x4 (or (N, 4, 4)) -> ``[x y z qx qy qz qw]`` with ``qw >= 0``."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.ndim == 2:
+        v = np.asarray(pin.SE3ToXYZQUAT(se3(T)))
+        return v if v[6] >= 0 else np.concatenate([v[:3], -v[3:]])
+    return np.stack([xyzquat_from_matrix(t) for t in T])
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """Angle of a rotation matrix in degrees."""
+    return float(np.degrees(np.linalg.norm(pin.log3(se3(_embed(R)).rotation))))
+
+
+def _embed(R: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    return T
+
+
+def transform_errors(T_estimate: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    """(rotation error in deg, translation error in mm) between two 4x4 transforms."""
+    dR = np.asarray(T_true)[:3, :3].T @ np.asarray(T_estimate)[:3, :3]
+    dt = np.asarray(T_estimate)[:3, 3] - np.asarray(T_true)[:3, 3]
+    return rotation_angle_deg(dR), float(np.linalg.norm(dt) * 1e3)
