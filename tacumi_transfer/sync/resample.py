@@ -31,11 +31,19 @@ def common_clock(t_start: float, t_end: float, rate_hz: float) -> np.ndarray:
     return t_start + np.arange(max(n, 0)) / rate_hz
 
 
+_EDGE_EPS_S = 1e-9
+"""Samples within 1 ns of a bin edge count into the later bin, so round-off never splits bins unevenly."""
+
+
 def _bin_index(timestamps: np.ndarray, clock: np.ndarray) -> np.ndarray:
-    """Index of the clock bin each timestamp falls into, -1 outside every bin."""
+    """Index of the clock bin each timestamp falls into, -1 outside every bin.
+
+    Bin ``k`` spans from the midpoint with tick ``k - 1`` to the midpoint with tick ``k + 1``.
+    """
     period = np.median(np.diff(clock)) if len(clock) > 1 else 1.0
-    edges = np.concatenate([clock - period / 2, [clock[-1] + period / 2]])
-    idx = np.searchsorted(edges, timestamps, side="right") - 1
+    mids = (clock[:-1] + clock[1:]) / 2
+    edges = np.concatenate([[clock[0] - period / 2], mids, [clock[-1] + period / 2]])
+    idx = np.searchsorted(edges, timestamps + _EDGE_EPS_S, side="right") - 1
     idx[(idx < 0) | (idx >= len(clock))] = -1
     return idx
 

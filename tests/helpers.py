@@ -1,0 +1,46 @@
+"""Test helpers: a small multi-rate episode with known content, file digests."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from tacumi_transfer.episode import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval, write_episode
+
+DATA = Path(__file__).parent / "data"
+
+
+def make_episode(seed: int = 0, duration: float = 3.0, image_hw=(8, 10)) -> Episode:
+    """F/T 1 kHz, tracker 60 Hz, tactile 16.67 Hz, camera 60 Hz, gripper state, labels."""
+    rng = np.random.default_rng(seed)
+    ep = Episode(EpisodeMetadata(platform="handheld", task="cable_mounting", operator="test",
+                                 calibration_ref="calibration/tacumi_default_tracker.yaml", episode_id=f"ep{seed}"))
+    t_ft = np.arange(int(duration * 1000)) / 1000.0
+    ep.add(Stream("right", "ft_wrench", t_ft, rng.normal(size=(len(t_ft), 6))))
+    t_tr = np.arange(int(duration * 60)) / 60.0 + 0.004
+    for hand in ("left", "right"):
+        rot = Rotation.from_rotvec(np.outer(t_tr, [0.1, 0.2, -0.3]))
+        pose = np.concatenate([np.outer(t_tr, [0.1, 0.0, 0.05]), rot.as_quat()], axis=1)
+        ep.add(Stream(hand, "tracker_pose", t_tr, pose))
+    t_tac = np.arange(int(duration * 1000 / 60)) * 0.06 + 0.01
+    ep.add(Stream("left", "tactile_image", t_tac, rng.integers(0, 255, (len(t_tac), *image_hw, 3), dtype=np.uint8)))
+    t_cam = np.arange(int(duration * 60)) / 60.0 + 0.002
+    ep.add(Stream("scene", "camera_rgb", t_cam, rng.integers(0, 255, (len(t_cam), *image_hw, 3), dtype=np.uint8)))
+    ep.add(Stream("right", "gripper_width", t_tr, np.linspace(0.08, 0.0, len(t_tr))))
+    ep.add(Stream("right", "lock_state", t_tr, (t_tr > 1.0).astype(np.int8)))
+    t_lab = np.arange(int(duration * 1000 / 60)) * 0.06
+    ids = np.zeros(len(t_lab), dtype=np.int16)
+    ids[(t_lab > 0.8)] = 1
+    ids[(t_lab > 1.5)] = 2
+    ids[(t_lab > 2.4)] = 4
+    ep.labels = Labels(t_lab, ids, Labels.segments_from_frames(t_lab, ids),
+                       {"right": [TriggerInterval(0.9, 1.1, 1), TriggerInterval(1.4, 1.45, 2)]})
+    ep.ground_truth = {"T_tracker_tcp": np.eye(4), "clock_offset_s": 0.037, "payload": {"mass": 0.799}}
+    return ep
+
+
+def file_digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

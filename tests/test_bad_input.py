@@ -1,0 +1,147 @@
+"""Each bad input gives a one-line error naming file, stream and index, exit 2, input untouched."""
+
+from __future__ import annotations
+
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+from tacumi_transfer.cli.main import main
+
+from helpers import file_digest
+
+
+def _edit(path, fn):
+    with h5py.File(path, "r+") as f:
+        fn(f)
+
+
+def _replace(f, name, data):
+    del f[name]
+    f.create_dataset(name, data=data)
+
+
+def _nonmonotonic(f):
+    ts = f["streams/right/tracker_pose/timestamps"][()]
+    ts[20], ts[21] = ts[21], ts[20]
+    _replace(f, "streams/right/tracker_pose/timestamps", ts)
+
+
+def _duplicated(f):
+    ts = f["streams/right/ft_wrench/timestamps"][()]
+    ts[100] = ts[99]
+    _replace(f, "streams/right/ft_wrench/timestamps", ts)
+
+
+def _nan_sample(f):
+    d = f["streams/right/ft_wrench/data"][()]
+    d[1234, 2] = np.nan
+    _replace(f, "streams/right/ft_wrench/data", d)
+
+
+def _inf_timestamp(f):
+    ts = f["streams/left/tracker_pose/timestamps"][()]
+    ts[7] = np.inf
+    _replace(f, "streams/left/tracker_pose/timestamps", ts)
+
+
+def _gap(f):
+    ts = f["streams/right/tracker_pose/timestamps"][()]
+    ts[50:] += 0.5  # 30 frames at 60 Hz
+    _replace(f, "streams/right/tracker_pose/timestamps", ts)
+
+
+def _misshaped(f):
+    _replace(f, "streams/right/ft_wrench/data", f["streams/right/ft_wrench/data"][:, :5])
+
+
+def _missing_data(f):
+    del f["streams/right/tracker_pose/data"]
+
+
+def _length_mismatch(f):
+    _replace(f, "streams/right/tracker_pose/data", f["streams/right/tracker_pose/data"][:-3])
+
+
+def _schema(f):
+    f.attrs["schema_version"] = 99
+
+
+CASES = {
+    "non-monotonic timestamps": (_nonmonotonic, "stream right/tracker_pose, index 21", "non-monotonic"),
+    "duplicated timestamps": (_duplicated, "stream right/ft_wrench, index 100", "duplicated"),
+    "NaN sample": (_nan_sample, "stream right/ft_wrench, index 1234", "NaN"),
+    "inf timestamp": (_inf_timestamp, "stream left/tracker_pose, index 7", "NaN or inf"),
+    "gap": (_gap, "stream right/tracker_pose, index 50", "gap"),
+    "mis-shaped stream": (_misshaped, "stream right/ft_wrench", "sample shape"),
+    "missing dataset": (_missing_data, "stream right/tracker_pose", "missing 'data'"),
+    "length mismatch": (_length_mismatch, "stream right/tracker_pose", "samples for"),
+    "wrong schema version": (_schema, "", "schema version 99"),
+}
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.err.strip()
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_episode_gives_one_line_error_and_exit_2(tmp_path, episode_path, capsys, case):
+    edit, where, what = CASES[case]
+    bad = tmp_path / "bad.h5"
+    shutil.copy(episode_path, bad)
+    _edit(bad, edit)
+    digest = file_digest(bad)
+    code, err = _run(capsys, "validate", str(bad))
+    assert code == 2
+    assert len(err.splitlines()) == 1
+    assert str(bad) in err and where in err and what in err
+    assert "Traceback" not in err
+    assert file_digest(bad) == digest
+
+
+def test_not_hdf5(tmp_path, capsys):
+    bad = tmp_path / "notes.h5"
+    bad.write_text("this is not an HDF5 file\n")
+    digest = file_digest(bad)
+    code, err = _run(capsys, "info", str(bad))
+    assert code == 2 and "not a readable HDF5 file" in err and str(bad) in err and len(err.splitlines()) == 1
+    assert file_digest(bad) == digest
+
+
+@pytest.mark.parametrize("keep", [0.3, 0.9])
+def test_truncated_file(tmp_path, episode_path, capsys, keep):
+    bad = tmp_path / "cut.h5"
+    data = episode_path.read_bytes()
+    bad.write_bytes(data[: int(len(data) * keep)])
+    digest = file_digest(bad)
+    code, err = _run(capsys, "validate", str(bad))
+    assert code == 2 and str(bad) in err and len(err.splitlines()) == 1
+    assert file_digest(bad) == digest
+
+
+def test_missing_file(tmp_path, capsys):
+    code, err = _run(capsys, "info", str(tmp_path / "nope.h5"))
+    assert code == 2 and "no such file" in err
+
+
+def test_gap_limit_is_configurable(tmp_path, episode_path, capsys):
+    bad = tmp_path / "gappy.h5"
+    shutil.copy(episode_path, bad)
+    _edit(bad, _gap)
+    assert main(["validate", str(bad), "--max-gap-frames", "40"]) == 0
+
+
+def test_sync_refuses_bad_input_and_writes_nothing(tmp_path, episode_path, capsys):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
+    out = tmp_path / "synced.h5"
+    code, err = _run(capsys, "sync", str(bad), "--out", str(out))
+    assert code == 2 and not out.exists()
+
+
+def test_valid_episode_passes(episode_path, capsys):
+    assert main(["validate", str(episode_path)]) == 0
