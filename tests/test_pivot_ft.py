@@ -1,0 +1,89 @@
+"""Pivot calibration and F/T bias/payload identification against ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tacumi_transfer.calibration.ft_payload import compensate, identify_payload
+from tacumi_transfer.calibration.pivot import solve_pivot
+from tacumi_transfer.calibration.synthetic import payload_gravity_wrench, synthetic_ft_session, synthetic_pivot_session
+from tacumi_transfer.errors import DegenerateMotionError
+from tacumi_transfer.robots import default_gripper
+
+
+def test_pivot_noise_free_is_exact():
+    s = synthetic_pivot_session(20, seed=0, tracker_noise=(0, 0))
+    r = solve_pivot(s.T_world_tracker)
+    np.testing.assert_allclose(r.p_tracker_tcp, s.p_tracker_tcp_true, atol=1e-9)
+    np.testing.assert_allclose(r.p_world_pivot, s.p_world_pivot_true, atol=1e-9)
+
+
+def test_pivot_with_vive_noise_and_outliers():
+    s = synthetic_pivot_session(40, seed=1)
+    T = s.T_world_tracker.copy()
+    T[[3, 17], :3, 3] += 0.05  # two gross outliers
+    r = solve_pivot(T)
+    assert set(np.flatnonzero(~r.inliers)) == {3, 17}
+    assert np.linalg.norm(r.p_tracker_tcp - s.p_tracker_tcp_true) < 1.5e-3
+    assert 0.5 < r.rms_mm < 1.5
+
+
+def test_pivot_without_tilt_is_refused():
+    s = synthetic_pivot_session(20, seed=2, tilt_deg=0.5, tracker_noise=(0, 0))
+    with pytest.raises(DegenerateMotionError, match="tilted"):
+        solve_pivot(s.T_world_tracker)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_ft_payload_recovered_within_tolerance(seed):
+    s = synthetic_ft_session(24, seed)
+    r = identify_payload(s.T_base_sensor, s.wrench, s.gravity_base)
+    assert abs(r.mass / s.payload.mass - 1) < 0.01
+    assert np.linalg.norm(r.com - s.payload.com) < 1e-3
+    # biases within the noise level of one averaged reading (0.05 N, 0.002 Nm per sample, 500 samples)
+    assert np.abs(r.force_bias - s.force_bias).max() < 0.05
+    assert np.abs(r.torque_bias - s.torque_bias).max() < 0.002
+
+
+def test_ft_payload_with_raw_unaveraged_noise():
+    s = synthetic_ft_session(60, seed=9, samples_per_pose=1)
+    r = identify_payload(s.T_base_sensor, s.wrench, s.gravity_base)
+    assert abs(r.mass / s.payload.mass - 1) < 0.01
+    assert np.abs(r.force_bias - s.force_bias).max() < 0.05
+
+
+def test_payload_matches_the_urdf_masses_below_the_sensor():
+    assert default_gripper().payload("ft_sensor").mass == pytest.approx(0.06 + 0.52 + 0.089 + 0.05 + 0.05 + 0.03)
+
+
+def test_orientations_in_one_plane_are_refused():
+    s = synthetic_ft_session(12, seed=0)
+    T = s.T_base_sensor.copy()
+    # rotate only about the base z axis: gravity stays fixed in the sensor frame
+    T[:] = T[0]
+    with pytest.raises(DegenerateMotionError, match="different|plane"):
+        identify_payload(T, s.wrench, s.gravity_base)
+
+
+def test_gravity_compensation_recovers_a_known_contact_wrench():
+    s = synthetic_ft_session(24, seed=3)
+    r = identify_payload(s.T_base_sensor, s.wrench, s.gravity_base)
+    contact = np.array([1.5, -2.0, 4.0, 0.1, 0.05, -0.02])
+    ext = compensate(s.wrench + contact, s.T_base_sensor[:, :3, :3], r.payload(), r.force_bias, r.torque_bias,
+                     s.gravity_base)
+    np.testing.assert_allclose(ext, np.tile(contact, (len(ext), 1)), atol=0.02)
+
+
+def test_inertial_compensation_removes_m_a_under_linear_acceleration():
+    s = synthetic_ft_session(4, seed=4, force_noise_n=0, torque_noise_nm=0)
+    p = s.payload
+    R = s.T_base_sensor[0, :3, :3]
+    a_sensor = np.array([0.5, -1.0, 2.0])
+    # reading = bias + gravity wrench - wrench needed to accelerate the payload (no rotation)
+    f_acc = p.mass * a_sensor
+    reading = (np.concatenate([s.force_bias, s.torque_bias]) + payload_gravity_wrench(p, R, s.gravity_base)
+               - np.concatenate([f_acc, np.cross(p.com, f_acc)]))
+    ext = compensate(reading, R, p, s.force_bias, s.torque_bias, s.gravity_base,
+                     acceleration_sensor=np.concatenate([a_sensor, np.zeros(3)]))
+    np.testing.assert_allclose(ext, np.zeros((1, 6)), atol=1e-12)
