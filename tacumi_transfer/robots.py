@@ -115,3 +115,35 @@ def _descendants(children: dict[str, list[str]], root: str) -> list[str]:
 @lru_cache(maxsize=1)
 def default_gripper() -> GripperModel:
     return GripperModel()
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Franka's FCI joint limits (rad, rad/s, rad/s^2, rad/s^3, Nm) with libfranka's margin."""
+
+    q_min: np.ndarray
+    q_max: np.ndarray
+    dq_max: np.ndarray
+    ddq_max: np.ndarray
+    dddq_max: np.ndarray
+    tau_max: np.ndarray
+    velocity_epsilon: float
+    lost_packets: int
+    control_period_s: float
+
+    @property
+    def dq_max_planning(self) -> np.ndarray:
+        """Velocity limit to plan against: ``dq_max - eps - lost_packets * period * ddq_max``."""
+        return self.dq_max - self.velocity_epsilon - self.lost_packets * self.control_period_s * self.ddq_max
+
+
+def load_franka_limits(path: str | os.PathLike | None = None) -> JointLimits:
+    """Read ``robots/franka_limits.yaml`` (``yaml.safe_load``)."""
+    import yaml
+
+    path = Path(path) if path else robots_dir() / "franka_limits.yaml"
+    doc = yaml.safe_load(path.read_text())
+    margin = doc["libfranka_margin"]
+    arrays = {k: np.asarray(doc[k], dtype=float) for k in ("q_min", "q_max", "dq_max", "ddq_max", "dddq_max", "tau_max")}
+    return JointLimits(**arrays, velocity_epsilon=float(margin["velocity_epsilon"]),
+                       lost_packets=int(margin["lost_packets"]), control_period_s=float(margin["control_period_s"]))

@@ -62,11 +62,12 @@ def matrix_from_xyzquat(xyzquat: np.ndarray) -> np.ndarray:
 
 def xyzquat_from_matrix(T: np.ndarray) -> np.ndarray:
     """4x4 (or (N, 4, 4)) -> ``[x y z qx qy qz qw]`` with ``qw >= 0``."""
+    from scipy.spatial.transform import Rotation
+
     T = np.asarray(T, dtype=np.float64)
-    if T.ndim == 2:
-        v = np.asarray(pin.SE3ToXYZQUAT(se3(T)))
-        return v if v[6] >= 0 else np.concatenate([v[:3], -v[3:]])
-    return np.stack([xyzquat_from_matrix(t) for t in T])
+    quat = Rotation.from_matrix(T[..., :3, :3]).as_quat()
+    quat = np.where(quat[..., 3:4] < 0, -quat, quat)
+    return np.concatenate([T[..., :3, 3], quat], axis=-1)
 
 
 def rotation_angle_deg(R: np.ndarray) -> float:

@@ -163,16 +163,28 @@ def _fmt(M) -> str:
 # --- synth / demo ------------------------------------------------------------------------------
 
 def cmd_synth(args) -> int:
-    from ..calibration.synthetic import write_calibration_sessions
+    if args.domain == "calibration":
+        from ..calibration.synthetic import write_calibration_sessions
 
-    if args.domain != "calibration":
-        raise InputError(f"--domain {args.domain}: not available yet in this build (only 'calibration'); "
-                         "the handheld and teleop generators are still to come")
-    files = write_calibration_sessions(Path(args.out), seed=args.seed, n_pairs=args.pairs)
-    if args.json:
-        _print_json({k: str(v) for k, v in files.items()})
+        files = write_calibration_sessions(Path(args.out), seed=args.seed, n_pairs=args.pairs)
+        result = {k: str(v) for k, v in files.items()}
+    elif args.domain == "handheld":
+        from ..sim.dataset import write_handheld_dataset
+        from ..sim.handheld import HandheldConfig
+
+        if args.episodes < 1:
+            raise InputError("--episodes must be at least 1")
+        config = HandheldConfig(render_camera=not args.no_camera)
+        manifest = write_handheld_dataset(Path(args.out), episodes=args.episodes, seed=args.seed, config=config)
+        result = {"out": str(args.out), "episodes": [e.file for e in manifest.episodes],
+                  "splits": {s: sum(e.split == s for e in manifest.episodes) for s in ("train", "val", "test")}}
     else:
-        for k, v in files.items():
+        raise InputError(f"--domain {args.domain}: not available yet in this build (handheld, calibration); "
+                         "teleop episodes come with the robot replay")
+    if args.json:
+        _print_json(result)
+    else:
+        for k, v in result.items():
             print(f"{k}: {v}")
     return EXIT_OK
 
@@ -229,11 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--json", action="store_true", help="print the result as JSON")
         c.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser("synth", help="generate synthetic sessions with known ground truth")
-    p.add_argument("--domain", default="calibration", help="calibration (handheld/teleop: not yet)")
+    p = sub.add_parser("synth", help="generate synthetic demonstrations or calibration sessions with ground truth")
+    p.add_argument("--domain", default="handheld", help="handheld (default) or calibration (teleop: not yet)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--pairs", type=int, default=30, help="hand-eye pose pairs (default 30)")
+    p.add_argument("--episodes", type=int, default=1, help="handheld demonstrations to generate (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed; identical seeds give identical files")
+    p.add_argument("--no-camera", action="store_true", help="skip the third-person camera stream (faster)")
+    p.add_argument("--pairs", type=int, default=30, help="calibration: hand-eye pose pairs (default 30)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_synth)
 

@@ -1,0 +1,78 @@
+"""The cable-mounting task board: three U-type clips and an anchored cable.
+
+World frame = board frame: origin at the cable anchor's foot, x along the board
+towards the clips, z up, board surface at z = 0. Layouts are randomised within
+documented ranges from a seeded generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ClipPose:
+    """A U-type clip: slot centre at ``(x, y, slot_height)`` with the slot axis yawed by ``yaw`` (rad)."""
+
+    x: float
+    y: float
+    yaw: float
+
+    def slot_point(self, slot_height: float) -> np.ndarray:
+        return np.array([self.x, self.y, slot_height])
+
+    def slot_axis(self) -> np.ndarray:
+        """Unit vector along the slot (the direction the cable runs through it)."""
+        return np.array([np.cos(self.yaw), np.sin(self.yaw), 0.0])
+
+
+@dataclass(frozen=True)
+class BoardLayout:
+    clips: tuple[ClipPose, ...]
+    anchor: tuple[float, float, float] = (0.0, 0.0, 0.025)
+    cable_length: float = 0.80
+    n_links: int = 20
+    cable_radius: float = 0.003
+    cable_mass: float = 0.06
+    """Total cable mass (kg)."""
+    slot_height: float = 0.025
+    clip_size: tuple[float, float, float] = (0.02, 0.03, 0.035)
+    """Clip body (along slot, across slot, height) in m."""
+
+    @property
+    def link_length(self) -> float:
+        return self.cable_length / self.n_links
+
+    def route(self) -> np.ndarray:
+        """Polyline of the mounted cable: anchor, then each clip's slot point."""
+        return np.array([self.anchor] + [c.slot_point(self.slot_height) for c in self.clips])
+
+    def arclength_at_clip(self, k: int) -> float:
+        """Cable length needed from the anchor to clip ``k`` along the mounted route."""
+        route = self.route()
+        return float(np.sum(np.linalg.norm(np.diff(route[: k + 2], axis=0), axis=1)))
+
+
+@dataclass(frozen=True)
+class LayoutRanges:
+    """Randomisation ranges (uniform) around the nominal layout."""
+
+    clip_x: tuple[float, float, float] = (0.16, 0.32, 0.48)
+    clip_x_jitter: float = 0.025
+    clip_y: float = 0.04
+    """Clips lie within +-clip_y of the board's centre line."""
+    clip_yaw_deg: float = 20.0
+    clips: int = field(default=3)
+
+
+def sample_board_layout(rng: np.random.Generator, ranges: LayoutRanges = LayoutRanges()) -> BoardLayout:
+    """A random layout: each clip's x, y and yaw drawn within ``ranges``."""
+    clips = []
+    for k in range(ranges.clips):
+        x = ranges.clip_x[k] + rng.uniform(-ranges.clip_x_jitter, ranges.clip_x_jitter)
+        y = rng.uniform(-ranges.clip_y, ranges.clip_y)
+        yaw = np.radians(rng.uniform(-ranges.clip_yaw_deg, ranges.clip_yaw_deg))
+        clips.append(ClipPose(float(x), float(y), float(yaw)))
+    return BoardLayout(tuple(clips))

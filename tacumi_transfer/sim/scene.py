@@ -1,0 +1,258 @@
+"""The PyBullet cable-mounting world, shared by the handheld generator and the robot replay.
+
+- Board: a static box; clips: static U-shapes (two posts on a base).
+- Cable: a multibody chain of capsules joined by spherical joints (weak joint
+  friction gives bending damping), its first link pinned at the anchor.
+- Grasps: two point-to-point constraints where the finger pads hold the cable
+  (force and bending moment); clips: a point-to-point constraint holding the
+  cable in the slot. Point constraints proved stable under tension where a
+  fixed (6-DoF) constraint on a chain link did not. Cable-clip and cable-gripper collisions are filtered out (the
+  constraints carry those contacts; their contact jitter would corrupt the
+  wrench readings), cable-board contact is kept.
+
+Units: SI; ``time_step`` default 1/240 s (PyBullet's default).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from .board import BoardLayout
+
+CABLE_COLOR = (0.15, 0.35, 0.85, 1.0)
+
+
+@dataclass
+class Grasp:
+    """A closed hand: two point constraints where the finger pads hold the cable."""
+
+    constraints: tuple[int, int]
+    link: int
+    points_tcp: np.ndarray
+    """(2, 3) the two held cable points in the TCP frame (fixed while grasped)."""
+
+
+def _quat_from_matrix(R: np.ndarray) -> list[float]:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_quat().tolist()
+
+
+class CableWorld:
+    """One PyBullet client holding the board, clips and cable (see module docstring)."""
+
+    def __init__(self, layout: BoardLayout, *, time_step: float = 1.0 / 240.0, grasp_max_force: float = 60.0,
+                 pad_span: float = 0.016,
+                 clip_max_force: float = 80.0, solver_iterations: int = 30) -> None:
+        self.layout = layout
+        self.time_step = time_step
+        self.grasp_max_force = grasp_max_force
+        self.clip_max_force = clip_max_force
+        self.bc = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        bc = self.bc
+        bc.setGravity(0, 0, -9.81)
+        bc.setTimeStep(time_step)
+        bc.setPhysicsEngineParameter(numSolverIterations=solver_iterations, deterministicOverlappingPairs=1)
+        self.board = self._make_board()
+        self.clip_bodies = [self._make_clip(c) for c in layout.clips]
+        self.cable = self._make_cable()
+        self.pad_span = pad_span
+        self.grasps: dict[str, Grasp] = {}
+        self._hand_visuals: dict[str, int] = {}
+        self.clip_constraints: dict[int, int] = {}
+        for j in range(-1, layout.n_links):
+            for body in self.clip_bodies:
+                for clip_link in (-1, 0, 1):
+                    bc.setCollisionFilterPair(self.cable, body, j, clip_link, 0)
+
+    # --- construction -------------------------------------------------------------------------
+
+    def _make_board(self) -> int:
+        bc = self.bc
+        half = [0.5, 0.25, 0.01]
+        col = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        vis = bc.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[0.82, 0.75, 0.6, 1])
+        body = bc.createMultiBody(0, col, vis, basePosition=[0.4, 0.0, -0.01])
+        bc.changeDynamics(body, -1, lateralFriction=0.4)
+        return body
+
+    def _make_clip(self, clip) -> int:
+        bc = self.bc
+        along, across, height = self.layout.clip_size
+        gap = 4 * self.layout.cable_radius
+        post = [along / 2, (across - gap) / 4, height / 2]
+        base = [along / 2, across / 2, (self.layout.slot_height - self.layout.cable_radius) / 2]
+        offset_y = gap / 2 + post[1]
+        shapes = [(base, [0, 0, base[2]]), (post, [0, offset_y, post[2]]), (post, [0, -offset_y, post[2]])]
+        cols = [bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=h) for h, _ in shapes]
+        viss = [bc.createVisualShape(pybullet.GEOM_BOX, halfExtents=h, rgbaColor=[0.2, 0.2, 0.2, 1]) for h, _ in shapes]
+        quat = bc.getQuaternionFromEuler([0, 0, clip.yaw])
+        return bc.createMultiBody(0, cols[0], viss[0], basePosition=[clip.x, clip.y, 0.0], baseOrientation=quat,
+                                  linkMasses=[0, 0], linkCollisionShapeIndices=cols[1:], linkVisualShapeIndices=viss[1:],
+                                  linkPositions=[s[1] for s in shapes[1:]], linkOrientations=[[0, 0, 0, 1]] * 2,
+                                  linkInertialFramePositions=[[0, 0, 0]] * 2,
+                                  linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2, linkParentIndices=[0, 0],
+                                  linkJointTypes=[pybullet.JOINT_FIXED] * 2, linkJointAxis=[[0, 0, 1]] * 2)
+
+    def _make_cable(self) -> int:
+        bc, lay = self.bc, self.layout
+        n, L, r = lay.n_links, lay.link_length, lay.cable_radius
+        # Capsules lie along the link's x axis: their own axis (z) rotated onto x.
+        q_x = bc.getQuaternionFromEuler([0, np.pi / 2, 0])
+        col = bc.createCollisionShape(pybullet.GEOM_CAPSULE, radius=r, height=max(L - 2 * r, 1e-3))
+        vis = bc.createVisualShape(pybullet.GEOM_CAPSULE, radius=r, length=max(L - 2 * r, 1e-3), rgbaColor=CABLE_COLOR)
+        m = lay.cable_mass / n
+        # Initial shape: straight along the mounted route's direction, resting just above the board.
+        cable = bc.createMultiBody(
+            baseMass=0, baseCollisionShapeIndex=-1, basePosition=list(lay.anchor),
+            linkMasses=[m] * n, linkCollisionShapeIndices=[col] * n, linkVisualShapeIndices=[vis] * n,
+            linkPositions=[[0, 0, 0]] + [[L, 0, 0]] * (n - 1), linkOrientations=[[0, 0, 0, 1]] * n,
+            linkInertialFramePositions=[[L / 2, 0, 0]] * n, linkInertialFrameOrientations=[q_x] * n,
+            linkParentIndices=list(range(n)), linkJointTypes=[pybullet.JOINT_SPHERICAL] * n,
+            linkJointAxis=[[0, 0, 1]] * n)
+        for j in range(n):
+            # Weak velocity motor = joint damping (bending), no stiffness.
+            bc.setJointMotorControlMultiDof(cable, j, pybullet.POSITION_CONTROL, targetPosition=[0, 0, 0, 1],
+                                            targetVelocity=[0, 0, 0], positionGain=0, velocityGain=1,
+                                            force=[0.004] * 3)
+            bc.changeDynamics(cable, j, lateralFriction=0.5, linearDamping=0.2, angularDamping=0.2)
+        return cable
+
+    # --- state --------------------------------------------------------------------------------
+
+    def cable_points(self) -> np.ndarray:
+        """``(n_links + 1, 3)`` points along the cable: each joint, then the free end (m, world)."""
+        L = self.layout.link_length
+        pts = []
+        for j in range(self.layout.n_links):
+            state = self.bc.getLinkState(self.cable, j, computeForwardKinematics=1)
+            pos, quat = np.array(state[4]), state[5]
+            pts.append(pos)
+            if j == self.layout.n_links - 1:
+                R = np.array(self.bc.getMatrixFromQuaternion(quat)).reshape(3, 3)
+                pts.append(pos + R[:, 0] * L)
+        return np.array(pts)
+
+    def link_point(self, link: int, fraction: float = 0.5) -> np.ndarray:
+        """World position of the point ``fraction`` along ``link``."""
+        state = self.bc.getLinkState(self.cable, link, computeForwardKinematics=1)
+        R = np.array(self.bc.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        return np.array(state[4]) + R[:, 0] * self.layout.link_length * fraction
+
+    def link_direction(self, link: int) -> np.ndarray:
+        state = self.bc.getLinkState(self.cable, link, computeForwardKinematics=1)
+        return np.array(self.bc.getMatrixFromQuaternion(state[5])).reshape(3, 3)[:, 0]
+
+    def link_at_arclength(self, s: float) -> tuple[int, float]:
+        """(link index, fraction along it) of arclength ``s`` from the anchor."""
+        L = self.layout.link_length
+        s = float(np.clip(s, 0.0, self.layout.cable_length - 1e-6))
+        link = int(s // L)
+        return link, (s - link * L) / L
+
+    # --- grasps and clips ---------------------------------------------------------------------
+
+    def _com_offset(self, link: int, fraction: float) -> list[float]:
+        # Constraint frames are relative to the link's inertial (COM) frame, whose z is the link's x.
+        return [0.0, 0.0, (fraction - 0.5) * self.layout.link_length]
+
+    def grasp(self, name: str, link: int, fraction: float, T_world_tcp: np.ndarray) -> None:
+        """Hand ``name`` (TCP at ``T_world_tcp``) closes on ``link`` around ``fraction``.
+
+        The pads hold the cable at two points ``pad_span`` apart along the link, so
+        the grasp transmits force and the bending moment about axes across the
+        cable (a single point would transmit no moment); the points keep their
+        current positions relative to the TCP (no snap on closing).
+        """
+        self.release(name)
+        half = self.pad_span / 2 / self.layout.link_length
+        fractions = np.clip([fraction - half, fraction + half], 0.02, 0.98)
+        cids, points_tcp = [], []
+        for f in fractions:
+            point = self.link_point(link, f)
+            cid = self.bc.createConstraint(self.cable, link, -1, -1, pybullet.JOINT_POINT2POINT, [0, 0, 0],
+                                           self._com_offset(link, f), point.tolist())
+            self.bc.changeConstraint(cid, maxForce=self.grasp_max_force)
+            cids.append(cid)
+            points_tcp.append(T_world_tcp[:3, :3].T @ (point - T_world_tcp[:3, 3]))
+        self.grasps[name] = Grasp(tuple(cids), link, np.array(points_tcp))
+
+    def move_grasp(self, name: str, T_world_tcp: np.ndarray) -> None:
+        """Carry the held points with the hand's TCP for the next step."""
+        grasp = self.grasps.get(name)
+        if grasp is None:
+            return
+        for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp):
+            target = T_world_tcp[:3, :3] @ p_tcp + T_world_tcp[:3, 3]
+            self.bc.changeConstraint(cid, target.tolist(), maxForce=self.grasp_max_force)
+
+    def grasp_wrench_world(self, name: str, T_world_tcp: np.ndarray) -> np.ndarray:
+        """``[f, tau]`` (N, Nm; world axes, torque about the TCP) the hand applies to the cable; zeros when open."""
+        grasp = self.grasps.get(name)
+        if grasp is None:
+            return np.zeros(6)
+        wrench = np.zeros(6)
+        for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp):
+            # PyBullet reports a point constraint's force on the cable with the opposite sign.
+            f = -np.asarray(self.bc.getConstraintState(cid)[:3])
+            r = T_world_tcp[:3, :3] @ p_tcp
+            wrench[:3] += f
+            wrench[3:] += np.cross(r, f)
+        return wrench
+
+    def release(self, name: str) -> None:
+        grasp = self.grasps.pop(name, None)
+        if grasp is not None:
+            for cid in grasp.constraints:
+                self.bc.removeConstraint(cid)
+
+    def is_grasped(self, name: str) -> bool:
+        return name in self.grasps
+
+    def clip(self, k: int, link: int, fraction: float) -> None:
+        """Clip ``k`` now holds the cable at ``link``/``fraction`` (the cable is pressed into its slot)."""
+        slot = self.layout.clips[k].slot_point(self.layout.slot_height)
+        cid = self.bc.createConstraint(self.cable, link, -1, -1, pybullet.JOINT_POINT2POINT, [0, 0, 0],
+                                       self._com_offset(link, fraction), slot.tolist())
+        self.bc.changeConstraint(cid, maxForce=self.clip_max_force)
+        self.clip_constraints[k] = cid
+
+    def add_hand_visual(self, name: str, color=(0.85, 0.4, 0.1, 1.0)) -> None:
+        """A visual-only gripper body (no collision) for the camera."""
+        vis = self.bc.createVisualShape(pybullet.GEOM_BOX, halfExtents=[0.03, 0.045, 0.06], rgbaColor=list(color),
+                                        visualFramePosition=[0, 0, -0.09])
+        self._hand_visuals[name] = self.bc.createMultiBody(0, -1, vis)
+
+    def set_hand_pose(self, name: str, T_world_tcp: np.ndarray) -> None:
+        body = self._hand_visuals.get(name)
+        if body is not None:
+            self.bc.resetBasePositionAndOrientation(body, T_world_tcp[:3, 3].tolist(),
+                                                    _quat_from_matrix(T_world_tcp[:3, :3]))
+
+    def step(self) -> None:
+        self.bc.stepSimulation()
+
+    # --- rendering ----------------------------------------------------------------------------
+
+    def render(self, width: int, height: int, view: np.ndarray, projection: np.ndarray) -> np.ndarray:
+        """RGB ``(height, width, 3)`` uint8 from PyBullet's software renderer."""
+        _, _, rgba, _, _ = self.bc.getCameraImage(width, height, viewMatrix=view.ravel(order="F").tolist(),
+                                                  projectionMatrix=projection.ravel(order="F").tolist(),
+                                                  renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK)
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    def close(self) -> None:
+        try:
+            self.bc.disconnect()
+        except pybullet.error:
+            pass
+
+    def __enter__(self) -> "CableWorld":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,202 @@
+"""Sensor models of the handheld rig: F/T (1 kHz), Vive tracker (60 Hz), tactile (16.67 Hz), camera.
+
+Each model takes ground-truth signals and a seeded generator and returns what
+the sensor would record, with its documented imperfections.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..robots import Payload
+from ..transforms import se3
+
+
+# --- F/T --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FtNoiseModel:
+    """SensONE-class sensor: white noise, constant bias, slow drift."""
+
+    force_noise_n: float = 0.04
+    torque_noise_nm: float = 0.0015
+    force_bias_n: float = 1.0
+    """Standard deviation of the per-episode constant force bias."""
+    torque_bias_nm: float = 0.05
+    drift_force_n: float = 0.15
+    """Amplitude of the slow thermal drift over an episode."""
+    drift_torque_nm: float = 0.005
+
+
+def payload_wrench(payload: Payload, T_world_sensor: np.ndarray, dt: float,
+                   gravity_world=(0.0, 0.0, -9.81)) -> np.ndarray:
+    """``(N, 6)`` wrench the payload puts on the sensor (sensor frame): weight minus inertia.
+
+    Velocities and accelerations come from central differences of the sampled
+    sensor poses (``dt`` apart): ``a_com = a + alpha x c + w x (w x c)``,
+    ``f = m (g - a_com)``, ``tau = c x f - I_c alpha - w x (I_c w)``.
+    """
+    R = T_world_sensor[:, :3, :3]
+    p = T_world_sensor[:, :3, 3]
+    a_world = np.gradient(np.gradient(p, dt, axis=0), dt, axis=0)
+    rotvec = Rotation.from_matrix(R[:-1].transpose(0, 2, 1) @ R[1:]).as_rotvec() / dt  # body rates between samples
+    w_body = np.vstack([rotvec[:1], (rotvec[:-1] + rotvec[1:]) / 2, rotvec[-1:]])
+    alpha = np.gradient(w_body, dt, axis=0)
+    Rt = R.transpose(0, 2, 1)
+    g_s = Rt @ np.asarray(gravity_world)
+    a_s = np.einsum("nij,nj->ni", Rt, a_world)
+    c = payload.com
+    a_com = a_s + np.cross(alpha, c) + np.cross(w_body, np.cross(w_body, c))
+    f = payload.mass * (g_s - a_com)
+    Iw = w_body @ payload.inertia_com.T
+    tau = np.cross(c, f) - alpha @ payload.inertia_com.T - np.cross(w_body, Iw)
+    return np.concatenate([f, tau], axis=1)
+
+
+def trigger_artefact(t: np.ndarray, intervals: list[tuple[float, float, int]], rng: np.random.Generator) -> np.ndarray:
+    """``(N, 6)`` transient wrench from trigger actions on the handle (sensor frame).
+
+    ``pull``: the index finger squeezes the trigger; a force ramps up along the
+    handle and a torque about the jaw axis, held until the lock engages.
+    ``lock``: a short ratchet click (damped 60-90 Hz ring). ``release``: the
+    trigger springs back, a sharp spike decaying in ~50 ms. Once locked the jaw
+    force is carried by the lock, so nothing remains between events.
+    """
+    out = np.zeros((len(t), 6))
+    for start, end, kind in intervals:
+        inside = (t >= start) & (t < end + 0.08)
+        tau = t[inside] - start
+        direction = rng.normal(size=6) * np.array([0.6, 0.6, 1.0, 0.03, 0.03, 0.01])
+        if kind == 1:  # pull
+            ramp = np.clip(tau / max(end - start, 1e-3), 0, 1) * (t[inside] < end)
+            out[inside] += np.outer(ramp * rng.uniform(2.0, 4.0), direction / np.linalg.norm(direction[:3]))
+        elif kind == 2:  # lock
+            f = rng.uniform(60, 90)
+            ring = np.exp(-tau / 0.015) * np.sin(2 * np.pi * f * tau)
+            out[inside] += np.outer(ring * rng.uniform(3.0, 6.0), direction / np.linalg.norm(direction[:3]))
+        elif kind == 3:  # release
+            spike = np.exp(-tau / 0.02) * (1 - np.exp(-tau / 0.003))
+            out[inside] += np.outer(spike * rng.uniform(4.0, 8.0), direction / np.linalg.norm(direction[:3]))
+    return out
+
+
+def ft_reading(t: np.ndarray, wrench_true: np.ndarray, model: FtNoiseModel, rng: np.random.Generator,
+               duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Add bias, drift and white noise; returns ``(reading, bias)`` with bias ``[f_b, tau_b]``."""
+    bias = np.concatenate([rng.normal(0, model.force_bias_n, 3), rng.normal(0, model.torque_bias_nm, 3)])
+    phase = rng.uniform(0, 2 * np.pi, 6)
+    slow = np.sin(2 * np.pi * t[:, None] / (1.5 * duration) + phase)  # less than one cycle per episode
+    drift = slow * np.array([model.drift_force_n] * 3 + [model.drift_torque_nm] * 3)
+    noise = np.concatenate([rng.normal(0, model.force_noise_n, (len(t), 3)),
+                            rng.normal(0, model.torque_noise_nm, (len(t), 3))], axis=1)
+    return wrench_true + bias + drift + noise, bias
+
+
+# --- tracker ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TrackerNoiseModel:
+    rate_hz: float = 60.0
+    jitter_m: float = 5e-4
+    jitter_rad: float = np.radians(0.05)
+    latency_s: tuple[float, float] = (0.010, 0.025)
+    timestamp_jitter_s: float = 3e-4
+    dropout_probability: float = 0.002
+    """Chance per frame that a dropout starts."""
+    dropout_frames: tuple[int, int] = (2, 6)
+
+
+def tracker_sample_times(duration: float, model: TrackerNoiseModel, rng: np.random.Generator) -> np.ndarray:
+    """Receive times at ``rate_hz`` with jitter, minus dropped frames."""
+    n = int(duration * model.rate_hz)
+    t = np.arange(n) / model.rate_hz + rng.normal(0, model.timestamp_jitter_s, n)
+    t = np.maximum.accumulate(t + 1e-6 * np.arange(n))  # strictly increasing
+    keep = np.ones(n, dtype=bool)
+    for i in np.flatnonzero(rng.random(n) < model.dropout_probability):
+        keep[i:i + rng.integers(*model.dropout_frames, endpoint=True)] = False
+    keep[0] = keep[-1] = True
+    return t[keep]
+
+
+def jitter_poses(T: np.ndarray, model: TrackerNoiseModel, rng: np.random.Generator) -> np.ndarray:
+    import pinocchio as pin
+
+    out = np.empty_like(T)
+    for i, pose in enumerate(T):
+        twist = np.concatenate([rng.normal(0, model.jitter_m / np.sqrt(3), 3),
+                                rng.normal(0, model.jitter_rad / np.sqrt(3), 3)])
+        out[i] = (se3(pose) * pin.exp6(twist)).homogeneous
+    return out
+
+
+# --- tactile ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TactileModel:
+    height: int = 40
+    width: int = 32
+    gel_height_m: float = 0.020
+    """Gel size mapped onto the image (GelSight Mini: about 18 x 24 mm)."""
+    gel_width_m: float = 0.016
+    markers: tuple[int, int] = (7, 6)
+    shear_m_per_n: float = 2.5e-4
+    """Marker displacement per newton of tangential force."""
+    rotation_rad_per_nm: float = 6.0
+    """Marker-field rotation per Nm of torque about the gel normal."""
+    noise: float = 2.0
+
+
+def render_tactile(model: TactileModel, in_contact: bool, cable_dir_xy: np.ndarray, shear_n: np.ndarray,
+                   torque_normal_nm: float, press: float, rng: np.random.Generator) -> np.ndarray:
+    """One ``(H, W, 3)`` uint8 GelSight-like frame.
+
+    The gel shows the cable's imprint (a bright ridge along its direction, deeper with ``press``
+    in 0..1), markers displaced by the shear and rotated by the torque; nothing when open.
+    """
+    H, W = model.height, model.width
+    ys, xs = np.mgrid[0:H, 0:W]
+    y_m = (ys - (H - 1) / 2) / H * model.gel_height_m
+    x_m = (xs - (W - 1) / 2) / W * model.gel_width_m
+    img = np.empty((H, W, 3))
+    img[:] = (120.0, 125.0, 135.0)
+    gy, gx = np.meshgrid(np.linspace(-0.4, 0.4, model.markers[0]) * model.gel_height_m,
+                         np.linspace(-0.4, 0.4, model.markers[1]) * model.gel_width_m, indexing="ij")
+    mx, my = gx.ravel(), gy.ravel()
+    if in_contact:
+        d = cable_dir_xy / (np.linalg.norm(cable_dir_xy) + 1e-12)
+        dist = np.abs(x_m * d[1] - y_m * d[0])
+        ridge = np.exp(-(dist / 0.0015) ** 2) * (0.4 + 0.6 * press)
+        img += ridge[..., None] * np.array([90.0, 80.0, 60.0])
+        angle = model.rotation_rad_per_nm * torque_normal_nm
+        c, s = np.cos(angle), np.sin(angle)
+        mx, my = c * mx - s * my + model.shear_m_per_n * shear_n[0], s * mx + c * my + model.shear_m_per_n * shear_n[1]
+    px = mx / model.gel_width_m * W + (W - 1) / 2
+    py = my / model.gel_height_m * H + (H - 1) / 2
+    blobs = np.zeros((H, W))
+    for cx, cy in zip(px, py):
+        blobs += np.exp(-((xs - cx) ** 2 + (ys - cy) ** 2) / 1.2)
+    img -= np.clip(blobs, 0, 1)[..., None] * 100.0
+    img += rng.normal(0, model.noise, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+# --- camera -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CameraModel:
+    width: int = 64
+    height: int = 48
+    rate_hz: float = 60.0
+    eye: tuple[float, float, float] = (0.42, -0.52, 0.42)
+    target: tuple[float, float, float] = (0.42, 0.02, 0.02)
+    fov_deg: float = 50.0
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        import pybullet
+
+        view = np.array(pybullet.computeViewMatrix(self.eye, self.target, [0, 0, 1])).reshape(4, 4, order="F")
+        proj = np.array(pybullet.computeProjectionMatrixFOV(self.fov_deg, self.width / self.height, 0.05, 3.0))
+        return view, proj.reshape(4, 4, order="F")

@@ -1,0 +1,199 @@
+"""The synthetic handheld generator against its own ground truth (one full episode, generated once)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation, Slerp
+
+from tacumi_transfer.conventions import EVENT_CLASSES, TRIGGER_EVENTS
+from tacumi_transfer.episode import open_episode, validate_episode, write_episode
+from tacumi_transfer.robots import default_gripper
+from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
+from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
+from tacumi_transfer.sim.sensors import payload_wrench
+from tacumi_transfer.transforms import matrix_from_xyzquat
+
+GRASPING = {EVENT_CLASSES.index(n) for n in ("grasped", "under_linear_force", "under_torque")}
+LINEAR = EVENT_CLASSES.index("under_linear_force")
+
+
+@pytest.fixture(scope="module")
+def episode_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("handheld") / "ep.h5"
+    return write_episode(path, generate_handheld_episode(11))
+
+
+@pytest.fixture(scope="module")
+def ep(episode_file):
+    with open_episode(episode_file) as f:
+        episode = f.load(ground_truth=True)
+    return episode
+
+
+def _bins(t_phys, t_lab, rate):
+    half = 0.5 / rate
+    return [(t_phys >= t - half) & (t_phys < t + half) for t in t_lab]
+
+
+def test_generated_episode_passes_validate(episode_file):
+    report = validate_episode(episode_file)
+    keys = {s.key for s in report.streams}
+    assert {"right/ft_wrench", "right/tracker_pose", "left/tracker_pose", "left/tactile_image",
+            "scene/camera_rgb"} <= keys
+
+
+def test_episode_lasts_about_a_minute_and_visits_every_class(ep):
+    duration = ep.labels.frame_timestamps[-1]
+    assert 50.0 < duration < 90.0
+    present = set(np.unique(ep.labels.frame_class_ids))
+    assert present == set(range(len(EVENT_CLASSES)))
+
+
+def test_grasp_labels_only_while_the_finger_constraint_holds(ep):
+    gt = ep.ground_truth["physics"]
+    bins = _bins(gt["time"], ep.labels.frame_timestamps, 1000 / 60)
+    for label, sel in zip(ep.labels.frame_class_ids, bins):
+        held = gt["left_grasped"][sel].mean() if sel.any() else 0.0
+        assert (held >= 0.5) == (label in GRASPING), (label, held)
+
+
+def test_linear_force_only_while_tension_exceeds_the_threshold(ep):
+    gt = ep.ground_truth["physics"]
+    release = ep.ground_truth["thresholds"]["tension_release_n"]
+    tension = np.linalg.norm(gt["left_wrench_world"][:, :3], axis=1)
+    bins = _bins(gt["time"], ep.labels.frame_timestamps, 1000 / 60)
+    frames = np.flatnonzero(ep.labels.frame_class_ids == LINEAR)
+    assert len(frames) > 20
+    for i in frames:
+        held = bins[i] & gt["left_grasped"]
+        assert np.median(tension[held]) > release
+
+
+def test_released_lasts_two_to_five_frames(ep):
+    segs = [s for s in ep.labels.segments if s.class_name == "released"]
+    assert len(segs) == 3
+    for s in segs:
+        assert 2 <= round((s.end - s.start) * 1000 / 60) <= 5
+
+
+def _sensor_poses(ep, t):
+    gt = ep.ground_truth["physics"]
+    T_tcp = matrix_from_xyzquat(gt["tcp_right"])
+    return T_tcp, T_tcp @ np.linalg.inv(ep.ground_truth["calibration"]["T_ft_sensor_tcp"])
+
+
+def _expected_ft_at_physics_rate(ep):
+    """Bias + payload gravity/inertia + cable contact wrench, in {G}, at the physics rate."""
+    gt, cal = ep.ground_truth["physics"], ep.ground_truth["calibration"]
+    T_tcp, T_sensor = _sensor_poses(ep, gt["time"])
+    payload = default_gripper().payload("ft_sensor")
+    dt = float(np.median(np.diff(gt["time"])))
+    w = gt["right_wrench_world"]
+    R_s = T_sensor[:, :3, :3].transpose(0, 2, 1)
+    f = np.einsum("nij,nj->ni", R_s, -w[:, :3])
+    p = np.linalg.inv(np.linalg.inv(cal["T_ft_sensor_tcp"]))[:3, 3]  # TCP origin in the sensor frame
+    tau = np.einsum("nij,nj->ni", R_s, -w[:, 3:]) + np.cross(p, f)
+    return payload_wrench(payload, T_sensor, dt) + np.concatenate([f, tau], axis=1) + cal["ft_bias"]
+
+
+def _reading_at_physics_rate(ep):
+    """Mean of the F/T samples within +-2 ms of each physics step (centred, so unbiased)."""
+    ft = ep.streams["right/ft_wrench"]
+    t_phys = ep.ground_truth["physics"]["time"]
+    idx = np.clip(np.searchsorted(ft.timestamps, t_phys), 2, len(ft.timestamps) - 3)
+    return np.mean([ft.data[idx + k] for k in range(-2, 3)], axis=0)
+
+
+def test_ft_during_linear_force_reflects_the_cable_tension(ep):
+    gt = ep.ground_truth["physics"]
+    _, T_sensor = _sensor_poses(ep, gt["time"])
+    payload = default_gripper().payload("ft_sensor")
+    inertial_and_gravity = payload_wrench(payload, T_sensor, float(np.median(np.diff(gt["time"]))))
+    measured_contact = _reading_at_physics_rate(ep) - inertial_and_gravity - ep.ground_truth["calibration"]["ft_bias"]
+    true_tension = np.linalg.norm(gt["right_wrench_world"][:, :3], axis=1)
+    bins = _bins(gt["time"], ep.labels.frame_timestamps, 1000 / 60)
+    meas, true = [], []
+    for i in np.flatnonzero(ep.labels.frame_class_ids == LINEAR):
+        meas.append(np.median(np.linalg.norm(measured_contact[bins[i], :3], axis=1)))
+        true.append(np.median(true_tension[bins[i]]))
+    meas, true = np.array(meas), np.array(true)
+    assert np.corrcoef(meas, true)[0, 1] > 0.9
+    assert np.median(np.abs(meas - true)) < 0.3
+
+
+def test_trigger_artefacts_only_around_trigger_events(ep):
+    gt = ep.ground_truth["physics"]
+    residual = np.linalg.norm((_reading_at_physics_rate(ep) - _expected_ft_at_physics_rate(ep))[:, :3], axis=1)
+    near = np.zeros(len(gt["time"]), dtype=bool)
+    intervals = ep.labels.triggers["right"]
+    for trig in intervals:
+        near |= (gt["time"] >= trig.start - 0.02) & (gt["time"] < trig.end + 0.12)
+    assert residual[~near].max() < 0.8, residual[~near].max()
+    for trig in intervals:
+        sel = (gt["time"] >= trig.start) & (gt["time"] < trig.end + 0.12)
+        assert residual[sel].max() > 1.0, TRIGGER_EVENTS[trig.trigger_id]
+
+
+def _expected_tracker(ep, hand, latency):
+    gt, cal = ep.ground_truth["physics"], ep.ground_truth["calibration"]
+    stream = ep.streams[f"{hand}/tracker_pose"]
+    t = stream.timestamps - latency
+    tcp = gt[f"tcp_{hand}"]
+    pos = np.stack([np.interp(t, gt["time"], tcp[:, j]) for j in range(3)], axis=1)
+    rot = Slerp(gt["time"], Rotation.from_quat(tcp[:, 3:]))(np.clip(t, gt["time"][0], gt["time"][-1]))
+    T = np.tile(np.eye(4), (len(t), 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = rot.as_matrix(), pos
+    T_vive_tracker = cal["T_vive_world"] @ T @ np.linalg.inv(cal["T_tracker_tcp"])
+    inside = (t >= gt["time"][0]) & (t <= gt["time"][-1])
+    return T_vive_tracker[inside], matrix_from_xyzquat(stream.data)[inside]
+
+
+@pytest.mark.parametrize("hand", ["left", "right"])
+def test_tracker_is_the_true_tcp_through_the_true_calibration_plus_noise(ep, hand):
+    latency = ep.ground_truth["clock_offsets"][f"tracker_latency_{hand}_s"]
+    want, got = _expected_tracker(ep, hand, latency)
+    pos_err = np.linalg.norm(got[:, :3, 3] - want[:, :3, 3], axis=1) * 1e3
+    rot_err = np.degrees(Rotation.from_matrix(want[:, :3, :3].transpose(0, 2, 1) @ got[:, :3, :3]).magnitude())
+    rms_mm, rms_deg = np.sqrt(np.mean(pos_err ** 2)), np.sqrt(np.mean(rot_err ** 2))
+    assert 0.35 < rms_mm < 0.7 and pos_err.max() < 3.0  # jitter model: 0.5 mm RMS
+    assert 0.035 < rms_deg < 0.07  # 0.05 deg RMS
+    # without the latency the same comparison is visibly worse: the stream is late, as modelled
+    want0, got0 = _expected_tracker(ep, hand, 0.0)
+    assert np.sqrt(np.mean(np.sum((got0[:, :3, 3] - want0[:, :3, 3]) ** 2, axis=1))) * 1e3 > rms_mm * 1.2
+
+
+def test_tracker_has_rare_dropouts(ep):
+    t = ep.streams["right/tracker_pose"].timestamps
+    gaps = np.diff(t) > 1.5 / 60
+    assert 0 < gaps.sum() < 0.01 * len(t)
+
+
+def test_tactile_shows_the_cable_only_while_grasped(ep):
+    tac = ep.streams["left/tactile_image"]
+    gt = ep.ground_truth["physics"]
+    held = np.interp(tac.timestamps, gt["time"], gt["left_grasped"].astype(float)) > 0.5
+    blank = tac.data[~held].astype(float)
+    # the imprint is a bright ridge: grasped frames have far more bright pixels than open ones
+    bright = (tac.data.astype(float).mean(axis=3) > 170).mean(axis=(1, 2))
+    assert bright[held].mean() > 5 * max(bright[~held].mean(), 1e-3)
+    assert blank.std() < 40
+
+
+def test_identical_seeds_give_identical_files(tmp_path):
+    config = HandheldConfig(render_camera=False)
+    layout = sample_board_layout(np.random.default_rng(5), LayoutRanges(clips=1))
+    a = write_episode(tmp_path / "a.h5", generate_handheld_episode(5, config, layout))
+    b = write_episode(tmp_path / "b.h5", generate_handheld_episode(5, config, layout))
+    assert a.read_bytes() == b.read_bytes()
+    c = write_episode(tmp_path / "c.h5", generate_handheld_episode(6, config, layout))
+    assert c.read_bytes() != a.read_bytes()
+
+
+def test_board_layouts_stay_within_their_ranges():
+    ranges = LayoutRanges()
+    for seed in range(20):
+        lay = sample_board_layout(np.random.default_rng(seed), ranges)
+        for k, clip in enumerate(lay.clips):
+            assert abs(clip.x - ranges.clip_x[k]) <= ranges.clip_x_jitter
+            assert abs(clip.y) <= ranges.clip_y and abs(np.degrees(clip.yaw)) <= ranges.clip_yaw_deg
