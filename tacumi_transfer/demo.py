@@ -15,8 +15,8 @@ from tqdm import tqdm
 from ._atomic import write_text_atomic
 from .transforms import transform_errors
 
-PENDING_STAGES = ("handheld demonstration generator", "kinematic mapping", "retiming", "replay",
-                  "wrench comparison", "segmenter", "report and viewer")
+PENDING_STAGES = ("kinematic mapping", "retiming", "replay", "wrench comparison", "segmenter",
+                  "report and viewer")
 
 
 def run_demo(out: Path, *, seed: int = 0) -> dict:
@@ -26,7 +26,7 @@ def run_demo(out: Path, *, seed: int = 0) -> dict:
     out = Path(out)
     t0 = time.perf_counter()
     summary: dict = {"seed": seed, "stages": {}}
-    with tqdm(total=4, desc="demo", unit="stage") as bar:
+    with tqdm(total=6, desc="demo", unit="stage") as bar:
         bar.set_postfix_str("synthesising calibration sessions")
         files = write_calibration_sessions(out / "sessions", seed=seed)
         truth = json.loads(Path(files["ground_truth"]).read_text())
@@ -60,11 +60,44 @@ def run_demo(out: Path, *, seed: int = 0) -> dict:
             "force_bias_error_n": float(np.abs(np.subtract(ft.force_bias, truth["force_bias"])).max())}
         bar.update()
 
+        bar.set_postfix_str("handheld demonstration")
+        summary["stages"]["synth_handheld"] = _handheld(out, seed)
+        bar.update()
+
+        bar.set_postfix_str("synchronisation")
+        summary["stages"]["sync"] = _sync(out)
+        bar.update()
+
     summary["pending_stages"] = list(PENDING_STAGES)
     summary["wall_time_s"] = time.perf_counter() - t0
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
     _print_summary(out, files, summary)
     return summary
+
+
+def _handheld(out: Path, seed: int) -> dict:
+    from .conventions import EVENT_CLASSES
+    from .episode.validate import validate_episode
+    from .sim.dataset import write_handheld_dataset
+
+    t0 = time.perf_counter()
+    write_handheld_dataset(out / "handheld", episodes=1, seed=seed, progress=False)
+    report = validate_episode(out / "handheld" / "handheld_0000.h5")
+    return {"episodes": 1, "generation_s": time.perf_counter() - t0,
+            "duration_s": max(s.duration_s for s in report.streams),
+            "label_frames": {k: report.label_counts.get(k, 0) for k in EVENT_CLASSES},
+            "path": str(out / "handheld" / "handheld_0000.h5")}
+
+
+def _sync(out: Path) -> dict:
+    from .episode.io import EpisodeFile, write_episode
+    from .sync import synchronise
+
+    with EpisodeFile(out / "handheld" / "handheld_0000.h5") as ep:
+        synced, report = synchronise(ep)
+    write_episode(out / "handheld" / "handheld_0000_sync.h5", synced)
+    return {"rate_hz": report.rate_hz, "frames": report.frames,
+            "dropped_tracker_frames": {s.key: s.dropped_frames for s in report.streams if "tracker" in s.key}}
 
 
 def _print_summary(out: Path, files: dict, summary: dict) -> None:
@@ -75,9 +108,15 @@ def _print_summary(out: Path, files: dict, summary: dict) -> None:
           f"Y {t['Y_error_mm']:.2f} mm {t['Y_error_deg']:.3f} deg")
     print(f"pivot:   residual {p['residual_rms_mm']:.2f} mm RMS; TCP error {p['tcp_error_mm']:.2f} mm")
     print(f"F/T:     mass {f['mass_kg']:.4f} kg ({f['mass_error_pct']:+.3f} %), com error {f['com_error_mm']:.3f} mm")
+    h, y = s["synth_handheld"], s["sync"]
+    print(f"handheld: 1 demo of {h['duration_s']:.1f} s generated in {h['generation_s']:.1f} s; labels "
+          + ", ".join(f"{k} {v}" for k, v in h["label_frames"].items()))
+    print(f"sync:    {y['frames']} frames at {y['rate_hz']:.2f} Hz; dropped tracker frames {y['dropped_tracker_frames']}")
     print("rerun a stage:")
     print(f"  tacumi-transfer calibrate tracker {files['hand_eye_episode']} --out {out}/calibration/tracker.yaml")
     print(f"  tacumi-transfer calibrate pivot {files['pivot_json']} --out {out}/calibration/pivot.yaml")
     print(f"  tacumi-transfer calibrate ft {files['ft_episode']} --out {out}/calibration/ft.yaml")
+    print(f"  tacumi-transfer synth --domain handheld --episodes 1 --seed {summary['seed']} --out {out}/handheld")
+    print(f"  tacumi-transfer sync {out}/handheld/handheld_0000.h5 --out {out}/handheld/handheld_0000_sync.h5")
     print("not built yet: " + ", ".join(summary["pending_stages"]))
     print(f"summary: {out}/summary.json ({summary['wall_time_s']:.1f} s)")

@@ -44,12 +44,25 @@ def check_transform(T, *, what: str = "transform", file: str | None = None,
     return T
 
 
+def project_to_so3(M: np.ndarray) -> np.ndarray:
+    """The rotation nearest to a 3x3 matrix (SVD, det +1)."""
+    U, _, Vt = np.linalg.svd(M)
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+
+
+def homogeneous(R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+    """4x4 from a rotation and an optional translation."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    if t is not None:
+        T[:3, 3] = t
+    return T
+
+
 def se3(T: np.ndarray) -> pin.SE3:
     """4x4 -> ``pinocchio.SE3`` (rotation re-orthonormalised against round-off)."""
     T = np.asarray(T, dtype=np.float64)
-    U, _, Vt = np.linalg.svd(T[:3, :3])
-    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    return pin.SE3(R, T[:3, 3].copy())
+    return pin.SE3(project_to_so3(T[:3, :3]), T[:3, 3].copy())
 
 
 def matrix_from_xyzquat(xyzquat: np.ndarray) -> np.ndarray:
@@ -72,13 +85,7 @@ def xyzquat_from_matrix(T: np.ndarray) -> np.ndarray:
 
 def rotation_angle_deg(R: np.ndarray) -> float:
     """Angle of a rotation matrix in degrees."""
-    return float(np.degrees(np.linalg.norm(pin.log3(se3(_embed(R)).rotation))))
-
-
-def _embed(R: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    return T
+    return float(np.degrees(np.linalg.norm(pin.log3(project_to_so3(R)))))
 
 
 def transform_errors(T_estimate: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:

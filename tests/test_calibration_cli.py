@@ -181,3 +181,14 @@ def test_shipped_example_calibrations_load():
     folder = Path(__file__).resolve().parent.parent / "calibration"
     kinds = {load_calibration(p).kind for p in folder.glob("*.yaml")}
     assert kinds == {"tracker", "pivot", "ft"}
+
+
+def test_synth_calibration_cli_writes_sessions(tmp_path, capsys):
+    out = _run_json(capsys, "synth", "--domain", "calibration", "--out", str(tmp_path), "--seed", "2", "--json")
+    assert {"hand_eye_episode", "ft_episode", "pivot_json", "ground_truth"} <= set(out)
+    assert main(["validate", out["hand_eye_episode"]]) == 0
+
+
+def test_synth_unknown_domain_is_a_user_error(tmp_path, capsys):
+    assert main(["synth", "--domain", "teleop", "--out", str(tmp_path)]) == 2
+    assert "not available yet" in capsys.readouterr().err

@@ -26,7 +26,7 @@ import pinocchio as pin
 from scipy.optimize import least_squares
 
 from ..errors import DegenerateMotionError, InputError
-from ..transforms import se3
+from ..transforms import homogeneous, project_to_so3, se3
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ def check_hand_eye_motion(T_base_flange: np.ndarray, options: HandEyeOptions = H
     for i in range(n):
         for j in range(i + 1, n):
             R = T_base_flange[i][:3, :3].T @ T_base_flange[j][:3, :3]
-            w = pin.log3(se3(_with_rotation(R)).rotation)
+            w = pin.log3(project_to_so3(R))
             angle = np.linalg.norm(w)
             angles.append(angle)
             if angle > np.radians(2.0):
@@ -99,12 +99,6 @@ def check_hand_eye_motion(T_base_flange: np.ndarray, options: HandEyeOptions = H
             f"[{main[0]:+.2f}, {main[1]:+.2f}, {main[2]:+.2f}]): add rotations about a perpendicular axis")
 
 
-def _with_rotation(R: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    return T
-
-
 def closed_form(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Kronecker-product solution of ``A_i X = Y B_i`` (see module docstring)."""
     I3 = np.eye(3)
@@ -114,26 +108,18 @@ def closed_form(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Rx, Ry = v[:9].reshape(3, 3, order="F"), v[9:].reshape(3, 3, order="F")
     det = np.linalg.det(Rx)
     scale = np.sign(det) / abs(det) ** (1 / 3)
-    Rx, Ry = _project_so3(Rx * scale), _project_so3(Ry * scale)
+    Rx, Ry = project_to_so3(Rx * scale), project_to_so3(Ry * scale)
     lhs = np.concatenate([np.hstack([a[:3, :3], -I3]) for a in A])
     rhs = np.concatenate([Ry @ b[:3, 3] - a[:3, 3] for a, b in zip(A, B)])
     t = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
-    X, Y = np.eye(4), np.eye(4)
-    X[:3, :3], X[:3, 3] = Rx, t[:3]
-    Y[:3, :3], Y[:3, 3] = Ry, t[3:]
-    return X, Y
-
-
-def _project_so3(M: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(M)
-    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return homogeneous(Rx, t[:3]), homogeneous(Ry, t[3:])
 
 
 def pair_residuals(A: np.ndarray, B: np.ndarray, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per pair: rotation vector of ``R_YB^T R_AX`` (rad, (N, 3)) and ``t_AX - t_YB`` (m, (N, 3))."""
     AX = A @ X
     YB = Y @ B
-    rot = np.stack([pin.log3(se3(_with_rotation(yb[:3, :3].T @ ax[:3, :3])).rotation) for ax, yb in zip(AX, YB)])
+    rot = np.stack([pin.log3(project_to_so3(yb[:3, :3].T @ ax[:3, :3])) for ax, yb in zip(AX, YB)])
     return rot, AX[:, :3, 3] - YB[:, :3, 3]
 
 
@@ -204,7 +190,5 @@ def opencv_robot_world_hand_eye(T_base_flange, T_world_tracker, method: int) -> 
     R_wb, t_wb, R_cg, t_cg = cv2.calibrateRobotWorldHandEye(
         [b[:3, :3] for b in B_inv], [b[:3, 3:4] for b in B_inv],
         [a[:3, :3] for a in A_inv], [a[:3, 3:4] for a in A_inv], method=method)
-    W, C = np.eye(4), np.eye(4)
-    W[:3, :3], W[:3, 3] = R_wb, np.ravel(t_wb)
-    C[:3, :3], C[:3, 3] = R_cg, np.ravel(t_cg)
+    W, C = homogeneous(R_wb, np.ravel(t_wb)), homogeneous(R_cg, np.ravel(t_cg))
     return np.linalg.inv(C), np.linalg.inv(W)

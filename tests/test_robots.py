@@ -1,0 +1,42 @@
+"""robots/: gripper geometry, mounting on the Panda flange, Franka limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from tacumi_transfer.calibration.synthetic import PANDA_FLANGE, PANDA_Q_HOME, panda_model
+from tacumi_transfer.robots import default_gripper, load_franka_limits
+
+
+def test_planning_velocity_limits_match_libfranka_margins():
+    limits = load_franka_limits()
+    np.testing.assert_allclose(limits.dq_max_planning, [2.129, 2.1515, 2.144, 2.1365, 2.564, 2.549, 2.549], atol=1e-4)
+
+
+def test_limits_file_matches_example_robot_data_position_limits():
+    model, _ = panda_model()
+    limits = load_franka_limits()
+    np.testing.assert_allclose(model.lowerPositionLimit[:7], limits.q_min, atol=1e-4)
+    np.testing.assert_allclose(model.upperPositionLimit[:7], limits.q_max, atol=1e-4)
+
+
+def test_gripper_mounts_on_the_panda_flange():
+    """Appending the gripper at panda_link8 puts its TCP where T_flange_tcp says."""
+    panda, _ = panda_model()
+    gripper = default_gripper()
+    mounted = pin.appendModel(panda, gripper.model, panda.getFrameId(PANDA_FLANGE), pin.SE3.Identity())
+    data = mounted.createData()
+    q = pin.neutral(mounted)
+    q[:7] = PANDA_Q_HOME
+    pin.framesForwardKinematics(mounted, data, q)
+    T_flange = data.oMf[mounted.getFrameId(PANDA_FLANGE)]
+    T_tcp = data.oMf[mounted.getFrameId("tcp")]
+    np.testing.assert_allclose(T_flange.actInv(T_tcp).homogeneous, gripper.T("handle", "tcp"), atol=1e-12)
+
+
+def test_tcp_lies_between_the_fingertip_pads_on_the_tool_axis():
+    T = default_gripper().T("handle", "tcp")
+    np.testing.assert_allclose(T[:3, :3], np.eye(3))
+    assert T[0, 3] == pytest.approx(0.0) and T[1, 3] == pytest.approx(0.0) and 0.15 < T[2, 3] < 0.25
