@@ -197,3 +197,12 @@ def test_board_layouts_stay_within_their_ranges():
         for k, clip in enumerate(lay.clips):
             assert abs(clip.x - ranges.clip_x[k]) <= ranges.clip_x_jitter
             assert abs(clip.y) <= ranges.clip_y and abs(np.degrees(clip.yaw)) <= ranges.clip_yaw_deg
+
+
+def test_regression_min_jerk_never_leaves_the_unit_interval():
+    """Round-off once gave s slightly above 1 and crashed the slerp (seen in the speed benchmark)."""
+    from tacumi_transfer.sim.motion import min_jerk
+
+    tau = np.linspace(0.999, 1.0, 200001)
+    s = min_jerk(tau)
+    assert s.max() <= 1.0 and s.min() >= 0.0

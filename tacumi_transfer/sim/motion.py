@@ -16,8 +16,9 @@ from scipy.spatial.transform import Rotation, Slerp
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
+    """Minimum-jerk phase in [0, 1] (clipped: round-off must never leave the slerp's range)."""
     tau = np.clip(tau, 0.0, 1.0)
-    return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+    return np.clip(tau ** 3 * (10 - 15 * tau + 6 * tau ** 2), 0.0, 1.0)
 
 
 @dataclass
