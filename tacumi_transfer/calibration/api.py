@@ -11,10 +11,11 @@ import numpy as np
 
 from ..errors import InputError
 from ..robots import default_gripper
-from .files import FtCalibration, PivotCalibration, TrackerCalibration
+from .board import register_board
+from .files import BoardCalibration, FtCalibration, PivotCalibration, TrackerCalibration
 from .ft_payload import identify_payload
 from .hand_eye import HandEyeOptions, solve_hand_eye
-from .inputs import load_ft_samples, load_hand_eye_pairs, load_pivot_poses
+from .inputs import load_board_points, load_ft_samples, load_hand_eye_pairs, load_pivot_poses
 from .pivot import solve_pivot
 
 
@@ -54,3 +55,11 @@ def calibrate_ft(path: str | os.PathLike) -> FtCalibration:
                          residual_rms_force_n=result.rms_force_n, residual_rms_torque_nm=result.rms_torque_nm,
                          condition_number=result.condition_number, n_samples=len(W), n_inliers=len(W),
                          source_files=[str(path)])
+
+
+def calibrate_board(path: str | os.PathLike) -> BoardCalibration:
+    """Board registration ``T_vive_world`` from touched board points."""
+    world, vive = load_board_points(path)
+    result = _attributed(lambda: register_board(world, vive), path)
+    return BoardCalibration(T_vive_world=result.T_vive_world.tolist(), residual_rms_mm=result.rms_mm,
+                            n_samples=len(world), n_inliers=len(world), source_files=[str(path)])

@@ -1,6 +1,6 @@
 """Calibration results as YAML files, validated on load (pydantic, ``yaml.safe_load``).
 
-Every file has ``kind`` (``tracker``, ``pivot`` or ``ft``), the result, its
+Every file has ``kind`` (``tracker``, ``pivot``, ``ft`` or ``board``), the result, its
 residuals, the sample count, the date and the source files.
 """
 
@@ -68,7 +68,16 @@ class FtCalibration(_Common):
     condition_number: float
 
 
-AnyCalibration = Annotated[Union[TrackerCalibration, PivotCalibration, FtCalibration], Field(discriminator="kind")]
+class BoardCalibration(_Common):
+    kind: Literal["board"] = "board"
+    T_vive_world: Matrix4
+    residual_rms_mm: float
+
+    _check = field_validator("T_vive_world")(_rigid)
+
+
+AnyCalibration = Annotated[Union[TrackerCalibration, PivotCalibration, FtCalibration, BoardCalibration],
+                           Field(discriminator="kind")]
 
 
 class _Envelope(BaseModel):

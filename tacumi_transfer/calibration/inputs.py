@@ -4,6 +4,7 @@ JSON layouts (metres, row-major nested 4x4 lists):
 
 - tracker: ``{"pairs": [{"T_base_flange": 4x4, "T_world_tracker": 4x4}, ...]}``
 - pivot:   ``{"poses": [{"T_world_tracker": 4x4}, ...]}`` (or a list of 4x4)
+- board:   ``{"points": [{"world": [x, y, z], "vive": [x, y, z]}, ...]}``
 - F/T:     ``{"gravity_base": [0, 0, -9.81],
              "samples": [{"T_base_sensor": 4x4, "wrench": [fx, fy, fz, tx, ty, tz]}, ...]}``
 
@@ -139,3 +140,24 @@ def load_ft_samples(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np
                              stream="samples.wrench", index=i)
         W.append(w)
     return np.array(T).reshape(-1, 4, 4), np.array(W).reshape(-1, 6), gravity
+
+
+def load_board_points(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """``(points_world (N,3), points_vive (N,3))`` from ``{"points": [{"world": xyz, "vive": xyz}, ...]}``."""
+    path = Path(path)
+    _check_exists(path)
+    items = _list(_load_json(path), "points", path)
+    world, vive = [], []
+    for i, item in enumerate(items):
+        for key, out in (("world", world), ("vive", vive)):
+            try:
+                v = np.asarray(_field(item, key, path, "points", i), dtype=np.float64)
+            except (TypeError, ValueError):
+                raise InputError(f"{key} point is not numeric", file=str(path), stream="points", index=i) from None
+            if v.shape != (3,) or not np.isfinite(v).all():
+                raise InputError(f"{key} point must be 3 finite numbers", file=str(path), stream="points", index=i)
+            if np.linalg.norm(v) > 20.0:
+                raise InputError(f"{key} point is implausible in metres (millimetres given?)", file=str(path),
+                                 stream="points", index=i)
+            out.append(v)
+    return np.array(world).reshape(-1, 3), np.array(vive).reshape(-1, 3)

@@ -193,6 +193,15 @@ def synthetic_pivot_session(n_poses: int = 40, seed: int = 0, *, tilt_deg: float
     return PivotSession(np.stack(poses), T_tracker_tcp[:3, 3].copy(), p_pivot)
 
 
+def _board_points(rng: np.random.Generator, noise_m: float = 5e-4) -> dict:
+    """The default board's fiducials as the calibrated TCP touches them in the tracking world."""
+    from ..sim.board import BOARD_FIDUCIALS, default_T_vive_world
+
+    T = default_T_vive_world()
+    vive = BOARD_FIDUCIALS @ T[:3, :3].T + T[:3, 3] + rng.normal(0, noise_m / np.sqrt(3), BOARD_FIDUCIALS.shape)
+    return {"points": [{"world": w.tolist(), "vive": v.tolist()} for w, v in zip(BOARD_FIDUCIALS, vive)]}
+
+
 def _matrix_json(T: np.ndarray) -> list:
     return np.asarray(T).tolist()
 
@@ -208,6 +217,7 @@ def write_calibration_sessions(out, *, seed: int = 0, n_pairs: int = 30, n_outli
 
     from .._atomic import write_text_atomic
     from ..episode.io import write_episode
+    from ..sim.board import default_T_vive_world
 
     out = Path(out)
     he = synthetic_hand_eye_session(n_pairs, seed, n_outliers=n_outliers)
@@ -225,10 +235,12 @@ def write_calibration_sessions(out, *, seed: int = 0, n_pairs: int = 30, n_outli
         "ft_json": ("ft_samples.json", {"gravity_base": ft.gravity_base.tolist(),
                                         "samples": [{"T_base_sensor": _matrix_json(t), "wrench": w.tolist()}
                                                     for t, w in zip(ft.T_base_sensor, ft.wrench)]}),
+        "board_json": ("board_points.json", _board_points(np.random.default_rng(seed + 3))),
         "ground_truth": ("ground_truth.json", {
             "T_flange_tracker": _matrix_json(he.X_true), "T_base_world": _matrix_json(he.Y_true),
             "hand_eye_outlier_index": he.outlier_index.tolist(),
             "p_tracker_tcp": pv.p_tracker_tcp_true.tolist(), "mass": ft.payload.mass,
+            "T_vive_world": _matrix_json(default_T_vive_world()),
             "com": ft.payload.com.tolist(), "force_bias": ft.force_bias.tolist(),
             "torque_bias": ft.torque_bias.tolist()}),
     }

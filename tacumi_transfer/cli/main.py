@@ -130,9 +130,10 @@ def _estimate_alignment(ep, spec: str) -> dict[str, float]:
 # --- calibrate ---------------------------------------------------------------------------------
 
 def cmd_calibrate(args) -> int:
-    from ..calibration import calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
+    from ..calibration import calibrate_board, calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
 
-    run = {"tracker": calibrate_tracker, "pivot": calibrate_pivot, "ft": calibrate_ft}[args.which]
+    run = {"tracker": calibrate_tracker, "pivot": calibrate_pivot, "ft": calibrate_ft,
+           "board": calibrate_board}[args.which]
     cal = run(args.input)
     if args.out:
         save_calibration(args.out, cal)
@@ -143,6 +144,9 @@ def cmd_calibrate(args) -> int:
         print(f"tracker-to-TCP from {cal.n_samples} pairs ({cal.n_inliers} inliers): "
               f"residual RMS {cal.residual_rms_mm:.3f} mm, {cal.residual_rms_deg:.4f} deg")
         print("T_flange_tracker =\n" + _fmt(cal.T_flange_tracker) + "\nT_base_world =\n" + _fmt(cal.T_base_world))
+    elif cal.kind == "board":
+        print(f"board registration from {cal.n_samples} points: residual RMS {cal.residual_rms_mm:.3f} mm")
+        print("T_vive_world =\n" + _fmt(cal.T_vive_world))
     elif cal.kind == "pivot":
         print(f"pivot from {cal.n_samples} poses ({cal.n_inliers} inliers): residual RMS {cal.residual_rms_mm:.3f} mm")
         print(f"p_tracker_tcp = {np.round(cal.p_tracker_tcp, 5).tolist()} m")
@@ -158,6 +162,81 @@ def cmd_calibrate(args) -> int:
 
 def _fmt(M) -> str:
     return "\n".join("  " + " ".join(f"{v:+.6f}" for v in row) for row in M)
+
+
+# --- map / retime ------------------------------------------------------------------------------
+
+def _mapping_calibration(paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    from ..calibration import load_calibration
+
+    tracker = board = None
+    for path in paths:
+        cal = load_calibration(path)
+        if cal.kind == "tracker":
+            tracker = np.array(cal.T_tracker_tcp)
+        elif cal.kind == "board":
+            board = np.array(cal.T_vive_world)
+        else:
+            raise InputError(f"a {cal.kind!r} calibration is not used by the mapping (give tracker and board)",
+                             file=path)
+    if tracker is None or board is None:
+        missing = "a tracker calibration (calibrate tracker)" if tracker is None else "a board registration (calibrate board)"
+        raise InputError(f"--calibration needs {missing} as well")
+    return tracker, board
+
+
+def cmd_map(args) -> int:
+    from ..mapping import load_placement, map_episode, write_mapped
+
+    T_tracker_tcp, T_vive_world = _mapping_calibration(args.calibration)
+    placement = load_placement(args.placement) if args.placement else None
+    result = map_episode(args.episode, T_tracker_tcp, T_vive_world, placement=placement, search=args.search_base,
+                         rate_hz=args.rate)
+    out = Path(args.out) if args.out else Path(args.episode).with_name(Path(args.episode).stem + "_mapped.h5")
+    write_mapped(out, result)
+    report = result.report() | {"out": str(out)}
+    if args.json:
+        _print_json(report)
+        return EXIT_OK
+    for hand, r in report["arms"].items():
+        print(f"{hand} arm: {r['reached_fraction'] * 100:.1f} % of {r['frames']} frames reached; worst residual "
+              f"{r['worst_position_residual_mm']:.3f} mm / {r['worst_rotation_residual_deg']:.3f} deg; "
+              f"min manipulability {r['min_manipulability']:.4f}; min joint margin "
+              f"{min(r['min_joint_margin_rad']):.3f} rad; jumps {len(r['joint_jumps'])}; "
+              f"self-collision frames {r['self_collision_frames']}")
+        for u in r["unreachable_examples"]:
+            print(f"  unreachable frame {u['frame']} (t={u['time_s']:.2f} s): {u['position_residual_mm']:.2f} mm, "
+                  f"{u['rotation_residual_deg']:.2f} deg, joints at limit {u['joints_at_limit']}")
+    print(f"arm-arm collision frames: {report['arm_arm_collision_frames']}")
+    print(f"wrote {out}")
+    return EXIT_OK
+
+
+def cmd_retime(args) -> int:
+    from ..retiming import check_limits, retime_mapped, write_retimed
+
+    traj, episode = retime_mapped(args.mapped, tolerance_m=args.tolerance_mm * 1e-3)
+    write_retimed(args.out, episode)
+    checks = {a: check_limits(q).__dict__ for a, q in traj.q.items()}
+    report = {"out": str(args.out), "robot_duration_s": float(traj.robot_time[-1]),
+              "demo_duration_s": float(traj.demo_time[-1] - traj.demo_time[0]),
+              "limit_ratios": checks,
+              "skills": [{"class": s.class_name, "demo_s": s.demo_end - s.demo_start,
+                          "robot_s": s.robot_end - s.robot_start, "alpha": s.alpha,
+                          "max_tcp_error_mm": s.max_tcp_error_mm} for s in traj.skills]}
+    if args.json:
+        _print_json(report)
+        return EXIT_OK
+    print(f"{len(traj.skills)} skills: demo {report['demo_duration_s']:.1f} s -> robot {report['robot_duration_s']:.1f} s")
+    for s in report["skills"]:
+        err = max(s["max_tcp_error_mm"].values())
+        print(f"  {s['class']:20s} demo {s['demo_s']:6.2f} s  robot {s['robot_s']:6.2f} s  alpha {s['alpha']:.2f}  "
+              f"TCP error {err:.2f} mm")
+    for a, c in checks.items():
+        print(f"{a} arm limit use (1 = at the limit): position {c['position']:.3f}, velocity {c['velocity']:.3f}, "
+              f"acceleration {c['acceleration']:.3f}, jerk {c['jerk']:.3f}")
+    print(f"wrote {args.out}")
+    return EXIT_OK
 
 
 # --- synth / demo ------------------------------------------------------------------------------
@@ -234,12 +313,31 @@ def build_parser() -> argparse.ArgumentParser:
     csub = p.add_subparsers(dest="which", required=True, metavar="KIND")
     for kind, text in (("tracker", "robot-world-hand-eye: T_base_flange X = Y T_world_tracker"),
                        ("pivot", "pivot calibration of the TCP in the tracker frame"),
-                       ("ft", "F/T bias, payload mass and centre of mass (Kubus)")):
+                       ("ft", "F/T bias, payload mass and centre of mass (Kubus)"),
+                       ("board", "board registration: T_vive_world from touched board points")):
         c = csub.add_parser(kind, help=text, description=text)
         c.add_argument("input", help="JSON samples or a calibration-session episode (.h5)")
         c.add_argument("--out", help="write the calibration YAML here")
         c.add_argument("--json", action="store_true", help="print the result as JSON")
         c.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("map", help="map a demo's TCP paths onto two Pandas (IK, placement, reachability)")
+    p.add_argument("episode", help="handheld episode (.h5)")
+    p.add_argument("--calibration", action="append", required=True, metavar="FILE",
+                   help="tracker calibration and board registration YAML (give both)")
+    p.add_argument("--placement", help="robot base placement YAML (default robots/placement.yaml)")
+    p.add_argument("--search-base", action="store_true", help="search each base pose for reachability")
+    p.add_argument("--rate", type=float, default=60.0, help="mapping clock in Hz (default 60)")
+    p.add_argument("--out", help="output mapped episode (default EPISODE_mapped.h5 beside the input)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_map)
+
+    p = sub.add_parser("retime", help="retime a mapped demo skill by skill under Franka's limits (ruckig)")
+    p.add_argument("mapped", help="mapped episode from `tacumi-transfer map`")
+    p.add_argument("--out", required=True, help="output robot-time episode (1 kHz)")
+    p.add_argument("--tolerance-mm", type=float, default=1.0, help="TCP tracking tolerance (default 1 mm)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_retime)
 
     p = sub.add_parser("synth", help="generate synthetic demonstrations or calibration sessions with ground truth")
     p.add_argument("--domain", default="handheld", help="handheld (default) or calibration (teleop: not yet)")

@@ -70,6 +70,8 @@ STREAM_SPECS: dict[str, StreamSpec] = {spec.name: spec for spec in (
     StreamSpec("joint_position", "vector", (7,), "float64", "rad", "joint", 1000.0, "robot joint positions"),
     StreamSpec("joint_velocity", "vector", (7,), "float64", "rad/s", "joint", 1000.0, "robot joint velocities"),
     StreamSpec("joint_torque", "vector", (7,), "float64", "Nm", "joint", 1000.0, "robot joint torques"),
+    StreamSpec("demo_time", "vector", (), "float64", "s", "clock", 1000.0,
+               "time map: the demo time a robot sample tracks (retimed robot episodes)"),
     StreamSpec("gripper_width", "vector", (), "float64", "m", "gripper", 60.0, "jaw opening"),
     StreamSpec("trigger_state", "state", (), "int8", "id", "gripper", 60.0,
                "trigger event id (conventions.TRIGGER_EVENTS) as the device reports it"),

@@ -76,3 +76,18 @@ def sample_board_layout(rng: np.random.Generator, ranges: LayoutRanges = LayoutR
         yaw = np.radians(rng.uniform(-ranges.clip_yaw_deg, ranges.clip_yaw_deg))
         clips.append(ClipPose(float(x), float(y), float(yaw)))
     return BoardLayout(tuple(clips))
+
+
+BOARD_FIDUCIALS = np.array([[-0.05, -0.20, 0.0], [0.85, -0.20, 0.0], [0.85, 0.20, 0.0], [-0.05, 0.20, 0.0],
+                            [0.40, 0.0, 0.0]])
+"""Board points (world frame, m) a user touches with the calibrated TCP to register the board."""
+
+
+def default_T_vive_world() -> np.ndarray:
+    """Where the synthetic setup's tracking world (``vive``) sees the board (``world``): T_vive_world."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", [0.03, -0.02, 2.1]).as_matrix()
+    T[:3, 3] = [1.2, 0.8, -0.9]
+    return T

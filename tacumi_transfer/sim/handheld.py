@@ -23,13 +23,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation
 
 from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
 from ..robots import default_gripper
 from ..transforms import xyzquat_from_matrix
-from .board import BoardLayout, sample_board_layout
+from .board import BoardLayout, default_T_vive_world, sample_board_layout
 from .motion import HandTrajectory, Tremor, look_down_pose
 from .scene import CableWorld
 from .sensors import (CameraModel, FtNoiseModel, TactileModel, TrackerNoiseModel, ft_reading, jitter_poses,
@@ -61,6 +60,8 @@ class HandheldConfig:
     speed_range: tuple[float, float] = (1.1, 1.45)
     hesitation_probability: float = 0.5
     render_camera: bool = True
+    T_vive_world: np.ndarray = field(default_factory=default_T_vive_world)
+    """The tracking world's pose of the board (fixed for a setup)."""
     camera: CameraModel = field(default_factory=CameraModel)
     tactile: TactileModel = field(default_factory=TactileModel)
     ft: FtNoiseModel = field(default_factory=FtNoiseModel)
@@ -343,9 +344,7 @@ def _build_episode(demo: _Demo, rng: np.random.Generator, seed: int) -> Episode:
     T_tcp_tracker = gripper.T("tcp", "tracker")
     T_tcp_ft = gripper.T("tcp", "ft_sensor")
     payload = gripper.payload("ft_sensor")
-    T_vive_world = look_down_pose(np.array([1.2, 0.8, -0.9]), rng.uniform(-np.pi, np.pi))  # tracking world, tilted
-    T_vive_world[:3, :3] = Rotation.from_euler("xyz", rng.normal(0, 0.05, 3)).as_matrix() @ \
-        Rotation.from_euler("z", rng.uniform(-np.pi, np.pi)).as_matrix()
+    T_vive_world = demo.cfg.T_vive_world  # one tracking setup; registered with `calibrate board`
     ep = Episode(EpisodeMetadata(platform="handheld", task="cable_mounting", operator=f"synthetic-{seed}",
                                  calibration_ref="calibration/tacumi_default_tracker.yaml",
                                  episode_id=f"handheld_{seed:06d}",

@@ -1,0 +1,65 @@
+"""Ruckig, set up for Franka and guarded against its cloud API.
+
+The PyPI build of ruckig sends trajectories with ``intermediate_positions`` to a
+remote server ("calculate trajectory via cloud API"). This toolkit never sets
+them, and :func:`checked_update` / :func:`checked_calculate` refuse any input
+that has them, before ruckig sees it, so no data can leave the machine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import ruckig
+
+from ..robots import JointLimits
+
+
+class CloudApiRefused(RuntimeError):
+    """An input with intermediate positions would be sent to ruckig's cloud API."""
+
+
+def check_no_intermediate_positions(inp: ruckig.InputParameter) -> None:
+    if len(inp.intermediate_positions) > 0:
+        raise CloudApiRefused("ruckig input has intermediate_positions: the PyPI build would send them to a "
+                              "remote cloud API; tacumi-transfer never uses them")
+
+
+def franka_input(limits: JointLimits, *, position_margin_rad: float = 0.0) -> ruckig.InputParameter:
+    """A 7-DoF input with Franka's limits (velocity with libfranka's margin)."""
+    inp = ruckig.InputParameter(7)
+    inp.max_velocity = limits.dq_max_planning.tolist()
+    inp.max_acceleration = limits.ddq_max.tolist()
+    inp.max_jerk = limits.dddq_max.tolist()
+    inp.min_position = (limits.q_min + position_margin_rad).tolist()
+    inp.max_position = (limits.q_max - position_margin_rad).tolist()
+    return inp
+
+
+def checked_update(otg: ruckig.Ruckig, inp: ruckig.InputParameter, out: ruckig.OutputParameter) -> ruckig.Result:
+    check_no_intermediate_positions(inp)
+    return otg.update(inp, out)
+
+
+def checked_calculate(otg: ruckig.Ruckig, inp: ruckig.InputParameter, trajectory: ruckig.Trajectory) -> ruckig.Result:
+    check_no_intermediate_positions(inp)
+    return otg.calculate(inp, trajectory)
+
+
+def state_to_state(limits: JointLimits, q0, q1, dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time-optimal jerk-limited move between two states at rest, sampled every ``dt``.
+
+    Returns ``(q, dq, ddq)`` including both end points.
+    """
+    inp = franka_input(limits)
+    inp.current_position, inp.target_position = list(q0), list(q1)
+    inp.current_velocity = inp.current_acceleration = [0.0] * 7
+    inp.target_velocity = inp.target_acceleration = [0.0] * 7
+    otg = ruckig.Ruckig(7)
+    traj = ruckig.Trajectory(7)
+    result = checked_calculate(otg, inp, traj)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise RuntimeError(f"ruckig could not plan the move: {result}")
+    n = int(np.ceil(traj.duration / dt)) + 1
+    samples = [traj.at_time(min(k * dt, traj.duration)) for k in range(n)]
+    q, dq, ddq = (np.array([s[i] for s in samples]) for i in range(3))
+    return q, dq, ddq
