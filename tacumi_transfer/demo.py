@@ -15,18 +15,17 @@ from tqdm import tqdm
 from ._atomic import write_text_atomic
 from .transforms import transform_errors
 
-PENDING_STAGES = ("kinematic mapping", "retiming", "replay", "wrench comparison", "segmenter",
-                  "report and viewer")
+PENDING_STAGES = ("replay", "wrench comparison", "segmenter", "report and viewer")
 
 
 def run_demo(out: Path, *, seed: int = 0) -> dict:
-    from .calibration import calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
+    from .calibration import calibrate_board, calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
     from .calibration.synthetic import write_calibration_sessions
 
     out = Path(out)
     t0 = time.perf_counter()
     summary: dict = {"seed": seed, "stages": {}}
-    with tqdm(total=6, desc="demo", unit="stage") as bar:
+    with tqdm(total=8, desc="demo", unit="stage") as bar:
         bar.set_postfix_str("synthesising calibration sessions")
         files = write_calibration_sessions(out / "sessions", seed=seed)
         truth = json.loads(Path(files["ground_truth"]).read_text())
@@ -68,6 +67,16 @@ def run_demo(out: Path, *, seed: int = 0) -> dict:
         summary["stages"]["sync"] = _sync(out)
         bar.update()
 
+        bar.set_postfix_str("kinematic mapping")
+        board = calibrate_board(files["board_json"])
+        save_calibration(out / "calibration" / "board.yaml", board)
+        summary["stages"]["map"] = _map(out, tracker, board)
+        bar.update()
+
+        bar.set_postfix_str("retiming")
+        summary["stages"]["retime"] = _retime(out)
+        bar.update()
+
     summary["pending_stages"] = list(PENDING_STAGES)
     summary["wall_time_s"] = time.perf_counter() - t0
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
@@ -100,6 +109,30 @@ def _sync(out: Path) -> dict:
             "dropped_tracker_frames": {s.key: s.dropped_frames for s in report.streams if "tracker" in s.key}}
 
 
+def _map(out: Path, tracker, board) -> dict:
+    from .mapping import map_episode, write_mapped
+
+    result = map_episode(out / "handheld" / "handheld_0000.h5", np.array(tracker.T_tracker_tcp),
+                         np.array(board.T_vive_world))
+    write_mapped(out / "handheld" / "handheld_0000_mapped.h5", result)
+    report = result.report()
+    return {arm: {k: r[k] for k in ("reached_fraction", "worst_position_residual_mm", "min_manipulability",
+                                    "self_collision_frames")} | {"min_joint_margin_rad": min(r["min_joint_margin_rad"])}
+            for arm, r in report["arms"].items()} | {"arm_arm_collision_frames": report["arm_arm_collision_frames"]}
+
+
+def _retime(out: Path) -> dict:
+    from .retiming import check_limits, retime_mapped, write_retimed
+
+    traj, episode = retime_mapped(out / "handheld" / "handheld_0000_mapped.h5")
+    write_retimed(out / "handheld" / "handheld_0000_retimed.h5", episode)
+    errors = [max(s.max_tcp_error_mm.values()) for s in traj.skills]
+    return {"skills": len(traj.skills), "demo_s": float(traj.demo_time[-1] - traj.demo_time[0]),
+            "robot_s": float(traj.robot_time[-1]), "skills_within_1mm": int(sum(e <= 1.0 for e in errors)),
+            "worst_tcp_error_mm": float(max(errors)),
+            "limit_ratios": {a: check_limits(q).__dict__ for a, q in traj.q.items()}}
+
+
 def _print_summary(out: Path, files: dict, summary: dict) -> None:
     s = summary["stages"]
     t, p, f = s["calibrate_tracker"], s["calibrate_pivot"], s["calibrate_ft"]
@@ -112,11 +145,21 @@ def _print_summary(out: Path, files: dict, summary: dict) -> None:
     print(f"handheld: 1 demo of {h['duration_s']:.1f} s generated in {h['generation_s']:.1f} s; labels "
           + ", ".join(f"{k} {v}" for k, v in h["label_frames"].items()))
     print(f"sync:    {y['frames']} frames at {y['rate_hz']:.2f} Hz; dropped tracker frames {y['dropped_tracker_frames']}")
+    m, r = s["map"], s["retime"]
+    print("map:     " + "; ".join(f"{a} {v['reached_fraction'] * 100:.1f} % reached, worst {v['worst_position_residual_mm']:.3f} mm"
+                                  for a, v in m.items() if isinstance(v, dict))
+          + f"; arm-arm collision frames {m['arm_arm_collision_frames']}")
+    print(f"retime:  {r['skills']} skills, demo {r['demo_s']:.1f} s -> robot {r['robot_s']:.1f} s; "
+          f"{r['skills_within_1mm']} within 1 mm TCP error (worst {r['worst_tcp_error_mm']:.2f} mm)")
     print("rerun a stage:")
     print(f"  tacumi-transfer calibrate tracker {files['hand_eye_episode']} --out {out}/calibration/tracker.yaml")
     print(f"  tacumi-transfer calibrate pivot {files['pivot_json']} --out {out}/calibration/pivot.yaml")
     print(f"  tacumi-transfer calibrate ft {files['ft_episode']} --out {out}/calibration/ft.yaml")
     print(f"  tacumi-transfer synth --domain handheld --episodes 1 --seed {summary['seed']} --out {out}/handheld")
     print(f"  tacumi-transfer sync {out}/handheld/handheld_0000.h5 --out {out}/handheld/handheld_0000_sync.h5")
+    print(f"  tacumi-transfer calibrate board {files['board_json']} --out {out}/calibration/board.yaml")
+    print(f"  tacumi-transfer map {out}/handheld/handheld_0000.h5 --calibration {out}/calibration/tracker.yaml "
+          f"--calibration {out}/calibration/board.yaml --out {out}/handheld/handheld_0000_mapped.h5")
+    print(f"  tacumi-transfer retime {out}/handheld/handheld_0000_mapped.h5 --out {out}/handheld/handheld_0000_retimed.h5")
     print("not built yet: " + ", ".join(summary["pending_stages"]))
     print(f"summary: {out}/summary.json ({summary['wall_time_s']:.1f} s)")

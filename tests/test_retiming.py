@@ -124,3 +124,14 @@ def test_guarded_calls_pass_through_without_intermediate_positions():
     otg = _RecordingOtg()
     checked_update(otg, inp, ruckig.OutputParameter(7))
     assert otg.calls == 1
+
+
+def test_regression_following_a_still_path_ends_at_rest():
+    """ruckig's synchronisation failed within round-off of a resting target (seen in the demo): we snap there."""
+    from tacumi_transfer.retiming.follow import follow
+
+    t = np.arange(0, 0.5, 1 / RATE)
+    q = np.tile(Q_HOME, (len(t), 1)) + 1e-10 * np.arange(len(t))[:, None]
+    result = follow(t, q, 1.0, load_franka_limits())
+    np.testing.assert_allclose(result.q[-1], q[-1], atol=1e-6)
+    assert np.abs(result.dq[-1]).max() < 1e-5

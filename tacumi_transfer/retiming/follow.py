@@ -86,6 +86,19 @@ def follow(t_path: np.ndarray, q_path: np.ndarray, alpha: float, limits: JointLi
         inp.target_velocity = target_v[i].tolist()
         inp.target_acceleration = target_a[i].tolist()
         result = _update_with_fallbacks(otg, inp, out)
+        if result is None and _settled(inp):
+            # Within round-off of a (near-)resting target, where ruckig's synchronisation can
+            # fail: step onto the target at rest.
+            Q.append(np.array(inp.target_position))
+            V.append(np.zeros(7))
+            A.append(np.zeros(7))
+            T.append(t_demo[i])
+            inp.current_position = inp.target_position
+            inp.current_velocity = inp.current_acceleration = [0.0] * 7
+            k += 1
+            if k >= n_track:
+                break
+            continue
         if result not in (ruckig.Result.Working, ruckig.Result.Finished):
             raise RuntimeError(f"ruckig failed while following the path: {result}")
         Q.append(np.array(out.new_position))
@@ -101,13 +114,21 @@ def follow(t_path: np.ndarray, q_path: np.ndarray, alpha: float, limits: JointLi
     return FollowResult(np.array(Q), np.array(V), np.array(A), np.array(T), alpha, float("nan"))
 
 
+def _settled(inp, tol: float = 1e-6) -> bool:
+    """Current state within ``tol`` of a target that (nearly) rests."""
+    dp = np.abs(np.subtract(inp.current_position, inp.target_position)).max()
+    return (dp < tol and np.abs(inp.current_velocity).max() < 1e-5
+            and np.abs(inp.target_velocity).max() < 1e-5)
+
+
 def _update_with_fallbacks(otg, inp, out):
     """One cycle; if ruckig cannot synchronise the moving target, relax the target state.
 
     A target near the velocity limit with a target acceleration can be
     unreachable for the jerk-limited profile (ruckig raises); then aim at zero
     target acceleration, then at half the target velocity. The extra lag shows
-    up in the tracking error, which the time scale then reduces.
+    up in the tracking error, which the time scale then reduces. Returns None
+    when every relaxation fails.
     """
     velocity = list(inp.target_velocity)
     for relax in (None, "acceleration", "velocity"):
@@ -119,8 +140,7 @@ def _update_with_fallbacks(otg, inp, out):
             return checked_update(otg, inp, out)
         except ruckig.RuckigError:
             continue
-    inp.target_velocity = [0.0] * 7
-    return checked_update(otg, inp, out)
+    return None
 
 
 def tcp_error(fk_positions, result: FollowResult, t_path: np.ndarray, q_path: np.ndarray, stride: int = 5) -> float:
