@@ -21,7 +21,7 @@ from .collision import arms_collide, build_collision_model
 from .ik import IkOptions, IkSolver, IkTrajectory
 from .panda import Q_HOME, load_panda
 from .placement import load_placement, search_placement
-from .tcp import tcp_trajectory
+from .tcp import shared_clock, tcp_trajectory
 
 ARMS = ("left", "right")
 
@@ -84,10 +84,11 @@ def map_episode(path: str | os.PathLike, T_tracker_tcp: np.ndarray, T_vive_world
     collision = build_collision_model(arm)
     arms = {}
     with EpisodeFile(path) as ep:
+        clock = shared_clock(ep, ARMS, rate_hz)
         for hand in ARMS:
             if hand not in placement:
                 raise InputError(f"placement has no base pose for the {hand} arm", file=str(path))
-            traj = tcp_trajectory(ep, hand, T_tracker_tcp, T_vive_world, rate_hz=rate_hz)
+            traj = tcp_trajectory(ep, hand, T_tracker_tcp, T_vive_world, clock=clock)
             T_world_base = placement[hand]
             if search:
                 R = T_world_base[:3, :3]

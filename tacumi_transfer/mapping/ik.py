@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from .panda import PandaArm
 
@@ -67,36 +68,46 @@ class IkSolver:
         self.hi = arm.q_max - options.limit_margin_rad
         self.mid = (arm.q_min + arm.q_max) / 2
         self.range2 = (arm.q_max - arm.q_min) ** 2
+        self.posture_scale = options.posture_gain / self.range2
+        self.damping = options.damping * np.eye(6)
 
     def solve(self, T_target: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, int]:
         """One frame: ``(q, position residual m, rotation residual rad, at-limit mask, iterations)``."""
         model, data, fid, opt = self.arm.model, self.arm.data, self.arm.tcp_id, self.opt
         target = pin.SE3(T_target[:3, :3], T_target[:3, 3])
-        q = np.clip(q0, self.lo, self.hi)
-        blocked = np.zeros(7, dtype=bool)
-        damping = opt.damping * np.eye(6)
+        lo, hi = self.lo, self.hi
+        q = np.minimum(np.maximum(q0, lo), hi)
+        blocked = None
+        tol_p2, tol_r2 = opt.tol_position_m ** 2, opt.tol_rotation_rad ** 2
         it = 0
         while True:
             pin.forwardKinematics(model, data, q)
             pin.updateFramePlacement(model, data, fid)
             iMd = data.oMf[fid].actInv(target)
             err = pin.log6(iMd).vector
-            converged = np.linalg.norm(err[:3]) < opt.tol_position_m and np.linalg.norm(err[3:]) < opt.tol_rotation_rad
-            if converged or it == opt.max_iterations:
+            ep, er = err[:3] @ err[:3], err[3:] @ err[3:]
+            if (ep < tol_p2 and er < tol_r2) or it == opt.max_iterations:
                 break
             it += 1
             pin.computeJointJacobians(model, data, q)
             J = pin.Jlog6(iMd.inverse()) @ pin.getFrameJacobian(model, data, fid, pin.LOCAL)
-            J[:, blocked] = 0.0
-            posture = opt.posture_gain * (self.mid - q) / self.range2
-            posture[blocked] = 0.0
+            posture = self.posture_scale * (self.mid - q)
+            if blocked is not None and blocked.any():
+                J[:, blocked] = 0.0
+                posture[blocked] = 0.0
             # dq = J^+ e + (I - J^+ J) posture, with J^+ = J^T (J J^T + damping)^-1
-            sol = np.linalg.solve(J @ J.T + damping, np.column_stack([err, J @ posture]))
-            q_new = q + J.T @ sol[:, 0] + posture - J.T @ sol[:, 1]
-            blocked = (q_new < self.lo) | (q_new > self.hi)
-            q = np.clip(q_new, self.lo, self.hi)
-        at_limit = (q <= self.lo + 1e-9) | (q >= self.hi - 1e-9)
-        return q, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:])), at_limit, it
+            rhs = np.empty((6, 2))
+            rhs[:, 0] = err
+            rhs[:, 1] = J @ posture
+            # LAPACK's SPD solver directly: numpy.linalg.solve's per-call overhead is 5x the 6x6 solve.
+            c, sol, info = lapack.dposv(J @ J.T + self.damping, rhs)
+            if info != 0:
+                sol = np.linalg.lstsq(J @ J.T + self.damping, rhs, rcond=None)[0]
+            q_new = q + J.T @ (sol[:, 0] - sol[:, 1]) + posture
+            blocked = (q_new < lo) | (q_new > hi)
+            q = np.minimum(np.maximum(q_new, lo), hi)
+        at_limit = (q <= lo + 1e-9) | (q >= hi - 1e-9)
+        return q, float(np.sqrt(ep)), float(np.sqrt(er)), at_limit, it
 
     def _restart_seeds(self, q: np.ndarray) -> list[np.ndarray]:
         """The home posture and the current one with the wrist (joint 7) turned half a turn back."""

@@ -193,6 +193,10 @@ def retime_mapped(path: str | os.PathLike, *, tolerance_m: float = 1e-3) -> tupl
         if not streams:
             raise InputError("no joint_position streams", file=str(path))
         t = np.asarray(next(iter(streams.values())).timestamps[()])
+        for a, s in streams.items():
+            if not np.array_equal(np.asarray(s.timestamps[()]), t):
+                raise InputError("the arms' joint paths are on different clocks", file=str(path),
+                                 stream=f"{a}/joint_position")
         q_paths = {a: np.asarray(s.data[()]) for a, s in streams.items()}
         labels = ep.labels
     traj = retime(t, q_paths, labels, tolerance_m=tolerance_m)
