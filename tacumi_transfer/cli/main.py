@@ -239,6 +239,98 @@ def cmd_retime(args) -> int:
     return EXIT_OK
 
 
+# --- segmentation ------------------------------------------------------------------------------
+
+def cmd_metrics(args) -> int:
+    from ..segmentation.data import paired_label_files, read_label_file
+    from ..segmentation.metrics import evaluate
+
+    preds, gts = [], []
+    for g, p in paired_label_files(args.gt, args.pred):
+        y, yhat = read_label_file(g), read_label_file(p)
+        if len(y) != len(yhat):
+            raise InputError(f"prediction has {len(yhat)} frames, ground truth {len(y)}", file=str(p))
+        gts.append(y)
+        preds.append(yhat)
+    scores = evaluate(preds, gts, background=tuple(args.background or ()))
+    result = scores.as_json() | {"background": args.background or []}
+    if args.json:
+        _print_json(result)
+    else:
+        print(f"{scores.episodes} episodes, {scores.frames} frames; background: {', '.join(args.background or []) or 'none'}")
+        print(f"accuracy {scores.accuracy:.2f}  edit {scores.edit:.2f}  F1@10 {scores.f1[0.1]:.2f}  "
+              f"F1@25 {scores.f1[0.25]:.2f}  F1@50 {scores.f1[0.5]:.2f}  boundary F1 {scores.boundary_f1:.2f}")
+    return EXIT_OK
+
+
+def _feature_config(args):
+    from ..segmentation.features import FeatureConfig
+
+    return FeatureConfig(modalities=tuple(m.strip() for m in args.modalities.split(",") if m.strip()),
+                         image_size=args.image_size, tactile_weights=args.tactile_weights,
+                         camera_weights=args.camera_weights)
+
+
+def _extractor(args, config):
+    from ..segmentation.features import FeatureExtractor
+
+    return FeatureExtractor(config, cache_dir=args.cache or Path(args.dataset) / ".features")
+
+
+def cmd_train(args) -> int:
+    from ..segmentation.data import load_sequences
+    from ..segmentation.train import TrainConfig, save_segmenter, train_segmenter
+
+    config = _feature_config(args)
+    extractor = _extractor(args, config)
+    train = load_sequences(args.dataset, "train", extractor)
+    val = load_sequences(args.dataset, "val", extractor)
+    if not train:
+        raise InputError("dataset has no 'train' episodes", file=str(args.dataset))
+    seg, info = train_segmenter(train, val, config, TrainConfig(arch=args.arch, epochs=args.epochs, seed=args.seed,
+                                                                class_balanced=args.class_balanced))
+    save_segmenter(args.out, seg)
+    result = {"out": str(args.out), "arch": args.arch, "modalities": list(config.modalities),
+              "epochs_run": info["epochs_run"], "best_val_accuracy": info["best_val_accuracy"],
+              "train_windows": info["train_windows"]}
+    if args.json:
+        _print_json(result)
+    else:
+        print(f"trained {args.arch} on {len(train)} episodes ({info['train_windows']} windows), "
+              f"{info['epochs_run']} epochs, best validation accuracy {info['best_val_accuracy']:.2f} %; wrote {args.out}")
+    return EXIT_OK
+
+
+def cmd_evaluate(args) -> int:
+    from ..segmentation.data import load_sequences
+    from ..segmentation.features import FeatureExtractor
+    from ..segmentation.train import load_segmenter
+
+    seg = load_segmenter(args.checkpoint)
+    extractor = FeatureExtractor(seg.feature_config, cache_dir=args.cache or Path(args.dataset) / ".features")
+    sequences = load_sequences(args.dataset, args.split, extractor)
+    if not sequences:
+        raise InputError(f"dataset has no {args.split!r} episodes", file=str(args.dataset))
+    scores = seg.score(sequences, background=tuple(args.background or ()))
+    result = scores.as_json() | {"checkpoint": str(args.checkpoint), "split": args.split}
+    if args.json:
+        _print_json(result)
+    else:
+        print(f"{len(sequences)} episodes: accuracy {scores.accuracy:.2f}  edit {scores.edit:.2f}  "
+              f"F1@10/25/50 {scores.f1[0.1]:.1f}/{scores.f1[0.25]:.1f}/{scores.f1[0.5]:.1f}  ECE {scores.ece:.3f}")
+    return EXIT_OK
+
+
+def cmd_ablate(args) -> int:
+    from ..segmentation.ablation import run_ablation
+
+    table = run_ablation(Path(args.dataset), Path(args.cross) if args.cross else None, epochs=args.epochs,
+                         image_size=args.image_size, seed=args.seed, archs=tuple(args.archs.split(",")))
+    if args.json:
+        _print_json(table)
+    return EXIT_OK
+
+
 # --- synth / demo ------------------------------------------------------------------------------
 
 def cmd_synth(args) -> int:
@@ -338,6 +430,52 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tolerance-mm", type=float, default=1.0, help="TCP tracking tolerance (default 1 mm)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_retime)
+
+    p = sub.add_parser("metrics", help="segmentation metrics, computed as the canonical MS-TCN evaluation")
+    p.add_argument("--gt", required=True, help="ground-truth label file or folder (one label per line)")
+    p.add_argument("--pred", required=True, help="prediction file or folder (one per line, or MS-TCN result format)")
+    p.add_argument("--background", action="append", metavar="LABEL",
+                   help="label excluded from segment metrics (repeatable; default none)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_metrics)
+
+    def feature_args(q):
+        q.add_argument("--modalities", default="camera,tactile,ft,pose",
+                       help="comma-separated subset of camera,tactile,ft,pose (default all)")
+        q.add_argument("--image-size", type=int, default=64, help="encoder input size in px (paper: 224)")
+        q.add_argument("--tactile-weights", help="local ResNet-50 weights file (nothing is downloaded)")
+        q.add_argument("--camera-weights", help="local ResNet-18 weights file (nothing is downloaded)")
+        q.add_argument("--cache", help="feature cache folder (default DATASET/.features)")
+
+    p = sub.add_parser("train", help="train a segmenter on a dataset's train split (early stopping on val)")
+    p.add_argument("dataset", help="dataset folder with manifest.yaml")
+    p.add_argument("--arch", default="bilstm", choices=("bilstm", "tcn", "transformer", "mstcn"))
+    p.add_argument("--out", required=True, help="checkpoint (.safetensors)")
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--class-balanced", action="store_true", help="inverse-sqrt-frequency class weights")
+    feature_args(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="score a checkpoint on a dataset split")
+    p.add_argument("checkpoint")
+    p.add_argument("dataset")
+    p.add_argument("--split", default="test")
+    p.add_argument("--background", action="append", metavar="LABEL", help="class id or name excluded from segments")
+    p.add_argument("--cache", help="feature cache folder (default DATASET/.features)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("ablate", help="the seed paper's modality x architecture grid, plus ours")
+    p.add_argument("dataset", help="handheld dataset folder (train/val/test splits)")
+    p.add_argument("--cross", help="robot/teleop dataset folder scored cross-domain")
+    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--archs", default="bilstm,tcn,transformer,mstcn")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser("synth", help="generate synthetic demonstrations or calibration sessions with ground truth")
     p.add_argument("--domain", default="handheld", help="handheld (default) or calibration (teleop: not yet)")

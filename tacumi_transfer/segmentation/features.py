@@ -1,0 +1,202 @@
+"""Per-frame features on the common clock: tactile, camera, F/T and pose (the seed's 532-D vector).
+
+- tactile: ResNet-50 (torchvision) without its head, then a linear map to 256-D;
+- camera: ResNet-18 with every BatchNorm replaced by GroupNorm, global pooling and
+  fc removed, a spatial softmax (expected keypoint per channel), projected to 256-D
+  (as in Diffusion Policy);
+- F/T: the 6-D wrench, trigger-filtered, bin-mean decimated to the clock;
+- pose: each hand's tracker pose as 7-D, both hands 14-D.
+
+Image encoders start from random weights, or from a local weights file the user
+names (``torch.load(weights_only=True)`` or safetensors); nothing is downloaded.
+They run frozen, in eval mode, at a CPU-friendly input size by default (the paper's
+224 px is one option away). Feature matrices are cached on disk, keyed by the
+episode and the feature configuration.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torchvision
+from torch import nn
+
+from ..conventions import DEFAULT_COMMON_RATE_HZ
+from ..episode.io import EpisodeFile
+from ..errors import InputError
+from ..sync import synchronise
+from ..sync.resample import bin_mean
+from .trigger_filter import filter_trigger_intervals
+
+MODALITIES = ("camera", "tactile", "ft", "pose")
+DIMS = {"camera": 256, "tactile": 256, "ft": 6, "pose": 14}
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    modalities: tuple[str, ...] = MODALITIES
+    image_size: int = 64
+    rate_hz: float = DEFAULT_COMMON_RATE_HZ
+    seed: int = 0
+    """Seeds the (random or loaded) encoder projections, so features are reproducible."""
+    tactile_weights: str | None = None
+    camera_weights: str | None = None
+
+    def __post_init__(self) -> None:
+        bad = set(self.modalities) - set(MODALITIES)
+        if bad or not self.modalities:
+            raise InputError(f"modalities must be a non-empty subset of {', '.join(MODALITIES)}, got "
+                             f"{', '.join(self.modalities) or 'none'}")
+
+    @property
+    def dim(self) -> int:
+        return sum(DIMS[m] for m in self.modalities)
+
+    def key(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+
+
+class SpatialSoftmax(nn.Module):
+    """Expected (x, y) image coordinate of each channel's softmax: ``(B, C, H, W) -> (B, 2C)``."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        B, C, H, W = x.shape
+        attn = torch.softmax(x.flatten(2), dim=-1).view(B, C, H, W)
+        ys = torch.linspace(-1, 1, H, device=x.device)
+        xs = torch.linspace(-1, 1, W, device=x.device)
+        ex = (attn.sum(2) * xs).sum(-1)
+        ey = (attn.sum(3) * ys).sum(-1)
+        return torch.cat([ex, ey], dim=1)
+
+
+def _load_weights(module: nn.Module, path: str | None) -> None:
+    if path is None:
+        return
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("weights file not found", file=str(p))
+    if p.suffix == ".safetensors":
+        from safetensors.torch import load_file
+
+        state = load_file(str(p))
+    else:
+        state = torch.load(str(p), map_location="cpu", weights_only=True)
+    missing, unexpected = module.load_state_dict(state, strict=False)
+    if len(missing) == len(module.state_dict()):
+        raise InputError("weights file matches none of the encoder's parameters", file=str(p))
+
+
+def tactile_encoder(weights: str | None = None) -> nn.Module:
+    net = torchvision.models.resnet50(weights=None)
+    _load_weights(net, weights)
+    net.fc = nn.Identity()
+    return nn.Sequential(net, nn.Linear(2048, 256))
+
+
+def camera_encoder(weights: str | None = None) -> nn.Module:
+    net = torchvision.models.resnet18(weights=None, norm_layer=lambda c: nn.GroupNorm(c // 16, c))
+    _load_weights(net, weights)
+    body = nn.Sequential(*list(net.children())[:-2])  # drop global pooling and fc
+    return nn.Sequential(body, SpatialSoftmax(), nn.Linear(2 * 512, 256))
+
+
+class FeatureExtractor:
+    """Turns an episode into a ``(frames, dim)`` feature matrix and its per-frame labels."""
+
+    def __init__(self, config: FeatureConfig = FeatureConfig(), cache_dir: str | Path | None = None) -> None:
+        self.config = config
+        self.cache_dir = Path(cache_dir) if cache_dir else None
+        torch.manual_seed(config.seed)
+        self.tactile = tactile_encoder(config.tactile_weights).eval() if "tactile" in config.modalities else None
+        self.camera = camera_encoder(config.camera_weights).eval() if "camera" in config.modalities else None
+
+    def _images(self, encoder: nn.Module, images: np.ndarray, batch: int = 64) -> np.ndarray:
+        size = self.config.image_size
+        out = []
+        with torch.no_grad():
+            for i in range(0, len(images), batch):
+                x = torch.as_tensor(images[i:i + batch]).permute(0, 3, 1, 2).float() / 255.0
+                x = nn.functional.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)
+                out.append(encoder((x - 0.45) / 0.225).numpy())
+        return np.concatenate(out).astype(np.float32)
+
+    def episode(self, path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(features (N, D), labels (N,), clock (N,))`` for one episode (cached)."""
+        path = Path(path)
+        cache = None
+        if self.cache_dir is not None:
+            cache = self.cache_dir / f"{path.stem}_{self.config.key()}.npz"
+            if cache.is_file() and cache.stat().st_mtime >= path.stat().st_mtime:
+                data = np.load(cache)
+                return data["features"], data["labels"], data["clock"]
+        with EpisodeFile(path) as ep:
+            synced, _ = synchronise(ep, rate_hz=self.config.rate_hz)
+            clock = next(iter(synced.streams.values())).timestamps
+            parts = []
+            for m in self.config.modalities:
+                parts.append(self._modality(m, ep, synced, clock, path))
+            labels = synced.labels.frame_class_ids if synced.labels is not None else np.zeros(len(clock), int)
+        features = np.concatenate(parts, axis=1).astype(np.float32)
+        if cache is not None:
+            from .._atomic import atomic_path
+
+            with atomic_path(cache) as tmp:
+                with open(tmp, "wb") as fh:
+                    np.savez(fh, features=features, labels=labels, clock=clock)
+        return features, np.asarray(labels, dtype=np.int64), clock
+
+    def _modality(self, m: str, ep: EpisodeFile, synced, clock: np.ndarray, path: Path) -> np.ndarray:
+        def need(key):
+            if key not in synced.streams:
+                raise InputError(f"modality {m!r} needs this stream", file=str(path), stream=key)
+            return synced.streams[key]
+
+        if m == "tactile":
+            return self._images(self.tactile, need("left/tactile_image").data)
+        if m == "camera":
+            return self._images(self.camera, need("scene/camera_rgb").data)
+        if m == "ft":
+            need("right/ft_wrench")
+            raw = ep.stream("right/ft_wrench").load()
+            labels = ep.labels
+            intervals = [(t.start, t.end) for t in labels.triggers.get("right", [])] if labels else []
+            filtered = filter_trigger_intervals(raw.timestamps, raw.data, intervals, seed=self.config.seed)
+            values, counts = bin_mean(raw.timestamps, filtered, clock)
+            return np.nan_to_num(values).astype(np.float32)
+        if m == "pose":
+            return np.concatenate([need("left/tracker_pose").data, need("right/tracker_pose").data],
+                                  axis=1).astype(np.float32)
+        raise AssertionError(m)
+
+
+@dataclass
+class Normaliser:
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def fit(cls, features: list[np.ndarray]) -> "Normaliser":
+        x = np.concatenate(features)
+        return cls(x.mean(axis=0), x.std(axis=0) + 1e-6)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return ((x - self.mean) / self.std).astype(np.float32)
+
+
+def config_to_json(config: FeatureConfig) -> str:
+    return json.dumps(asdict(config), sort_keys=True)
+
+
+def config_from_json(text: str) -> FeatureConfig:
+    d = json.loads(text)
+    d["modalities"] = tuple(d["modalities"])
+    return FeatureConfig(**d)
+
+
+__all__ = ["DIMS", "FeatureConfig", "FeatureExtractor", "MODALITIES", "Normaliser", "SpatialSoftmax",
+           "camera_encoder", "config_from_json", "config_to_json", "tactile_encoder"]

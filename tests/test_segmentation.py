@@ -1,0 +1,199 @@
+"""Segmenter: canonical metrics on hand-computed cases, windows, soft voting, models, checkpoints."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from tacumi_transfer.cli.main import main
+from tacumi_transfer.errors import InputError
+from tacumi_transfer.segmentation.features import FeatureConfig, Normaliser, SpatialSoftmax, camera_encoder
+from tacumi_transfer.segmentation.metrics import boundary_f1, edit_score, evaluate, f_counts, segments
+from tacumi_transfer.segmentation.models import build_model, smoothing_loss
+from tacumi_transfer.segmentation.train import (Segmenter, Sequence, TrainConfig, load_segmenter, save_segmenter,
+                                                train_segmenter)
+from tacumi_transfer.segmentation.trigger_filter import filter_trigger_intervals
+from tacumi_transfer.segmentation.windows import make_windows, soft_vote
+
+
+def test_accuracy_edit_and_f1_on_a_hand_computed_case():
+    gt = [0, 0, 1, 1, 1, 2, 2]
+    pred = [0, 1, 1, 1, 2, 2, 2]
+    s = evaluate([pred], [gt])
+    assert s.accuracy == pytest.approx(100 * 5 / 7)
+    assert s.edit == pytest.approx(100.0)
+    # IoUs 0.5, 0.5, 0.667: every segment a hit up to tau = 0.5
+    assert s.f1 == {0.10: pytest.approx(100.0), 0.25: pytest.approx(100.0), 0.50: pytest.approx(100.0)}
+
+
+def test_regression_last_segment_ends_after_the_last_frame():
+    """Old MS-TCN copies ended the last segment at i, not i + 1; a sequence ending inside an action shows it."""
+    gt = [1, 1, 2, 2, 2]
+    pred = [1, 1, 1, 2, 2]
+    assert segments(gt) == ([1, 2], [0, 2], [2, 5])
+    # with the fix both IoUs are 2/3; the bug would make the last one 1/2 and fail tau = 0.6
+    assert f_counts(pred, gt, 0.6) == (2, 0, 0)
+
+
+def test_background_on_and_off_are_different_metrics():
+    gt = [0, 0, 1, 1, 0, 0, 2, 2]
+    pred = [1, 1, 1, 1, 0, 0, 2, 2]
+    on = evaluate([pred], [gt], background=(0,))
+    off = evaluate([pred], [gt])
+    assert on.edit == pytest.approx(100.0) and on.f1[0.5] == pytest.approx(100.0)
+    assert off.edit == pytest.approx(75.0)
+    assert off.f1[0.5] == pytest.approx(200 * 0.75 / 1.75)  # tp 3, fp 0, fn 1
+    assert on.accuracy == off.accuracy == pytest.approx(75.0)  # accuracy always counts background
+
+
+def test_scores_pool_like_ms_tcn():
+    a_gt, a_pred = [1] * 10, [1] * 10
+    b_gt, b_pred = [1] * 5 + [2] * 5, [2] * 10
+    s = evaluate([a_pred, b_pred], [a_gt, b_gt])
+    assert s.accuracy == pytest.approx(75.0)  # 15 of 20 frames, pooled
+    assert s.edit == pytest.approx((100 + 50) / 2)  # mean over episodes
+    # tp/fp/fn summed: a (1, 0, 0), b (0, 1, 2) at tau 0.5 (IoU 0.5 >= 0.5 for the 2-segment: tp)
+    assert f_counts(b_pred, b_gt, 0.5) == (1, 0, 1)
+    assert s.f1[0.5] == pytest.approx(200 * (2 / 2) * (2 / 3) / (1 + 2 / 3))
+
+
+def test_levenshtein_edit_case():
+    assert edit_score([1, 1, 2, 3], [1, 2, 2, 4]) == pytest.approx((1 - 1 / 3) * 100)
+
+
+def test_boundary_f1_with_two_frame_tolerance():
+    gt = [0] * 10 + [1] * 10 + [2] * 10
+    pred = [0] * 12 + [1] * 13 + [2] * 5
+    assert boundary_f1(pred, gt, 2) == pytest.approx(50.0)
+
+
+def test_soft_voting_matches_a_hand_computed_case():
+    probs = np.array([[[0.9, 0.1], [0.6, 0.4], [0.7, 0.3]],
+                      [[0.2, 0.8], [0.3, 0.7], [0.1, 0.9]]])
+    labels, mean = soft_vote(probs, np.array([0, 2]), 5)
+    np.testing.assert_allclose(mean[2], [0.45, 0.55])
+    assert labels.tolist() == [0, 0, 1, 1, 1]
+
+
+def test_windows_over_80_percent_idle_are_dropped():
+    labels = np.array([0] * 60 + [1] * 40)
+    X, Y, starts = make_windows(np.zeros((100, 3)), labels, 50, 10, max_idle_fraction=0.8)
+    assert starts.tolist() == [20, 30, 40, 50]
+    assert X.shape == (4, 50, 3) and Y.shape == (4, 50)
+
+
+def test_windows_cover_every_frame_including_the_tail():
+    _, _, starts = make_windows(np.zeros((73, 2)), None, 50, 10)
+    assert starts.tolist() == [0, 10, 20, 23]
+
+
+@pytest.mark.parametrize("arch", ["bilstm", "tcn", "transformer", "mstcn"])
+def test_model_output_shapes(arch):
+    model = build_model(arch, 532, 5)
+    assert model(torch.randn(3, 50, 532)).shape == (3, 50, 5)
+
+
+def test_camera_encoder_uses_groupnorm_and_spatial_softmax():
+    enc = camera_encoder()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in enc.modules())
+    assert any(isinstance(m, torch.nn.GroupNorm) for m in enc.modules())
+    assert enc(torch.randn(2, 3, 64, 64)).shape == (2, 256)
+
+
+def test_spatial_softmax_finds_a_bright_spot():
+    x = torch.full((1, 1, 9, 9), -10.0)
+    x[0, 0, 2, 6] = 10.0
+    kx, ky = SpatialSoftmax()(x)[0]
+    assert kx == pytest.approx(2 * 6 / 8 - 1, abs=1e-3) and ky == pytest.approx(2 * 2 / 8 - 1, abs=1e-3)
+
+
+def test_smoothing_loss_is_zero_for_constant_predictions():
+    logits = torch.randn(1, 1, 5).repeat(2, 10, 1)
+    assert float(smoothing_loss(logits)) == pytest.approx(0.0)
+
+
+def test_trigger_intervals_become_reference_noise():
+    t = np.arange(2000) / 1000.0
+    w = np.zeros((2000, 6))
+    w[1000:1100] += 50.0  # an artefact
+    out = filter_trigger_intervals(t, w, [(1.0, 1.05)], pad_s=0.06)
+    assert np.abs(out[1000:1100]).max() < 1e-9  # reference frames are zero: mean 0, std 0
+    assert np.array_equal(out[:1000], w[:1000])
+
+
+def _toy_sequences(seed, n=6, length=300):
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        labels = np.zeros(length, dtype=np.int64)
+        for start in range(30, length - 60, 90):
+            labels[start:start + 30] = 1
+            labels[start + 30:start + 50] = 2
+            labels[start + 50:start + 53] = 4
+        feats = rng.normal(0, 1.0, (length, 6)).astype(np.float32)  # as the 6-D F/T modality
+        feats[:, 0] += 2.5 * (labels == 1)
+        feats[:, 1] += 2.5 * (labels == 2)
+        feats[:, 2] += 2.5 * (labels == 4)
+        out.append(Sequence(f"toy{i}", feats, labels))
+    return out
+
+
+def test_training_beats_the_majority_baseline_by_a_wide_margin():
+    train, test = _toy_sequences(0), _toy_sequences(1, n=2)
+    seg, info = train_segmenter(train, test[:1], FeatureConfig(modalities=("ft",)),
+                                TrainConfig(arch="tcn", epochs=15, seed=0), progress=False)
+    scores = seg.score(test)
+    majority = 100 * np.mean(np.concatenate([s.labels for s in test]) == 0)
+    assert scores.accuracy > majority + 20
+
+
+def test_checkpoint_round_trip_and_refusal(tmp_path):
+    train = _toy_sequences(2, n=2)
+    cfg = FeatureConfig(modalities=("ft",))
+    seg, _ = train_segmenter(train, [], cfg, TrainConfig(arch="bilstm", epochs=1, seed=0), progress=False)
+    path = save_segmenter(tmp_path / "m.safetensors", seg)
+    back = load_segmenter(path, expect_features=cfg)
+    x = train[0].features
+    np.testing.assert_allclose(back.predict(x)[1], seg.predict(x)[1], atol=1e-6)
+    with pytest.raises(InputError, match="trained on features"):
+        load_segmenter(path, expect_features=FeatureConfig(modalities=("ft", "pose")))
+    (tmp_path / "junk.safetensors").write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match="not a readable"):
+        load_segmenter(tmp_path / "junk.safetensors")
+
+
+def test_training_is_reproducible_for_a_seed():
+    train = _toy_sequences(3, n=2)
+    cfg = FeatureConfig(modalities=("ft",))
+    a, _ = train_segmenter(train, [], cfg, TrainConfig(arch="tcn", epochs=2, seed=4), progress=False)
+    b, _ = train_segmenter(train, [], cfg, TrainConfig(arch="tcn", epochs=2, seed=4), progress=False)
+    for (ka, va), (kb, vb) in zip(a.model.state_dict().items(), b.model.state_dict().items()):
+        assert torch.equal(va, vb), ka
+
+
+def test_metrics_cli_reads_files_and_ms_tcn_result_format(tmp_path, capsys):
+    gt_dir, pred_dir = tmp_path / "gt", tmp_path / "pred"
+    gt_dir.mkdir()
+    pred_dir.mkdir()
+    (gt_dir / "ep1.txt").write_text("\n".join(["idle", "idle", "grasped", "grasped", "released"]) + "\n")
+    (pred_dir / "ep1.txt").write_text("### Frame level recognition: ###\nidle grasped grasped grasped released\n")
+    assert main(["metrics", "--gt", str(gt_dir), "--pred", str(pred_dir), "--background", "idle", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["accuracy"] == pytest.approx(80.0)
+    assert {"edit", "f1@10", "f1@25", "f1@50"} <= set(out)
+    assert out["edit"] == pytest.approx(100.0)
+
+
+def test_metrics_cli_mismatched_lengths_is_a_user_error(tmp_path, capsys):
+    (tmp_path / "g.txt").write_text("idle\nidle\n")
+    (tmp_path / "p.txt").write_text("idle\n")
+    assert main(["metrics", "--gt", str(tmp_path / "g.txt"), "--pred", str(tmp_path / "p.txt")]) == 2
+    assert "frames" in capsys.readouterr().err
+
+
+def test_normaliser_uses_training_statistics():
+    n = Normaliser.fit([np.array([[0.0], [2.0]]), np.array([[4.0]])])
+    assert n(np.array([[2.0]]))[0, 0] == pytest.approx(0.0, abs=1e-6)
