@@ -197,3 +197,51 @@ def test_metrics_cli_mismatched_lengths_is_a_user_error(tmp_path, capsys):
 def test_normaliser_uses_training_statistics():
     n = Normaliser.fit([np.array([[0.0], [2.0]]), np.array([[4.0]])])
     assert n(np.array([[2.0]]))[0, 0] == pytest.approx(0.0, abs=1e-6)
+
+
+def _ft_with_triggers(seed, duration=40.0):
+    from tacumi_transfer.sim.sensors import trigger_artefact
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(duration * 1000)) / 1000.0
+    intervals = []
+    s = 1.5
+    while s < duration - 2:
+        pull = rng.uniform(0.3, 0.45)
+        intervals += [(s, s + pull, 1), (s + pull, s + pull + 0.05, 2)]
+        r = s + pull + rng.uniform(1.5, 3.0)
+        intervals.append((r, r + 0.1, 3))
+        s = r + rng.uniform(1.5, 3.0)
+    slow = np.sin(2 * np.pi * t[:, None] * rng.uniform(0.05, 0.3, 6)) * rng.uniform(0.5, 3, 6)
+    w = slow + rng.normal(0, 0.04, (len(t), 6)) + trigger_artefact(t, intervals, rng) + rng.normal(0, 1, 6)
+    return t, w, intervals
+
+
+def test_trigger_model_finds_trigger_events_and_the_filter_removes_them():
+    from tacumi_transfer.segmentation.trigger_model import (filter_with_model, predict_intervals, train_trigger_model,
+                                                             trigger_sequence)
+
+    train = [trigger_sequence(f"s{i}", *_ft_with_triggers(i)) for i in range(3)]
+    model, _ = train_trigger_model(train, [], epochs=12)
+    t, w, truth = _ft_with_triggers(10)
+    scores = model.score([trigger_sequence("test", t, w, truth)])
+    assert min(scores.per_class_f1) > 50  # every trigger class (and none) found
+    found = predict_intervals(model, t, w)
+    hits = sum(any(s - 0.1 <= fs <= e + 0.1 for fs, fe, _ in found) for s, e, _ in truth)
+    assert hits >= 0.9 * len(truth)
+    filtered = filter_with_model(model, t, w)
+    # inside the lock clicks (fast ringing), away from the replaced intervals' edges, the ring is gone
+    inside = np.zeros(len(t), dtype=bool)
+    for s, e, kind in truth:
+        if kind == 2:
+            inside |= (t >= s + 0.01) & (t < e + 0.03)
+    for fs, fe, _ in found:
+        inside &= ~((np.abs(t - fs) < 0.005) | (np.abs(t - fe) < 0.005))
+    quiet = np.ones(len(t), dtype=bool)
+    for s, e, _ in truth:
+        quiet &= ~((t >= s - 0.2) & (t < e + 0.3))
+    noise = np.abs(np.diff(w, axis=0))[quiet[1:]].mean()
+    ring_before = np.abs(np.diff(w, axis=0))[inside[1:]].mean()
+    ring_after = np.abs(np.diff(filtered, axis=0))[inside[1:]].mean()
+    assert ring_before > 1.4 * noise  # the click is there in the raw F/T ...
+    assert ring_after < 1.2 * noise  # ... and only sensor-like noise is left after filtering

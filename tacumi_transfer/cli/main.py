@@ -268,7 +268,7 @@ def _feature_config(args):
 
     return FeatureConfig(modalities=tuple(m.strip() for m in args.modalities.split(",") if m.strip()),
                          image_size=args.image_size, tactile_weights=args.tactile_weights,
-                         camera_weights=args.camera_weights)
+                         camera_weights=args.camera_weights, trigger_model=args.trigger_model)
 
 
 def _extractor(args, config):
@@ -277,10 +277,43 @@ def _extractor(args, config):
     return FeatureExtractor(config, cache_dir=args.cache or Path(args.dataset) / ".features")
 
 
+def cmd_train_trigger(args) -> int:
+    from ..episode.io import EpisodeFile
+    from ..episode.manifest import read_manifest
+    from ..segmentation.train import save_segmenter
+    from ..segmentation.trigger_model import train_trigger_model, trigger_sequence
+
+    folder = Path(args.dataset)
+    manifest = read_manifest(folder)
+    splits = {}
+    for split in ("train", "val"):
+        seqs = []
+        for path in manifest.files(folder, split):
+            with EpisodeFile(path) as ep:
+                raw = ep.stream("right/ft_wrench").load()
+                labels = ep.labels
+                intervals = [(t.start, t.end, t.trigger_id) for t in (labels.triggers.get("right", []) if labels else [])]
+            seqs.append(trigger_sequence(path.stem, raw.timestamps, raw.data, intervals))
+        splits[split] = seqs
+    model, info = train_trigger_model(splits["train"], splits["val"], arch=args.arch, epochs=args.epochs,
+                                      seed=args.seed, progress=True)
+    save_segmenter(args.out, model)
+    result = {"out": str(args.out), "task": "trigger", "best_val_accuracy": info["best_val_accuracy"],
+              "epochs_run": info["epochs_run"]}
+    if args.json:
+        _print_json(result)
+    else:
+        print(f"trained trigger-artefact {args.arch} ({info['epochs_run']} epochs, best validation accuracy "
+              f"{info['best_val_accuracy']:.2f} %); wrote {args.out}")
+    return EXIT_OK
+
+
 def cmd_train(args) -> int:
     from ..segmentation.data import load_sequences
     from ..segmentation.train import TrainConfig, save_segmenter, train_segmenter
 
+    if args.task == "trigger":
+        return cmd_train_trigger(args)
     config = _feature_config(args)
     extractor = _extractor(args, config)
     train = load_sequences(args.dataset, "train", extractor)
@@ -446,6 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--tactile-weights", help="local ResNet-50 weights file (nothing is downloaded)")
         q.add_argument("--camera-weights", help="local ResNet-18 weights file (nothing is downloaded)")
         q.add_argument("--cache", help="feature cache folder (default DATASET/.features)")
+        q.add_argument("--trigger-model", help="trigger-artefact checkpoint for F/T filtering (default: labelled triggers)")
 
     p = sub.add_parser("train", help="train a segmenter on a dataset's train split (early stopping on val)")
     p.add_argument("dataset", help="dataset folder with manifest.yaml")
@@ -454,6 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--class-balanced", action="store_true", help="inverse-sqrt-frequency class weights")
+    p.add_argument("--task", choices=("events", "trigger"), default="events",
+                   help="events: the event segmenter; trigger: the trigger-artefact model on raw F/T")
     feature_args(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)

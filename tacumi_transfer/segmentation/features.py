@@ -46,6 +46,8 @@ class FeatureConfig:
     """Seeds the (random or loaded) encoder projections, so features are reproducible."""
     tactile_weights: str | None = None
     camera_weights: str | None = None
+    trigger_model: str | None = None
+    """Checkpoint of the trigger-artefact model; without one, the episode's labelled trigger intervals are used."""
 
     def __post_init__(self) -> None:
         bad = set(self.modalities) - set(MODALITIES)
@@ -163,9 +165,16 @@ class FeatureExtractor:
         if m == "ft":
             need("right/ft_wrench")
             raw = ep.stream("right/ft_wrench").load()
-            labels = ep.labels
-            intervals = [(t.start, t.end) for t in labels.triggers.get("right", [])] if labels else []
-            filtered = filter_trigger_intervals(raw.timestamps, raw.data, intervals, seed=self.config.seed)
+            if self.config.trigger_model is not None:
+                from .train import load_segmenter
+                from .trigger_model import filter_with_model
+
+                self._trigger = getattr(self, "_trigger", None) or load_segmenter(self.config.trigger_model)
+                filtered = filter_with_model(self._trigger, raw.timestamps, raw.data, seed=self.config.seed)
+            else:
+                labels = ep.labels
+                intervals = [(t.start, t.end) for t in labels.triggers.get("right", [])] if labels else []
+                filtered = filter_trigger_intervals(raw.timestamps, raw.data, intervals, seed=self.config.seed)
             values, counts = bin_mean(raw.timestamps, filtered, clock)
             return np.nan_to_num(values).astype(np.float32)
         if m == "pose":

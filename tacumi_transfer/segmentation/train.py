@@ -47,6 +47,8 @@ class TrainConfig:
     class_balanced: bool = False
     smoothing_weight: float = 0.15
     seed: int = 0
+    n_classes: int = N_CLASSES
+    """5 event classes; 4 for the trigger-artefact model (none, pull, lock, release)."""
 
 
 @dataclass
@@ -74,12 +76,12 @@ class Segmenter:
 
     def score(self, sequences: list[Sequence], background: tuple = ()) -> SegmentationScores:
         preds, probs = zip(*(self.predict(s.features) for s in sequences))
-        return evaluate(list(preds), [s.labels for s in sequences], background=background, num_classes=N_CLASSES,
-                        probabilities=list(probs))
+        return evaluate(list(preds), [s.labels for s in sequences], background=background,
+                        num_classes=self.train_config.n_classes, probabilities=list(probs))
 
 
-def _class_weights(labels: np.ndarray) -> torch.Tensor:
-    counts = np.bincount(labels.ravel(), minlength=N_CLASSES).astype(float)
+def _class_weights(labels: np.ndarray, n_classes: int) -> torch.Tensor:
+    counts = np.bincount(labels.ravel(), minlength=n_classes).astype(float)
     w = 1.0 / np.sqrt(np.maximum(counts, 1.0))
     return torch.as_tensor(w / w.mean() * (counts > 0), dtype=torch.float32)
 
@@ -98,10 +100,11 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
     Y = torch.as_tensor(np.concatenate(Ys))
     if len(X) == 0:
         raise InputError("no training windows left after dropping idle windows")
-    model = build_model(config.arch, X.shape[-1], N_CLASSES)
+    n_classes = config.n_classes
+    model = build_model(config.arch, X.shape[-1], n_classes)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
-    ce = nn.CrossEntropyLoss(weight=_class_weights(Y.numpy()) if config.class_balanced else None)
+    ce = nn.CrossEntropyLoss(weight=_class_weights(Y.numpy(), n_classes) if config.class_balanced else None)
     seg = Segmenter(model, config.arch, feature_config, normaliser, config)
     best_acc, best_state, since, history = -np.inf, None, 0, []
     for epoch in tqdm(range(config.epochs), desc=f"train {config.arch}", unit="epoch", disable=not progress):
@@ -113,10 +116,10 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
             xb, yb = X[idx], Y[idx]
             if isinstance(model, MultiStageTCN):
                 outs = model.forward_stages(xb)
-                loss = sum(ce(o.reshape(-1, N_CLASSES), yb.reshape(-1)) + config.smoothing_weight * smoothing_loss(o)
+                loss = sum(ce(o.reshape(-1, n_classes), yb.reshape(-1)) + config.smoothing_weight * smoothing_loss(o)
                            for o in outs)
             else:
-                loss = ce(model(xb).reshape(-1, N_CLASSES), yb.reshape(-1))
+                loss = ce(model(xb).reshape(-1, n_classes), yb.reshape(-1))
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -171,6 +174,6 @@ def load_segmenter(path: str | os.PathLike, expect_features: FeatureConfig | Non
                          f"{expect_features.image_size})", file=str(path))
     train_config = TrainConfig(**json.loads(meta["train_config"]))
     normaliser = Normaliser(tensors.pop("normaliser.mean").numpy(), tensors.pop("normaliser.std").numpy())
-    model = build_model(meta["arch"], int(meta.get("in_dim", features.dim)), N_CLASSES)
+    model = build_model(meta["arch"], int(meta.get("in_dim", features.dim)), train_config.n_classes)
     model.load_state_dict({k[len("model."):]: v for k, v in tensors.items()})
     return Segmenter(model, meta["arch"], features, normaliser, train_config)
