@@ -71,8 +71,8 @@ class IkSolver:
         self.posture_scale = options.posture_gain / self.range2
         self.damping = options.damping * np.eye(6)
 
-    def solve(self, T_target: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray, int]:
-        """One frame: ``(q, position residual m, rotation residual rad, at-limit mask, iterations)``."""
+    def solve(self, T_target: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, float, float, int]:
+        """One frame: ``(q, position residual m, rotation residual rad, iterations)``."""
         model, data, fid, opt = self.arm.model, self.arm.data, self.arm.tcp_id, self.opt
         target = pin.SE3(T_target[:3, :3], T_target[:3, 3])
         lo, hi = self.lo, self.hi
@@ -106,8 +106,7 @@ class IkSolver:
             q_new = q + J.T @ (sol[:, 0] - sol[:, 1]) + posture
             blocked = (q_new < lo) | (q_new > hi)
             q = np.minimum(np.maximum(q_new, lo), hi)
-        at_limit = (q <= lo + 1e-9) | (q >= hi - 1e-9)
-        return q, float(np.sqrt(ep)), float(np.sqrt(er)), at_limit, it
+        return q, float(np.sqrt(ep)), float(np.sqrt(er)), it
 
     def _restart_seeds(self, q: np.ndarray) -> list[np.ndarray]:
         """The home posture and the current one with the wrist (joint 7) turned half a turn back."""
@@ -126,7 +125,6 @@ class IkSolver:
         n = len(T_targets)
         Q = np.empty((n, 7))
         pos, rot, its = np.empty(n), np.empty(n), np.empty(n, dtype=int)
-        at_limit = np.zeros((n, 7), dtype=bool)
         q = np.asarray(q0, dtype=float)
         tol_p, tol_r = self.opt.tol_position_m * 1.5, self.opt.tol_rotation_rad * 1.5
         for i, T in enumerate(T_targets):
@@ -139,8 +137,9 @@ class IkSolver:
                         best = trial
                     if best[1] <= tol_p and best[2] <= tol_r:
                         break
-            q, pos[i], rot[i], at_limit[i], its[i] = best
+            q, pos[i], rot[i], its[i] = best
             Q[i] = q
+        at_limit = (Q <= self.lo + 1e-9) | (Q >= self.hi - 1e-9)
         reached = (pos <= self.opt.tol_position_m * 1.5) & (rot <= self.opt.tol_rotation_rad * 1.5)
         steps = np.abs(np.diff(Q, axis=0)).max(axis=1) if n > 1 else np.zeros(0)
         jumps = np.flatnonzero(steps > self.opt.max_step_rad) + 1

@@ -5,7 +5,7 @@
   fc removed, a spatial softmax (expected keypoint per channel), projected to 256-D
   (as in Diffusion Policy);
 - F/T: the 6-D wrench, trigger-filtered, bin-mean decimated to the clock;
-- pose: each hand's tracker pose as 7-D, both hands 14-D.
+- pose: each hand's TCP pose (tracker pose through the tracker calibration) as 7-D, both hands 14-D.
 
 Image encoders start from random weights, or from a local weights file the user
 names (``torch.load(weights_only=True)`` or safetensors); nothing is downloaded.
@@ -31,6 +31,7 @@ from ..episode.io import EpisodeFile
 from ..errors import InputError
 from ..sync import synchronise
 from ..sync.resample import bin_mean
+from ..transforms import matrix_from_xyzquat, xyzquat_from_matrix
 from .trigger_filter import filter_trigger_intervals
 
 MODALITIES = ("camera", "tactile", "ft", "pose")
@@ -48,6 +49,8 @@ class FeatureConfig:
     camera_weights: str | None = None
     trigger_model: str | None = None
     """Checkpoint of the trigger-artefact model; without one, the episode's labelled trigger intervals are used."""
+    tracker_calibration: str | None = None
+    """Tracker calibration YAML giving ``T_tracker_tcp``; default: ``calibration/tacumi_default_tracker.yaml``."""
 
     def __post_init__(self) -> None:
         bad = set(self.modalities) - set(MODALITIES)
@@ -74,6 +77,12 @@ class SpatialSoftmax(nn.Module):
         ex = (attn.sum(2) * xs).sum(-1)
         ey = (attn.sum(3) * ys).sum(-1)
         return torch.cat([ex, ey], dim=1)
+
+
+def _default_tracker_calibration() -> Path:
+    from ..robots import robots_dir
+
+    return robots_dir().parent / "calibration" / "tacumi_default_tracker.yaml"
 
 
 def _load_weights(module: nn.Module, path: str | None) -> None:
@@ -116,6 +125,12 @@ class FeatureExtractor:
         torch.manual_seed(config.seed)
         self.tactile = tactile_encoder(config.tactile_weights).eval() if "tactile" in config.modalities else None
         self.camera = camera_encoder(config.camera_weights).eval() if "camera" in config.modalities else None
+
+    def _T_tracker_tcp(self) -> np.ndarray:
+        from ..calibration import load_calibration
+
+        path = self.config.tracker_calibration or _default_tracker_calibration()
+        return np.array(load_calibration(path, kind="tracker").T_tracker_tcp)
 
     def _images(self, encoder: nn.Module, images: np.ndarray, batch: int = 64) -> np.ndarray:
         size = self.config.image_size
@@ -178,8 +193,12 @@ class FeatureExtractor:
             values, counts = bin_mean(raw.timestamps, filtered, clock)
             return np.nan_to_num(values).astype(np.float32)
         if m == "pose":
-            return np.concatenate([need("left/tracker_pose").data, need("right/tracker_pose").data],
-                                  axis=1).astype(np.float32)
+            T_tracker_tcp = self._T_tracker_tcp()
+            poses = []
+            for hand in ("left", "right"):
+                T_vive_tcp = matrix_from_xyzquat(need(f"{hand}/tracker_pose").data) @ T_tracker_tcp
+                poses.append(xyzquat_from_matrix(T_vive_tcp))
+            return np.concatenate(poses, axis=1).astype(np.float32)
         raise AssertionError(m)
 
 
