@@ -272,30 +272,20 @@ def _feature_config(args):
 
 
 def _extractor(args, config):
+    """Feature extractor with the dataset's cache folder (``--cache`` overrides it)."""
     from ..segmentation.features import FeatureExtractor
 
     return FeatureExtractor(config, cache_dir=args.cache or Path(args.dataset) / ".features")
 
 
 def cmd_train_trigger(args) -> int:
-    from ..episode.io import EpisodeFile
-    from ..episode.manifest import read_manifest
     from ..segmentation.train import save_segmenter
-    from ..segmentation.trigger_model import train_trigger_model, trigger_sequence
+    from ..segmentation.trigger_model import load_trigger_sequences, train_trigger_model
 
-    folder = Path(args.dataset)
-    manifest = read_manifest(folder)
-    splits = {}
-    for split in ("train", "val"):
-        seqs = []
-        for path in manifest.files(folder, split):
-            with EpisodeFile(path) as ep:
-                raw = ep.stream("right/ft_wrench").load()
-                labels = ep.labels
-                intervals = [(t.start, t.end, t.trigger_id) for t in (labels.triggers.get("right", []) if labels else [])]
-            seqs.append(trigger_sequence(path.stem, raw.timestamps, raw.data, intervals))
-        splits[split] = seqs
-    model, info = train_trigger_model(splits["train"], splits["val"], arch=args.arch, epochs=args.epochs,
+    splits = {split: load_trigger_sequences(Path(args.dataset), split) for split in ("train", "val")}
+    if not splits["train"]:
+        raise InputError("dataset has no 'train' episodes", file=str(args.dataset))
+    model, info = train_trigger_model(splits["train"], splits["val"], arch=args.arch or "tcn", epochs=args.epochs,
                                       seed=args.seed, progress=True)
     save_segmenter(args.out, model)
     result = {"out": str(args.out), "task": "trigger", "best_val_accuracy": info["best_val_accuracy"],
@@ -303,7 +293,7 @@ def cmd_train_trigger(args) -> int:
     if args.json:
         _print_json(result)
     else:
-        print(f"trained trigger-artefact {args.arch} ({info['epochs_run']} epochs, best validation accuracy "
+        print(f"trained trigger-artefact {args.arch or 'tcn'} ({info['epochs_run']} epochs, best validation accuracy "
               f"{info['best_val_accuracy']:.2f} %); wrote {args.out}")
     return EXIT_OK
 
@@ -320,28 +310,32 @@ def cmd_train(args) -> int:
     val = load_sequences(args.dataset, "val", extractor)
     if not train:
         raise InputError("dataset has no 'train' episodes", file=str(args.dataset))
-    seg, info = train_segmenter(train, val, config, TrainConfig(arch=args.arch, epochs=args.epochs, seed=args.seed,
+    arch = args.arch or "bilstm"
+    seg, info = train_segmenter(train, val, config, TrainConfig(arch=arch, epochs=args.epochs, seed=args.seed,
                                                                 class_balanced=args.class_balanced))
     save_segmenter(args.out, seg)
-    result = {"out": str(args.out), "arch": args.arch, "modalities": list(config.modalities),
+    result = {"out": str(args.out), "arch": arch, "modalities": list(config.modalities),
               "epochs_run": info["epochs_run"], "best_val_accuracy": info["best_val_accuracy"],
               "train_windows": info["train_windows"]}
     if args.json:
         _print_json(result)
     else:
-        print(f"trained {args.arch} on {len(train)} episodes ({info['train_windows']} windows), "
+        print(f"trained {arch} on {len(train)} episodes ({info['train_windows']} windows), "
               f"{info['epochs_run']} epochs, best validation accuracy {info['best_val_accuracy']:.2f} %; wrote {args.out}")
     return EXIT_OK
 
 
 def cmd_evaluate(args) -> int:
     from ..segmentation.data import load_sequences
-    from ..segmentation.features import FeatureExtractor
     from ..segmentation.train import load_segmenter
 
     seg = load_segmenter(args.checkpoint)
-    extractor = FeatureExtractor(seg.feature_config, cache_dir=args.cache or Path(args.dataset) / ".features")
-    sequences = load_sequences(args.dataset, args.split, extractor)
+    if seg.train_config.task == "trigger":
+        from ..segmentation.trigger_model import load_trigger_sequences
+
+        sequences = load_trigger_sequences(Path(args.dataset), args.split)
+    else:
+        sequences = load_sequences(args.dataset, args.split, _extractor(args, seg.feature_config))
     if not sequences:
         raise InputError(f"dataset has no {args.split!r} episodes", file=str(args.dataset))
     scores = seg.score(sequences, background=tuple(args.background or ()))
@@ -483,7 +477,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a segmenter on a dataset's train split (early stopping on val)")
     p.add_argument("dataset", help="dataset folder with manifest.yaml")
-    p.add_argument("--arch", default="bilstm", choices=("bilstm", "tcn", "transformer", "mstcn"))
+    p.add_argument("--arch", choices=("bilstm", "tcn", "transformer", "mstcn"),
+                   help="architecture (default: bilstm for events, tcn for the trigger model)")
     p.add_argument("--out", required=True, help="checkpoint (.safetensors)")
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)

@@ -49,6 +49,8 @@ class TrainConfig:
     seed: int = 0
     n_classes: int = N_CLASSES
     """5 event classes; 4 for the trigger-artefact model (none, pull, lock, release)."""
+    task: str = "events"
+    """``events`` (the event segmenter) or ``trigger`` (the trigger-artefact model)."""
 
 
 @dataclass

@@ -51,7 +51,8 @@ def trigger_sequence(name: str, t: np.ndarray, wrench: np.ndarray, intervals) ->
 
 def train_trigger_model(sequences: list[Sequence], val: list[Sequence], *, arch: str = "tcn", epochs: int = 20,
                         seed: int = 0, progress: bool = False) -> tuple[Segmenter, dict]:
-    config = TrainConfig(arch=arch, epochs=epochs, seed=seed, n_classes=N_TRIGGER_CLASSES, class_balanced=False,
+    config = TrainConfig(arch=arch, epochs=epochs, seed=seed, n_classes=N_TRIGGER_CLASSES, task="trigger",
+                         class_balanced=False,
                          max_idle_fraction=None)
     return train_segmenter(sequences, val, TRIGGER_FEATURES, config, progress=progress)
 
@@ -75,3 +76,21 @@ def filter_with_model(model: Segmenter, t: np.ndarray, wrench: np.ndarray, seed:
     """Raw F/T with the model's trigger intervals replaced by reference noise."""
     intervals = [(s, e) for s, e, _ in predict_intervals(model, t, wrench)]
     return filter_trigger_intervals(t, wrench, intervals, seed=seed, pad_s=0.0)
+
+
+def load_trigger_sequences(folder, split: str | None) -> list[Sequence]:
+    """Raw right-hand F/T of a dataset split with its labelled trigger intervals, as trigger sequences."""
+    from pathlib import Path
+
+    from ..episode.io import EpisodeFile
+    from ..episode.manifest import read_manifest
+
+    folder = Path(folder)
+    out = []
+    for path in read_manifest(folder).files(folder, split):
+        with EpisodeFile(path) as ep:
+            raw = ep.stream("right/ft_wrench").load()
+            labels = ep.labels
+            intervals = [(t.start, t.end, t.trigger_id) for t in (labels.triggers.get("right", []) if labels else [])]
+        out.append(trigger_sequence(path.stem, raw.timestamps, raw.data, intervals))
+    return out
