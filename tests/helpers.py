@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tacumi_transfer.episode import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval, write_episode
+from tacumi_transfer.episode import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
 
 DATA = Path(__file__).parent / "data"
 

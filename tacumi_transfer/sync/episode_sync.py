@@ -56,7 +56,7 @@ def synchronise(ep: EpisodeFile, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
     keys = ep.stream_keys()
     unknown = set(offsets_s) - set(keys)
     if unknown:
-        raise InputError(f"offset given for a stream the episode lacks", file=str(ep.path), stream=sorted(unknown)[0])
+        raise InputError("offset given for a stream the episode lacks", file=str(ep.path), stream=sorted(unknown)[0])
     if not keys:
         raise InputError("episode has no streams to synchronise", file=str(ep.path))
     times = {k: np.asarray(ep.stream(k).timestamps[()], dtype=np.float64) - offsets_s.get(k, 0.0) for k in keys}
