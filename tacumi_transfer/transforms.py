@@ -93,3 +93,9 @@ def transform_errors(T_estimate: np.ndarray, T_true: np.ndarray) -> tuple[float,
     dR = np.asarray(T_true)[:3, :3].T @ np.asarray(T_estimate)[:3, :3]
     dt = np.asarray(T_estimate)[:3, 3] - np.asarray(T_true)[:3, 3]
     return rotation_angle_deg(dR), float(np.linalg.norm(dt) * 1e3)
+
+
+def perturb_pose(T: np.ndarray, rng: np.random.Generator, trans_rms_m: float, rot_rms_rad: float) -> np.ndarray:
+    """``T @ exp6([v, w])``: isotropic Gaussian twist with RMS ``|v| = trans_rms_m`` and ``|w| = rot_rms_rad``."""
+    twist = np.concatenate([rng.normal(0, trans_rms_m / np.sqrt(3), 3), rng.normal(0, rot_rms_rad / np.sqrt(3), 3)])
+    return (se3(T) * pin.exp6(twist)).homogeneous

@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tacumi_transfer.calibration.synthetic import PANDA_FLANGE, PANDA_Q_HOME, panda_model
+from tacumi_transfer.mapping.panda import FLANGE, Q_HOME, load_panda
 from tacumi_transfer.robots import default_gripper, load_franka_limits
 
 
@@ -16,7 +16,7 @@ def test_planning_velocity_limits_match_libfranka_margins():
 
 
 def test_limits_file_matches_example_robot_data_position_limits():
-    model, _ = panda_model()
+    model = load_panda().model
     limits = load_franka_limits()
     np.testing.assert_allclose(model.lowerPositionLimit[:7], limits.q_min, atol=1e-4)
     np.testing.assert_allclose(model.upperPositionLimit[:7], limits.q_max, atol=1e-4)
@@ -24,14 +24,14 @@ def test_limits_file_matches_example_robot_data_position_limits():
 
 def test_gripper_mounts_on_the_panda_flange():
     """Appending the gripper at panda_link8 puts its TCP where T_flange_tcp says."""
-    panda, _ = panda_model()
+    panda = pin.buildModelFromUrdf(str(load_panda().urdf_path))  # the plain URDF, without our added tcp frame
     gripper = default_gripper()
-    mounted = pin.appendModel(panda, gripper.model, panda.getFrameId(PANDA_FLANGE), pin.SE3.Identity())
+    mounted = pin.appendModel(panda, gripper.model, panda.getFrameId(FLANGE), pin.SE3.Identity())
     data = mounted.createData()
     q = pin.neutral(mounted)
-    q[:7] = PANDA_Q_HOME
+    q[:7] = Q_HOME
     pin.framesForwardKinematics(mounted, data, q)
-    T_flange = data.oMf[mounted.getFrameId(PANDA_FLANGE)]
+    T_flange = data.oMf[mounted.getFrameId(FLANGE)]
     T_tcp = data.oMf[mounted.getFrameId("tcp")]
     np.testing.assert_allclose(T_flange.actInv(T_tcp).homogeneous, gripper.T("handle", "tcp"), atol=1e-12)
 

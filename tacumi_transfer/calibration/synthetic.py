@@ -12,48 +12,26 @@ Gaussian components scaled so that the RMS norms equal the stated values.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
 
+from ..mapping.panda import Q_HOME, load_panda
 from ..robots import Payload, default_gripper
-from ..transforms import se3
-
-PANDA_FLANGE = "panda_link8"
-PANDA_Q_HOME = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
-
-
-@lru_cache(maxsize=1)
-def panda_model() -> tuple[pin.Model, pin.Data]:
-    """Panda from example-robot-data (official inertials)."""
-    import example_robot_data
-
-    robot = example_robot_data.load("panda")
-    return robot.model, robot.model.createData()
+from ..transforms import perturb_pose
 
 
 def flange_pose(q_arm: np.ndarray) -> np.ndarray:
-    """``T_base_flange`` for 7 arm joints (fingers closed)."""
-    model, data = panda_model()
-    q = pin.neutral(model)
-    q[:7] = q_arm
-    pin.framesForwardKinematics(model, data, q)
-    return data.oMf[model.getFrameId(PANDA_FLANGE)].homogeneous.copy()
-
-
-def perturb(T: np.ndarray, rng: np.random.Generator, trans_rms_m: float, rot_rms_rad: float) -> np.ndarray:
-    """``T @ exp6([v, w])`` with RMS ``|v| = trans_rms_m`` and ``|w| = rot_rms_rad``."""
-    twist = np.concatenate([rng.normal(0, trans_rms_m / np.sqrt(3), 3),
-                            rng.normal(0, rot_rms_rad / np.sqrt(3), 3)])
-    return (se3(T) * pin.exp6(twist)).homogeneous
+    """``T_base_flange`` for 7 arm joints (example-robot-data Panda, Pinocchio forward kinematics)."""
+    arm = load_panda()
+    return arm.fk(q_arm, arm.flange_id)
 
 
 def random_arm_configurations(n: int, rng: np.random.Generator, spread_rad: float = 0.6) -> np.ndarray:
     """``n`` configurations around the home posture, inside the joint limits with a margin."""
-    model, _ = panda_model()
-    lo, hi = model.lowerPositionLimit[:7] + 0.1, model.upperPositionLimit[:7] - 0.1
-    q = PANDA_Q_HOME + rng.uniform(-spread_rad, spread_rad, size=(n, 7))
+    arm = load_panda()
+    lo, hi = arm.q_min + 0.1, arm.q_max - 0.1
+    q = Q_HOME + rng.uniform(-spread_rad, spread_rad, size=(n, 7))
     return np.clip(q, lo, hi)
 
 
@@ -85,11 +63,11 @@ def synthetic_hand_eye_session(n_pairs: int = 30, seed: int = 0, *, tracker_nois
     Y = default_T_base_world(rng)
     A_true = np.stack([flange_pose(q) for q in random_arm_configurations(n_pairs, rng)])
     B_true = np.linalg.inv(Y) @ A_true @ X
-    A = np.stack([perturb(a, rng, *robot_noise) for a in A_true])
-    B = np.stack([perturb(b, rng, *tracker_noise) for b in B_true])
+    A = np.stack([perturb_pose(a, rng, *robot_noise) for a in A_true])
+    B = np.stack([perturb_pose(b, rng, *tracker_noise) for b in B_true])
     out = rng.choice(n_pairs, size=n_outliers, replace=False) if n_outliers else np.array([], dtype=int)
     for i in out:
-        B[i] = perturb(B[i], rng, *outlier_size)
+        B[i] = perturb_pose(B[i], rng, *outlier_size)
     return HandEyeSession(A, B, X, Y, np.sort(out))
 
 
@@ -189,7 +167,7 @@ def synthetic_pivot_session(n_poses: int = 40, seed: int = 0, *, tilt_deg: float
         tilt = rng.uniform(-1, 1, 2) * np.radians(tilt_deg)
         R = pin.rpy.rpyToMatrix(np.pi + tilt[0], tilt[1], rng.uniform(-np.pi, np.pi))
         T_world_tcp = pin.SE3(R, p_pivot).homogeneous
-        poses.append(perturb(T_world_tcp @ np.linalg.inv(T_tracker_tcp), rng, *tracker_noise))
+        poses.append(perturb_pose(T_world_tcp @ np.linalg.inv(T_tracker_tcp), rng, *tracker_noise))
     return PivotSession(np.stack(poses), T_tracker_tcp[:3, 3].copy(), p_pivot)
 
 

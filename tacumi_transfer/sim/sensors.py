@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..robots import Payload
-from ..transforms import se3
+from ..transforms import perturb_pose
 
 
 # --- F/T --------------------------------------------------------------------------------------
@@ -122,14 +122,7 @@ def tracker_sample_times(duration: float, model: TrackerNoiseModel, rng: np.rand
 
 
 def jitter_poses(T: np.ndarray, model: TrackerNoiseModel, rng: np.random.Generator) -> np.ndarray:
-    import pinocchio as pin
-
-    out = np.empty_like(T)
-    for i, pose in enumerate(T):
-        twist = np.concatenate([rng.normal(0, model.jitter_m / np.sqrt(3), 3),
-                                rng.normal(0, model.jitter_rad / np.sqrt(3), 3)])
-        out[i] = (se3(pose) * pin.exp6(twist)).homogeneous
-    return out
+    return np.stack([perturb_pose(pose, rng, model.jitter_m, model.jitter_rad) for pose in T])
 
 
 # --- tactile ----------------------------------------------------------------------------------
