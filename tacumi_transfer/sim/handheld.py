@@ -27,6 +27,7 @@ from scipy.interpolate import CubicSpline
 from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
 from ..robots import default_gripper
+from ..sync.episode_sync import interpolate_columns
 from ..transforms import xyzquat_from_matrix
 from .board import BoardLayout, default_T_vive_world, sample_board_layout
 from .motion import HandTrajectory, Tremor, look_down_pose
@@ -318,12 +319,6 @@ def _spline_rows(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.nda
     return CubicSpline(t_src, values, axis=0)(np.clip(t, t_src[0], t_src[-1]))
 
 
-def _interp_rows(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    flat = values.reshape(len(values), -1)
-    return np.stack([np.interp(t, t_src, flat[:, j]) for j in range(flat.shape[1])], axis=1).reshape(
-        (len(t),) + values.shape[1:])
-
-
 def _width_at(events: list[tuple[float, float]], t: np.ndarray) -> np.ndarray:
     times = np.array([e[0] for e in events])
     widths = np.array([e[1] for e in events])
@@ -355,7 +350,7 @@ def _build_episode(demo: _Demo, rng: np.random.Generator, seed: int) -> Episode:
     T_world_tcp_ft = demo.planned_pose("right", t_ft)
     T_world_tcp_ft[:, :3, 3] += _spline_rows(t_phys, offsets, t_ft)
     T_world_sensor = T_world_tcp_ft @ T_tcp_ft
-    w_hand = _interp_rows(t_phys, wrench_world["right"], t_ft)  # hand on cable, world, about TCP
+    w_hand = interpolate_columns(t_phys, wrench_world["right"], t_ft)  # hand on cable, world, about TCP
     R_sensor_world = T_world_sensor[:, :3, :3].transpose(0, 2, 1)
     f_tool = np.einsum("nij,nj->ni", R_sensor_world, -w_hand[:, :3])  # cable on tool, sensor axes
     tau_tool_tcp = np.einsum("nij,nj->ni", R_sensor_world, -w_hand[:, 3:])
