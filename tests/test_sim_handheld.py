@@ -206,3 +206,31 @@ def test_regression_min_jerk_never_leaves_the_unit_interval():
     tau = np.linspace(0.999, 1.0, 200001)
     s = min_jerk(tau)
     assert s.max() <= 1.0 and s.min() >= 0.0
+
+
+def test_mapped_demo_wrench_recovers_the_simulated_contact_wrench(episode_file, ep):
+    """The comparison's demo side (filter, payload, re-tare, {G}->{R}) against the physics, true calibration."""
+    from tacumi_transfer.calibration.wrench_mapping import map_wrench
+    from tacumi_transfer.compare.api import lowpass
+    from tacumi_transfer.compare.demo_wrench import mapped_demo_wrench
+    from tacumi_transfer.robots import Payload
+
+    cal = ep.ground_truth["calibration"]
+    payload = Payload(float(cal["payload_mass"]), np.asarray(cal["payload_com"]), np.zeros((3, 3)))
+    demo = mapped_demo_wrench(episode_file, T_tracker_tcp=cal["T_tracker_tcp"], T_vive_world=cal["T_vive_world"],
+                              payload=payload)
+    gt = ep.ground_truth["physics"]
+    T_tcp_R = default_gripper().T("tcp", "handle")
+    truth = []
+    for T, w in zip(matrix_from_xyzquat(gt["tcp_right"]), gt["right_wrench_world"]):
+        X = np.eye(4)
+        X[:3, 3] = T[:3, 3]  # world axes at the TCP: the frame the physics wrench is given in
+        truth.append(map_wrench(np.linalg.inv(T @ T_tcp_R) @ X, -w))
+    truth = lowpass(np.array(truth), 240.0, 4.0)
+    ours = lowpass(demo.wrench_R, demo.rate_hz, 4.0)
+    keep = ~demo.excluded[np.clip(np.searchsorted(demo.time, gt["time"]), 0, len(demo.time) - 1)]
+    ours_at = np.stack([np.interp(gt["time"], demo.time, ours[:, a]) for a in range(6)], axis=1)[keep]
+    err = np.sqrt(np.mean((ours_at - truth[keep]) ** 2, axis=0))
+    assert np.all(err[:3] < 0.3) and np.all(err[3:] < 0.03), err
+    dominant = int(np.argmax(np.ptp(truth[keep][:, :3], axis=0)))
+    assert np.corrcoef(ours_at[:, dominant], truth[keep][:, dominant])[0, 1] > 0.8

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.spatial.transform import Rotation
 
 from ..errors import DegenerateMotionError, InputError
 from ..robots import Payload
@@ -125,3 +126,28 @@ def compensate(wrench_sensor, R_base_sensor, payload: Payload, force_bias, torqu
             inertial = inertia * pin.Motion(acc[k]) + v.cross(inertia * v)
             out[k] += inertial.vector
     return out
+
+
+def payload_wrench(payload: Payload, T_world_sensor: np.ndarray, dt: float,
+                   gravity_world=(0.0, 0.0, -9.81)) -> np.ndarray:
+    """``(N, 6)`` wrench the payload puts on the sensor (sensor frame): weight minus inertia.
+
+    Velocities and accelerations come from central differences of the sampled
+    sensor poses (``dt`` apart): ``a_com = a + alpha x c + w x (w x c)``,
+    ``f = m (g - a_com)``, ``tau = c x f - I_c alpha - w x (I_c w)``.
+    """
+    R = T_world_sensor[:, :3, :3]
+    p = T_world_sensor[:, :3, 3]
+    a_world = np.gradient(np.gradient(p, dt, axis=0), dt, axis=0)
+    rotvec = Rotation.from_matrix(R[:-1].transpose(0, 2, 1) @ R[1:]).as_rotvec() / dt  # body rates between samples
+    w_body = np.vstack([rotvec[:1], (rotvec[:-1] + rotvec[1:]) / 2, rotvec[-1:]])
+    alpha = np.gradient(w_body, dt, axis=0)
+    Rt = R.transpose(0, 2, 1)
+    g_s = Rt @ np.asarray(gravity_world)
+    a_s = np.einsum("nij,nj->ni", Rt, a_world)
+    c = payload.com
+    a_com = a_s + np.cross(alpha, c) + np.cross(w_body, np.cross(w_body, c))
+    f = payload.mass * (g_s - a_com)
+    Iw = w_body @ payload.inertia_com.T
+    tau = np.cross(c, f) - alpha @ payload.inertia_com.T - np.cross(w_body, Iw)
+    return np.concatenate([f, tau], axis=1)

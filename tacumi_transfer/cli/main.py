@@ -166,23 +166,30 @@ def _fmt(M) -> str:
 
 # --- map / retime ------------------------------------------------------------------------------
 
-def _mapping_calibration(paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+_CALIBRATION_SOURCES = {"tracker": "a tracker calibration (calibrate tracker)",
+                        "board": "a board registration (calibrate board)",
+                        "ft": "an F/T payload calibration (calibrate ft)"}
+
+
+def _calibrations(paths: list[str], need: tuple[str, ...], stage: str) -> dict:
+    """The calibration files ``paths`` by kind; exactly the kinds in ``need`` are required."""
     from ..calibration import load_calibration
 
-    tracker = board = None
-    for path in paths:
+    found = {}
+    for path in paths or []:
         cal = load_calibration(path)
-        if cal.kind == "tracker":
-            tracker = np.array(cal.T_tracker_tcp)
-        elif cal.kind == "board":
-            board = np.array(cal.T_vive_world)
-        else:
-            raise InputError(f"a {cal.kind!r} calibration is not used by the mapping (give tracker and board)",
-                             file=path)
-    if tracker is None or board is None:
-        missing = "a tracker calibration (calibrate tracker)" if tracker is None else "a board registration (calibrate board)"
-        raise InputError(f"--calibration needs {missing} as well")
-    return tracker, board
+        if cal.kind not in need:
+            raise InputError(f"a {cal.kind!r} calibration is not used by {stage} (give {', '.join(need)})", file=path)
+        found[cal.kind] = cal
+    for kind in need:
+        if kind not in found:
+            raise InputError(f"--calibration needs {_CALIBRATION_SOURCES[kind]} as well")
+    return found
+
+
+def _mapping_calibration(paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    cals = _calibrations(paths, ("tracker", "board"), "the mapping")
+    return np.array(cals["tracker"].T_tracker_tcp), np.array(cals["board"].T_vive_world)
 
 
 def cmd_map(args) -> int:
@@ -377,13 +384,95 @@ def cmd_synth(args) -> int:
         result = {"out": str(args.out), "episodes": [e.file for e in manifest.episodes],
                   "splits": {s: sum(e.split == s for e in manifest.episodes) for s in ("train", "val", "test")}}
     else:
-        raise InputError(f"--domain {args.domain}: not available yet in this build (handheld, calibration); "
-                         "teleop episodes come with the robot replay")
+        from ..sim.dataset import write_teleop_dataset
+        from ..sim.teleop import quick_teleop_config
+
+        if args.episodes < 1:
+            raise InputError("--episodes must be at least 1")
+        manifest = write_teleop_dataset(Path(args.out), episodes=args.episodes, seed=args.seed,
+                                        config=quick_teleop_config(render_camera=not args.no_camera))
+        result = {"out": str(args.out), "episodes": [e.file for e in manifest.episodes], "splits": {"test": len(
+            manifest.episodes)}}
     if args.json:
         _print_json(result)
     else:
         for k, v in result.items():
             print(f"{k}: {v}")
+    return EXIT_OK
+
+
+def cmd_replay(args) -> int:
+    from ..replay import CellConfig, ReplayConfig, replay_retimed, write_replayed
+    from ..sim.board import layout_from_dict
+    from ..sim.sensors import CameraModel
+
+    scene = None
+    if args.scene:
+        import yaml
+
+        try:
+            scene = layout_from_dict(yaml.safe_load(Path(args.scene).read_text()))
+        except (OSError, yaml.YAMLError, TypeError, KeyError, ValueError) as exc:
+            raise InputError(f"cannot read the scene description: {exc}", file=args.scene) from None
+    config = ReplayConfig(cell=CellConfig(physics_rate_hz=args.physics_rate, solver_iterations=args.solver_iterations),
+                          camera=CameraModel(rate_hz=args.camera_rate) if args.camera_rate > 0 else None)
+    result, episode = replay_retimed(args.retimed, config, scene=scene, progress=not args.json)
+    write_replayed(args.out, episode)
+    report = {"out": str(args.out), "robot_s": result.robot_s, "wall_s": result.wall_s,
+              "real_time_factor": result.real_time_factor, "clips_captured": result.clips,
+              "grasps": [{"time_s": t, "arm": a, "caught": c} for t, a, c in result.caught]}
+    if args.json:
+        _print_json(report)
+        return EXIT_OK
+    print(f"replayed {result.robot_s:.1f} s of robot time in {result.wall_s:.1f} s "
+          f"({result.real_time_factor:.2f}x real time); clips holding the cable: {result.clips}")
+    for t, arm, caught in result.caught:
+        print(f"  {t:8.2f} s  {arm:5s} jaw closed {'on the cable' if caught else 'on nothing'}")
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def cmd_compare(args) -> int:
+    from ..compare import compare_episodes, plot_comparison
+    from ..robots import Payload
+
+    cals = _calibrations(args.calibration, ("tracker", "board", "ft"), "the wrench comparison")
+    ft = cals["ft"]
+    payload = Payload(float(ft.mass), np.array(ft.com), np.zeros((3, 3)))
+    inject = None
+    if args.inject_error:
+        parts = args.inject_error.split(",")
+        try:
+            deg, mm = float(parts[0]), float(parts[1])
+            axis = parts[2] if len(parts) > 2 else "z"
+            if axis not in ("x", "y", "z") or len(parts) > 3:
+                raise ValueError(axis)
+        except (ValueError, IndexError):
+            raise InputError("--inject-error wants DEG,MM[,AXIS] (e.g. 5,10 or 5,10,x)") from None
+        inject = (deg, mm * 1e-3, axis)
+    results = compare_episodes(args.demo, args.replayed, T_tracker_tcp=np.array(cals["tracker"].T_tracker_tcp),
+                               T_vive_world=np.array(cals["board"].T_vive_world), payload=payload,
+                               inject_error=inject, bandwidth_hz=args.bandwidth)
+    plots = []
+    if args.plots:
+        plots = [str(p) for p in plot_comparison(results, Path(args.plots))]
+    report = {name: {"overall": r.overall.as_dict(), "verdicts": r.verdict_counts(), "skills": r.table(),
+                     **r.extra} for name, r in results.items()} | {"plots": plots}
+    if args.json:
+        _print_json(report)
+        return EXIT_OK
+    for name, r in results.items():
+        o = r.overall
+        print(f"{name}: force NRMSE {o.force_nrmse:.3f}, torque NRMSE {o.torque_nrmse:.3f}, "
+              f"force RMSE {np.mean([o.rmse[a] for a in ('fx', 'fy', 'fz')]):.3f} N; verdicts {r.verdict_counts()}")
+    print(f"{'#':>3} {'skill':20s} {'demo s':>13} {'F nrmse':>8} {'T nrmse':>8} {'r(fx,fy,fz)':>20} "
+          f"{'peak demo':>9} {'peak sim':>8}  verdict")
+    for s in results["calibrated"].skills:
+        r = ", ".join("nan" if np.isnan(s.pearson[a]) else f"{s.pearson[a]:.2f}" for a in ("fx", "fy", "fz"))
+        print(f"{s.index:3d} {s.class_name:20s} {s.demo_start:6.1f}-{s.demo_end:6.1f} {s.force_nrmse:8.3f} "
+              f"{s.torque_nrmse:8.3f} {r:>20} {s.peak_force_demo_n:9.2f} {s.peak_force_replay_n:8.2f}  {s.verdict}")
+    for p in plots:
+        print(f"wrote {p}")
     return EXIT_OK
 
 
@@ -458,6 +547,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_retime)
 
+    p = sub.add_parser("replay", help="replay a retimed demo on two simulated Pandas in the cable world (PyBullet)")
+    p.add_argument("retimed", help="retimed episode from `tacumi-transfer retime`")
+    p.add_argument("--out", required=True, help="output robot episode")
+    p.add_argument("--scene", help="scene description YAML (board layout) when the episode carries none")
+    p.add_argument("--physics-rate", type=float, default=240.0,
+                   help="physics = control rate in Hz (default 240, the demos' rate; 1000 follows every 1 kHz sample)")
+    p.add_argument("--solver-iterations", type=int, default=30, help="PyBullet constraint-solver iterations")
+    p.add_argument("--camera-rate", type=float, default=0.0, help="third-person camera rate in Hz (default 0: none)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("compare", help="per-skill wrench comparison: replayed robot vs mapped demo, in {R}")
+    p.add_argument("demo", help="the handheld demo episode")
+    p.add_argument("replayed", help="its replay from `tacumi-transfer replay`")
+    p.add_argument("--calibration", action="append", metavar="YAML",
+                   help="tracker, board and ft calibration files (repeat)")
+    p.add_argument("--inject-error", metavar="DEG,MM[,AXIS]",
+                   help="also compare with a sensor-frame calibration error: DEG about the sensor AXIS (default z), "
+                        "MM along its x")
+    p.add_argument("--bandwidth", type=float, default=4.0,
+                   help="common low-pass in Hz (default 4: below the hand tremor band, 8-12 Hz)")
+    p.add_argument("--plots", metavar="DIR", help="write overlay and per-skill plots (PNG) here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_compare)
+
     p = sub.add_parser("metrics", help="segmentation metrics, computed as the canonical MS-TCN evaluation")
     p.add_argument("--gt", required=True, help="ground-truth label file or folder (one label per line)")
     p.add_argument("--pred", required=True, help="prediction file or folder (one per line, or MS-TCN result format)")
@@ -509,9 +623,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_ablate)
 
     p = sub.add_parser("synth", help="generate synthetic demonstrations or calibration sessions with ground truth")
-    p.add_argument("--domain", default="handheld", help="handheld (default) or calibration (teleop: not yet)")
+    p.add_argument("--domain", default="handheld", choices=("handheld", "teleop", "calibration"),
+                   help="handheld demos (default), teleop robot demos (simulated Franka pair, slower operator), "
+                        "or calibration sessions")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--episodes", type=int, default=1, help="handheld demonstrations to generate (default 1)")
+    p.add_argument("--episodes", type=int, default=1, help="demonstrations to generate (default 1)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed; identical seeds give identical files")
     p.add_argument("--no-camera", action="store_true", help="skip the third-person camera stream (faster)")
     p.add_argument("--pairs", type=int, default=30, help="calibration: hand-eye pose pairs (default 30)")

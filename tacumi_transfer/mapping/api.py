@@ -115,6 +115,8 @@ def write_mapped(out: str | os.PathLike, result: MappingResult) -> Path:
                                       calibration_ref=source_meta.calibration_ref,
                                       episode_id=f"{source_meta.episode_id}_mapped",
                                       extra={"stage": "mapped", "source": result.source,
+                                             **({"scene": source_meta.extra["scene"]} if "scene" in source_meta.extra
+                                                else {}),
                                              "T_world_base": {h: m.T_world_base.tolist() for h, m in result.arms.items()},
                                              "report": result.report()}), labels=labels)
     for hand, m in result.arms.items():

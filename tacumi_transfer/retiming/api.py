@@ -20,7 +20,7 @@ import numpy as np
 
 from ..conventions import EVENT_CLASSES
 from ..episode.io import EpisodeFile, write_episode
-from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
+from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
 from ..errors import InputError
 from ..mapping.panda import Q_HOME, load_panda
 from ..robots import load_franka_limits
@@ -214,8 +214,17 @@ def retime_mapped(path: str | os.PathLike, *, tolerance_m: float = 1e-3) -> tupl
         demo_at = np.interp(frames, tau, traj.demo_time)
         idx = np.clip(np.searchsorted(labels.frame_timestamps, demo_at, side="right") - 1, 0, None)
         ids = np.asarray(labels.frame_class_ids)[idx]
-        episode.labels = Labels(frames, ids, Labels.segments_from_frames(frames, ids), {})
+        triggers = {hand: [TriggerInterval(float(robot_time_at(traj.demo_time, iv.start)),
+                                           float(robot_time_at(traj.demo_time, iv.end)), iv.trigger_id)
+                           for iv in intervals] for hand, intervals in labels.triggers.items()}
+        episode.labels = Labels(frames, ids, Labels.segments_from_frames(frames, ids), triggers)
     return traj, episode
+
+
+def robot_time_at(demo_time: np.ndarray, t_demo, dt: float = DT) -> np.ndarray:
+    """Robot time (s) of the first 1 kHz sample whose demo time reaches ``t_demo`` (the time map's inverse)."""
+    idx = np.searchsorted(np.asarray(demo_time), np.asarray(t_demo, dtype=float), side="left")
+    return np.clip(idx, 0, len(demo_time) - 1) * dt
 
 
 def write_retimed(out: str | os.PathLike, episode: Episode) -> Path:

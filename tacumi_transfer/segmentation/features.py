@@ -5,7 +5,8 @@
   fc removed, a spatial softmax (expected keypoint per channel), projected to 256-D
   (as in Diffusion Policy);
 - F/T: the 6-D wrench, trigger-filtered, bin-mean decimated to the clock;
-- pose: each hand's TCP pose (tracker pose through the tracker calibration) as 7-D, both hands 14-D.
+- pose: each hand's TCP pose in the board frame (trackers through the tracker calibration and the
+  board registration; robots by forward kinematics) as 7-D, both hands 14-D.
 
 Image encoders start from random weights, or from a local weights file the user
 names (``torch.load(weights_only=True)`` or safetensors); nothing is downloaded.
@@ -51,12 +52,22 @@ class FeatureConfig:
     """Checkpoint of the trigger-artefact model; without one, the episode's labelled trigger intervals are used."""
     tracker_calibration: str | None = None
     """Tracker calibration YAML giving ``T_tracker_tcp``; default: ``calibration/tacumi_default_tracker.yaml``."""
+    board_calibration: str | None = None
+    """Board registration YAML giving ``T_vive_world``; default: ``calibration/tacumi_default_board.yaml``."""
+    ft_calibration: str | None = None
+    """F/T payload calibration YAML (``ft_mode="contact"``); default: ``calibration/tacumi_default_ft.yaml``."""
+    ft_mode: str = "raw"
+    """``raw``: the sensor reading, trigger-filtered (the seed paper); ``contact``: the contact wrench
+    on the tool in the wrist frame {R}, with the tool's weight and the sensor bias removed, the same
+    quantity on every platform (handheld through the calibration, robots through the tool model)."""
 
     def __post_init__(self) -> None:
         bad = set(self.modalities) - set(MODALITIES)
         if bad or not self.modalities:
             raise InputError(f"modalities must be a non-empty subset of {', '.join(MODALITIES)}, got "
                              f"{', '.join(self.modalities) or 'none'}")
+        if self.ft_mode not in ("raw", "contact"):
+            raise InputError(f"ft_mode must be raw or contact, got {self.ft_mode!r}")
 
     @property
     def dim(self) -> int:
@@ -79,10 +90,10 @@ class SpatialSoftmax(nn.Module):
         return torch.cat([ex, ey], dim=1)
 
 
-def _default_tracker_calibration() -> Path:
+def _default_calibration(kind: str) -> Path:
     from ..robots import robots_dir
 
-    return robots_dir().parent / "calibration" / "tacumi_default_tracker.yaml"
+    return robots_dir().parent / "calibration" / f"tacumi_default_{kind}.yaml"
 
 
 def _load_weights(module: nn.Module, path: str | None) -> None:
@@ -126,11 +137,26 @@ class FeatureExtractor:
         self.tactile = tactile_encoder(config.tactile_weights).eval() if "tactile" in config.modalities else None
         self.camera = camera_encoder(config.camera_weights).eval() if "camera" in config.modalities else None
 
-    def _T_tracker_tcp(self) -> np.ndarray:
+    def _calibration(self, kind: str):
         from ..calibration import load_calibration
 
-        path = self.config.tracker_calibration or _default_tracker_calibration()
-        return np.array(load_calibration(path, kind="tracker").T_tracker_tcp)
+        path = getattr(self.config, f"{kind}_calibration") or _default_calibration(kind)
+        return load_calibration(path, kind=kind)
+
+    def _contact_wrench(self, ep: EpisodeFile, path: Path) -> tuple[np.ndarray, np.ndarray]:
+        """``(t, contact wrench in {R})`` of the right hand, on a robot or through the handheld calibration."""
+        from ..compare.api import robot_contact_wrench
+        from ..compare.demo_wrench import mapped_demo_wrench
+        from ..robots import Payload
+
+        if ep.has_stream("right/flange_pose"):
+            t, wrench, _ = robot_contact_wrench(ep, "right")
+            return t, wrench
+        ft = self._calibration("ft")
+        demo = mapped_demo_wrench(path, T_tracker_tcp=np.array(self._calibration("tracker").T_tracker_tcp),
+                                  T_vive_world=np.array(self._calibration("board").T_vive_world),
+                                  payload=Payload(float(ft.mass), np.array(ft.com), np.zeros((3, 3))))
+        return demo.time, demo.wrench_R
 
     def _images(self, encoder: nn.Module, images: np.ndarray, batch: int = 64) -> np.ndarray:
         size = self.config.image_size
@@ -177,6 +203,10 @@ class FeatureExtractor:
             return self._images(self.tactile, need("left/tactile_image").data)
         if m == "camera":
             return self._images(self.camera, need("scene/camera_rgb").data)
+        if m == "ft" and self.config.ft_mode == "contact":
+            t, wrench = self._contact_wrench(ep, path)
+            values, _ = bin_mean(t, wrench, clock)
+            return np.nan_to_num(values).astype(np.float32)
         if m == "ft":
             need("right/ft_wrench")
             raw = ep.stream("right/ft_wrench").load()
@@ -193,11 +223,17 @@ class FeatureExtractor:
             values, counts = bin_mean(raw.timestamps, filtered, clock)
             return np.nan_to_num(values).astype(np.float32)
         if m == "pose":
-            T_tracker_tcp = self._T_tracker_tcp()
+            # T_world_tcp (board frame) on every platform: trackers through the calibration, robots by FK.
             poses = []
             for hand in ("left", "right"):
-                T_vive_tcp = matrix_from_xyzquat(need(f"{hand}/tracker_pose").data) @ T_tracker_tcp
-                poses.append(xyzquat_from_matrix(T_vive_tcp))
+                if f"{hand}/tcp_pose" in synced.streams and "T_world_base" in ep.metadata.extra:
+                    T_world_base = np.asarray(ep.metadata.extra["T_world_base"][hand])
+                    T_world_tcp = T_world_base @ matrix_from_xyzquat(synced.streams[f"{hand}/tcp_pose"].data)
+                else:
+                    T_world_vive = np.linalg.inv(np.array(self._calibration("board").T_vive_world))
+                    T_tracker_tcp = np.array(self._calibration("tracker").T_tracker_tcp)
+                    T_world_tcp = T_world_vive @ matrix_from_xyzquat(need(f"{hand}/tracker_pose").data) @ T_tracker_tcp
+                poses.append(xyzquat_from_matrix(T_world_tcp))
             return np.concatenate(poses, axis=1).astype(np.float32)
         raise AssertionError(m)
 

@@ -78,6 +78,25 @@ def sample_board_layout(rng: np.random.Generator, ranges: LayoutRanges = LayoutR
     return BoardLayout(tuple(clips))
 
 
+def layout_to_dict(layout: BoardLayout) -> dict:
+    """The scene description as plain data (JSON/YAML), e.g. for episode metadata ``extra["scene"]``."""
+    from dataclasses import asdict
+
+    doc = asdict(layout)
+    doc["clips"] = [asdict(c) for c in layout.clips]
+    return doc
+
+
+def layout_from_dict(doc: dict) -> BoardLayout:
+    """Inverse of :func:`layout_to_dict`; unknown keys raise ``TypeError``."""
+    doc = dict(doc)
+    clips = tuple(ClipPose(**{k: float(v) for k, v in c.items()}) for c in doc.pop("clips"))
+    for key in ("anchor", "clip_size"):
+        if key in doc:
+            doc[key] = tuple(float(v) for v in doc[key])
+    return BoardLayout(clips, **doc)
+
+
 BOARD_FIDUCIALS = np.array([[-0.05, -0.20, 0.0], [0.85, -0.20, 0.0], [0.85, 0.20, 0.0], [-0.05, 0.20, 0.0],
                             [0.40, 0.0, 0.0]])
 """Board points (world frame, m) a user touches with the calibrated TCP to register the board."""

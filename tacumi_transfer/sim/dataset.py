@@ -31,12 +31,31 @@ def episode_seed(seed: int, index: int) -> int:
 def write_handheld_dataset(out: str | Path, *, episodes: int, seed: int = 0,
                            config: HandheldConfig = HandheldConfig(), progress: bool = True) -> DatasetManifest:
     """Generate ``episodes`` demonstrations into ``out`` with a manifest (deterministic for ``seed``)."""
-    out = Path(out)
+    return _write_dataset(Path(out), "handheld", episodes, seed, progress,
+                          lambda s: generate_handheld_episode(s, config))
+
+
+def write_teleop_dataset(out: str | Path, *, episodes: int, seed: int = 0, config=None,
+                         progress: bool = True) -> DatasetManifest:
+    """``episodes`` teleoperated robot demonstrations (:mod:`.teleop`); every episode is a test episode.
+
+    Their seeds are drawn apart from the handheld ones (``seed + 10_000``), so the
+    layouts are new boards, not the handheld demos' boards.
+    """
+    from .teleop import TeleopConfig, generate_teleop_episode
+
+    config = config or TeleopConfig()
+    return _write_dataset(Path(out), "teleop", episodes, seed + 10_000, progress,
+                          lambda s: generate_teleop_episode(s, config), split="test")
+
+
+def _write_dataset(out: Path, domain: str, episodes: int, seed: int, progress: bool, generate,
+                   split: str | None = None) -> DatasetManifest:
     entries = []
-    for i in tqdm(range(episodes), desc="handheld demos", unit="episode", disable=not progress):
-        name = f"handheld_{i:04d}.h5"
-        write_episode(out / name, generate_handheld_episode(episode_seed(seed, i), config))
-        entries.append(ManifestEntry(file=name, split=split_for(i, episodes)))
-    manifest = DatasetManifest(task="cable_mounting", domain="handheld", episodes=entries)
+    for i in tqdm(range(episodes), desc=f"{domain} demos", unit="episode", disable=not progress):
+        name = f"{domain}_{i:04d}.h5"
+        write_episode(out / name, generate(episode_seed(seed, i)))
+        entries.append(ManifestEntry(file=name, split=split or split_for(i, episodes)))
+    manifest = DatasetManifest(task="cable_mounting", domain=domain, episodes=entries)
     write_manifest(out, manifest)
     return manifest

@@ -29,11 +29,11 @@ from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInt
 from ..robots import default_gripper
 from ..sync.episode_sync import interpolate_columns
 from ..transforms import xyzquat_from_matrix
-from .board import BoardLayout, default_T_vive_world, sample_board_layout
+from .board import BoardLayout, default_T_vive_world, layout_to_dict, sample_board_layout
 from .motion import HandTrajectory, Tremor, look_down_pose
 from .scene import CableWorld
 from .sensors import (CameraModel, FtNoiseModel, TactileModel, TrackerNoiseModel, ft_reading, jitter_poses,
-                      payload_wrench, render_tactile, tracker_sample_times, trigger_artefact)
+                      payload_wrench, tactile_from_grasp, tracker_sample_times, trigger_artefact)
 
 HANDS = ("left", "right")
 PULL, LOCK, RELEASE = (TRIGGER_EVENTS.index(n) for n in ("pull", "lock", "release"))
@@ -69,6 +69,42 @@ class HandheldConfig:
     tracker: TrackerNoiseModel = field(default_factory=TrackerNoiseModel)
 
 
+def home_tcp_poses() -> dict[str, np.ndarray]:
+    """Where each hand's TCP starts and ends a demonstration (world frame)."""
+    return {"left": look_down_pose(np.array([0.30, 0.24, 0.16]), 0.0),
+            "right": look_down_pose(np.array([0.86, -0.14, 0.16]), 0.0)}
+
+
+class HandEmbodiment:
+    """Human hands: grasps are world-held point constraints carried along the planned poses.
+
+    The task script talks to its embodiment only: ``drive`` (command the hands'
+    poses and step the physics once, returning where the TCPs are), ``grasp`` and
+    ``release``. The teleoperation generator swaps in a robot cell
+    (:class:`tacumi_transfer.sim.teleop.RobotEmbodiment`).
+    """
+
+    renders_hands = True
+
+    def __init__(self, layout: BoardLayout, physics_rate_hz: float) -> None:
+        self.world = CableWorld(layout, time_step=1.0 / physics_rate_hz)
+
+    def drive(self, poses: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        for h in HANDS:
+            self.world.move_grasp(h, poses[h])
+        self.world.step()
+        return poses
+
+    def grasp(self, hand: str, link: int, fraction: float, T_world_tcp: np.ndarray) -> None:
+        self.world.grasp(hand, link, fraction, T_world_tcp)
+
+    def release(self, hand: str) -> None:
+        self.world.release(hand)
+
+    def close(self) -> None:
+        self.world.close()
+
+
 @dataclass
 class _PhysicsLog:
     time: list = field(default_factory=list)
@@ -82,13 +118,14 @@ class _PhysicsLog:
 class _Demo:
     """Runs the task script in the world, stepping physics as the hands move."""
 
-    def __init__(self, rng: np.random.Generator, layout: BoardLayout, config: HandheldConfig) -> None:
+    def __init__(self, rng: np.random.Generator, layout: BoardLayout, config: HandheldConfig,
+                 embodiment=None) -> None:
         self.rng, self.layout, self.cfg = rng, layout, config
-        self.world = CableWorld(layout, time_step=1.0 / config.physics_rate_hz)
+        self.body = embodiment or HandEmbodiment(layout, config.physics_rate_hz)
+        self.world = self.body.world
         self.dt = 1.0 / config.physics_rate_hz
         self.speed = rng.uniform(*config.speed_range)
-        home = {"left": look_down_pose(np.array([0.30, 0.24, 0.16]), 0.0),
-                "right": look_down_pose(np.array([0.86, -0.14, 0.16]), 0.0)}
+        home = home_tcp_poses()
         self.traj = {h: HandTrajectory(home[h]) for h in HANDS}
         self.tremor = {h: Tremor.sample(rng) for h in HANDS}
         self.t = 0.0
@@ -110,6 +147,7 @@ class _Demo:
         self.next_tactile = self.tactile_phase
         if config.render_camera:
             self.view, self.proj = config.camera.matrices()
+        if config.render_camera and self.body.renders_hands:
             self.world.add_hand_visual("left", (0.2, 0.6, 0.3, 1.0))
             self.world.add_hand_visual("right", (0.85, 0.4, 0.1, 1.0))
         self.camera_every = max(1, int(round(config.physics_rate_hz / config.camera.rate_hz)))
@@ -144,9 +182,7 @@ class _Demo:
         cfg, world = self.cfg, self.world
         poses = {h: planned[h].copy() for h in HANDS}
         poses["right"][:3, 3] += self.offset_right
-        for h in HANDS:
-            world.move_grasp(h, poses[h])
-        world.step()
+        poses = self.body.drive(poses)
         self.t += self.dt
         self.step_index += 1
         wrench = {h: world.grasp_wrench_world(h, poses[h]) for h in HANDS}
@@ -177,18 +213,11 @@ class _Demo:
             self.camera_times.append(self.t)
 
     def _render_tactile(self, T_world_tcp: np.ndarray, wrench_left: np.ndarray) -> None:
-        T_world_tactile = T_world_tcp @ self.T_tcp_tactile
-        R = T_world_tactile[:3, :3]
         grasp = self.world.grasps.get("left")
-        if grasp is not None:
-            cable_dir = R.T @ self.world.link_direction(grasp.link)
-            force_on_gel = R.T @ (-wrench_left[:3])
-            torque_on_gel = R.T @ (-wrench_left[3:])
-            img = render_tactile(self.cfg.tactile, True, cable_dir[:2], force_on_gel[:2], float(torque_on_gel[2]),
-                                 0.7, self.rng)
-        else:
-            img = render_tactile(self.cfg.tactile, False, np.array([1.0, 0.0]), np.zeros(2), 0.0, 0.0, self.rng)
-        self.tactile_frames.append(img)
+        cable_dir = None if grasp is None else self.world.link_direction(grasp.link)
+        R_world_tactile = (T_world_tcp @ self.T_tcp_tactile)[:3, :3]
+        self.tactile_frames.append(tactile_from_grasp(self.cfg.tactile, R_world_tactile, cable_dir, wrench_left,
+                                                      self.rng))
         self.tactile_times.append(self.t)
 
     # --- script primitives --------------------------------------------------------------------
@@ -226,14 +255,14 @@ class _Demo:
         self.triggers.append((self.t, self.t + pull, PULL))
         self.set_width("right", True, pull)
         self.advance(pull)
-        self.world.grasp("right", link, frac, self.actual_pose("right", self.t))
+        self.body.grasp("right", link, frac, self.actual_pose("right", self.t))
         self.triggers.append((self.t, self.t + 0.05, LOCK))
         self.advance(0.05 + self.rng.uniform(0.2, 0.4))
         self.s_right = s_end
 
     def right_release(self) -> None:
         self.triggers.append((self.t, self.t + 0.1, RELEASE))
-        self.world.release("right")
+        self.body.release("right")
         self.set_width("right", False, 0.1)
         self.advance(0.1 + self.rng.uniform(0.2, 0.4))
 
@@ -251,7 +280,7 @@ class _Demo:
         self.move({"left": look_down_pose(p, yaw, tuple(rng.normal(0, 0.03, 2)))}, self.dur(0.9))
         self.set_width("left", True, 0.3)
         self.advance(0.3)
-        self.world.grasp("left", link, frac, self.actual_pose("left", self.t))
+        self.body.grasp("left", link, frac, self.actual_pose("left", self.t))
         self.phase = "grasp"
         self.advance(self.dur(0.4))
         # Tension: position the grasp over the slot while the right hand pulls the rest taut.
@@ -271,7 +300,9 @@ class _Demo:
         slack_pos = left_target + direction * held * 0.975
         self.move({"left": look_down_pose(slot, yaw_clip),
                    "right": look_down_pose(slack_pos, float(np.arctan2(direction[1], direction[0])))}, self.dur(0.8))
-        self.world.clip(k, link, frac)
+        held = self.world.grasps.get("left")  # a robot's jaw closes where it is, not where the script aimed
+        if held is not None:
+            self.world.clip(k, held.link, held.fraction)
         # Twist it home: rotate about the approach axis and back.
         self.phase = "twist"
         angle = np.radians(rng.uniform(20, 30)) * rng.choice([-1, 1])
@@ -279,7 +310,7 @@ class _Demo:
         self.move({"left": look_down_pose(slot, yaw_clip)}, self.dur(0.6))
         # Open and retreat.
         self.phase = "release"
-        self.world.release("left")
+        self.body.release("left")
         self.left_releases.append(self.t)
         self.set_width("left", False, 0.25)
         self.advance(0.25)
@@ -310,7 +341,7 @@ def generate_handheld_episode(seed: int, config: HandheldConfig = HandheldConfig
     try:
         demo.run()
     finally:
-        demo.world.close()
+        demo.body.close()
     return _build_episode(demo, rng, seed)
 
 
@@ -343,7 +374,8 @@ def _build_episode(demo: _Demo, rng: np.random.Generator, seed: int) -> Episode:
     ep = Episode(EpisodeMetadata(platform="handheld", task="cable_mounting", operator=f"synthetic-{seed}",
                                  calibration_ref="calibration/tacumi_default_tracker.yaml",
                                  episode_id=f"handheld_{seed:06d}",
-                                 extra={"generator": "tacumi_transfer.sim.handheld", "seed": seed}))
+                                 extra={"generator": "tacumi_transfer.sim.handheld", "seed": seed,
+                                        "scene": layout_to_dict(demo.layout)}))
 
     # F/T at 1 kHz on the right TacUMI, in its sensor frame {G}.
     t_ft = np.arange(int(duration * cfg.ft_rate_hz)) / cfg.ft_rate_hz

@@ -84,8 +84,8 @@ class Tremor:
 
     @classmethod
     def sample(cls, rng: np.random.Generator, rms_m: float = 3e-4, rms_rad: float = np.radians(0.08),
-               components: int = 4) -> "Tremor":
-        f = rng.uniform(8.0, 12.0, components)
+               components: int = 4, band_hz: tuple[float, float] = (8.0, 12.0)) -> "Tremor":
+        f = rng.uniform(*band_hz, components)
         a = rng.uniform(0.5, 1.0, (components, 3))
         r = rng.uniform(0.5, 1.0, (components, 3))
         # Scale so that the summed sinusoids have the requested RMS norm (each sinusoid's RMS is a/sqrt(2)).

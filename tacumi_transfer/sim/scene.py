@@ -34,6 +34,10 @@ class Grasp:
     link: int
     points_tcp: np.ndarray
     """(2, 3) the two held cable points in the TCP frame (fixed while grasped)."""
+    fraction: float = 0.5
+    """Where along ``link`` the grasp is centred."""
+    held_by_body: bool = False
+    """True when the constraints tie the cable to a simulated gripper link (a robot), not to the world."""
 
 
 def _quat_from_matrix(R: np.ndarray) -> list[float]:
@@ -47,7 +51,7 @@ class CableWorld:
 
     def __init__(self, layout: BoardLayout, *, time_step: float = 1.0 / 240.0, grasp_max_force: float = 60.0,
                  pad_span: float = 0.016,
-                 clip_max_force: float = 80.0, solver_iterations: int = 30) -> None:
+                 clip_max_force: float = 80.0, solver_iterations: int = 30, settle_s: float = 4.0) -> None:
         self.layout = layout
         self.time_step = time_step
         self.grasp_max_force = grasp_max_force
@@ -68,6 +72,10 @@ class CableWorld:
             for body in self.clip_bodies:
                 for clip_link in (-1, 0, 1):
                     bc.setCollisionFilterPair(self.cable, body, j, clip_link, 0)
+        # The cable is built straight above the board; let it come to rest before anything happens,
+        # so every episode (and its replay, however much slower) starts from the same cable state.
+        for _ in range(int(round(settle_s / time_step))):
+            bc.stepSimulation()
 
     # --- construction -------------------------------------------------------------------------
 
@@ -103,8 +111,11 @@ class CableWorld:
         n, L, r = lay.n_links, lay.link_length, lay.cable_radius
         # Capsules lie along the link's x axis: their own axis (z) rotated onto x.
         q_x = bc.getQuaternionFromEuler([0, np.pi / 2, 0])
-        col = bc.createCollisionShape(pybullet.GEOM_CAPSULE, radius=r, height=max(L - 2 * r, 1e-3))
-        vis = bc.createVisualShape(pybullet.GEOM_CAPSULE, radius=r, length=max(L - 2 * r, 1e-3), rgbaColor=CABLE_COLOR)
+        # Shape frames are relative to the link frame (the joint): centre the capsule on the link's span.
+        col = bc.createCollisionShape(pybullet.GEOM_CAPSULE, radius=r, height=max(L - 2 * r, 1e-3),
+                                      collisionFramePosition=[L / 2, 0, 0], collisionFrameOrientation=q_x)
+        vis = bc.createVisualShape(pybullet.GEOM_CAPSULE, radius=r, length=max(L - 2 * r, 1e-3), rgbaColor=CABLE_COLOR,
+                                   visualFramePosition=[L / 2, 0, 0], visualFrameOrientation=q_x)
         m = lay.cable_mass / n
         # Initial shape: straight along the mounted route's direction, resting just above the board.
         cable = bc.createMultiBody(
@@ -119,7 +130,10 @@ class CableWorld:
             bc.setJointMotorControlMultiDof(cable, j, pybullet.POSITION_CONTROL, targetPosition=[0, 0, 0, 1],
                                             targetVelocity=[0, 0, 0], positionGain=0, velocityGain=1,
                                             force=[0.004] * 3)
+            # Rolling friction: a round capsule otherwise rolls sideways on the board for ever (mm/s creep).
+            # (A separate call: combined with the damping arguments PyBullet drops it.)
             bc.changeDynamics(cable, j, lateralFriction=0.5, linearDamping=0.2, angularDamping=0.2)
+            bc.changeDynamics(cable, j, rollingFriction=0.01)
         return cable
 
     # --- state --------------------------------------------------------------------------------
@@ -160,13 +174,18 @@ class CableWorld:
         # Constraint frames are relative to the link's inertial (COM) frame, whose z is the link's x.
         return [0.0, 0.0, (fraction - 0.5) * self.layout.link_length]
 
-    def grasp(self, name: str, link: int, fraction: float, T_world_tcp: np.ndarray) -> None:
+    def grasp(self, name: str, link: int, fraction: float, T_world_tcp: np.ndarray,
+              holder: tuple[int, int] | None = None) -> None:
         """Hand ``name`` (TCP at ``T_world_tcp``) closes on ``link`` around ``fraction``.
 
         The pads hold the cable at two points ``pad_span`` apart along the link, so
         the grasp transmits force and the bending moment about axes across the
         cable (a single point would transmit no moment); the points keep their
-        current positions relative to the TCP (no snap on closing).
+        current positions relative to the TCP (no snap on closing). ``holder``:
+        ``(body, link)`` of a simulated gripper whose link frame is the TCP (and
+        whose inertial frame is that link frame): the constraints then tie the
+        cable to that link, so the grasp force flows through the robot; without
+        it they tie the cable to world points that :meth:`move_grasp` carries.
         """
         self.release(name)
         half = self.pad_span / 2 / self.layout.link_length
@@ -174,17 +193,29 @@ class CableWorld:
         cids, points_tcp = [], []
         for f in fractions:
             point = self.link_point(link, f)
-            cid = self.bc.createConstraint(self.cable, link, -1, -1, pybullet.JOINT_POINT2POINT, [0, 0, 0],
-                                           self._com_offset(link, f), point.tolist())
+            p_tcp = T_world_tcp[:3, :3].T @ (point - T_world_tcp[:3, 3])
+            body, body_link, child_point = (-1, -1, point) if holder is None else (*holder, p_tcp)
+            cid = self.bc.createConstraint(self.cable, link, body, body_link, pybullet.JOINT_POINT2POINT, [0, 0, 0],
+                                           self._com_offset(link, f), child_point.tolist())
             self.bc.changeConstraint(cid, maxForce=self.grasp_max_force)
             cids.append(cid)
-            points_tcp.append(T_world_tcp[:3, :3].T @ (point - T_world_tcp[:3, 3]))
-        self.grasps[name] = Grasp(tuple(cids), link, np.array(points_tcp))
+            points_tcp.append(p_tcp)
+        self.grasps[name] = Grasp(tuple(cids), link, np.array(points_tcp), float(fraction), holder is not None)
+
+    def nearest_cable_point(self, point: np.ndarray) -> tuple[int, float, float]:
+        """``(link, fraction, distance m)`` of the cable point closest to ``point`` (world)."""
+        pts = self.cable_points()
+        a, b = pts[:-1], pts[1:]
+        ab = b - a
+        frac = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+        dist = np.linalg.norm(a + frac[:, None] * ab - point, axis=1)
+        link = int(np.argmin(dist))
+        return link, float(frac[link]), float(dist[link])
 
     def move_grasp(self, name: str, T_world_tcp: np.ndarray) -> None:
-        """Carry the held points with the hand's TCP for the next step."""
+        """Carry the held points with the hand's TCP for the next step (world-held grasps only)."""
         grasp = self.grasps.get(name)
-        if grasp is None:
+        if grasp is None or grasp.held_by_body:
             return
         for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp):
             target = T_world_tcp[:3, :3] @ p_tcp + T_world_tcp[:3, 3]

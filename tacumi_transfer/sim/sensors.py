@@ -9,9 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from ..robots import Payload
+from ..calibration.ft_payload import payload_wrench  # noqa: F401  (the sensor model's tool load)
 from ..transforms import perturb_pose
 
 
@@ -29,31 +28,6 @@ class FtNoiseModel:
     drift_force_n: float = 0.15
     """Amplitude of the slow thermal drift over an episode."""
     drift_torque_nm: float = 0.005
-
-
-def payload_wrench(payload: Payload, T_world_sensor: np.ndarray, dt: float,
-                   gravity_world=(0.0, 0.0, -9.81)) -> np.ndarray:
-    """``(N, 6)`` wrench the payload puts on the sensor (sensor frame): weight minus inertia.
-
-    Velocities and accelerations come from central differences of the sampled
-    sensor poses (``dt`` apart): ``a_com = a + alpha x c + w x (w x c)``,
-    ``f = m (g - a_com)``, ``tau = c x f - I_c alpha - w x (I_c w)``.
-    """
-    R = T_world_sensor[:, :3, :3]
-    p = T_world_sensor[:, :3, 3]
-    a_world = np.gradient(np.gradient(p, dt, axis=0), dt, axis=0)
-    rotvec = Rotation.from_matrix(R[:-1].transpose(0, 2, 1) @ R[1:]).as_rotvec() / dt  # body rates between samples
-    w_body = np.vstack([rotvec[:1], (rotvec[:-1] + rotvec[1:]) / 2, rotvec[-1:]])
-    alpha = np.gradient(w_body, dt, axis=0)
-    Rt = R.transpose(0, 2, 1)
-    g_s = Rt @ np.asarray(gravity_world)
-    a_s = np.einsum("nij,nj->ni", Rt, a_world)
-    c = payload.com
-    a_com = a_s + np.cross(alpha, c) + np.cross(w_body, np.cross(w_body, c))
-    f = payload.mass * (g_s - a_com)
-    Iw = w_body @ payload.inertia_com.T
-    tau = np.cross(c, f) - alpha @ payload.inertia_com.T - np.cross(w_body, Iw)
-    return np.concatenate([f, tau], axis=1)
 
 
 def trigger_artefact(t: np.ndarray, intervals: list[tuple[float, float, int]], rng: np.random.Generator) -> np.ndarray:
@@ -174,6 +148,22 @@ def render_tactile(model: TactileModel, in_contact: bool, cable_dir_xy: np.ndarr
     img -= np.clip(blobs, 0, 1)[..., None] * 100.0
     img += rng.normal(0, model.noise, img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def tactile_from_grasp(model: TactileModel, R_world_tactile: np.ndarray, cable_dir_world: np.ndarray | None,
+                       wrench_hand_on_cable_world: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One gel frame of a fingertip whose jaw holds the cable (``cable_dir_world`` None when open).
+
+    The gel feels the reaction of the hand's grasp wrench (world axes, about the TCP):
+    its shear in the gel plane and its torque about the gel normal.
+    """
+    if cable_dir_world is None:
+        return render_tactile(model, False, np.array([1.0, 0.0]), np.zeros(2), 0.0, 0.0, rng)
+    R = R_world_tactile
+    cable_dir = R.T @ cable_dir_world
+    force_on_gel = R.T @ (-wrench_hand_on_cable_world[:3])
+    torque_on_gel = R.T @ (-wrench_hand_on_cable_world[3:])
+    return render_tactile(model, True, cable_dir[:2], force_on_gel[:2], float(torque_on_gel[2]), 0.7, rng)
 
 
 # --- camera -----------------------------------------------------------------------------------

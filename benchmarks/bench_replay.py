@@ -1,0 +1,97 @@
+"""Replay real-time factor: two Pandas following joint trajectories in the cable scene, one core.
+
+    python benchmarks/bench_replay.py [--seconds 10] [--runs 3]
+
+Per configuration (physics = control rate, solver iterations) the right arm
+holds the cable end and both arms follow smooth joint motions, as in a replay;
+reports the median wall time per simulated second, the real-time factor, and
+beside it the same loop for a bare Panda (no cable, one arm) and for the cable
+scene without arms, so the cost splits into its parts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import pybullet  # noqa: E402
+from pybullet_utils import bullet_client  # noqa: E402
+
+from tacumi_transfer.mapping.panda import Q_HOME  # noqa: E402
+from tacumi_transfer.mapping.placement import load_placement  # noqa: E402
+from tacumi_transfer.replay import CellConfig, RobotCell, SimFranka  # noqa: E402
+from tacumi_transfer.sim.board import sample_board_layout  # noqa: E402
+from tacumi_transfer.sim.scene import CableWorld  # noqa: E402
+
+AMPLITUDE = np.array([0.15, 0.1, 0.15, 0.1, 0.15, 0.1, 0.15])
+
+
+def _targets(t: float) -> tuple[np.ndarray, np.ndarray]:
+    return Q_HOME + AMPLITUDE * np.sin(0.5 * t), 0.5 * AMPLITUDE * np.cos(0.5 * t)
+
+
+def cell_rtf(rate: float, iterations: int, seconds: float) -> float:
+    layout = sample_board_layout(np.random.default_rng(0))
+    bases = load_placement()
+    with RobotCell(layout, bases, {a: Q_HOME for a in bases}, CellConfig(rate, iterations)) as cell:
+        cell.world.grasp("right", layout.n_links - 1, 0.5, cell.T_world_tcp("right"),
+                         holder=(cell.robots["right"].body, cell.robots["right"].link_index["tcp"]))
+        n = int(seconds * rate)
+        t0 = time.perf_counter()
+        for i in range(n):
+            q, dq = _targets(i / rate)
+            cell.step({"left": (Q_HOME, np.zeros(7)), "right": (q, dq)})
+        return seconds / (time.perf_counter() - t0)
+
+
+def bare_panda_rtf(rate: float, iterations: int, seconds: float) -> float:
+    bc = bullet_client.BulletClient(pybullet.DIRECT)
+    bc.setGravity(0, 0, -9.81)
+    bc.setTimeStep(1 / rate)
+    bc.setPhysicsEngineParameter(numSolverIterations=iterations)
+    robot = SimFranka.load(bc, np.eye(4), Q_HOME)
+    n = int(seconds * rate)
+    t0 = time.perf_counter()
+    for i in range(n):
+        robot.command(*_targets(i / rate))
+        bc.stepSimulation()
+    wall = time.perf_counter() - t0
+    bc.disconnect()
+    return seconds / wall
+
+
+def cable_only_rtf(rate: float, iterations: int, seconds: float) -> float:
+    with CableWorld(sample_board_layout(np.random.default_rng(0)), time_step=1 / rate,
+                    solver_iterations=iterations) as world:
+        n = int(seconds * rate)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            world.step()
+        return seconds / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
+    rows = []
+    for rate, iterations in ((240.0, 30), (240.0, 10), (1000.0, 30), (1000.0, 10)):
+        row = {"physics_rate_hz": rate, "solver_iterations": iterations}
+        for name, fn in (("cell", cell_rtf), ("bare_panda", bare_panda_rtf), ("cable_only", cable_only_rtf)):
+            rtf = statistics.median(fn(rate, iterations, args.seconds) for _ in range(args.runs))
+            row[f"{name}_rtf"] = rtf
+            row[f"{name}_us_per_step"] = 1e6 / (rtf * rate)
+        rows.append(row)
+        print(json.dumps(row))
+    print(json.dumps({"benchmark": "replay", "seconds": args.seconds, "runs": args.runs, "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,166 @@
+"""Compare a replayed robot episode's wrist wrench with the mapped demo wrench, skill by skill.
+
+Both signals are contact wrenches on the tool in {R}: the replay's from the
+simulated wrist sensor tared with the gripper model
+(:func:`tacumi_transfer.replay.wrench.external_wrench_robot`), the demo's from
+the handheld F/T through the calibration (:mod:`.demo_wrench`). Both are
+low-passed with the same zero-phase Butterworth (``bandwidth_hz``) on their own
+clocks, then the replay is sampled at ``sample_rate_hz`` within each retimed
+skill's robot-time span and the demo is read at the demo time the time map
+gives for each sample. Samples whose demo time lies in a trigger interval are
+left out (the filter replaced the demo there).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+
+from ..episode.io import EpisodeFile
+from ..errors import InputError
+from ..robots import Payload
+from ..transforms import matrix_from_xyzquat
+from ..replay.wrench import external_wrench_robot
+from .demo_wrench import DemoWrench, mapped_demo_wrench
+from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
+
+
+@dataclass
+class ReplayWrench:
+    time: np.ndarray
+    """(N,) robot time (s)."""
+    demo_time: np.ndarray
+    wrench_R: np.ndarray
+    rate_hz: float
+    skills: list[dict]
+
+
+@dataclass
+class WrenchComparison:
+    skills: list[SkillComparison]
+    overall: SkillComparison
+    demo_time: np.ndarray
+    """(M,) demo time of every compared sample (for overlays)."""
+    demo: np.ndarray
+    replay: np.ndarray
+    skill_of_sample: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+    def table(self) -> list[dict]:
+        return [s.as_dict() for s in self.skills]
+
+    def verdict_counts(self) -> dict[str, int]:
+        out = {"match": 0, "marginal": 0, "mismatch": 0}
+        for s in self.skills:
+            out[s.verdict] += 1
+        return out
+
+
+def lowpass(x: np.ndarray, rate_hz: float, bandwidth_hz: float) -> np.ndarray:
+    sos = signal.butter(2, bandwidth_hz, fs=rate_hz, output="sos")
+    return signal.sosfiltfilt(sos, x, axis=0)
+
+
+def robot_contact_wrench(ep: EpisodeFile, hand: str = "right") -> tuple[np.ndarray, np.ndarray, float]:
+    """``(t, wrench (N, 6), rate)``: a robot episode's contact wrench in {R} (wrist F/T tared with the tool model)."""
+    for key in (f"{hand}/ft_wrench", f"{hand}/flange_pose"):
+        if not ep.has_stream(key):
+            raise InputError("robot episode lacks a stream", file=str(ep.path), stream=key)
+    if "T_world_base" not in ep.metadata.extra:
+        raise InputError("robot episode has no base placement (metadata extra.T_world_base)", file=str(ep.path))
+    ft = ep.stream(f"{hand}/ft_wrench")
+    t = np.asarray(ft.timestamps[()])
+    T_base_flange = matrix_from_xyzquat(np.asarray(ep.stream(f"{hand}/flange_pose").data[()]))
+    T_world_base = np.asarray(ep.metadata.extra["T_world_base"][hand])
+    rate = 1.0 / float(np.median(np.diff(t)))
+    return t, external_wrench_robot(np.asarray(ft.data[()]), T_world_base @ T_base_flange, 1.0 / rate), rate
+
+
+def replay_wrench(path: str | os.PathLike, hand: str = "right") -> ReplayWrench:
+    """The replayed arm's contact wrench in {R} from its episode (wrist F/T, flange poses, time map)."""
+    with EpisodeFile(path) as ep:
+        meta = ep.metadata
+        if meta.extra.get("stage") != "replayed":
+            raise InputError("not a replayed episode (run `tacumi-transfer replay` first)", file=str(path))
+        if not ep.has_stream(f"{hand}/demo_time"):
+            raise InputError("replayed episode lacks a stream", file=str(path), stream=f"{hand}/demo_time")
+        t, wrench, rate = robot_contact_wrench(ep, hand)
+        demo_time = np.asarray(ep.stream(f"{hand}/demo_time").data[()])
+        skills = meta.extra.get("skills", [])
+    return ReplayWrench(t, demo_time, wrench, rate, skills)
+
+
+def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: float = 4.0,
+                     sample_rate_hz: float = 100.0,
+                     thresholds: VerdictThresholds = VerdictThresholds()) -> WrenchComparison:
+    """Per-skill metrics of ``replay`` against ``demo`` (see module docstring)."""
+    demo_f = lowpass(demo.wrench_R, demo.rate_hz, bandwidth_hz)
+    replay_f = lowpass(replay.wrench_R, replay.rate_hz, bandwidth_hz)
+    step = max(1, int(round(replay.rate_hz / sample_rate_hz)))
+    rows, skill_idx = [], []
+    for i, skill in enumerate(replay.skills):
+        sel = np.flatnonzero((replay.time >= skill["robot_start"]) & (replay.time < skill["robot_end"]))[::step]
+        rows.append(sel)
+        skill_idx.append(np.full(len(sel), i))
+    idx = np.concatenate(rows) if rows else np.zeros(0, dtype=int)
+    which = np.concatenate(skill_idx) if skill_idx else np.zeros(0, dtype=int)
+    t_demo = replay.demo_time[idx]
+    inside = (t_demo >= demo.time[0]) & (t_demo <= demo.time[-1])
+    k = np.clip(np.searchsorted(demo.time, t_demo), 0, len(demo.time) - 1)
+    keep = inside & ~demo.excluded[k]
+    idx, which, t_demo = idx[keep], which[keep], t_demo[keep]
+    if len(idx) == 0:
+        raise InputError("the replay and the demo share no comparable samples (check the time map)")
+    demo_s = np.stack([np.interp(t_demo, demo.time, demo_f[:, a]) for a in range(6)], axis=1)
+    replay_s = replay_f[idx]
+    ranges = signal_ranges(demo_s, thresholds)
+    skills = []
+    for i, skill in enumerate(replay.skills):
+        sel = which == i
+        if sel.sum() < 3:
+            continue
+        skills.append(compare_skill(i, skill.get("class_name", str(skill["class_id"])), float(skill["demo_start"]),
+                                    float(skill["demo_end"]), demo_s[sel], replay_s[sel], ranges, thresholds))
+    overall = compare_skill(-1, "all", float(t_demo.min()), float(t_demo.max()), demo_s, replay_s, ranges, thresholds)
+    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which)
+
+
+def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: str = "z") -> np.ndarray:
+    """``T_G_Gwrong``: a sensor-frame calibration error, ``yaw_deg`` about the sensor's ``axis``, ``offset_m`` along x."""
+    from scipy.spatial.transform import Rotation
+
+    E = np.eye(4)
+    E[:3, :3] = Rotation.from_euler(axis, yaw_deg, degrees=True).as_matrix()
+    E[:3, 3] = [offset_m, 0.0, 0.0]
+    return E
+
+
+def compare_episodes(demo_path: str | os.PathLike, replayed_path: str | os.PathLike, *, T_tracker_tcp: np.ndarray,
+                     T_vive_world: np.ndarray, payload: Payload, T_R_G: np.ndarray | None = None,
+                     inject_error: tuple[float, float, str] | None = None, bandwidth_hz: float = 4.0,
+                     thresholds: VerdictThresholds = VerdictThresholds()) -> dict[str, WrenchComparison]:
+    """``{"calibrated": ...}`` and, with ``inject_error=(deg, m, axis)``, ``{"injected": ...}``.
+
+    The injected error is a wrong belief about the demo sensor's frame {G}
+    (:func:`sensor_mounting_error`), used consistently wherever the pipeline
+    uses that frame: the {G}->{R} mapping and the sensor orientation that the
+    gravity/inertia compensation needs.
+    """
+    from ..robots import default_gripper
+
+    replay = replay_wrench(replayed_path)
+    gripper = default_gripper()
+    T_R_G = gripper.T("handle", "ft_sensor") if T_R_G is None else np.asarray(T_R_G)
+    T_tcp_G = gripper.T("tcp", "ft_sensor")
+    cal = dict(T_tracker_tcp=T_tracker_tcp, T_vive_world=T_vive_world, payload=payload)
+    out = {"calibrated": compare_wrenches(mapped_demo_wrench(demo_path, T_R_G=T_R_G, T_tcp_G=T_tcp_G, **cal), replay,
+                                          bandwidth_hz=bandwidth_hz, thresholds=thresholds)}
+    if inject_error is not None:
+        E = sensor_mounting_error(*inject_error)
+        wrong = mapped_demo_wrench(demo_path, T_R_G=T_R_G @ E, T_tcp_G=T_tcp_G @ E, **cal)
+        out["injected"] = compare_wrenches(wrong, replay, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
+        out["injected"].extra["error"] = {"deg": inject_error[0], "offset_m": inject_error[1], "axis": inject_error[2]}
+    return out

@@ -1,0 +1,101 @@
+"""Per-skill agreement between two wrench signals sampled at the same instants.
+
+Per axis: RMSE (N or Nm); RMSE normalised by the reference signal's range over
+the whole compared recording (a per-skill range is often just sensor noise,
+which would make short quiet skills look terrible), floored at
+``range_floor``; Pearson correlation (NaN where either signal is constant).
+Per skill, the headline: the force-vector NRMSE, the RMSE of the force error's
+norm over the range of the reference force magnitude across the recording
+(frame-independent, so it does not favour axes the cable happens not to pull
+along); the peak contact force of each signal and their difference; and a
+verdict from :class:`VerdictThresholds`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
+
+
+@dataclass(frozen=True)
+class VerdictThresholds:
+    """``match``: force-vector NRMSE <= ``match_nrmse`` and peak error <= max(``peak_error_n``,
+    ``peak_error_ratio`` x demo peak); ``marginal``: force-vector NRMSE <= ``marginal_nrmse``;
+    ``mismatch`` otherwise."""
+
+    match_nrmse: float = 0.15
+    marginal_nrmse: float = 0.30
+    peak_error_n: float = 1.0
+    peak_error_ratio: float = 0.25
+    range_floor: tuple[float, float] = (0.5, 0.05)
+    """Smallest range (N, Nm) used in the normalisations."""
+
+
+@dataclass
+class SkillComparison:
+    index: int
+    class_name: str
+    demo_start: float
+    demo_end: float
+    samples: int
+    rmse: dict[str, float]
+    nrmse: dict[str, float]
+    pearson: dict[str, float]
+    peak_force_demo_n: float
+    peak_force_replay_n: float
+    verdict: str
+    force_nrmse: float = field(default=float("nan"))
+    """Force-vector NRMSE (the verdict's measure)."""
+    torque_nrmse: float = field(default=float("nan"))
+    """Torque-vector NRMSE."""
+
+    @property
+    def peak_error_n(self) -> float:
+        return abs(self.peak_force_replay_n - self.peak_force_demo_n)
+
+    def as_dict(self) -> dict:
+        return asdict(self) | {"peak_error_n": self.peak_error_n}
+
+
+def signal_ranges(reference: np.ndarray, thresholds: VerdictThresholds = VerdictThresholds()) -> np.ndarray:
+    """Normalisation ranges of the reference ``(N, 6)``, floored: 6 per-axis ranges, then |f| and |tau| ranges."""
+    span = np.ptp(reference, axis=0)
+    norms = np.ptp(np.stack([np.linalg.norm(reference[:, :3], axis=1), np.linalg.norm(reference[:, 3:], axis=1)], 1), 0)
+    floor = np.array([thresholds.range_floor[0]] * 3 + [thresholds.range_floor[1]] * 3 + list(thresholds.range_floor))
+    return np.maximum(np.concatenate([span, norms]), floor)
+
+
+def _pearson(a: np.ndarray, b: np.ndarray) -> float:
+    if len(a) < 3 or np.std(a) < 1e-12 or np.std(b) < 1e-12:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def verdict(force_nrmse: float, peak_demo: float, peak_replay: float,
+            thresholds: VerdictThresholds = VerdictThresholds()) -> str:
+    peak_ok = abs(peak_replay - peak_demo) <= max(thresholds.peak_error_n, thresholds.peak_error_ratio * peak_demo)
+    if force_nrmse <= thresholds.match_nrmse and peak_ok:
+        return "match"
+    if force_nrmse <= thresholds.marginal_nrmse:
+        return "marginal"
+    return "mismatch"
+
+
+def compare_skill(index: int, class_name: str, demo_start: float, demo_end: float, demo: np.ndarray,
+                  replay: np.ndarray, ranges: np.ndarray,
+                  thresholds: VerdictThresholds = VerdictThresholds()) -> SkillComparison:
+    """Metrics for one skill: ``demo`` and ``replay`` are ``(n, 6)`` at the same instants."""
+    err = replay - demo
+    rmse = np.sqrt(np.mean(err ** 2, axis=0))
+    nrmse = rmse / ranges[:6]
+    peak_d = float(np.linalg.norm(demo[:, :3], axis=1).max())
+    peak_r = float(np.linalg.norm(replay[:, :3], axis=1).max())
+    f_n = float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1))) / ranges[6])
+    t_n = float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1))) / ranges[7])
+    return SkillComparison(index, class_name, demo_start, demo_end, len(demo),
+                           dict(zip(AXES, rmse.tolist())), dict(zip(AXES, nrmse.tolist())),
+                           {a: _pearson(demo[:, i], replay[:, i]) for i, a in enumerate(AXES)},
+                           peak_d, peak_r, verdict(f_n, peak_d, peak_r, thresholds), f_n, t_n)

@@ -1,0 +1,143 @@
+"""A robot cell: two simulated Pandas with TacUMI grippers in the cable-mounting world.
+
+Shared by the replay of retimed demonstrations and by the teleoperation-domain
+generator. The cell owns the physics; callers command joint targets each step
+and decide when a gripper closes or opens. What the robot's sensors see is
+logged per physics step by :class:`CellLog`.
+
+- Grasps tie the cable to the gripper's ``tcp`` link (two point constraints, as
+  the handheld grasps), so the cable force flows through the arm and shows in
+  the wrist F/T joint. A gripper closes on the nearest cable point within
+  ``grasp_capture_m`` of its TCP, or on nothing.
+- A clip captures the cable when the left hand holds it with the held point
+  within ``clip_capture_m`` of the clip's slot (the cable snaps into the U).
+- Robot-scene and robot-cable collisions are filtered out, as the handheld
+  generator models no hand geometry: the wrist F/T sees the cable through the
+  grasp and nothing else. The arms still collide with each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..sim.board import BoardLayout
+from ..sim.scene import CableWorld
+from .robot import SimFranka
+
+ARMS = ("left", "right")
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    physics_rate_hz: float = 240.0
+    """Physics (= control) rate. 240 Hz is the rate the handheld demos were simulated at; 1000 Hz
+    runs the 1 kHz retimed trajectory sample by sample at about a quarter of the speed."""
+    solver_iterations: int = 30
+    grasp_capture_m: float = 0.015
+    clip_capture_m: float = 0.006
+
+
+@dataclass
+class CellLog:
+    """Per physics step: robot time, joint states, raw wrist F/T, grasp state and wrench (poses follow from ``q``)."""
+
+    time: list = field(default_factory=list)
+    q: dict = field(default_factory=lambda: {a: [] for a in ARMS})
+    dq: dict = field(default_factory=lambda: {a: [] for a in ARMS})
+    tau: dict = field(default_factory=lambda: {a: [] for a in ARMS})
+    ft_wrench: dict = field(default_factory=lambda: {a: [] for a in ARMS})
+    grasped: dict = field(default_factory=lambda: {a: [] for a in ARMS})
+    grasp_wrench_world: dict = field(default_factory=lambda: {a: [] for a in ARMS})
+
+    def arrays(self, key: str, arm: str) -> np.ndarray:
+        return np.asarray(getattr(self, key)[arm])
+
+
+class RobotCell:
+    """Two Pandas (bases ``T_world_base``) starting at ``q0`` in the world of ``layout``."""
+
+    def __init__(self, layout: BoardLayout, T_world_base: dict[str, np.ndarray], q0: dict[str, np.ndarray],
+                 config: CellConfig = CellConfig()) -> None:
+        self.config = config
+        self.dt = 1.0 / config.physics_rate_hz
+        self.world = CableWorld(layout, time_step=self.dt, solver_iterations=config.solver_iterations)
+        bc = self.world.bc
+        self.robots = {a: SimFranka.load(bc, np.asarray(T_world_base[a]), np.asarray(q0[a])) for a in ARMS}
+        scene = [(self.world.cable, range(-1, layout.n_links)), (self.world.board, [-1])]
+        scene += [(c, (-1, 0, 1)) for c in self.world.clip_bodies]
+        for robot in self.robots.values():
+            for link in range(-1, bc.getNumJoints(robot.body)):
+                for body, body_links in scene:
+                    for body_link in body_links:
+                        bc.setCollisionFilterPair(robot.body, body, link, body_link, 0)
+        self.clipped: set[int] = set()
+        self.t = 0.0
+        self.log = CellLog()
+
+    # --- grippers and clips -------------------------------------------------------------------
+
+    def T_world_tcp(self, arm: str) -> np.ndarray:
+        return self.robots[arm].T_world_link("tcp")
+
+    def close_gripper(self, arm: str) -> bool:
+        """Close ``arm``'s jaw; True when it caught the cable."""
+        robot = self.robots[arm]
+        T = self.T_world_tcp(arm)
+        link, fraction, distance = self.world.nearest_cable_point(T[:3, 3])
+        if distance > self.config.grasp_capture_m:
+            return False
+        self.world.grasp(arm, link, fraction, T, holder=(robot.body, robot.link_index["tcp"]))
+        return True
+
+    def open_gripper(self, arm: str) -> None:
+        self.world.release(arm)
+
+    def capture_clips(self) -> list[int]:
+        """Clips that caught the left-held cable this step (see module docstring)."""
+        grasp = self.world.grasps.get("left")
+        if grasp is None:
+            return []
+        held = self.world.link_point(grasp.link, grasp.fraction)
+        caught = []
+        for k, clip in enumerate(self.world.layout.clips):
+            if k in self.clipped:
+                continue
+            if np.linalg.norm(held - clip.slot_point(self.world.layout.slot_height)) < self.config.clip_capture_m:
+                self.world.clip(k, grasp.link, grasp.fraction)
+                self.clipped.add(k)
+                caught.append(k)
+        return caught
+
+    # --- stepping -----------------------------------------------------------------------------
+
+    def step(self, targets: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Command ``(q, dq)`` per arm, step the physics once, log the sensors."""
+        for arm, (q, dq) in targets.items():
+            self.robots[arm].command(q, dq)
+        self.world.step()
+        self.t += self.dt
+        self.capture_clips()
+        log = self.log
+        log.time.append(self.t)
+        for arm, robot in self.robots.items():
+            q, dq, tau = robot.joint_state()
+            log.q[arm].append(q)
+            log.dq[arm].append(dq)
+            log.tau[arm].append(tau)
+            # The sensor reads what the tool puts on the flange: the opposite of PyBullet's reaction.
+            log.ft_wrench[arm].append(-robot.ft_reaction())
+            grasped = self.world.is_grasped(arm)
+            log.grasped[arm].append(grasped)
+            log.grasp_wrench_world[arm].append(self.world.grasp_wrench_world(arm, self.T_world_tcp(arm))
+                                               if grasped else np.zeros(6))
+
+    def close(self) -> None:
+        self.world.close()
+
+    def __enter__(self) -> "RobotCell":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

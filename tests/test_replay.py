@@ -1,0 +1,210 @@
+"""The simulated Franka cell: forward kinematics, the wrist F/T conversion, grasps and the replay driver."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet
+import pytest
+from pybullet_utils import bullet_client
+
+from tacumi_transfer.calibration.wrench_mapping import map_wrench, point_force_wrench
+from tacumi_transfer.episode import validate_episode, write_episode
+from tacumi_transfer.episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
+from tacumi_transfer.mapping.ik import IkSolver
+from tacumi_transfer.mapping.panda import Q_HOME, load_panda
+from tacumi_transfer.mapping.placement import load_placement
+from tacumi_transfer.replay import (CellConfig, ReplayConfig, RobotCell, SimFranka, external_wrench_robot,
+                                    gripper_events, replay_retimed, robot_tool_payload)
+from tacumi_transfer.robots import robots_dir
+from tacumi_transfer.sim.board import layout_to_dict, sample_board_layout
+
+
+@pytest.fixture(scope="module")
+def layout():
+    return sample_board_layout(np.random.default_rng(3))
+
+
+def _bare_client():
+    bc = bullet_client.BulletClient(pybullet.DIRECT)
+    bc.setGravity(0, 0, -9.81)
+    bc.setTimeStep(1 / 240)
+    return bc
+
+
+def test_pybullet_tcp_matches_pinocchio_forward_kinematics():
+    arm = load_panda()
+    bc = _bare_client()
+    T_world_base = load_placement()["left"]
+    robot = SimFranka.load(bc, T_world_base, Q_HOME)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(arm.q_min, arm.q_max)
+        robot.reset(q)
+        assert np.allclose(robot.T_world_link("tcp"), T_world_base @ arm.fk(q), atol=1e-6)
+        assert np.allclose(robot.T_world_link("handle"), T_world_base @ arm.fk(q, arm.flange_id), atol=1e-6)
+    bc.disconnect()
+
+
+def test_tool_payload_is_the_whole_gripper_from_the_urdf():
+    import xml.etree.ElementTree as ET
+
+    masses = [float(m.get("value")) for m in ET.parse(robots_dir() / "tacumi_gripper.urdf").getroot().iter("mass")]
+    assert robot_tool_payload().mass == pytest.approx(sum(masses), abs=1e-9)
+
+
+def _held_still(bc, robot, steps, push=None, point_tcp=np.zeros(3)):
+    readings, poses = [], []
+    for _ in range(steps):
+        robot.command(Q_HOME, np.zeros(7))
+        if push is not None:
+            T = robot.T_world_link("tcp")
+            point = T[:3, :3] @ point_tcp + T[:3, 3]
+            bc.applyExternalForce(robot.body, robot.link_index["tcp"], push.tolist(), point.tolist(), pybullet.WORLD_FRAME)
+        bc.stepSimulation()
+        readings.append(-robot.ft_reaction())
+        poses.append(robot.T_world_link("handle"))
+    return np.array(readings), np.array(poses)
+
+
+@pytest.mark.parametrize("point_tcp", [np.zeros(3), np.array([0.02, -0.01, 0.0])])
+def test_a_known_push_on_the_fingertip_reads_as_that_push_in_the_wrist_frame(point_tcp):
+    bc = _bare_client()
+    robot = SimFranka.load(bc, load_placement()["right"], Q_HOME)
+    _held_still(bc, robot, 240)
+    push = np.array([2.0, -3.0, 5.0])
+    readings, poses = _held_still(bc, robot, 120, push, point_tcp)
+    external = external_wrench_robot(readings, poses, 1 / 240)[-1]
+    T_R_world = np.linalg.inv(poses[-1])
+    T_R_tcp = T_R_world @ robot.T_world_link("tcp")
+    expected = point_force_wrench(T_R_world[:3, :3] @ push, T_R_tcp[:3, :3] @ point_tcp + T_R_tcp[:3, 3])
+    assert np.allclose(external[:3], expected[:3], atol=0.02)
+    assert np.allclose(external[3:], expected[3:], atol=0.002)
+    bc.disconnect()
+
+
+def test_tare_removes_the_tool_weight_in_every_posture():
+    bc = _bare_client()
+    robot = SimFranka.load(bc, load_placement()["right"], Q_HOME)
+    rng = np.random.default_rng(1)
+    arm = load_panda()
+    for _ in range(3):
+        q = np.clip(Q_HOME + rng.normal(0, 0.4, 7), arm.q_min + 0.1, arm.q_max - 0.1)
+        robot.reset(q)
+        for _ in range(120):
+            robot.command(q, np.zeros(7))
+            bc.stepSimulation()
+        readings, poses = [], []
+        for _ in range(10):
+            robot.command(q, np.zeros(7))
+            bc.stepSimulation()
+            readings.append(-robot.ft_reaction())
+            poses.append(robot.T_world_link("handle"))
+        raw = np.array(readings)
+        assert np.linalg.norm(raw[-1, :3]) > 10.0  # the 1.16 kg gripper hangs on the sensor ...
+        assert np.abs(external_wrench_robot(raw, np.array(poses), 1 / 240)[5]).max() < 0.02  # ... and is tared off
+    bc.disconnect()
+
+
+def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(layout):
+    """Two independent readings of the same force: the F/T joint after tare and the grasp constraints."""
+    arm = load_panda()
+    ik = IkSolver(arm)
+    bases = load_placement()
+    with RobotCell(layout, bases, {a: Q_HOME for a in bases}, CellConfig()) as cell:
+        end = cell.world.cable_points()[-2] * 0.2 + cell.world.cable_points()[-1] * 0.8
+        T_target = np.eye(4)
+        T_target[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        T_target[:3, 3] = end
+        T_base = np.linalg.inv(bases["right"])
+        q_grasp = ik.solve(T_base @ T_target, Q_HOME)[0]
+        lifted = T_target.copy()
+        lifted[2, 3] += 0.08
+        q_lift = ik.solve(T_base @ lifted, q_grasp)[0]
+        cell.robots["right"].reset(q_grasp)
+        hold = {"left": (Q_HOME, np.zeros(7))}
+        for _ in range(60):
+            cell.step(hold | {"right": (q_grasp, np.zeros(7))})
+        assert cell.close_gripper("right")
+        for s in np.linspace(0, 1, 480):
+            q = q_grasp + (3 * s ** 2 - 2 * s ** 3) * (q_lift - q_grasp)
+            cell.step(hold | {"right": (q, np.zeros(7))})
+        for _ in range(240):
+            cell.step(hold | {"right": (q_lift, np.zeros(7))})
+        log = cell.log
+        q_log = log.arrays("q", "right")
+        T_world_R = np.stack([bases["right"] @ arm.fk(q, arm.flange_id) for q in q_log])
+        external = external_wrench_robot(log.arrays("ft_wrench", "right"), T_world_R, cell.dt)
+        # The grasp wrench is the hand's pull on the cable (world axes, about the TCP); the tool feels minus that.
+        T_world_tcp = np.stack([bases["right"] @ arm.fk(q) for q in q_log])
+        k = slice(-120, None)
+        cable_on_tool = np.stack([map_wrench(np.linalg.inv(T_world_R[i]) @ _translation(T_world_tcp[i]), -w)
+                                  for i, w in zip(range(len(q_log))[k], log.arrays("grasp_wrench_world", "right")[k])])
+        assert np.linalg.norm(cable_on_tool[:, :3], axis=1).mean() > 0.1  # the lifted cable pulls down ...
+        assert np.allclose(external[k].mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)  # ... and reads so
+
+
+def _translation(T):
+    out = np.eye(4)
+    out[:3, 3] = T[:3, 3]
+    return out
+
+
+def _tiny_retimed(tmp_path, layout):
+    """A 3-s retimed episode: the right arm descends onto the cable end, locks, lifts; the left waits."""
+    arm = load_panda()
+    ik = IkSolver(arm)
+    bases = load_placement()
+    from tacumi_transfer.sim.scene import CableWorld
+
+    with CableWorld(layout) as world:
+        end = world.cable_points()[-2] * 0.2 + world.cable_points()[-1] * 0.8
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_base = np.linalg.inv(bases["right"])
+    n = 3000
+    t = np.arange(n) * 1e-3
+    z = np.where(t < 1.0, 0.06 * (1 - (3 * t ** 2 - 2 * t ** 3)), np.where(t < 1.5, 0.0, 0.06 * np.clip(t - 1.5, 0, 1.5) / 1.5))
+    q_right, q = [], Q_HOME
+    for zi in z:
+        T[:3, 3] = end + [0, 0, zi]
+        q = ik.solve(T_base @ T, q)[0]
+        q_right.append(q)
+    q_right = np.array(q_right)
+    dq_right = np.gradient(q_right, 1e-3, axis=0)
+    q_left = np.repeat(Q_HOME[None], n, 0)
+    ep = Episode(EpisodeMetadata(platform="sim", task="cable_mounting", operator="test", calibration_ref="",
+                                 episode_id="tiny_retimed",
+                                 extra={"stage": "retimed", "scene": layout_to_dict(layout),
+                                        "T_world_base": {a: T_.tolist() for a, T_ in bases.items()},
+                                        "skills": [{"class_id": 0, "demo_start": 0.0, "demo_end": 3.0,
+                                                    "robot_start": 0.0, "robot_end": 3.0}]}))
+    for a, (qa, dqa) in {"left": (q_left, np.zeros_like(q_left)), "right": (q_right, dq_right)}.items():
+        ep.add(Stream(a, "joint_position", t, qa, 1000.0))
+        ep.add(Stream(a, "joint_velocity", t, dqa, 1000.0))
+        ep.add(Stream(a, "demo_time", t, t, 1000.0))
+    frames = np.arange(0, 3.0, 0.06)
+    ids = np.zeros(len(frames), dtype=np.int16)
+    ep.labels = Labels(frames, ids, Labels.segments_from_frames(frames, ids),
+                       {"right": [TriggerInterval(1.2, 1.25, 2)]})
+    return write_episode(tmp_path / "tiny_retimed.h5", ep)
+
+
+def test_replayed_episode_passes_validate_and_carries_the_events(tmp_path, layout):
+    path = _tiny_retimed(tmp_path, layout)
+    result, episode = replay_retimed(path, ReplayConfig())
+    assert [(round(e.time, 3), e.arm, e.close) for e in result.events] == [(1.2, "right", True)]
+    assert result.caught and result.caught[0][1:] == ("right", True)
+    out = write_episode(tmp_path / "replayed.h5", episode)
+    report = validate_episode(out)
+    keys = {s.key for s in report.streams}
+    assert {"right/ft_wrench", "right/flange_pose", "right/tcp_pose", "right/demo_time", "left/tactile_image"} <= keys
+    assert episode.metadata.extra["stage"] == "replayed"
+
+
+def test_gripper_events_follow_grasping_skills_and_lock_release_triggers():
+    skills = [{"class_id": 0, "robot_start": 0.0}, {"class_id": 1, "robot_start": 2.0},
+              {"class_id": 2, "robot_start": 3.0}, {"class_id": 4, "robot_start": 5.0},
+              {"class_id": 0, "robot_start": 5.2}]
+    triggers = {"right": [TriggerInterval(0.5, 1.0, 1), TriggerInterval(1.0, 1.1, 2), TriggerInterval(4.0, 4.1, 3)]}
+    events = [(e.time, e.arm, e.close) for e in gripper_events(skills, triggers)]
+    assert events == [(1.0, "right", True), (2.0, "left", True), (4.0, "right", False), (5.0, "left", False)]
