@@ -208,3 +208,25 @@ def test_gripper_events_follow_grasping_skills_and_lock_release_triggers():
     triggers = {"right": [TriggerInterval(0.5, 1.0, 1), TriggerInterval(1.0, 1.1, 2), TriggerInterval(4.0, 4.1, 3)]}
     events = [(e.time, e.arm, e.close) for e in gripper_events(skills, triggers)]
     assert events == [(1.0, "right", True), (2.0, "left", True), (4.0, "right", False), (5.0, "left", False)]
+
+
+def test_replay_view_and_compare_cli(tmp_path, layout, capsys):
+    import json
+
+    from tacumi_transfer.cli.main import main
+
+    retimed = _tiny_retimed(tmp_path, layout)
+    out = tmp_path / "cli_replayed.h5"
+    assert main(["replay", str(retimed), "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["grasps"][0]["caught"] and report["robot_s"] == pytest.approx(2.999, abs=0.01)
+    page = tmp_path / "view.html"
+    assert main(["view", str(out), "--export", str(page), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["bytes"] < 5e6 and "<html" in page.read_text()[:2000].lower()
+    # A handheld episode is not a retimed one, and compare needs all three calibrations: one-line user errors.
+    assert main(["replay", str(out), "--out", str(tmp_path / "x.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a retimed episode" in err[0] and str(out) in err[0]
+    assert main(["compare", str(retimed), str(out)]) == 2
+    assert "--calibration needs" in capsys.readouterr().err
+    assert not (tmp_path / "x.h5").exists()

@@ -358,8 +358,10 @@ def cmd_evaluate(args) -> int:
 def cmd_ablate(args) -> int:
     from ..segmentation.ablation import run_ablation
 
+    sets = tuple(x.strip() for x in args.sets.split(",")) if args.sets else None
     table = run_ablation(Path(args.dataset), Path(args.cross) if args.cross else None, epochs=args.epochs,
-                         image_size=args.image_size, seed=args.seed, archs=tuple(args.archs.split(",")))
+                         image_size=args.image_size, seed=args.seed, archs=tuple(args.archs.split(",")),
+                         ft_mode=args.ft_mode, sets=sets)
     if args.json:
         _print_json(table)
     return EXIT_OK
@@ -476,10 +478,34 @@ def cmd_compare(args) -> int:
     return EXIT_OK
 
 
+def cmd_view(args) -> int:
+    from ..viewer import ReplayViewer, load_viewer_data
+
+    data = load_viewer_data(args.episode, fps=args.fps, max_frames=args.frames)
+    viewer = ReplayViewer(data)
+    if args.export:
+        out = viewer.export_html(args.export)
+        report = {"out": str(out), "frames": len(data.time), "bytes": out.stat().st_size}
+        if args.json:
+            _print_json(report)
+        else:
+            print(f"wrote {out} ({report['bytes'] / 1e6:.1f} MB, {report['frames']} frames)")
+        return EXIT_OK
+    viewer.animate(args.fps)
+    print(f"meshcat (127.0.0.1 only): {viewer.vis.url()}  -- Ctrl-C to stop")
+    try:
+        import time
+
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     from ..demo import run_demo
 
-    summary = run_demo(Path(args.out), seed=args.seed)
+    summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers)
     if args.json:
         _print_json(summary)
     return EXIT_OK
@@ -619,6 +645,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--archs", default="bilstm,tcn,transformer,mstcn")
+    p.add_argument("--ft-mode", choices=("raw", "contact"), default="raw",
+                   help="F/T feature: raw sensor reading (the paper) or the platform-independent contact wrench in {R}")
+    p.add_argument("--sets", help="comma-separated modality-set names to run (default: all six)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_ablate)
 
@@ -634,10 +663,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_synth)
 
+    p = sub.add_parser("view", help="3-D replay in meshcat: simulated Pandas, demo TCP path, ghost gripper")
+    p.add_argument("episode", help="replayed (or teleop) robot episode")
+    p.add_argument("--export", metavar="FILE", help="write a static HTML animation instead of serving live")
+    p.add_argument("--fps", type=float, default=10.0, help="animation frames per second (default 10)")
+    p.add_argument("--frames", type=int, default=150, help="at most this many frames (default 150)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_view)
+
     p = sub.add_parser("demo", help="run the pipeline on the built-in simulated default")
     p.add_argument("--out", default="tacumi_demo", help="output folder (default ./tacumi_demo)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--full", action="store_true", help="paper-scale dataset (once the generator exists)")
+    p.add_argument("--full", action="store_true",
+                   help="paper-scale dataset: 28 handheld demos (about 30k frames), 6 teleop demos, 4 models")
+    p.add_argument("--workers", type=int, default=None, help="processes for demo synthesis (default: up to 2)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_demo)
     return parser

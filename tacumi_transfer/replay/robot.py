@@ -26,9 +26,12 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import pybullet
 
 from ..calibration.wrench_mapping import map_wrench
+from ..sim.quiet import quiet_stdout
+
+with quiet_stdout():
+    import pybullet
 from ..mapping.panda import load_panda
 from ..robots import load_franka_limits, robots_dir
 

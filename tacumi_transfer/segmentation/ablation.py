@@ -40,8 +40,13 @@ PAPER = {
 
 def run_ablation(dataset: Path, cross: Path | None = None, *, epochs: int = 20, image_size: int = 64, seed: int = 0,
                  archs: tuple[str, ...] = ("bilstm", "tcn", "transformer", "mstcn"), out: Path | None = None,
-                 progress: bool = True) -> dict:
-    full = FeatureConfig(modalities=MODALITIES, image_size=image_size, seed=seed)
+                 progress: bool = True, ft_mode: str = "raw", sets: tuple[str, ...] | None = None) -> dict:
+    unknown = set(sets or ()) - set(MODALITY_SETS)
+    if unknown:
+        from ..errors import InputError
+
+        raise InputError(f"unknown modality set(s) {sorted(unknown)}; known: {', '.join(MODALITY_SETS)}")
+    full = FeatureConfig(modalities=MODALITIES, image_size=image_size, seed=seed, ft_mode=ft_mode)
     extractor = FeatureExtractor(full, cache_dir=dataset / ".features")
     train = load_sequences(dataset, "train", extractor, progress)
     val = load_sequences(dataset, "val", extractor, progress)
@@ -52,7 +57,9 @@ def run_ablation(dataset: Path, cross: Path | None = None, *, epochs: int = 20, 
         cross_seqs = load_sequences(cross, None, cross_extractor, progress)
     rows = []
     for name, subset in MODALITY_SETS.items():
-        cfg = FeatureConfig(modalities=subset, image_size=image_size, seed=seed)
+        if sets is not None and name not in sets:
+            continue
+        cfg = FeatureConfig(modalities=subset, image_size=image_size, seed=seed, ft_mode=ft_mode)
         tr, va, te = (select_modalities(s, full, subset) for s in (train, val, test))
         for arch in archs:
             tc = TrainConfig(arch=arch, epochs=epochs, seed=seed, class_balanced=(arch == "mstcn"))
@@ -67,7 +74,7 @@ def run_ablation(dataset: Path, cross: Path | None = None, *, epochs: int = 20, 
                 print(_row_text(row), flush=True)
     result = {"train_episodes": len(train), "val_episodes": len(val), "test_episodes": len(test),
               "cross_episodes": len(cross_seqs) if cross_seqs is not None else 0, "epochs": epochs,
-              "image_size": image_size, "background": "none", "rows": rows}
+              "image_size": image_size, "background": "none", "ft_mode": ft_mode, "rows": rows}
     out = out or dataset / "ablation"
     write_text_atomic(out / "ablation.json", json.dumps(result, indent=1, default=float))
     _heatmap(rows, out / "per_class_f1.png")
@@ -78,7 +85,8 @@ def _row_text(row: dict) -> str:
     h = row["hand"]
     paper = row["paper"]
     paper_text = f"paper {paper[0] * 100:5.1f}/{paper[1] * 100:5.1f}" if paper else "paper   -  /  -  "
-    robot = f" robot {row['robot']['accuracy']:5.1f}" if "robot" in row else ""
+    robot = (f" | robot acc {row['robot']['accuracy']:5.1f} edit {row['robot']['edit']:5.1f} "
+             f"F1@25 {row['robot']['f1@25']:5.1f}") if "robot" in row else ""
     return (f"{row['modalities']:24s} {row['arch']:12s} hand acc {h['accuracy']:5.1f} edit {h['edit']:5.1f} "
             f"F1@10/25/50 {h['f1@10']:5.1f}/{h['f1@25']:5.1f}/{h['f1@50']:5.1f}{robot}  | {paper_text}")
 

@@ -18,10 +18,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
 from .board import BoardLayout
+from .quiet import quiet_stdout
+
+with quiet_stdout():
+    import pybullet
+    from pybullet_utils import bullet_client
 
 CABLE_COLOR = (0.15, 0.35, 0.85, 1.0)
 
@@ -56,7 +59,8 @@ class CableWorld:
         self.time_step = time_step
         self.grasp_max_force = grasp_max_force
         self.clip_max_force = clip_max_force
-        self.bc = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        with quiet_stdout():
+            self.bc = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         bc = self.bc
         bc.setGravity(0, 0, -9.81)
         bc.setTimeStep(time_step)

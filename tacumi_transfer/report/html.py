@@ -1,0 +1,193 @@
+"""The demo report: one self-contained HTML file (plots embedded as data URIs, no network) + summary.json.
+
+Sections follow the pipeline: calibration, mapping, retiming, replay and
+wrench comparison, segmentation. Each reads its part of the summary dict that
+:func:`tacumi_transfer.demo.run_demo` builds; a missing part is left out. The
+page carries a tiny script that counts script errors into
+``document.body.dataset.errors`` and marks ``data-rendered``, which the browser
+test reads.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+
+from .._atomic import write_text_atomic
+
+_STYLE = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1150px;
+color:#222;line-height:1.4}
+h1{font-size:1.6em}h2{border-bottom:2px solid #ddd;padding-bottom:.2em;margin-top:1.8em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.88em}td,th{border:1px solid #ccc;padding:3px 8px;
+text-align:right}th{background:#f3f3f3}td.l,th.l{text-align:left}
+.match{background:#d8f0d8}.marginal{background:#f7ecc8}.mismatch{background:#f5d0d0}
+img{max-width:100%;border:1px solid #eee;margin:.4em 0}.note{color:#555;font-size:.9em}
+.kpi{display:inline-block;border:1px solid #ccc;border-radius:6px;padding:.5em 1em;margin:.3em;background:#fafafa}
+.kpi b{display:block;font-size:1.3em}
+"""
+
+_SCRIPT = """
+document.body.dataset.errors = "0";
+window.addEventListener("error", function () {
+  document.body.dataset.errors = String(Number(document.body.dataset.errors) + 1);
+});
+document.body.dataset.rendered = String(document.images.length);
+"""
+
+
+def _img(data: bytes | None, alt: str) -> str:
+    if not data:
+        return ""
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
+
+
+def _fmt(v, digits: int = 3) -> str:
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return html.escape(str(v))
+
+
+def _table(header: list[str], rows: list[list], classes: list[str] | None = None, left: int = 1) -> str:
+    head = "".join(f'<th class="{"l" if i < left else ""}">{html.escape(h)}</th>' for i, h in enumerate(header))
+    body = []
+    for k, row in enumerate(rows):
+        cls = f' class="{classes[k]}"' if classes and classes[k] else ""
+        cells = "".join(f'<td class="{"l" if i < left else ""}">{_fmt(v)}</td>' for i, v in enumerate(row))
+        body.append(f"<tr{cls}>{cells}</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _kpis(items: list[tuple[str, str]]) -> str:
+    return "".join(f'<span class="kpi">{html.escape(k)}<b>{html.escape(v)}</b></span>' for k, v in items)
+
+
+def _calibration(s: dict) -> str:
+    t, p, f = s.get("calibrate_tracker"), s.get("calibrate_pivot"), s.get("calibrate_ft")
+    if not t:
+        return ""
+    rows = [["tracker (robot-world-hand-eye)", f"{t['residual_rms_mm']:.2f} mm / {t['residual_rms_deg']:.3f} deg",
+             f"X {t['X_error_mm']:.2f} mm, {t['X_error_deg']:.3f} deg; Y {t['Y_error_mm']:.2f} mm, "
+             f"{t['Y_error_deg']:.3f} deg"],
+            ["pivot (TCP)", f"{p['residual_rms_mm']:.2f} mm", f"TCP {p['tcp_error_mm']:.2f} mm"],
+            ["F/T payload", f"mass {f['mass_kg']:.4f} kg", f"mass {f['mass_error_pct']:+.3f} %, COM "
+             f"{f['com_error_mm']:.3f} mm, bias {f['force_bias_error_n']:.4f} N"]]
+    if "calibrate_board" in s:
+        b = s["calibrate_board"]
+        rows.append(["board registration", f"{b['residual_rms_mm']:.2f} mm",
+                     f"{b['error_mm']:.2f} mm, {b['error_deg']:.3f} deg"])
+    return "<h2>1. Calibration</h2>" + _table(["calibration", "residual", "error against ground truth (synthetic)"],
+                                              rows, left=3)
+
+
+def _mapping(s: dict) -> str:
+    m, r = s.get("map"), s.get("retime")
+    if not m:
+        return ""
+    rows = [[arm, f"{v['reached_fraction'] * 100:.1f} %", v["worst_position_residual_mm"], v["min_manipulability"],
+             v["min_joint_margin_rad"], v["self_collision_frames"]] for arm, v in m.items() if isinstance(v, dict)]
+    out = "<h2>2. Kinematic mapping and retiming</h2>"
+    out += _table(["arm", "reached", "worst residual (mm)", "min manipulability", "min joint margin (rad)",
+                   "self-collision frames"], rows)
+    out += f'<p class="note">Arm-arm collision frames: {m.get("arm_arm_collision_frames", 0)}.</p>'
+    if r:
+        out += _kpis([("skills", str(r["skills"])), ("demo", f"{r['demo_s']:.1f} s"),
+                      ("robot (retimed)", f"{r['robot_s']:.1f} s"),
+                      ("within 1 mm TCP", f"{r['skills_within_1mm']}/{r['skills']}")])
+        lim = r["limit_ratios"]
+        out += _table(["arm", "position", "velocity", "acceleration", "jerk"],
+                      [[a, v["position"], v["velocity"], v["acceleration"], v["jerk"]] for a, v in lim.items()])
+        out += '<p class="note">Worst ratio to Franka\'s limits over the 1 kHz trajectory (finite differences; ' \
+               '&le; 1 is within).</p>'
+        if r.get("per_skill"):
+            out += "<details><summary>per-skill retiming</summary>" + _table(
+                ["#", "skill", "demo (s)", "robot (s)", "time scale", "max TCP error (mm)"],
+                [[i, k["class"], k["demo_s"], k["robot_s"], k["alpha"], k["max_tcp_error_mm"]]
+                 for i, k in enumerate(r["per_skill"])]) + "</details>"
+    return out
+
+
+def _wrench(s: dict, images: dict) -> str:
+    rp, c = s.get("replay"), s.get("compare")
+    if not c:
+        return ""
+    out = "<h2>3. Replay and wrench comparison</h2>"
+    if rp:
+        out += _kpis([("replayed robot time", f"{rp['robot_s']:.1f} s"), ("real-time factor", f"{rp['rtf']:.2f}x"),
+                      ("grasps caught", f"{rp['grasps_caught']}/{rp['grasps']}"),
+                      ("clips holding the cable", str(rp["clips"]))])
+    cal, inj = c["calibrated"], c.get("injected")
+    out += _kpis([("force-vector NRMSE (true calibration)", f"{cal['overall']['force_nrmse']:.3f}"),
+                  ("torque-vector NRMSE", f"{cal['overall']['torque_nrmse']:.3f}")]
+                 + ([(f"force NRMSE with injected error ({inj['error']})", f"{inj['overall']['force_nrmse']:.3f}")]
+                    if inj else []))
+    out += f'<p class="note">Verdicts (true calibration): {html.escape(json.dumps(cal["verdicts"]))}. ' \
+           f'{html.escape(c.get("thresholds", ""))}</p>'
+    out += _img(images.get("overlay"), "wrench overlay") + _img(images.get("skills"), "per-skill NRMSE")
+    rows, classes = [], []
+    for k in cal["skills"]:
+        rows.append([k["index"], k["class_name"], f"{k['demo_start']:.1f}-{k['demo_end']:.1f}", k["force_nrmse"],
+                     k["torque_nrmse"], k["rmse"]["fx"], k["rmse"]["fy"], k["rmse"]["fz"],
+                     k["pearson"]["fy"], k["peak_force_demo_n"], k["peak_force_replay_n"], k["verdict"]])
+        classes.append(k["verdict"])
+    out += "<details open><summary>per-skill table</summary>" + _table(
+        ["#", "skill", "demo (s)", "F NRMSE", "T NRMSE", "RMSE fx (N)", "RMSE fy", "RMSE fz", "r(fy)",
+         "peak demo (N)", "peak sim (N)", "verdict"], rows, classes, left=2) + "</details>"
+    return out
+
+
+def _segmentation(s: dict, images: dict) -> str:
+    g = s.get("segmentation")
+    if not g:
+        return ""
+    out = "<h2>4. Event segmentation: trained on handheld, scored on handheld and robot (teleop)</h2>"
+    out += f'<p class="note">{g["train_episodes"]} handheld training episodes, {g["test_episodes"]} handheld test, ' \
+           f'{g["cross_episodes"]} teleop episodes; {g["epochs"]} epochs; background: none. Paper numbers: ' \
+           'frame-wise accuracy hand / robot from the seed paper\'s Tables I and II.</p>'
+    rows = []
+    for r in g["rows"]:
+        h, rb = r["hand"], r.get("robot", {})
+        paper = r.get("paper") or [None, None]
+        rows.append([r["modalities"], r["arch"], h["accuracy"], h["edit"], h["f1@10"], h["f1@25"], h["f1@50"],
+                     rb.get("accuracy", float("nan")), rb.get("edit", float("nan")), rb.get("f1@25", float("nan")),
+                     "-" if paper[0] is None else f"{paper[0] * 100:.1f}",
+                     "-" if paper[1] is None else f"{paper[1] * 100:.1f}"])
+    out += _table(["modalities", "model", "hand acc", "hand edit", "F1@10", "F1@25", "F1@50", "robot acc",
+                   "robot edit", "robot F1@25", "paper hand", "paper robot"], rows, left=2)
+    for key, alt in (("per_class_f1", "per-class F1"), ("confusion", "confusion matrices"),
+                     ("timelines", "timelines")):
+        out += _img(images.get(key), alt)
+    return out
+
+
+def render_report(summary: dict, images: dict[str, bytes]) -> str:
+    s = summary.get("stages", {})
+    head = _kpis([(k, v) for k, v in summary.get("headline", {}).items()])
+    body = (f"<h1>tacumi-transfer: will these handheld demos transfer to a robot?</h1>"
+            f'<p class="note">Built-in simulated cable-mounting task, seed {summary.get("seed")}; '
+            f'wall time {summary.get("wall_time_s", 0):.0f} s on this machine.</p>{head}'
+            + _calibration(s) + _mapping(s) + _wrench(s, images) + _segmentation(s, images)
+            + "<h2>Rerun a stage</h2><pre>" + html.escape("\n".join(summary.get("commands", []))) + "</pre>")
+    return (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>tacumi-transfer report</title>"
+            f"<style>{_STYLE}</style></head><body>{body}<script>{_SCRIPT}</script></body></html>")
+
+
+def write_report(out_dir: str | Path, summary: dict, images: dict[str, bytes]) -> Path:
+    """``report.html`` and ``summary.json`` in ``out_dir``, each written atomically."""
+    out_dir = Path(out_dir)
+    write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default))
+    path = out_dir / "report.html"
+    write_text_atomic(path, render_report(summary, images))
+    return path
+
+
+def _json_default(v):
+    import numpy as np
+
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return str(v)

@@ -1,0 +1,190 @@
+"""3-D replay viewer (meshcat): the simulated Pandas beside the demo's TCP path and a ghost gripper.
+
+Scene, in the board (world) frame: the board and clips from the episode's
+scene description; per arm the Panda drawn with example-robot-data's
+collision meshes (about 1 % of the visual meshes' bytes, so an export stays
+small) and the TacUMI gripper as a box at the flange; the demo's TCP path of
+each hand as a line and a translucent ghost gripper following the demo pose
+that the robot is tracking (through the time map). Works on replayed
+episodes (``tacumi-transfer replay``) and teleop episodes (no ghost there).
+
+``serve`` keeps a meshcat server on 127.0.0.1 running the animation;
+``export_html`` writes the same scene as one static page.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..episode.io import EpisodeFile
+from ..errors import InputError
+from ..transforms import matrix_from_xyzquat
+
+ARMS = ("left", "right")
+GRIPPER_BOX = (0.09, 0.06, 0.135)
+"""Gripper body (m) drawn from the flange to the TCP."""
+
+
+@dataclass
+class ViewerData:
+    time: np.ndarray
+    """(F,) robot time of each animation frame (s)."""
+    q: dict[str, np.ndarray]
+    T_world_base: dict[str, np.ndarray]
+    ghost_T_world_tcp: dict[str, np.ndarray] | None
+    """(F, 4, 4) demo TCP pose at each frame's demo time, per arm (replays only)."""
+    demo_path_world: dict[str, np.ndarray] | None
+    """(M, 3) demo TCP positions, per arm."""
+    scene: dict | None
+
+
+def load_viewer_data(path: str | os.PathLike, *, fps: float = 10.0, max_frames: int = 150) -> ViewerData:
+    """Subsample a robot episode to at most ``max_frames`` frames at ``fps`` (longer episodes are sped up)."""
+    path = str(path)
+    with EpisodeFile(path) as ep:
+        meta = ep.metadata
+        if "T_world_base" not in meta.extra:
+            raise InputError("not a robot episode (no base placement in metadata)", file=path)
+        key = "right/joint_position"
+        if not ep.has_stream(key):
+            raise InputError("robot episode has no joint positions", file=path, stream=key)
+        t_all = np.asarray(ep.stream(key).timestamps[()])
+        n = int(min(max_frames, max(2, (t_all[-1] - t_all[0]) * fps)))
+        idx = np.linspace(0, len(t_all) - 1, n).round().astype(int)
+        q = {a: np.asarray(ep.stream(f"{a}/joint_position").data[()])[idx] for a in ARMS}
+        T_world_base = {a: np.asarray(meta.extra["T_world_base"][a]) for a in ARMS}
+        ghost, demo_path = None, None
+        mapped = _mapped_path(meta.extra, path)
+        if mapped is not None and ep.has_stream("right/demo_time"):
+            demo_time = np.asarray(ep.stream("right/demo_time").data[()])[idx]
+            ghost, demo_path = _demo_tcp(mapped, T_world_base, demo_time)
+        return ViewerData(t_all[idx], q, T_world_base, ghost, demo_path, meta.extra.get("scene"))
+
+
+def _mapped_path(extra: dict, path: str) -> str | None:
+    """The mapped episode a replay came from (retimed -> mapped), if it is still where it was written."""
+    retimed = extra.get("retimed")
+    mapped = extra.get("mapped")
+    for candidate in (mapped, retimed and Path(retimed).with_name(Path(retimed).name.replace("_retimed", "_mapped"))):
+        if candidate and Path(candidate).is_file():
+            return str(candidate)
+    return None
+
+
+def _demo_tcp(mapped: str, T_world_base: dict, demo_time: np.ndarray):
+    from ..sync.resample import interpolate_poses
+
+    ghost, line = {}, {}
+    with EpisodeFile(mapped) as ep:
+        for a in ARMS:
+            s = ep.stream(f"{a}/tcp_pose")
+            t = np.asarray(s.timestamps[()])
+            T_world_tcp = T_world_base[a] @ matrix_from_xyzquat(np.asarray(s.data[()]))
+            line[a] = T_world_tcp[::3, :3, 3]
+            ghost[a] = T_world_base[a] @ matrix_from_xyzquat(
+                interpolate_poses(t, np.asarray(s.data[()]), np.clip(demo_time, t[0], t[-1])))
+    return ghost, line
+
+
+class ReplayViewer:
+    """Builds the meshcat scene and its animation (see module docstring)."""
+
+    def __init__(self, data: ViewerData, zmq_url: str | None = None) -> None:
+        import meshcat
+        import pinocchio as pin
+        from pinocchio.visualize import MeshcatVisualizer
+
+        from ..mapping.panda import load_panda
+
+        import contextlib
+        import sys
+
+        self.data = data
+        with contextlib.redirect_stdout(sys.stderr):  # meshcat announces its URL on stdout; keep --json clean
+            self.vis = meshcat.Visualizer(zmq_url=zmq_url) if zmq_url else meshcat.Visualizer()
+        arm = load_panda()
+        self.model = arm.model
+        geom = pin.buildGeomFromUrdf(arm.model, str(arm.urdf_path), pin.COLLISION, package_dirs=[str(arm.package_dir)])
+        self.geom = geom
+        self.viz = {}
+        for a in ARMS:
+            viz = MeshcatVisualizer(arm.model, geom, geom)
+            viz.initViewer(viewer=self.vis)
+            viz.loadViewerModel(rootNodeName=f"{a}_panda", visual_color=[0.85, 0.85, 0.88, 1.0])
+            self.viz[a] = viz
+        self.flange_id = arm.flange_id
+        self._static_scene()
+
+    def _static_scene(self) -> None:
+        import meshcat.geometry as g
+
+        vis = self.vis
+        vis["board"].set_object(g.Box([1.0, 0.5, 0.02]), g.MeshLambertMaterial(color=0xD1BF99))
+        vis["board"].set_transform(_translation([0.4, 0.0, -0.01]))
+        scene = self.data.scene or {}
+        for k, clip in enumerate(scene.get("clips", [])):
+            vis[f"clips/{k}"].set_object(g.Box([0.02, 0.03, 0.035]), g.MeshLambertMaterial(color=0x333333))
+            T = _translation([clip["x"], clip["y"], 0.0175])
+            T[:3, :3] = _rot_z(clip["yaw"])
+            vis[f"clips/{k}"].set_transform(T)
+        for a in ARMS:
+            vis[f"{a}_gripper"].set_object(g.Box(list(GRIPPER_BOX)), g.MeshLambertMaterial(color=0xD96619))
+            if self.data.ghost_T_world_tcp is not None:
+                vis[f"{a}_ghost"].set_object(g.Box(list(GRIPPER_BOX)), g.MeshLambertMaterial(
+                    color=0x33AA55, opacity=0.35, transparent=True))
+            if self.data.demo_path_world is not None:
+                pts = self.data.demo_path_world[a].T.astype(np.float32)
+                vis[f"{a}_demo_path"].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=0x22AA44)))
+
+    def _frame_transforms(self, k: int) -> dict[str, np.ndarray]:
+        import pinocchio as pin
+
+        out = {}
+        for a, viz in self.viz.items():
+            q = self.data.q[a][k]
+            pin.forwardKinematics(self.model, viz.data, q)
+            pin.updateGeometryPlacements(self.model, viz.data, self.geom, viz.visual_data)
+            for obj, oMg in zip(self.geom.geometryObjects, viz.visual_data.oMg):
+                out[viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)] = self.data.T_world_base[a] @ oMg.homogeneous
+            pin.updateFramePlacement(self.model, viz.data, self.flange_id)
+            T_flange = self.data.T_world_base[a] @ viz.data.oMf[self.flange_id].homogeneous
+            out[f"{a}_gripper"] = T_flange @ _translation([0, 0, GRIPPER_BOX[2] / 2])
+            if self.data.ghost_T_world_tcp is not None:
+                out[f"{a}_ghost"] = self.data.ghost_T_world_tcp[a][k] @ _translation([0, 0, -GRIPPER_BOX[2] / 2])
+        return out
+
+    def show_frame(self, k: int) -> None:
+        for name, T in self._frame_transforms(k).items():
+            self.vis[name].set_transform(T)
+
+    def animate(self, fps: float = 10.0) -> None:
+        from meshcat.animation import Animation
+
+        anim = Animation(default_framerate=fps)
+        for k in range(len(self.data.time)):
+            with anim.at_frame(self.vis, k) as frame:
+                for name, T in self._frame_transforms(k).items():
+                    frame[name].set_transform(T)
+        self.vis.set_animation(anim, play=True, repetitions=0)
+
+    def export_html(self, out: str | os.PathLike) -> Path:
+        from .._atomic import write_text_atomic
+
+        self.animate()
+        write_text_atomic(out, self.vis.static_html())
+        return Path(out)
+
+
+def _translation(p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+def _rot_z(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])

@@ -1,0 +1,75 @@
+"""The report renders in headless Chromium with no script errors; the summary carries the headline numbers."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from tacumi_transfer.report import write_report
+from tacumi_transfer.report.figures import confusion_png, timelines_png
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _summary() -> dict:
+    skill = {"index": 0, "class_name": "grasped", "demo_start": 1.0, "demo_end": 2.0, "samples": 10,
+             "rmse": dict.fromkeys(("fx", "fy", "fz", "tx", "ty", "tz"), 0.1),
+             "nrmse": dict.fromkeys(("fx", "fy", "fz", "tx", "ty", "tz"), 0.1),
+             "pearson": dict.fromkeys(("fx", "fy", "fz", "tx", "ty", "tz"), 0.9), "peak_force_demo_n": 1.0,
+             "peak_force_replay_n": 1.1, "verdict": "match", "force_nrmse": 0.1, "torque_nrmse": 0.1,
+             "peak_error_n": 0.1}
+    scores = {"accuracy": 90.0, "edit": 80.0, "f1@10": 85.0, "f1@25": 80.0, "f1@50": 70.0,
+              "per_class_f1": [90.0] * 5, "confusion": np.eye(5).tolist()}
+    return {"seed": 0, "wall_time_s": 1.0, "headline": {"wrench F-NRMSE": "0.100"}, "commands": ["tacumi-transfer demo"],
+            "stages": {
+                "calibrate_tracker": {"residual_rms_mm": 0.3, "residual_rms_deg": 0.05, "X_error_mm": 0.2,
+                                      "X_error_deg": 0.02, "Y_error_mm": 0.3, "Y_error_deg": 0.03},
+                "calibrate_pivot": {"residual_rms_mm": 0.4, "tcp_error_mm": 0.2},
+                "calibrate_ft": {"mass_kg": 0.8, "mass_error_pct": 0.1, "com_error_mm": 0.1, "force_bias_error_n": 0.01},
+                "compare": {"calibrated": {"overall": skill, "verdicts": {"match": 1}, "skills": [skill]},
+                            "injected": {"overall": skill, "verdicts": {"match": 1}, "skills": [skill],
+                                         "error": {"deg": 5}}},
+                "segmentation": {"train_episodes": 4, "test_episodes": 1, "cross_episodes": 1, "epochs": 2,
+                                 "rows": [{"modalities": "all four", "arch": "bilstm", "hand": scores,
+                                           "robot": scores, "paper": [0.94, 0.91]}]}}}
+
+
+def _images() -> dict:
+    labels = np.repeat(np.arange(5), 20)
+    return {"confusion": confusion_png({"hand": np.eye(5) * 10, "robot": np.ones((5, 5))}),
+            "timelines": timelines_png([("episode", labels, labels[::-1])], 16.67)}
+
+
+def test_report_is_self_contained_and_summary_is_json(tmp_path):
+    path = write_report(tmp_path, _summary(), _images())
+    text = path.read_text()
+    assert "http://" not in text and "https://" not in text  # nothing to fetch
+    assert text.count("data:image/png;base64,") == 2
+    assert json.loads((tmp_path / "summary.json").read_text())["headline"]["wrench F-NRMSE"] == "0.100"
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian chromium not installed (.ci/run installs it)")
+def test_report_renders_in_headless_chromium_without_script_errors(tmp_path):
+    path = write_report(tmp_path, _summary(), _images())
+    profile = tmp_path / "profile"
+    common = [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--virtual-time-budget=3000"]
+    env = dict(os.environ, HOME=str(tmp_path))
+    dom = subprocess.run([*common, "--dump-dom", path.as_uri()], capture_output=True, text=True, timeout=120, env=env)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    assert 'data-errors="0"' in dom.stdout and 'data-rendered="2"' in dom.stdout
+    shot = tmp_path / "shot.png"
+    run = subprocess.run([*common, f"--screenshot={shot}", "--window-size=1200,1600", path.as_uri()],
+                         capture_output=True, text=True, timeout=120, env=env)
+    assert run.returncode == 0 and shot.is_file(), run.stderr[-2000:]
+    import matplotlib.image as mpimg
+
+    pixels = mpimg.imread(shot)
+    assert pixels.shape[0] >= 1000 and pixels[..., :3].std() > 0.05  # something was drawn, not a blank page
+    assert "Uncaught" not in run.stderr and "Uncaught" not in dom.stderr
