@@ -32,7 +32,7 @@ class DemoSize:
     archs: tuple[str, ...]
 
 
-DEFAULT_SIZE = DemoSize(handheld=6, teleop=2, epochs=15, archs=("bilstm", "mstcn"))
+DEFAULT_SIZE = DemoSize(handheld=5, teleop=2, epochs=15, archs=("bilstm", "mstcn"))
 FULL_SIZE = DemoSize(handheld=28, teleop=6, epochs=30, archs=("bilstm", "tcn", "transformer", "mstcn"))
 """About 30k handheld frames at 16.67 Hz, as the seed paper's dataset."""
 

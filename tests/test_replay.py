@@ -128,8 +128,10 @@ def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(
         for s in np.linspace(0, 1, 480):
             q = q_grasp + (3 * s ** 2 - 2 * s ** 3) * (q_lift - q_grasp)
             cell.step(hold | {"right": (q, np.zeros(7))})
+        grasp_wrench = []
         for _ in range(240):
             cell.step(hold | {"right": (q_lift, np.zeros(7))})
+            grasp_wrench.append(cell.grasp_wrench_world("right"))
         log = cell.log
         q_log = log.arrays("q", "right")
         T_world_R = np.stack([bases["right"] @ arm.fk(q, arm.flange_id) for q in q_log])
@@ -138,7 +140,7 @@ def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(
         T_world_tcp = np.stack([bases["right"] @ arm.fk(q) for q in q_log])
         k = slice(-120, None)
         cable_on_tool = np.stack([map_wrench(np.linalg.inv(T_world_R[i]) @ _translation(T_world_tcp[i]), -w)
-                                  for i, w in zip(range(len(q_log))[k], log.arrays("grasp_wrench_world", "right")[k])])
+                                  for i, w in zip(range(len(q_log))[k], np.array(grasp_wrench)[k])])
         assert np.linalg.norm(cable_on_tool[:, :3], axis=1).mean() > 0.1  # the lifted cable pulls down ...
         assert np.allclose(external[k].mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)  # ... and reads so
 

@@ -153,7 +153,7 @@ def replay_retimed(path: str | os.PathLike, config: ReplayConfig = ReplayConfig(
                 grasp = cell.world.grasps.get("left")
                 direction = None if grasp is None else cell.world.link_direction(grasp.link)
                 tactile_frames.append(tactile_from_grasp(config.tactile, (T_tcp @ T_tcp_tactile)[:3, :3], direction,
-                                                         cell.log.grasp_wrench_world["left"][-1], rng))
+                                                         cell.grasp_wrench_world("left"), rng))
                 tactile_t.append(cell.t)
                 next_tactile += 1.0 / TACTILE_RATE_HZ
             if config.camera is not None and cell.t >= next_camera:

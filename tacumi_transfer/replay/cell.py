@@ -41,7 +41,7 @@ class CellConfig:
 
 @dataclass
 class CellLog:
-    """Per physics step: robot time, joint states, raw wrist F/T, grasp state and wrench (poses follow from ``q``)."""
+    """Per physics step: robot time, joint states, raw wrist F/T and grasp state (poses follow from ``q``)."""
 
     time: list = field(default_factory=list)
     q: dict = field(default_factory=lambda: {a: [] for a in ARMS})
@@ -49,7 +49,6 @@ class CellLog:
     tau: dict = field(default_factory=lambda: {a: [] for a in ARMS})
     ft_wrench: dict = field(default_factory=lambda: {a: [] for a in ARMS})
     grasped: dict = field(default_factory=lambda: {a: [] for a in ARMS})
-    grasp_wrench_world: dict = field(default_factory=lambda: {a: [] for a in ARMS})
 
     def arrays(self, key: str, arm: str) -> np.ndarray:
         return np.asarray(getattr(self, key)[arm])
@@ -128,10 +127,13 @@ class RobotCell:
             log.tau[arm].append(tau)
             # The sensor reads what the tool puts on the flange: the opposite of PyBullet's reaction.
             log.ft_wrench[arm].append(-robot.ft_reaction())
-            grasped = self.world.is_grasped(arm)
-            log.grasped[arm].append(grasped)
-            log.grasp_wrench_world[arm].append(self.world.grasp_wrench_world(arm, self.T_world_tcp(arm))
-                                               if grasped else np.zeros(6))
+            log.grasped[arm].append(self.world.is_grasped(arm))
+
+    def grasp_wrench_world(self, arm: str) -> np.ndarray:
+        """``[f, tau]`` the arm's jaw applies to the cable (world axes, about its TCP); zeros when open."""
+        if not self.world.is_grasped(arm):
+            return np.zeros(6)
+        return self.world.grasp_wrench_world(arm, self.T_world_tcp(arm))
 
     def close(self) -> None:
         self.world.close()
