@@ -180,7 +180,7 @@ def test_shipped_example_calibrations_load():
 
     folder = Path(__file__).resolve().parent.parent / "calibration"
     kinds = {load_calibration(p).kind for p in folder.glob("*.yaml")}
-    assert kinds == {"tracker", "pivot", "ft"}
+    assert kinds == {"tracker", "pivot", "ft", "board"}
 
 
 def test_synth_calibration_cli_writes_sessions(tmp_path, capsys):
