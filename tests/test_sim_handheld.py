@@ -211,7 +211,7 @@ def test_regression_min_jerk_never_leaves_the_unit_interval():
 def test_mapped_demo_wrench_recovers_the_simulated_contact_wrench(episode_file, ep):
     """The comparison's demo side (filter, payload, re-tare, {G}->{R}) against the physics, true calibration."""
     from tacumi_transfer.calibration.wrench_mapping import map_wrench
-    from tacumi_transfer.compare.api import lowpass
+    from tacumi_transfer.sync.resample import zero_phase_lowpass as lowpass
     from tacumi_transfer.compare.demo_wrench import mapped_demo_wrench
     from tacumi_transfer.robots import Payload
 

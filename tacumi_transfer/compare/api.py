@@ -17,11 +17,11 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal
 
 from ..episode.io import EpisodeFile
 from ..errors import InputError
 from ..robots import Payload
+from ..sync.resample import zero_phase_lowpass
 from ..transforms import matrix_from_xyzquat
 from ..replay.wrench import external_wrench_robot
 from .demo_wrench import DemoWrench, mapped_demo_wrench
@@ -59,11 +59,6 @@ class WrenchComparison:
         return out
 
 
-def lowpass(x: np.ndarray, rate_hz: float, bandwidth_hz: float) -> np.ndarray:
-    sos = signal.butter(2, bandwidth_hz, fs=rate_hz, output="sos")
-    return signal.sosfiltfilt(sos, x, axis=0)
-
-
 def robot_contact_wrench(ep: EpisodeFile, hand: str = "right") -> tuple[np.ndarray, np.ndarray, float]:
     """``(t, wrench (N, 6), rate)``: a robot episode's contact wrench in {R} (wrist F/T tared with the tool model)."""
     for key in (f"{hand}/ft_wrench", f"{hand}/flange_pose"):
@@ -97,8 +92,8 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
                      sample_rate_hz: float = 100.0,
                      thresholds: VerdictThresholds = VerdictThresholds()) -> WrenchComparison:
     """Per-skill metrics of ``replay`` against ``demo`` (see module docstring)."""
-    demo_f = lowpass(demo.wrench_R, demo.rate_hz, bandwidth_hz)
-    replay_f = lowpass(replay.wrench_R, replay.rate_hz, bandwidth_hz)
+    demo_f = zero_phase_lowpass(demo.wrench_R, demo.rate_hz, bandwidth_hz)
+    replay_f = zero_phase_lowpass(replay.wrench_R, replay.rate_hz, bandwidth_hz)
     step = max(1, int(round(replay.rate_hz / sample_rate_hz)))
     rows, skill_idx = [], []
     for i, skill in enumerate(replay.skills):

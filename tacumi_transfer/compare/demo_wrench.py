@@ -22,7 +22,6 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from ..calibration.ft_payload import gravity_wrench
 from ..calibration.wrench_mapping import map_wrench
@@ -31,6 +30,7 @@ from ..errors import InputError
 from ..mapping.tcp import tcp_trajectory, tracker_span
 from ..robots import Payload, default_gripper
 from ..segmentation.trigger_filter import filter_trigger_intervals
+from ..sync.resample import zero_phase_lowpass
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
 
@@ -94,8 +94,7 @@ def mapped_demo_wrench(path: str | os.PathLike, *, T_tracker_tcp: np.ndarray, T_
     rate = 1.0 / float(np.median(np.diff(t)))
     T_world_sensor = T_world_tcp @ T_tcp_G
     R = T_world_sensor[:, :3, :3]
-    sos = signal.butter(2, motion_bandwidth_hz, fs=rate, output="sos")
-    p = signal.sosfiltfilt(sos, T_world_sensor[:, :3, 3], axis=0)
+    p = zero_phase_lowpass(T_world_sensor[:, :3, 3], rate, motion_bandwidth_hz)
     a_world = np.gradient(np.gradient(p, 1.0 / rate, axis=0), 1.0 / rate, axis=0)
     load = gravity_wrench(payload, R, GRAVITY_WORLD) + linear_inertia_wrench(payload, R, a_world)
     filtered = filter_trigger_intervals(t, raw, trigger_intervals, pad_s=pad_s)

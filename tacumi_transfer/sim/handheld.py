@@ -21,13 +21,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal
 from scipy.interpolate import CubicSpline
 
 from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
 from ..robots import default_gripper
 from ..sync.episode_sync import interpolate_columns
+from ..sync.resample import zero_phase_lowpass
 from ..transforms import xyzquat_from_matrix
 from .board import BoardLayout, default_T_vive_world, layout_to_dict, sample_board_layout
 from .motion import HandTrajectory, Tremor, look_down_pose
@@ -362,8 +362,8 @@ def _build_episode(demo: _Demo, rng: np.random.Generator, seed: int) -> Episode:
     duration = demo.t
     t_phys = np.array(log.time)
     tcp = {h: np.array(log.tcp[h]) for h in HANDS}
-    sos = signal.butter(2, cfg.wrench_bandwidth_hz, fs=cfg.physics_rate_hz, output="sos")
-    wrench_world = {h: signal.sosfiltfilt(sos, np.array(log.wrench[h]), axis=0) for h in HANDS}
+    wrench_world = {h: zero_phase_lowpass(np.array(log.wrench[h]), cfg.physics_rate_hz, cfg.wrench_bandwidth_hz)
+                    for h in HANDS}
     grasped = {h: np.array(log.grasped[h]) for h in HANDS}
     offsets = np.array(log.offset)
 

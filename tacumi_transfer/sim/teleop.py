@@ -25,12 +25,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy import signal
 
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
 from ..mapping.ik import IkSolver
 from ..mapping.panda import Q_HOME, load_panda
 from ..mapping.placement import load_placement
+from ..sync.resample import zero_phase_lowpass
 from ..transforms import xyzquat_from_matrix
 from .board import BoardLayout, layout_to_dict, sample_board_layout
 from .handheld import HANDS, HandheldConfig, _Demo, _frame_labels, _PHASES, home_tcp_poses
@@ -158,8 +158,7 @@ def _build_teleop_episode(demo: _Demo, body: RobotEmbodiment, log, rng: np.rando
                       cfg.camera.rate_hz))
     t_phys = np.array(demo.log.time)
     grasped = np.array(demo.log.grasped["left"])
-    sos = signal.butter(2, cfg.wrench_bandwidth_hz, fs=rate, output="sos")  # as for handheld labels
-    wrench_left = signal.sosfiltfilt(sos, np.array(demo.log.wrench["left"]), axis=0)
+    wrench_left = zero_phase_lowpass(np.array(demo.log.wrench["left"]), rate, cfg.wrench_bandwidth_hz)  # as handheld
     t_lab = np.arange(int(demo.t * cfg.label_rate_hz)) / cfg.label_rate_hz
     ids = _frame_labels(demo, t_phys, grasped, wrench_left, t_lab, rng)
     ep.labels = Labels(t_lab, ids, Labels.segments_from_frames(t_lab, ids), {})

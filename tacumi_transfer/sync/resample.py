@@ -79,6 +79,11 @@ def lowpass_sos(input_rate_hz: float, output_rate_hz: float, order: int = 8) -> 
     return signal.butter(order, cutoff, fs=input_rate_hz, output="sos")
 
 
+def zero_phase_lowpass(data: np.ndarray, rate_hz: float, cutoff_hz: float, order: int = 2) -> np.ndarray:
+    """Butterworth low-pass run forwards and backwards along axis 0 (no phase lag; gain squared)."""
+    return signal.sosfiltfilt(signal.butter(order, cutoff_hz, fs=rate_hz, output="sos"), np.asarray(data), axis=0)
+
+
 def lowpass_then_sample(timestamps: np.ndarray, data: np.ndarray, clock: np.ndarray,
                         input_rate_hz: float) -> np.ndarray:
     """Zero-phase low-pass at the native rate, then linear interpolation at the ticks."""
