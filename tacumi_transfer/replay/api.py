@@ -30,11 +30,9 @@ from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..episode.io import EpisodeFile, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
 from ..errors import InputError
-from ..mapping.panda import load_panda
 from ..robots import default_gripper
 from ..sim.board import BoardLayout, layout_from_dict
 from ..sim.sensors import CameraModel, TactileModel, tactile_from_grasp
-from ..transforms import xyzquat_from_matrix
 from .cell import ARMS, CellConfig, RobotCell
 
 GRASPING = frozenset(EVENT_CLASSES.index(n) for n in ("grasped", "under_linear_force", "under_torque"))
@@ -171,17 +169,9 @@ def replay_retimed(path: str | os.PathLike, config: ReplayConfig = ReplayConfig(
                "solver_iterations": cfg.solver_iterations, "clips_captured": clips,
                "grasps": [{"time": c[0], "arm": c[1], "caught": c[2]} for c in caught],
                "real_time_factor": result.real_time_factor}))
-    arm_model = load_panda()
     for a in ARMS:
-        q = log.arrays("q", a)
-        episode.add(Stream(a, "joint_position", t, q, cfg.physics_rate_hz))
-        episode.add(Stream(a, "joint_velocity", t, log.arrays("dq", a), cfg.physics_rate_hz))
-        episode.add(Stream(a, "joint_torque", t, log.arrays("tau", a), cfg.physics_rate_hz))
-        episode.add(Stream(a, "ft_wrench", t, log.arrays("ft_wrench", a), cfg.physics_rate_hz))
-        T_base_flange = np.stack([arm_model.fk(qi, arm_model.flange_id) for qi in q])
-        episode.add(Stream(a, "flange_pose", t, xyzquat_from_matrix(T_base_flange), cfg.physics_rate_hz))
-        episode.add(Stream(a, "tcp_pose", t, xyzquat_from_matrix(np.stack([arm_model.fk(qi) for qi in q])),
-                           cfg.physics_rate_hz))
+        for stream in log.robot_streams(a, cfg.physics_rate_hz):
+            episode.add(stream)
         idx = np.minimum(np.round(t * 1000.0).astype(int), n_traj - 1)
         episode.add(Stream(a, "demo_time", t, demo_time[idx], cfg.physics_rate_hz))
     episode.add(Stream("left", "tactile_image", np.asarray(tactile_t), np.stack(tactile_frames), TACTILE_RATE_HZ))

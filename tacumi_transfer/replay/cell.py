@@ -22,8 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..episode.model import Stream
+from ..mapping.panda import load_panda
 from ..sim.board import BoardLayout
 from ..sim.scene import CableWorld
+from ..transforms import xyzquat_from_matrix
 from .robot import SimFranka
 
 ARMS = ("left", "right")
@@ -52,6 +55,25 @@ class CellLog:
 
     def arrays(self, key: str, arm: str) -> np.ndarray:
         return np.asarray(getattr(self, key)[arm])
+
+    def robot_streams(self, arm: str, rate_hz: float) -> list[Stream]:
+        """The arm's recorded streams: joint states and torques, wrist F/T, and ``flange_pose``/``tcp_pose``
+        (``T_base_*`` from Pinocchio forward kinematics of the measured joints, one pass per sample)."""
+        import pinocchio as pin
+
+        model = load_panda()
+        t, q = np.asarray(self.time), self.arrays("q", arm)
+        T_flange, T_tcp = np.empty((len(q), 4, 4)), np.empty((len(q), 4, 4))
+        for i, qi in enumerate(q):
+            pin.framesForwardKinematics(model.model, model.data, qi)
+            T_flange[i] = model.data.oMf[model.flange_id].homogeneous
+            T_tcp[i] = model.data.oMf[model.tcp_id].homogeneous
+        return [Stream(arm, "joint_position", t, q, rate_hz),
+                Stream(arm, "joint_velocity", t, self.arrays("dq", arm), rate_hz),
+                Stream(arm, "joint_torque", t, self.arrays("tau", arm), rate_hz),
+                Stream(arm, "ft_wrench", t, self.arrays("ft_wrench", arm), rate_hz),
+                Stream(arm, "flange_pose", t, xyzquat_from_matrix(T_flange), rate_hz),
+                Stream(arm, "tcp_pose", t, xyzquat_from_matrix(T_tcp), rate_hz)]
 
 
 class RobotCell:

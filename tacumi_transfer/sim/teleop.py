@@ -31,7 +31,6 @@ from ..mapping.ik import IkSolver
 from ..mapping.panda import Q_HOME, load_panda
 from ..mapping.placement import load_placement
 from ..sync.resample import zero_phase_lowpass
-from ..transforms import xyzquat_from_matrix
 from .board import BoardLayout, layout_to_dict, sample_board_layout
 from .handheld import HANDS, HandheldConfig, _Demo, _frame_labels, _PHASES, home_tcp_poses
 from .motion import Tremor
@@ -135,22 +134,14 @@ def generate_teleop_episode(seed: int, config: TeleopConfig = TeleopConfig(), la
 def _build_teleop_episode(demo: _Demo, body: RobotEmbodiment, log, rng: np.random.Generator, seed: int) -> Episode:
     cfg = demo.cfg
     rate = cfg.physics_rate_hz
-    t = np.asarray(log.time)
     ep = Episode(EpisodeMetadata(platform="teleop", task="cable_mounting", operator=f"synthetic-teleop-{seed}",
                                  calibration_ref="", episode_id=f"teleop_{seed:06d}",
                                  extra={"generator": "tacumi_transfer.sim.teleop", "seed": seed, "stage": "teleop",
                                         "scene": layout_to_dict(demo.layout),
                                         "T_world_base": {a: T.tolist() for a, T in body.T_world_base.items()}}))
-    arm = body.arm
     for a in HANDS:
-        q = log.arrays("q", a)
-        ep.add(Stream(a, "joint_position", t, q, rate))
-        ep.add(Stream(a, "joint_velocity", t, log.arrays("dq", a), rate))
-        ep.add(Stream(a, "joint_torque", t, log.arrays("tau", a), rate))
-        ep.add(Stream(a, "ft_wrench", t, log.arrays("ft_wrench", a), rate))
-        ep.add(Stream(a, "flange_pose", t, xyzquat_from_matrix(np.stack([arm.fk(qi, arm.flange_id) for qi in q])),
-                      rate))
-        ep.add(Stream(a, "tcp_pose", t, xyzquat_from_matrix(np.stack([arm.fk(qi) for qi in q])), rate))
+        for stream in log.robot_streams(a, rate):
+            ep.add(stream)
     ep.add(Stream("left", "tactile_image", np.array(demo.tactile_times), np.stack(demo.tactile_frames),
                   cfg.label_rate_hz))
     if cfg.render_camera:
