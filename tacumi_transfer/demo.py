@@ -44,18 +44,10 @@ def _generate(job: tuple[str, Path, int, int]) -> str:
     """One episode in a worker process (top level so it pickles)."""
     domain, folder, index, seed = job
     from .episode.io import write_episode
-    from .sim.dataset import episode_seed
+    from .sim.dataset import episode_name, generate_dataset_episode
 
-    if domain == "handheld":
-        from .sim.handheld import generate_handheld_episode
-
-        episode = generate_handheld_episode(episode_seed(seed, index))
-    else:
-        from .sim.teleop import generate_teleop_episode
-
-        episode = generate_teleop_episode(episode_seed(seed + 10_000, index))
-    path = folder / f"{domain}_{index:04d}.h5"
-    write_episode(path, episode)
+    path = folder / episode_name(domain, index)
+    write_episode(path, generate_dataset_episode(domain, index, seed))
     return str(path)
 
 
@@ -153,8 +145,8 @@ def _calibrate(out: Path, seed: int, stages: dict, commands: list) -> dict:
 
 
 def _datasets(out: Path, seed: int, size: DemoSize, workers: int) -> None:
-    from .episode.manifest import DatasetManifest, ManifestEntry, write_manifest
-    from .sim.dataset import split_for
+    from .episode.manifest import write_manifest
+    from .sim.dataset import dataset_manifest
 
     jobs = [("handheld", out / "handheld", i, seed) for i in range(size.handheld)]
     jobs += [("teleop", out / "teleop", i, seed) for i in range(size.teleop)]
@@ -165,10 +157,8 @@ def _datasets(out: Path, seed: int, size: DemoSize, workers: int) -> None:
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for _ in tqdm(pool.map(_generate, jobs), total=len(jobs), desc="episodes", unit="episode", leave=False):
             pass
-    write_manifest(out / "handheld", DatasetManifest(task="cable_mounting", domain="handheld", episodes=[
-        ManifestEntry(file=f"handheld_{i:04d}.h5", split=split_for(i, size.handheld)) for i in range(size.handheld)]))
-    write_manifest(out / "teleop", DatasetManifest(task="cable_mounting", domain="teleop", episodes=[
-        ManifestEntry(file=f"teleop_{i:04d}.h5", split="test") for i in range(size.teleop)]))
+    write_manifest(out / "handheld", dataset_manifest("handheld", size.handheld))
+    write_manifest(out / "teleop", dataset_manifest("teleop", size.teleop))
 
 
 def _sync_map_retime(out: Path, demo: Path, cal: dict, stages: dict, commands: list) -> None:
