@@ -16,6 +16,7 @@ from tacumi_transfer.mapping.placement import load_placement
 from tacumi_transfer.replay import (CellConfig, ReplayConfig, RobotCell, SimFranka, external_wrench_robot,
                                     gripper_events, replay_retimed, robot_tool_payload)
 from tacumi_transfer.robots import robots_dir
+from tacumi_transfer.transforms import homogeneous
 from tacumi_transfer.sim.board import layout_to_dict, sample_board_layout
 
 
@@ -139,16 +140,10 @@ def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(
         # The grasp wrench is the hand's pull on the cable (world axes, about the TCP); the tool feels minus that.
         T_world_tcp = np.stack([bases["right"] @ arm.fk(q) for q in q_log])
         k = slice(-120, None)
-        cable_on_tool = np.stack([map_wrench(np.linalg.inv(T_world_R[i]) @ _translation(T_world_tcp[i]), -w)
+        cable_on_tool = np.stack([map_wrench(np.linalg.inv(T_world_R[i]) @ homogeneous(np.eye(3), T_world_tcp[i][:3, 3]), -w)
                                   for i, w in zip(range(len(q_log))[k], np.array(grasp_wrench)[k])])
         assert np.linalg.norm(cable_on_tool[:, :3], axis=1).mean() > 0.1  # the lifted cable pulls down ...
         assert np.allclose(external[k].mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)  # ... and reads so
-
-
-def _translation(T):
-    out = np.eye(4)
-    out[:3, 3] = T[:3, 3]
-    return out
 
 
 def _tiny_retimed(tmp_path, layout):

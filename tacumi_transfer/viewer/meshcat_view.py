@@ -19,10 +19,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..episode.io import EpisodeFile
 from ..errors import InputError
-from ..transforms import matrix_from_xyzquat
+from ..transforms import homogeneous, matrix_from_xyzquat
 
 ARMS = ("left", "right")
 GRIPPER_BOX = (0.09, 0.06, 0.135)
@@ -128,8 +129,7 @@ class ReplayViewer:
         scene = self.data.scene or {}
         for k, clip in enumerate(scene.get("clips", [])):
             vis[f"clips/{k}"].set_object(g.Box([0.02, 0.03, 0.035]), g.MeshLambertMaterial(color=0x333333))
-            T = _translation([clip["x"], clip["y"], 0.0175])
-            T[:3, :3] = _rot_z(clip["yaw"])
+            T = homogeneous(Rotation.from_euler("z", clip["yaw"]).as_matrix(), [clip["x"], clip["y"], 0.0175])
             vis[f"clips/{k}"].set_transform(T)
         for a in ARMS:
             vis[f"{a}_gripper"].set_object(g.Box(list(GRIPPER_BOX)), g.MeshLambertMaterial(color=0xD96619))
@@ -180,11 +180,4 @@ class ReplayViewer:
 
 
 def _translation(p) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, 3] = p
-    return T
-
-
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    return homogeneous(np.eye(3), np.asarray(p, dtype=float))
