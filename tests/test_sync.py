@@ -136,3 +136,15 @@ def test_sync_cli_applies_a_known_offset(tmp_path, episode_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["offsets_s"] == {"right/ft_wrench": 0.01}
     assert summary["frames"] > 40
+
+
+def test_clock_offset_pools_the_columns_of_a_vector_signal():
+    """Three axes, each too short-lived alone to pin the lag, together recover a 23 ms delay."""
+    rng = np.random.default_rng(4)
+    t = np.arange(0, 20, 1 / 200)
+    x = np.stack([np.convolve(rng.normal(size=len(t)), np.ones(9) / 9, mode="same") for _ in range(3)], axis=1)
+    x[: len(t) // 3, 1:] = 0  # axis 0 moves first, then the others
+    x[len(t) // 3:, 0] = 0
+    late = np.stack([np.interp(t - 0.023, t, x[:, j]) for j in range(3)], axis=1)
+    est = estimate_clock_offset(t, x, t, late, max_lag_s=0.1)
+    assert est.offset_s == pytest.approx(0.023, abs=1e-3) and est.correlation > 0.95

@@ -33,18 +33,27 @@ def _native_rate(timestamps: np.ndarray) -> float:
 
 def estimate_clock_offset(t_a: np.ndarray, x_a: np.ndarray, t_b: np.ndarray, x_b: np.ndarray, *,
                           max_lag_s: float = 0.5, grid_rate_hz: float | None = None) -> OffsetEstimate:
-    """Offset of B relative to A from the peak of their normalised cross-correlation."""
+    """Offset of B relative to A from the peak of their normalised cross-correlation.
+
+    ``x_a``/``x_b`` are ``(N,)`` or ``(N, k)`` with matching columns (e.g. the three axes of an
+    acceleration): the columns' correlations are pooled (the normalised correlation of the
+    flattened signals), so every axis votes with its own energy.
+    """
     t_a, x_a, t_b, x_b = (np.asarray(v, dtype=np.float64) for v in (t_a, x_a, t_b, x_b))
+    x_a = x_a.reshape(len(x_a), -1)
+    x_b = x_b.reshape(len(x_b), -1)
+    if x_a.shape[1] != x_b.shape[1]:
+        raise ValueError("the two signals have different numbers of columns")
     rate = grid_rate_hz or max(_native_rate(t_a), _native_rate(t_b))
     start, end = max(t_a[0], t_b[0]), min(t_a[-1], t_b[-1])
     if end - start <= 2 * max_lag_s:
         raise ValueError("streams overlap too little for the requested maximum lag")
     grid = start + np.arange(int((end - start) * rate)) / rate
-    a = np.interp(grid, t_a, x_a)
-    b = np.interp(grid, t_b, x_b)
-    a = (a - a.mean()) / (a.std() or 1.0)
-    b = (b - b.mean()) / (b.std() or 1.0)
-    corr = signal.correlate(b, a, mode="full", method="fft") / len(grid)
+    a = np.stack([np.interp(grid, t_a, col) for col in x_a.T], axis=1)
+    b = np.stack([np.interp(grid, t_b, col) for col in x_b.T], axis=1)
+    a = (a - a.mean(axis=0)) / (np.linalg.norm(a - a.mean(axis=0)) or 1.0)
+    b = (b - b.mean(axis=0)) / (np.linalg.norm(b - b.mean(axis=0)) or 1.0)
+    corr = sum(signal.correlate(b[:, j], a[:, j], mode="full", method="fft") for j in range(a.shape[1]))
     lags = signal.correlation_lags(len(b), len(a), mode="full")
     window = np.abs(lags) <= max_lag_s * rate
     corr_w, lags_w = corr[window], lags[window]

@@ -84,6 +84,20 @@ def zero_phase_lowpass(data: np.ndarray, rate_hz: float, cutoff_hz: float, order
     return signal.sosfiltfilt(signal.butter(order, cutoff_hz, fs=rate_hz, output="sos"), np.asarray(data), axis=0)
 
 
+def zero_phase_lowpass_poses(T: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
+    """``(N, 4, 4)`` poses low-passed like :func:`zero_phase_lowpass`: positions per axis, rotations as
+    sign-continuous unit quaternions, filtered per component and renormalised (fine for the small
+    rotation per sample of a uniformly sampled path; the result stays on SO(3))."""
+    T = np.asarray(T, dtype=np.float64)
+    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+    flips = np.cumsum(np.concatenate([[0], (np.sum(q[1:] * q[:-1], axis=1) < 0).astype(int)])) % 2
+    q = q * np.where(flips, -1.0, 1.0)[:, None]
+    out = T.copy()
+    out[:, :3, 3] = zero_phase_lowpass(T[:, :3, 3], rate_hz, cutoff_hz)
+    out[:, :3, :3] = Rotation.from_quat(zero_phase_lowpass(q, rate_hz, cutoff_hz)).as_matrix()
+    return out
+
+
 def lowpass_then_sample(timestamps: np.ndarray, data: np.ndarray, clock: np.ndarray,
                         input_rate_hz: float) -> np.ndarray:
     """Zero-phase low-pass at the native rate, then linear interpolation at the ticks."""

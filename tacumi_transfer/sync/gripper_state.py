@@ -1,0 +1,30 @@
+"""Whether a hand's jaws hold something, on any clock: the free-space samples.
+
+From the hand's ``lock_state`` (TacUMI's lock trigger: 0 = jaws free), else its
+``gripper_width`` (open beyond half its range), sampled at the latest state at
+or before each tick (:func:`.resample.nearest_previous`); an episode with
+neither gives only the first ``rest_s`` seconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..episode.io import EpisodeFile
+from .resample import nearest_previous
+
+
+def free_mask(ep: EpisodeFile, hand: str, t: np.ndarray, rest_s: float = 0.5) -> np.ndarray:
+    """``(N,)`` True where the hand's tool holds nothing, at the times ``t`` (s)."""
+    t = np.asarray(t, dtype=np.float64)
+    if ep.has_stream(f"{hand}/lock_state"):
+        s = ep.stream(f"{hand}/lock_state")
+        held = np.asarray(s.data[()]) != 0
+    elif ep.has_stream(f"{hand}/gripper_width"):
+        s = ep.stream(f"{hand}/gripper_width")
+        width = np.asarray(s.data[()], dtype=np.float64)
+        held = width < 0.5 * (width.min() + width.max())
+    else:
+        return t < t[0] + rest_s
+    idx, _ = nearest_previous(np.asarray(s.timestamps[()]), t)
+    return ~held[np.clip(idx, 0, None)]  # before the first sample: its state
