@@ -7,7 +7,7 @@ import pytest
 
 from tacumi_transfer.calibration.wrench_mapping import map_wrench
 from tacumi_transfer.compare.api import sensor_mounting_error
-from tacumi_transfer.compare.demo_wrench import linear_inertia_wrench, trigger_intervals_from_state
+from tacumi_transfer.compare.demo_wrench import trigger_intervals_from_state
 from tacumi_transfer.compare.metrics import VerdictThresholds, compare_skill, signal_ranges, verdict
 from tacumi_transfer.robots import Payload
 
@@ -49,15 +49,6 @@ def test_trigger_intervals_from_a_state_stream():
     t = np.arange(10) / 10.0
     state = np.array([0, 1, 1, 0, 0, 2, 0, 3, 3, 3])
     assert trigger_intervals_from_state(t, state) == [(0.1, 0.3), (0.5, 0.6), (0.7, pytest.approx(1.0))]
-
-
-def test_linear_inertia_wrench_is_minus_m_a_at_the_com():
-    payload = Payload(0.8, np.array([0.0, 0.0, 0.07]), np.zeros((3, 3)))
-    R = np.eye(3)[None]
-    a = np.array([[1.0, 0.0, 0.0]])
-    w = linear_inertia_wrench(payload, R, a)[0]
-    assert np.allclose(w[:3], [-0.8, 0, 0])
-    assert np.allclose(w[3:], np.cross([0, 0, 0.07], [-0.8, 0, 0]))
 
 
 def test_sensor_mounting_error_rotates_forces_about_the_chosen_axis():

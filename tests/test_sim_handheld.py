@@ -208,8 +208,8 @@ def test_regression_min_jerk_never_leaves_the_unit_interval():
     assert s.max() <= 1.0 and s.min() >= 0.0
 
 
-def test_mapped_demo_wrench_recovers_the_simulated_contact_wrench(episode_file, ep):
-    """The comparison's demo side (filter, payload, re-tare, {G}->{R}) against the physics, true calibration."""
+def _demo_wrench_error(episode_file, ep, **options):
+    """Per-axis RMSE (N, Nm) of the mapped demo wrench against the physics, both low-passed at 4 Hz."""
     from tacumi_transfer.calibration.wrench_mapping import map_wrench
     from tacumi_transfer.sync.resample import zero_phase_lowpass as lowpass
     from tacumi_transfer.compare.demo_wrench import mapped_demo_wrench
@@ -218,7 +218,7 @@ def test_mapped_demo_wrench_recovers_the_simulated_contact_wrench(episode_file, 
     cal = ep.ground_truth["calibration"]
     payload = Payload(float(cal["payload_mass"]), np.asarray(cal["payload_com"]), np.zeros((3, 3)))
     demo = mapped_demo_wrench(episode_file, T_tracker_tcp=cal["T_tracker_tcp"], T_vive_world=cal["T_vive_world"],
-                              payload=payload)
+                              payload=payload, **options)
     gt = ep.ground_truth["physics"]
     T_tcp_R = default_gripper().T("tcp", "handle")
     truth = []
@@ -231,6 +231,31 @@ def test_mapped_demo_wrench_recovers_the_simulated_contact_wrench(episode_file, 
     keep = ~demo.excluded[np.clip(np.searchsorted(demo.time, gt["time"]), 0, len(demo.time) - 1)]
     ours_at = np.stack([np.interp(gt["time"], demo.time, ours[:, a]) for a in range(6)], axis=1)[keep]
     err = np.sqrt(np.mean((ours_at - truth[keep]) ** 2, axis=0))
-    assert np.all(err[:3] < 0.3) and np.all(err[3:] < 0.03), err
     dominant = int(np.argmax(np.ptp(truth[keep][:, :3], axis=0)))
-    assert np.corrcoef(ours_at[:, dominant], truth[keep][:, dominant])[0, 1] > 0.8
+    return err, np.corrcoef(ours_at[:, dominant], truth[keep][:, dominant])[0, 1]
+
+
+def test_mapped_demo_wrench_recovers_the_simulated_contact_wrench(episode_file, ep):
+    """The comparison's demo side (filter, payload, drift re-tare, {G}->{R}) against the physics, true calibration."""
+    err, correlation = _demo_wrench_error(episode_file, ep)
+    # The generator's F/T noise is 0.04 N white plus 0.15 N slow drift per axis.
+    assert np.all(err[:3] < 0.08) and np.all(err[3:] < 0.012), err
+    assert correlation > 0.98
+
+
+def test_regression_single_tare_leaves_the_sensor_drift_in(episode_file, ep):
+    """Before the free-space re-tare, one tare at the start left ~0.2 N of drift in later skills."""
+    err_single, _ = _demo_wrench_error(episode_file, ep, retare_free=False)
+    err, _ = _demo_wrench_error(episode_file, ep)
+    assert np.linalg.norm(err_single[:3]) > 1.5 * np.linalg.norm(err[:3])
+
+
+def test_tracker_latency_is_recovered_from_the_ft_tremor_signal(episode_file, ep):
+    """The F/T payload's inertia in the tremor band against the tracker's acceleration: the lag is the latency."""
+    from tacumi_transfer.mapping.latency import MIN_CORRELATION, estimate_tracker_latency
+
+    cal = ep.ground_truth["calibration"]
+    truth = ep.ground_truth["clock_offsets"]["tracker_latency_right_s"]
+    estimate = estimate_tracker_latency(episode_file, cal["T_tracker_tcp"], cal["T_vive_world"])
+    assert estimate.correlation > MIN_CORRELATION
+    assert estimate.offset_s == pytest.approx(truth, abs=0.003)

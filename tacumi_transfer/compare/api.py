@@ -9,6 +9,10 @@ clocks, then the replay is sampled at ``sample_rate_hz`` within each retimed
 skill's robot-time span and the demo is read at the demo time the time map
 gives for each sample. Samples whose demo time lies in a trigger interval are
 left out (the filter replaced the demo there).
+
+Beside the per-skill metrics, :func:`.frame_fit.fit_frame_error` estimates the
+sensor-frame rotation and offset that would best reconcile the two over the
+whole recording: a calibration residual, reported with the comparison.
 """
 
 from __future__ import annotations
@@ -20,11 +24,12 @@ import numpy as np
 
 from ..episode.io import EpisodeFile
 from ..errors import InputError
+from ..replay.wrench import external_wrench_robot
 from ..robots import Payload
 from ..sync.resample import zero_phase_lowpass
 from ..transforms import matrix_from_xyzquat
-from ..replay.wrench import external_wrench_robot
 from .demo_wrench import DemoWrench, mapped_demo_wrench
+from .frame_fit import FrameFit, fit_frame_error
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
 
 
@@ -47,10 +52,27 @@ class WrenchComparison:
     demo: np.ndarray
     replay: np.ndarray
     skill_of_sample: np.ndarray
+    frame_fit: FrameFit | None = None
     extra: dict = field(default_factory=dict)
 
     def table(self) -> list[dict]:
         return [s.as_dict() for s in self.skills]
+
+    def skill_force_nrmse(self) -> dict[str, float]:
+        """Median and duration-weighted mean of the per-skill force-vector NRMSE (short label
+        flickers count as much as long skills in the median, in proportion to their length in the mean)."""
+        if not self.skills:
+            return {"median": float("nan"), "duration_weighted": float("nan")}
+        values = np.array([s.force_nrmse for s in self.skills])
+        weights = np.array([max(s.demo_end - s.demo_start, 1e-3) for s in self.skills])
+        return {"median": float(np.median(values)), "duration_weighted": float(np.average(values, weights=weights))}
+
+    def summary(self) -> dict:
+        """The machine-readable result: overall metrics, verdict counts, skill statistics, frame fit, skills."""
+        return {"overall": self.overall.as_dict(), "verdicts": self.verdict_counts(),
+                "skill_force_nrmse": self.skill_force_nrmse(),
+                "frame_fit": None if self.frame_fit is None else self.frame_fit.as_dict(),
+                "skills": self.table(), **self.extra}
 
     def verdict_counts(self) -> dict[str, int]:
         out = {"match": 0, "marginal": 0, "mismatch": 0}
@@ -120,7 +142,7 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
         skills.append(compare_skill(i, skill.get("class_name", str(skill["class_id"])), float(skill["demo_start"]),
                                     float(skill["demo_end"]), demo_s[sel], replay_s[sel], ranges, thresholds))
     overall = compare_skill(-1, "all", float(t_demo.min()), float(t_demo.max()), demo_s, replay_s, ranges, thresholds)
-    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which)
+    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which, fit_frame_error(demo_s, replay_s))
 
 
 def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: str = "z") -> np.ndarray:
@@ -136,13 +158,17 @@ def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: st
 def compare_episodes(demo_path: str | os.PathLike, replayed_path: str | os.PathLike, *, T_tracker_tcp: np.ndarray,
                      T_vive_world: np.ndarray, payload: Payload, T_R_G: np.ndarray | None = None,
                      inject_error: tuple[float, float, str] | None = None, bandwidth_hz: float = 4.0,
+                     latency_s: float = 0.0, floor_replayed: str | os.PathLike | None = None,
                      thresholds: VerdictThresholds = VerdictThresholds()) -> dict[str, WrenchComparison]:
     """``{"calibrated": ...}`` and, with ``inject_error=(deg, m, axis)``, ``{"injected": ...}``.
 
     The injected error is a wrong belief about the demo sensor's frame {G}
     (:func:`sensor_mounting_error`), used consistently wherever the pipeline
     uses that frame: the {G}->{R} mapping and the sensor orientation that the
-    gravity/inertia compensation needs.
+    gravity/inertia compensation needs. ``latency_s`` is the right tracker's
+    latency (removed from its timestamps, as in ``map``). With ``floor_replayed``
+    (a nudged replay of the same retimed file), ``{"floor": ...}`` holds
+    :func:`repeatability_floor` and each comparison's ``extra["floor"]`` its summary.
     """
     from ..robots import default_gripper
 
@@ -150,7 +176,7 @@ def compare_episodes(demo_path: str | os.PathLike, replayed_path: str | os.PathL
     gripper = default_gripper()
     T_R_G = gripper.T("handle", "ft_sensor") if T_R_G is None else np.asarray(T_R_G)
     T_tcp_G = gripper.T("tcp", "ft_sensor")
-    cal = dict(T_tracker_tcp=T_tracker_tcp, T_vive_world=T_vive_world, payload=payload)
+    cal = dict(T_tracker_tcp=T_tracker_tcp, T_vive_world=T_vive_world, payload=payload, latency_s=latency_s)
     out = {"calibrated": compare_wrenches(mapped_demo_wrench(demo_path, T_R_G=T_R_G, T_tcp_G=T_tcp_G, **cal), replay,
                                           bandwidth_hz=bandwidth_hz, thresholds=thresholds)}
     if inject_error is not None:
@@ -158,4 +184,57 @@ def compare_episodes(demo_path: str | os.PathLike, replayed_path: str | os.PathL
         wrong = mapped_demo_wrench(demo_path, T_R_G=T_R_G @ E, T_tcp_G=T_tcp_G @ E, **cal)
         out["injected"] = compare_wrenches(wrong, replay, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
         out["injected"].extra["error"] = {"deg": inject_error[0], "offset_m": inject_error[1], "axis": inject_error[2]}
+        out["injected"].extra["rise"] = sensitivity(out["calibrated"], out["injected"])
+    if floor_replayed is not None:
+        floor = repeatability_floor(replayed_path, floor_replayed, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
+        per_skill = {s.index: s.force_nrmse for s in floor.skills}
+        for comparison in out.values():
+            comparison.extra["floor"] = {"force_nrmse": floor.overall.force_nrmse,
+                                         "torque_nrmse": floor.overall.torque_nrmse,
+                                         "skill_median": floor.skill_force_nrmse()["median"],
+                                         "per_skill": per_skill,
+                                         "skills_above_floor": skills_above_floor(comparison, per_skill, thresholds)}
+        out["floor"] = floor
+    return out
+
+
+def skills_above_floor(comparison: WrenchComparison, floor_per_skill: dict[int, float],
+                       thresholds: VerdictThresholds = VerdictThresholds()) -> int:
+    """Skills whose force NRMSE exceeds both twice their repeatability floor and ``match_nrmse``:
+    the mismatches the simulator's own sensitivity cannot explain."""
+    return int(sum(s.force_nrmse > max(2.0 * floor_per_skill.get(s.index, 0.0), thresholds.match_nrmse)
+                   for s in comparison.skills))
+
+
+def repeatability_floor(replayed_path: str | os.PathLike, nudged_path: str | os.PathLike, *,
+                        bandwidth_hz: float = 4.0,
+                        thresholds: VerdictThresholds = VerdictThresholds()) -> WrenchComparison:
+    """The same metrics between two replays of one retimed file, one nudged (``replay --nudge-um``).
+
+    A contact-rich cable in a constraint solver is sensitive to its path well below any
+    calibration's accuracy (a 10 um shift of one hand moves this world's demo forces by a force
+    NRMSE of about 0.09), so no replay can agree with a demo better than it agrees with itself
+    nudged: this is the floor under every mismatch figure. Both share the robot clock, so the
+    nudged replay plays the reference on robot time.
+    """
+    replay = replay_wrench(replayed_path)
+    nudged = replay_wrench(nudged_path)
+    if len(nudged.time) != len(replay.time) or nudged.skills != replay.skills:
+        raise InputError("the two replays do not come from the same retimed file", file=str(nudged_path))
+    reference = DemoWrench(nudged.time, nudged.wrench_R, np.zeros(len(nudged.time), dtype=bool), nudged.rate_hz)
+    on_robot_clock = ReplayWrench(replay.time, replay.time, replay.wrench_R, replay.rate_hz, replay.skills)
+    return compare_wrenches(reference, on_robot_clock, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
+
+
+def sensitivity(calibrated: WrenchComparison, injected: WrenchComparison) -> dict:
+    """How much an injected error moved the comparison: per-axis NRMSE ratios (injected / calibrated),
+    the headline NRMSE ratios, and the change of the frame fit (deg, mm; ideally the injected error)."""
+    out = {"nrmse_ratio": {a: injected.overall.nrmse[a] / max(calibrated.overall.nrmse[a], 1e-12)
+                           for a in calibrated.overall.nrmse},
+           "force_nrmse_ratio": injected.overall.force_nrmse / max(calibrated.overall.force_nrmse, 1e-12),
+           "torque_nrmse_ratio": injected.overall.torque_nrmse / max(calibrated.overall.torque_nrmse, 1e-12)}
+    if calibrated.frame_fit is not None and injected.frame_fit is not None:
+        out["frame_fit_change"] = {
+            "rotation_deg": [b - a for a, b in zip(calibrated.frame_fit.rotation_deg, injected.frame_fit.rotation_deg)],
+            "offset_mm": [b - a for a, b in zip(calibrated.frame_fit.offset_mm, injected.frame_fit.offset_mm)]}
     return out

@@ -7,11 +7,14 @@ From the raw handheld F/T ({G}, 1 kHz):
    the trigger model's predictions when given, else from the handle's recorded
    ``trigger_state`` stream, else from the labels;
 2. gravity/inertia removal with the calibrated payload (mass and COM from
-   ``calibrate ft``): the sensor's orientation and acceleration come from the
-   calibrated tracker path (positions low-passed at ``motion_bandwidth_hz``
-   before differentiation; rotational inertia is neglected, quasi-static);
-3. bias: re-tared on the first ``rest_s`` seconds, when the hand holds nothing
-   (sensor bias drifts between the calibration session and a demo);
+   ``calibrate ft``) through :func:`tacumi_transfer.calibration.ft_payload.payload_wrench`
+   (weight, linear and angular acceleration, centripetal terms): the sensor's
+   pose comes from the calibrated tracker path, low-passed (positions and
+   rotations, zero phase) at ``motion_bandwidth_hz`` before it is
+   differentiated, with the tracker latency ``latency_s`` removed when known;
+3. bias: re-tared in every free-space interval (the hand's ``lock_state``: jaws
+   free) and interpolated between them (:mod:`.ft_tare`), since the sensor drifts
+   over a demo; ``retare_free=False`` tares once on the first ``rest_s`` seconds;
 4. ``w_R = T_R_G.act(w_G)`` with ``T_R_G = T_handle_ft_sensor`` from the
    gripper model (the handle is bolted to the flange, so {R} = ``handle``).
 """
@@ -23,14 +26,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration.ft_payload import gravity_wrench
+from ..calibration.ft_payload import payload_wrench
 from ..calibration.wrench_mapping import map_wrench
 from ..episode.io import EpisodeFile
 from ..errors import InputError
 from ..mapping.tcp import tcp_trajectory, tracker_span
 from ..robots import Payload, default_gripper
 from ..segmentation.trigger_filter import filter_trigger_intervals
-from ..sync.resample import zero_phase_lowpass
+from ..sync.gripper_state import free_mask
+from ..sync.resample import zero_phase_lowpass_poses
+from .ft_tare import drift_bias
 
 GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
 
@@ -55,17 +60,12 @@ def trigger_intervals_from_state(t: np.ndarray, state: np.ndarray) -> list[tuple
     return [(float(t[s]), float(t[e - 1] + dt)) for s, e in zip(edges[::2], edges[1::2])]
 
 
-def linear_inertia_wrench(payload: Payload, R_world_sensor: np.ndarray, a_world: np.ndarray) -> np.ndarray:
-    """``(N, 6)`` what the payload's linear acceleration ``a_world`` adds to the reading: ``-m a`` at the COM."""
-    f = -payload.mass * np.einsum("nji,nj->ni", R_world_sensor, a_world)
-    return np.concatenate([f, np.cross(payload.com, f)], axis=1)
-
-
 def mapped_demo_wrench(path: str | os.PathLike, *, T_tracker_tcp: np.ndarray, T_vive_world: np.ndarray,
                        payload: Payload, T_R_G: np.ndarray | None = None, T_tcp_G: np.ndarray | None = None,
                        hand: str = "right",
                        trigger_intervals: list[tuple[float, float]] | None = None, rest_s: float = 0.5,
-                       motion_bandwidth_hz: float = 3.0, pad_s: float = 0.08) -> DemoWrench:
+                       motion_bandwidth_hz: float = 3.0, pad_s: float = 0.08, latency_s: float = 0.0,
+                       retare_free: bool = True) -> DemoWrench:
     """The demo's external wrench in {R} (see module docstring).
 
     ``T_R_G`` and ``T_tcp_G`` (the sensor's mounting: in the wrist frame and relative to the TCP)
@@ -88,20 +88,20 @@ def mapped_demo_wrench(path: str | os.PathLike, *, T_tracker_tcp: np.ndarray, T_
             else:
                 labels = ep.labels
                 trigger_intervals = [(iv.start, iv.end) for iv in (labels.triggers.get(hand, []) if labels else [])]
-        t0, t1 = tracker_span(ep, hand)
+        free = free_mask(ep, hand, t, rest_s)
+        t0, t1 = tracker_span(ep, hand, latency_s)
         clock = np.clip(t, t0, t1)
-        T_world_tcp = tcp_trajectory(ep, hand, T_tracker_tcp, T_vive_world, clock=clock).T_world_tcp
+        T_world_tcp = tcp_trajectory(ep, hand, T_tracker_tcp, T_vive_world, clock=clock,
+                                     latency_s=latency_s).T_world_tcp
     rate = 1.0 / float(np.median(np.diff(t)))
-    T_world_sensor = T_world_tcp @ T_tcp_G
-    R = T_world_sensor[:, :3, :3]
-    p = zero_phase_lowpass(T_world_sensor[:, :3, 3], rate, motion_bandwidth_hz)
-    a_world = np.gradient(np.gradient(p, 1.0 / rate, axis=0), 1.0 / rate, axis=0)
-    load = gravity_wrench(payload, R, GRAVITY_WORLD) + linear_inertia_wrench(payload, R, a_world)
+    T_world_sensor = zero_phase_lowpass_poses(T_world_tcp @ T_tcp_G, rate, motion_bandwidth_hz)
+    load = payload_wrench(payload, T_world_sensor, 1.0 / rate, GRAVITY_WORLD)
     filtered = filter_trigger_intervals(t, raw, trigger_intervals, pad_s=pad_s)
-    rest = t < t[0] + rest_s
-    bias = (filtered[rest] - load[rest]).mean(axis=0)
-    external_G = filtered - bias - load
     excluded = np.zeros(len(t), dtype=bool)
     for start, end in trigger_intervals:
         excluded |= (t >= start) & (t < end + pad_s)
+    compensated = filtered - load
+    bias = drift_bias(t, compensated, free & ~excluded, rest_s=rest_s) if retare_free else \
+        np.broadcast_to(compensated[t < t[0] + rest_s].mean(axis=0), compensated.shape)
+    external_G = compensated - bias
     return DemoWrench(t, map_wrench(T_R_G, external_G), excluded, rate)

@@ -20,7 +20,8 @@ def _figure():
 
 
 def plot_comparison(results: dict, out_dir: Path) -> list[Path]:
-    """``overlay.png`` (demo vs replay per axis over demo time, skills shaded by verdict) and ``skills.png``."""
+    """``overlay.png`` (demo vs replay per axis over demo time, skills shaded by verdict) and ``skills.png``
+    (per-skill force NRMSE, true and injected calibration, with the repeatability floor when given)."""
     plt = _figure()
     out_dir = Path(out_dir)
     cal = results["calibrated"]
@@ -48,6 +49,10 @@ def plot_comparison(results: dict, out_dir: Path) -> list[Path]:
     ax.bar(x - 0.2, [s.force_nrmse for s in cal.skills], 0.4, label="true calibration")
     if "injected" in results:
         ax.bar(x + 0.2, [s.force_nrmse for s in results["injected"].skills], 0.4, label="injected error")
+    if "floor" in results:
+        floor = {s.index: s.force_nrmse for s in results["floor"].skills}
+        ax.plot(x, [floor.get(s.index, np.nan) for s in cal.skills], "k_", ms=12, mew=2,
+                label="repeatability floor (nudged replay)")
     ax.set_xticks(x, [f"{s.index}:{s.class_name[:8]}" for s in cal.skills], rotation=70, fontsize=7)
     ax.set_ylabel("force NRMSE")
     ax.legend(fontsize=8)

@@ -76,19 +76,26 @@ class MappingResult:
 
 def map_episode(path: str | os.PathLike, T_tracker_tcp: np.ndarray, T_vive_world: np.ndarray, *,
                 placement: dict[str, np.ndarray] | None = None, search: bool = False, rate_hz: float = 60.0,
-                collision_stride: int = 6, options: IkOptions = IkOptions()) -> MappingResult:
-    """Map both hands of a handheld episode onto two Pandas (see module docstring)."""
+                collision_stride: int = 6, options: IkOptions = IkOptions(),
+                latency_s: dict[str, float] | None = None) -> MappingResult:
+    """Map both hands of a handheld episode onto two Pandas (see module docstring).
+
+    ``latency_s`` (per hand, s) is each tracker's latency, removed from its timestamps
+    (:func:`.tcp.tcp_trajectory`); unknown hands keep theirs.
+    """
+    latency_s = latency_s or {}
     arm = load_panda()
     placement = placement or load_placement()
     solver = IkSolver(arm, options)
     collision = build_collision_model(arm)
     arms = {}
     with EpisodeFile(path) as ep:
-        clock = shared_clock(ep, ARMS, rate_hz)
+        clock = shared_clock(ep, ARMS, rate_hz, latency_s)
         for hand in ARMS:
             if hand not in placement:
                 raise InputError(f"placement has no base pose for the {hand} arm", file=str(path))
-            traj = tcp_trajectory(ep, hand, T_tracker_tcp, T_vive_world, clock=clock)
+            traj = tcp_trajectory(ep, hand, T_tracker_tcp, T_vive_world, clock=clock,
+                                  latency_s=latency_s.get(hand, 0.0))
             T_world_base = placement[hand]
             if search:
                 R = T_world_base[:3, :3]

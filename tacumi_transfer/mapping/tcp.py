@@ -34,9 +34,9 @@ def tracker_span(ep: EpisodeFile, hand: str, latency_s: float = 0.0) -> tuple[fl
     return float(t[0]) - latency_s, float(t[-1]) - latency_s
 
 
-def shared_clock(ep: EpisodeFile, hands, rate_hz: float) -> np.ndarray:
+def shared_clock(ep: EpisodeFile, hands, rate_hz: float, latency_s: dict[str, float] | None = None) -> np.ndarray:
     """One ``rate_hz`` clock over the span every hand's tracker covers (so the arms stay in step)."""
-    spans = [tracker_span(ep, h) for h in hands]
+    spans = [tracker_span(ep, h, (latency_s or {}).get(h, 0.0)) for h in hands]
     return common_clock(max(max(s[0] for s in spans), 0.0), min(s[1] for s in spans), rate_hz)
 
 

@@ -1,0 +1,44 @@
+"""Drift re-tare: the bias followed through free-space windows."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tacumi_transfer.compare.ft_tare import drift_bias, free_windows
+
+
+def _drifting_reading(seed: int = 0):
+    """60 s at 100 Hz: bias drifting like a thermal sine, a contact load while held (10-25 s, 35-50 s)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(6000) / 100.0
+    bias = np.stack([0.15 * np.sin(2 * np.pi * t / 90.0 + p) for p in rng.uniform(0, 2 * np.pi, 6)], axis=1)
+    held = ((t >= 10) & (t < 25)) | ((t >= 35) & (t < 50))
+    load = np.zeros((len(t), 6))
+    load[held, 1] = -1.5
+    reading = bias + load + rng.normal(0, 0.02, (len(t), 6))
+    return t, reading, bias, ~held
+
+
+def test_drift_bias_follows_a_slow_drift_through_held_intervals():
+    t, reading, bias, free = _drifting_reading()
+    estimate = drift_bias(t, reading, free)
+    # Linear interpolation across 15 s of a 90 s-period, 0.15 N sine: well under 0.03 N.
+    assert np.abs(estimate - bias).max() < 0.03
+    # A single tare at the start leaves the drift in (the bug this module fixes).
+    single = reading[t < 0.5].mean(axis=0)
+    assert np.abs(single - bias).max() > 0.1
+
+
+def test_free_windows_skip_the_guard_and_never_include_held_samples():
+    t, _, _, free = _drifting_reading()
+    windows = free_windows(t, free, window_s=1.0, guard_s=0.15)
+    inside = np.concatenate(windows)
+    assert free[inside].all()
+    assert not np.any((t[inside] > 9.85) & (t[inside] < 10.0))  # the guard before the first grasp
+    assert all(np.ptp(t[w]) <= 1.0 + 1e-9 for w in windows)
+
+
+def test_drift_bias_without_free_windows_falls_back_to_the_rest_tare():
+    t, reading, _, _ = _drifting_reading()
+    estimate = drift_bias(t, reading, np.zeros(len(t), dtype=bool), rest_s=0.5)
+    np.testing.assert_allclose(estimate, np.broadcast_to(reading[t < 0.5].mean(axis=0), reading.shape))
