@@ -227,3 +227,18 @@ def test_replay_view_and_compare_cli(tmp_path, layout, capsys):
     assert main(["compare", str(retimed), str(out)]) == 2
     assert "--calibration needs" in capsys.readouterr().err
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_a_nudged_replay_moves_the_bases_and_the_floor_of_a_replay_against_itself_is_zero(tmp_path, layout):
+    from tacumi_transfer.compare.api import repeatability_floor
+
+    retimed = _tiny_retimed(tmp_path, layout)
+    plain = write_episode(tmp_path / "plain.h5", replay_retimed(retimed, ReplayConfig())[1])
+    nudged_episode = replay_retimed(retimed, ReplayConfig(nudge_m=10e-6))[1]
+    nudged = write_episode(tmp_path / "nudged.h5", nudged_episode)
+    shift = np.asarray(nudged_episode.metadata.extra["T_world_base"]["right"]) - np.asarray(load_placement()["right"])
+    np.testing.assert_allclose(shift[:3, 3], [10e-6, 0.0, 0.0], atol=1e-12)
+    assert repeatability_floor(plain, plain).overall.force_nrmse == 0.0
+    floor = repeatability_floor(plain, nudged)
+    # Lifting a cable end is not a chaotic contact: 10 um moves its wrench by a tiny fraction of its range.
+    assert 0.0 <= floor.overall.force_nrmse < 0.05

@@ -48,6 +48,10 @@ class ReplayConfig:
     """Third-person camera (PyBullet's software renderer); None records none (rendering the
     arms' meshes costs more than the physics)."""
     seed: int = 0
+    nudge_m: float = 0.0
+    """Shift of both arms' bases along world x (m). A replay nudged by a few micrometres is the
+    repeatability probe: it differs from the unnudged one only by how sensitive the simulated
+    cable is to its path (see :func:`tacumi_transfer.compare.api.repeatability_floor`)."""
 
 
 @dataclass(frozen=True)
@@ -120,7 +124,9 @@ def replay_retimed(path: str | os.PathLike, config: ReplayConfig = ReplayConfig(
         demo_time = np.asarray(ep.stream("right/demo_time").data[()])
         labels = ep.labels
         layout = scene_layout(meta.extra, path, scene)
-        T_world_base = {a: np.asarray(meta.extra["T_world_base"][a]) for a in ARMS}
+        T_world_base = {a: np.asarray(meta.extra["T_world_base"][a], dtype=float).copy() for a in ARMS}
+    for a in ARMS:
+        T_world_base[a][0, 3] += config.nudge_m
     n_traj = len(demo_time)
     events = gripper_events(meta.extra.get("skills", []), labels.triggers if labels else {})
     cfg = config.cell
@@ -166,7 +172,8 @@ def replay_retimed(path: str | os.PathLike, config: ReplayConfig = ReplayConfig(
         platform="sim", task=meta.task, operator=meta.operator, calibration_ref=meta.calibration_ref,
         episode_id=meta.episode_id.replace("_retimed", "") + "_replayed",
         extra={**meta.extra, "stage": "replayed", "retimed": path, "physics_rate_hz": cfg.physics_rate_hz,
-               "solver_iterations": cfg.solver_iterations, "clips_captured": clips,
+               "solver_iterations": cfg.solver_iterations, "clips_captured": clips, "nudge_m": config.nudge_m,
+               "T_world_base": {a: T.tolist() for a, T in T_world_base.items()},
                "grasps": [{"time": c[0], "arm": c[1], "caught": c[2]} for c in caught],
                "real_time_factor": result.real_time_factor}))
     for a in ARMS:

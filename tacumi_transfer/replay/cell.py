@@ -9,8 +9,13 @@ logged per physics step by :class:`CellLog`.
   the handheld grasps), so the cable force flows through the arm and shows in
   the wrist F/T joint. A gripper closes on the nearest cable point within
   ``grasp_capture_m`` of its TCP, or on nothing.
-- A clip captures the cable when the left hand holds it with the held point
-  within ``clip_capture_m`` of the clip's slot (the cable snaps into the U).
+- A clip captures the cable when the left jaw, holding it, presses it home:
+  its TCP within ``clip_capture_m`` of the clip's slot (the handheld script
+  clips when its insert ends with the TCP at the slot). The held point itself
+  sits wherever the jaw caught the cable, up to ``grasp_capture_m`` from the
+  TCP, so a radius on the held point either fires millimetres early (the clip
+  then pins the cable short of where the jaw goes on pressing it, and the two
+  fight) or never.
 - Robot-scene and robot-cable collisions are filtered out, as the handheld
   generator models no hand geometry: the wrist F/T sees the cable through the
   grasp and nothing else. The arms still collide with each other.
@@ -39,7 +44,7 @@ class CellConfig:
     runs the 1 kHz retimed trajectory sample by sample at about a quarter of the speed."""
     solver_iterations: int = 30
     grasp_capture_m: float = 0.015
-    clip_capture_m: float = 0.006
+    clip_capture_m: float = 0.002
 
 
 @dataclass
@@ -120,12 +125,12 @@ class RobotCell:
         grasp = self.world.grasps.get("left")
         if grasp is None:
             return []
-        held = self.world.link_point(grasp.link, grasp.fraction)
+        tcp = self.T_world_tcp("left")[:3, 3]
         caught = []
         for k, clip in enumerate(self.world.layout.clips):
             if k in self.clipped:
                 continue
-            if np.linalg.norm(held - clip.slot_point(self.world.layout.slot_height)) < self.config.clip_capture_m:
+            if np.linalg.norm(tcp - clip.slot_point(self.world.layout.slot_height)) < self.config.clip_capture_m:
                 self.world.clip(k, grasp.link, grasp.fraction)
                 self.clipped.add(k)
                 caught.append(k)
