@@ -59,6 +59,9 @@ class HandheldConfig:
     """Zero-phase low-pass on the simulated grasp wrenches: the gripper structure's bandwidth,
     which also removes the constraint solver's step-to-step chatter under high tension."""
     speed_range: tuple[float, float] = (1.1, 1.45)
+    pause_scale: float = 1.0
+    """Multiplies the operator's pauses (looking at the next clip, hesitating, dwelling after a
+    trigger); ``speed_range`` scales the moves. The teleoperator is slower at both."""
     hesitation_probability: float = 0.5
     render_camera: bool = True
     T_vive_world: np.ndarray = field(default_factory=default_T_vive_world)
@@ -230,9 +233,13 @@ class _Demo:
             self.traj[hand].move_to(T, self.t, duration)
         self.advance(duration)
 
+    def pause(self, seconds: float) -> None:
+        """The operator waits (scaled by ``pause_scale``; mechanism waits use :meth:`advance`)."""
+        self.advance(seconds * self.cfg.pause_scale)
+
     def maybe_hesitate(self) -> None:
         if self.rng.random() < self.cfg.hesitation_probability:
-            self.advance(self.rng.uniform(0.3, 1.2))
+            self.pause(self.rng.uniform(0.3, 1.2))
 
     def set_width(self, hand: str, closing: bool, duration: float) -> None:
         self.width_events[hand].append((self.t, OPEN_WIDTH if closing else CLOSED_WIDTH))
@@ -257,14 +264,14 @@ class _Demo:
         self.advance(pull)
         self.body.grasp("right", link, frac, self.actual_pose("right", self.t))
         self.triggers.append((self.t, self.t + 0.05, LOCK))
-        self.advance(0.05 + self.rng.uniform(0.2, 0.4))
+        self.advance(0.05 + self.rng.uniform(0.2, 0.4) * self.cfg.pause_scale)  # lock, then the operator dwells
         self.s_right = s_end
 
     def right_release(self) -> None:
         self.triggers.append((self.t, self.t + 0.1, RELEASE))
         self.body.release("right")
         self.set_width("right", False, 0.1)
-        self.advance(0.1 + self.rng.uniform(0.2, 0.4))
+        self.advance(0.1 + self.rng.uniform(0.2, 0.4) * self.cfg.pause_scale)  # release, then the operator dwells
 
     def clip_cycle(self, k: int) -> None:
         lay, rng = self.layout, self.rng
@@ -272,7 +279,7 @@ class _Demo:
         slot = clip.slot_point(lay.slot_height)
         s_clip = lay.arclength_at_clip(k) + 0.012 * (k + 1)
         link, frac, p, yaw = self.cable_target(s_clip)
-        self.advance(rng.uniform(0.8, 2.0))  # the operator looks at the next clip
+        self.pause(rng.uniform(0.8, 2.0))  # the operator looks at the next clip
         # Reach over the cable, then down onto it.
         self.phase = "reach"
         self.move({"left": look_down_pose(p + [0, 0, 0.07], yaw, tuple(rng.normal(0, 0.05, 2)))}, self.dur(1.9))
@@ -319,7 +326,7 @@ class _Demo:
         self.phase = "idle"
 
     def run(self) -> None:
-        self.advance(self.rng.uniform(0.8, 1.5))
+        self.pause(self.rng.uniform(0.8, 1.5))
         self.right_grasp_end()
         for k in range(len(self.layout.clips)):
             if k > 0:  # the right hand re-grips the cable end before each new clip
@@ -329,7 +336,7 @@ class _Demo:
         self.right_release()
         home = {h: self.traj[h].T_start for h in HANDS}
         self.move(home, self.dur(1.8))
-        self.advance(self.rng.uniform(0.8, 1.5))
+        self.pause(self.rng.uniform(0.8, 1.5))
 
 
 def generate_handheld_episode(seed: int, config: HandheldConfig = HandheldConfig(),

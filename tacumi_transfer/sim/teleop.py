@@ -40,8 +40,10 @@ from .sensors import CameraModel
 @dataclass(frozen=True)
 class TeleopConfig:
     task: HandheldConfig = field(default_factory=lambda: HandheldConfig(
-        speed_range=(3.0, 3.8), hesitation_probability=0.8, camera=CameraModel(rate_hz=20.0)))
-    """The task script's settings, with the teleoperator's pace; the cell camera runs at 20 Hz."""
+        speed_range=(3.4, 4.2), pause_scale=3.4, hesitation_probability=0.8, camera=CameraModel(rate_hz=20.0)))
+    """The task script's settings, with the teleoperator's pace (moves about 3x slower than the hand,
+    pauses 3.4x longer: the seed reports ~4 min per teleoperated trial against ~70 s handheld); the
+    cell camera runs at 20 Hz."""
     jitter_rms_m: float = 1.5e-3
     jitter_rms_rad: float = np.radians(0.4)
     jitter_band_hz: tuple[float, float] = (0.5, 3.0)
