@@ -82,7 +82,7 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
         bar.update()
 
         bar.set_postfix_str("replay on the simulated Franka pair")
-        _replay(out, demo, stages, summary["commands"])
+        _replay(out, demo, stages, summary["commands"], workers)
         bar.update()
 
         bar.set_postfix_str("wrench comparison")
@@ -172,7 +172,19 @@ def _sync_map_retime(out: Path, demo: Path, cal: dict, stages: dict, commands: l
     write_episode(demo.with_name("handheld_0000_sync.h5"), synced)
     stages["sync"] = {"rate_hz": report.rate_hz, "frames": report.frames,
                       "dropped_tracker_frames": {s.key: s.dropped_frames for s in report.streams if "tracker" in s.key}}
-    result = map_episode(demo, np.array(cal["tracker"].T_tracker_tcp), np.array(cal["board"].T_vive_world))
+    from .mapping import estimate_tracker_latency
+    from .mapping.latency import MIN_CORRELATION
+
+    T_tracker_tcp, T_vive_world = np.array(cal["tracker"].T_tracker_tcp), np.array(cal["board"].T_vive_world)
+    estimate = estimate_tracker_latency(demo, T_tracker_tcp, T_vive_world)
+    latency_s = estimate.offset_s if estimate.correlation >= MIN_CORRELATION else 0.0
+    cal["tracker_latency_s"] = latency_s
+    with EpisodeFile(demo) as ep:  # the demo scores against the generator's truth; the stages never read it
+        truth = (ep.read_ground_truth() or {}).get("clock_offsets", {})
+    stages["tracker_latency"] = {"estimate_ms": latency_s * 1e3, "correlation": estimate.correlation,
+                                 **{f"true_{h}_ms": float(truth[f"tracker_latency_{h}_s"]) * 1e3
+                                    for h in ("left", "right") if f"tracker_latency_{h}_s" in truth}}
+    result = map_episode(demo, T_tracker_tcp, T_vive_world, latency_s={"left": latency_s, "right": latency_s})
     mapped = demo.with_name("handheld_0000_mapped.h5")
     write_mapped(mapped, result)
     rep = result.report()
@@ -192,23 +204,40 @@ def _sync_map_retime(out: Path, demo: Path, cal: dict, stages: dict, commands: l
     cal_dir = cal["dir"]
     commands += [f"tacumi-transfer sync {demo} --out {demo.with_name('handheld_0000_sync.h5')}",
                  f"tacumi-transfer map {demo} --calibration {cal_dir}/tracker.yaml --calibration {cal_dir}/board.yaml "
-                 f"--out {mapped}",
+                 f"--tracker-latency-ms auto --out {mapped}",
                  f"tacumi-transfer retime {mapped} --out {retimed}"]
 
 
-def _replay(out: Path, demo: Path, stages: dict, commands: list) -> None:
-    from .replay import replay_retimed, write_replayed
-    from .episode.validate import validate_episode
+NUDGE_UM = 10.0
+"""The repeatability replay's base shift (micrometres): far below any calibration's error."""
 
-    retimed = demo.with_name("handheld_0000_retimed.h5")
-    replayed = demo.with_name("handheld_0000_replayed.h5")
-    result, episode = replay_retimed(retimed)
+
+def _replay_one(retimed: Path, replayed: Path, nudge_m: float):
+    from .episode.validate import validate_episode
+    from .replay import ReplayConfig, replay_retimed, write_replayed
+
+    result, episode = replay_retimed(retimed, ReplayConfig(nudge_m=nudge_m))
     write_replayed(replayed, episode)
     validate_episode(replayed)
+    return result
+
+
+def _replay(out: Path, demo: Path, stages: dict, commands: list, workers: int) -> None:
+    """The replay, and beside it (in a second process when there is one) the nudged repeatability replay."""
+    retimed = demo.with_name("handheld_0000_retimed.h5")
+    replayed = demo.with_name("handheld_0000_replayed.h5")
+    nudged = demo.with_name("handheld_0000_replayed_nudged.h5")
+    with ProcessPoolExecutor(max_workers=min(workers, 2)) as pool:
+        main = pool.submit(_replay_one, retimed, replayed, 0.0)
+        probe = pool.submit(_replay_one, retimed, nudged, NUDGE_UM * 1e-6)
+        result = main.result()
+        probe.result()
     stages["replay"] = {"robot_s": result.robot_s, "wall_s": result.wall_s, "rtf": result.real_time_factor,
                         "grasps": len(result.caught), "grasps_caught": int(sum(c[2] for c in result.caught)),
-                        "clips": result.clips, "path": str(replayed)}
+                        "clips": result.clips, "path": str(replayed), "nudged_path": str(nudged),
+                        "rtf_note": "measured while the nudged replay ran in a second process"}
     commands.append(f"tacumi-transfer replay {retimed} --out {replayed}")
+    commands.append(f"tacumi-transfer replay {retimed} --out {nudged} --nudge-um {NUDGE_UM:g}")
 
 
 def _compare(out: Path, demo: Path, cal: dict, stages: dict, images: dict, commands: list) -> None:
@@ -220,12 +249,13 @@ def _compare(out: Path, demo: Path, cal: dict, stages: dict, images: dict, comma
                                T_tracker_tcp=np.array(cal["tracker"].T_tracker_tcp),
                                T_vive_world=np.array(cal["board"].T_vive_world),
                                payload=Payload(float(ft.mass), np.array(ft.com), np.zeros((3, 3))),
-                               inject_error=INJECTED_ERROR)
+                               inject_error=INJECTED_ERROR,
+                               floor_replayed=demo.with_name("handheld_0000_replayed_nudged.h5"),
+                               latency_s=cal.get("tracker_latency_s", 0.0))
     for path in plot_comparison(results, out / "plots"):
         images[path.stem] = path.read_bytes()
     th = VerdictThresholds()
-    stages["compare"] = {name: {"overall": r.overall.as_dict(), "verdicts": r.verdict_counts(), "skills": r.table(),
-                                **r.extra} for name, r in results.items()}
+    stages["compare"] = {name: r.summary() for name, r in results.items()}
     stages["compare"]["thresholds"] = (
         f"match: force-vector NRMSE <= {th.match_nrmse} and peak error <= max({th.peak_error_n} N, "
         f"{th.peak_error_ratio:.0%} of the demo peak); marginal: NRMSE <= {th.marginal_nrmse}; else mismatch. "
@@ -233,7 +263,8 @@ def _compare(out: Path, demo: Path, cal: dict, stages: dict, images: dict, comma
     cal_dir = cal["dir"]
     commands.append(f"tacumi-transfer compare {demo} {demo.with_name('handheld_0000_replayed.h5')} "
                     f"--calibration {cal_dir}/tracker.yaml --calibration {cal_dir}/board.yaml "
-                    f"--calibration {cal_dir}/ft.yaml --inject-error 5,10,z --plots {out}/plots")
+                    f"--calibration {cal_dir}/ft.yaml --tracker-latency-ms auto --inject-error 5,10,z "
+                    f"--floor {demo.with_name('handheld_0000_replayed_nudged.h5')} --plots {out}/plots")
 
 
 def _segmenter(out: Path, size: DemoSize, seed: int, stages: dict, images: dict, commands: list) -> None:
@@ -287,8 +318,9 @@ def _headline(stages: dict) -> dict:
     seg = {r["arch"]: r for r in stages["segmentation"]["rows"]}
     out = {"tracker X error": f"{stages['calibrate_tracker']['X_error_mm']:.2f} mm",
            "retimed": f"{stages['retime']['demo_s']:.0f} s -> {stages['retime']['robot_s']:.0f} s",
-           "wrench F-NRMSE (true / injected)": f"{c['calibrated']['overall']['force_nrmse']:.3f} / "
-                                               f"{c['injected']['overall']['force_nrmse']:.3f}"}
+           "wrench F-NRMSE (true / injected / floor)": f"{c['calibrated']['overall']['force_nrmse']:.3f} / "
+                                                       f"{c['injected']['overall']['force_nrmse']:.3f} / "
+                                                       f"{c['floor']['overall']['force_nrmse']:.3f}"}
     for arch, r in seg.items():
         out[f"{arch} acc hand / robot"] = f"{r['hand']['accuracy']:.1f} / {r['robot']['accuracy']:.1f} %"
     return out
@@ -303,6 +335,10 @@ def _print_summary(out: Path, summary: dict, report: Path) -> None:
     print(f"F/T:     mass {f['mass_kg']:.4f} kg ({f['mass_error_pct']:+.3f} %), com error {f['com_error_mm']:.3f} mm")
     y = s["synthesis"]
     print(f"synth:   {y['handheld_episodes']} handheld + {y['teleop_episodes']} teleop demos in {y['wall_s']:.0f} s")
+    lat = s["tracker_latency"]
+    print(f"latency: tracker {lat['estimate_ms']:.1f} ms from the F/T tremor signal (correlation "
+          f"{lat['correlation']:.2f}; true right {lat.get('true_right_ms', float('nan')):.1f} ms, "
+          f"left {lat.get('true_left_ms', float('nan')):.1f} ms)")
     m, r = s["map"], s["retime"]
     print("map:     " + "; ".join(f"{a} {v['reached_fraction'] * 100:.1f} % reached, worst "
                                   f"{v['worst_position_residual_mm']:.3f} mm" for a, v in m.items() if isinstance(v, dict)))
@@ -312,9 +348,16 @@ def _print_summary(out: Path, summary: dict, report: Path) -> None:
     print(f"replay:  {rp['robot_s']:.0f} s of robot time at {rp['rtf']:.2f}x real time; grasps caught "
           f"{rp['grasps_caught']}/{rp['grasps']}; clips holding the cable {rp['clips']}")
     c = s["compare"]
-    print(f"compare: force-vector NRMSE {c['calibrated']['overall']['force_nrmse']:.3f} (true calibration), "
-          f"{c['injected']['overall']['force_nrmse']:.3f} (5 deg / 1 cm injected); verdicts "
-          f"{c['calibrated']['verdicts']}")
+    cal, inj = c["calibrated"], c["injected"]
+    print(f"compare: force-vector NRMSE {cal['overall']['force_nrmse']:.3f} (true calibration; per-skill median "
+          f"{cal['skill_force_nrmse']['median']:.3f}), {inj['overall']['force_nrmse']:.3f} (5 deg / 1 cm injected); "
+          f"repeatability floor {c['floor']['overall']['force_nrmse']:.3f}; verdicts {cal['verdicts']}")
+    rise = inj["rise"]
+    print("         injected / true per-axis NRMSE: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items()))
+    if "frame_fit_change" in rise:
+        ch = rise["frame_fit_change"]
+        print(f"         frame fit moved by {np.round(ch['rotation_deg'], 1).tolist()} deg, "
+              f"{np.round(ch['offset_mm'], 1).tolist()} mm (injected: 5 deg about z, 10 mm along x of the sensor)")
     for row in s["segmentation"]["rows"]:
         print(f"segment: {row['arch']:12s} hand acc {row['hand']['accuracy']:5.1f} edit {row['hand']['edit']:5.1f} "
               f"| teleop acc {row['robot']['accuracy']:5.1f} edit {row['robot']['edit']:5.1f}")

@@ -33,9 +33,15 @@ def _summary() -> dict:
                                       "X_error_deg": 0.02, "Y_error_mm": 0.3, "Y_error_deg": 0.03},
                 "calibrate_pivot": {"residual_rms_mm": 0.4, "tcp_error_mm": 0.2},
                 "calibrate_ft": {"mass_kg": 0.8, "mass_error_pct": 0.1, "com_error_mm": 0.1, "force_bias_error_n": 0.01},
-                "compare": {"calibrated": {"overall": skill, "verdicts": {"match": 1}, "skills": [skill]},
+                "compare": {"calibrated": {"overall": skill, "verdicts": {"match": 1}, "skills": [skill],
+                                           "skill_force_nrmse": {"median": 0.1, "duration_weighted": 0.1},
+                                           "floor": {"per_skill": {"0": 0.05}}},
                             "injected": {"overall": skill, "verdicts": {"match": 1}, "skills": [skill],
-                                         "error": {"deg": 5}}},
+                                         "error": {"deg": 5},
+                                         "rise": {"nrmse_ratio": dict.fromkeys(("fx", "fy", "fz", "tx", "ty", "tz"), 1.5),
+                                                  "frame_fit_change": {"rotation_deg": [0, 0, -5],
+                                                                       "offset_mm": [-10, 0, 0]}}},
+                            "floor": {"overall": skill}},
                 "segmentation": {"train_episodes": 4, "test_episodes": 1, "cross_episodes": 1, "epochs": 2,
                                  "rows": [{"modalities": "all four", "arch": "bilstm", "hand": scores,
                                            "robot": scores, "paper": [0.94, 0.91]}]}}}
@@ -52,6 +58,8 @@ def test_report_is_self_contained_and_summary_is_json(tmp_path):
     text = path.read_text()
     assert "http://" not in text and "https://" not in text  # nothing to fetch
     assert text.count("data:image/png;base64,") == 2
+    # The wrench section carries the repeatability floor per skill and the injected error's rise.
+    assert "repeatability floor" in text and "<td class=\"\">0.050</td>" in text and "-5.0 deg" in text
     assert json.loads((tmp_path / "summary.json").read_text())["headline"]["wrench F-NRMSE"] == "0.100"
 
 

@@ -192,16 +192,32 @@ def _mapping_calibration(paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
     return np.array(cals["tracker"].T_tracker_tcp), np.array(cals["board"].T_vive_world)
 
 
+def _report_latency(latency_s: float, estimate) -> None:
+    """One stderr line for an estimated tracker latency (stdout stays machine-readable)."""
+    if estimate is None:
+        return
+    from ..mapping.latency import MIN_CORRELATION
+
+    if estimate.correlation < MIN_CORRELATION:
+        print(f"tracker latency: no usable tremor signal (correlation {estimate.correlation:.2f}); using 0 ms",
+              file=sys.stderr)
+    else:
+        print(f"tracker latency: {latency_s * 1e3:.1f} ms, estimated from the F/T sensor "
+              f"(correlation {estimate.correlation:.2f})", file=sys.stderr)
+
+
 def cmd_map(args) -> int:
-    from ..mapping import load_placement, map_episode, write_mapped
+    from ..mapping import load_placement, map_episode, resolve_latency, write_mapped
 
     T_tracker_tcp, T_vive_world = _mapping_calibration(args.calibration)
     placement = load_placement(args.placement) if args.placement else None
+    latency_s, estimate = resolve_latency(args.tracker_latency_ms, args.episode, T_tracker_tcp, T_vive_world)
+    _report_latency(latency_s, estimate)
     result = map_episode(args.episode, T_tracker_tcp, T_vive_world, placement=placement, search=args.search_base,
-                         rate_hz=args.rate)
+                         latency_s={h: latency_s for h in ("left", "right")}, rate_hz=args.rate)
     out = Path(args.out) if args.out else Path(args.episode).with_name(Path(args.episode).stem + "_mapped.h5")
     write_mapped(out, result)
-    report = result.report() | {"out": str(out)}
+    report = result.report() | {"out": str(out), "tracker_latency_s": latency_s}
     if args.json:
         _print_json(report)
         return EXIT_OK
@@ -417,7 +433,8 @@ def cmd_replay(args) -> int:
         except (OSError, yaml.YAMLError, TypeError, KeyError, ValueError) as exc:
             raise InputError(f"cannot read the scene description: {exc}", file=args.scene) from None
     config = ReplayConfig(cell=CellConfig(physics_rate_hz=args.physics_rate, solver_iterations=args.solver_iterations),
-                          camera=CameraModel(rate_hz=args.camera_rate) if args.camera_rate > 0 else None)
+                          camera=CameraModel(rate_hz=args.camera_rate) if args.camera_rate > 0 else None,
+                          nudge_m=args.nudge_um * 1e-6)
     result, episode = replay_retimed(args.retimed, config, scene=scene, progress=not args.json)
     write_replayed(args.out, episode)
     report = {"out": str(args.out), "robot_s": result.robot_s, "wall_s": result.wall_s,
@@ -438,8 +455,13 @@ def cmd_compare(args) -> int:
     from ..compare import compare_episodes, plot_comparison
     from ..robots import Payload
 
+    from ..mapping import resolve_latency
+
     cals = _calibrations(args.calibration, ("tracker", "board", "ft"), "the wrench comparison")
     ft = cals["ft"]
+    latency_s, estimate = resolve_latency(args.tracker_latency_ms, args.demo, np.array(cals["tracker"].T_tracker_tcp),
+                                          np.array(cals["board"].T_vive_world))
+    _report_latency(latency_s, estimate)
     payload = Payload(float(ft.mass), np.array(ft.com), np.zeros((3, 3)))
     inject = None
     if args.inject_error:
@@ -454,19 +476,33 @@ def cmd_compare(args) -> int:
         inject = (deg, mm * 1e-3, axis)
     results = compare_episodes(args.demo, args.replayed, T_tracker_tcp=np.array(cals["tracker"].T_tracker_tcp),
                                T_vive_world=np.array(cals["board"].T_vive_world), payload=payload,
-                               inject_error=inject, bandwidth_hz=args.bandwidth)
+                               inject_error=inject, bandwidth_hz=args.bandwidth, floor_replayed=args.floor,
+                               latency_s=latency_s)
     plots = []
     if args.plots:
         plots = [str(p) for p in plot_comparison(results, Path(args.plots))]
-    report = {name: {"overall": r.overall.as_dict(), "verdicts": r.verdict_counts(), "skills": r.table(),
-                     **r.extra} for name, r in results.items()} | {"plots": plots}
+    report = {name: r.summary() for name, r in results.items()} | {"plots": plots}
     if args.json:
         _print_json(report)
         return EXIT_OK
     for name, r in results.items():
-        o = r.overall
-        print(f"{name}: force NRMSE {o.force_nrmse:.3f}, torque NRMSE {o.torque_nrmse:.3f}, "
-              f"force RMSE {np.mean([o.rmse[a] for a in ('fx', 'fy', 'fz')]):.3f} N; verdicts {r.verdict_counts()}")
+        o, per_skill = r.overall, r.skill_force_nrmse()
+        print(f"{name}: force NRMSE {o.force_nrmse:.3f} (per skill: median {per_skill['median']:.3f}, "
+              f"duration-weighted {per_skill['duration_weighted']:.3f}), torque NRMSE {o.torque_nrmse:.3f}; "
+              f"verdicts {r.verdict_counts()}")
+        print("  per-axis NRMSE " + " ".join(f"{a} {v:.3f}" for a, v in o.nrmse.items()))
+        if r.frame_fit is not None:
+            ff = r.frame_fit
+            print(f"  frame fit: rotation {np.round(ff.rotation_deg, 2).tolist()} deg, "
+                  f"offset {np.round(ff.offset_mm, 1).tolist()} mm ({ff.samples} samples)")
+        if "floor" in r.extra:
+            fl = r.extra["floor"]
+            print(f"  repeatability floor (nudged replay): force NRMSE {fl['force_nrmse']:.3f}, per-skill median "
+                  f"{fl['skill_median']:.3f}; skills beyond 2x their floor and the match threshold: "
+                  f"{fl['skills_above_floor']}/{len(r.skills)}")
+        rise = r.extra.get("rise")
+        if rise:
+            print("  rise over the calibrated run: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items()))
     print(f"{'#':>3} {'skill':20s} {'demo s':>13} {'F nrmse':>8} {'T nrmse':>8} {'r(fx,fy,fz)':>20} "
           f"{'peak demo':>9} {'peak sim':>8}  verdict")
     for s in results["calibrated"].skills:
@@ -562,6 +598,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--placement", help="robot base placement YAML (default robots/placement.yaml)")
     p.add_argument("--search-base", action="store_true", help="search each base pose for reachability")
     p.add_argument("--rate", type=float, default=60.0, help="mapping clock in Hz (default 60)")
+    p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto",
+                   help="the trackers' latency, removed from their timestamps: milliseconds, or 'auto' to "
+                        "estimate it from the F/T sensor's inertial signal (default 0)")
     p.add_argument("--out", help="output mapped episode (default EPISODE_mapped.h5 beside the input)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_map)
@@ -581,6 +620,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="physics = control rate in Hz (default 240, the demos' rate; 1000 follows every 1 kHz sample)")
     p.add_argument("--solver-iterations", type=int, default=30, help="PyBullet constraint-solver iterations")
     p.add_argument("--camera-rate", type=float, default=0.0, help="third-person camera rate in Hz (default 0: none)")
+    p.add_argument("--nudge-um", type=float, default=0.0,
+                   help="shift both bases this many micrometres along world x: a repeatability run for "
+                        "`compare --floor` (e.g. 10)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_replay)
 
@@ -594,6 +636,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "MM along its x")
     p.add_argument("--bandwidth", type=float, default=4.0,
                    help="common low-pass in Hz (default 4: below the hand tremor band, 8-12 Hz)")
+    p.add_argument("--floor", metavar="NUDGED",
+                   help="a second replay of the same retimed file with `replay --nudge-um`: the simulator's own "
+                        "repeatability, reported per skill beside the mismatch")
+    p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto",
+                   help="the right tracker's latency, as given to `map` (default 0)")
     p.add_argument("--plots", metavar="DIR", help="write overlay and per-skill plots (PNG) here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_compare)

@@ -118,22 +118,36 @@ def _wrench(s: dict, images: dict) -> str:
         out += _kpis([("replayed robot time", f"{rp['robot_s']:.1f} s"), ("real-time factor", f"{rp['rtf']:.2f}x"),
                       ("grasps caught", f"{rp['grasps_caught']}/{rp['grasps']}"),
                       ("clips holding the cable", str(rp["clips"]))])
-    cal, inj = c["calibrated"], c.get("injected")
+    cal, inj, floor = c["calibrated"], c.get("injected"), c.get("floor")
     out += _kpis([("force-vector NRMSE (true calibration)", f"{cal['overall']['force_nrmse']:.3f}"),
                   ("torque-vector NRMSE", f"{cal['overall']['torque_nrmse']:.3f}")]
+                 + ([("per-skill median", f"{cal['skill_force_nrmse']['median']:.3f}")]
+                    if "skill_force_nrmse" in cal else [])
+                 + ([("repeatability floor (10 um nudge)", f"{floor['overall']['force_nrmse']:.3f}")] if floor else [])
                  + ([(f"force NRMSE with injected error ({inj['error']})", f"{inj['overall']['force_nrmse']:.3f}")]
                     if inj else []))
+    if inj and "rise" in inj:
+        rise = inj["rise"]
+        text = "Injected / true per-axis NRMSE: " + ", ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items())
+        if "frame_fit_change" in rise:
+            ch = rise["frame_fit_change"]
+            text += (". The fitted sensor-frame error moved by "
+                     f"{', '.join(f'{v:+.1f}' for v in ch['rotation_deg'])} deg (rotation vector) and "
+                     f"{', '.join(f'{v:+.1f}' for v in ch['offset_mm'])} mm")
+        out += f'<p class="note">{html.escape(text)}.</p>'
     out += f'<p class="note">Verdicts (true calibration): {html.escape(json.dumps(cal["verdicts"]))}. ' \
            f'{html.escape(c.get("thresholds", ""))}</p>'
     out += _img(images.get("overlay"), "wrench overlay") + _img(images.get("skills"), "per-skill NRMSE")
     rows, classes = [], []
+    floor_of = (cal.get("floor") or {}).get("per_skill", {})
     for k in cal["skills"]:
+        floor_k = floor_of.get(k["index"], floor_of.get(str(k["index"]), float("nan")))
         rows.append([k["index"], k["class_name"], f"{k['demo_start']:.1f}-{k['demo_end']:.1f}", k["force_nrmse"],
-                     k["torque_nrmse"], k["rmse"]["fx"], k["rmse"]["fy"], k["rmse"]["fz"],
+                     floor_k, k["torque_nrmse"], k["rmse"]["fx"], k["rmse"]["fy"], k["rmse"]["fz"],
                      k["pearson"]["fy"], k["peak_force_demo_n"], k["peak_force_replay_n"], k["verdict"]])
         classes.append(k["verdict"])
     out += "<details open><summary>per-skill table</summary>" + _table(
-        ["#", "skill", "demo (s)", "F NRMSE", "T NRMSE", "RMSE fx (N)", "RMSE fy", "RMSE fz", "r(fy)",
+        ["#", "skill", "demo (s)", "F NRMSE", "floor", "T NRMSE", "RMSE fx (N)", "RMSE fy", "RMSE fz", "r(fy)",
          "peak demo (N)", "peak sim (N)", "verdict"], rows, classes, left=2) + "</details>"
     return out
 
