@@ -21,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pybullet
+from scipy.spatial.transform import Rotation
 from scipy.interpolate import CubicSpline
 
 from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
@@ -79,27 +81,59 @@ def home_tcp_poses() -> dict[str, np.ndarray]:
 
 
 class HandEmbodiment:
-    """Human hands: grasps are world-held point constraints carried along the planned poses.
+    """Human hands: each grasp ties the cable to a hand body that moves along the planned poses.
 
     The task script talks to its embodiment only: ``drive`` (command the hands'
     poses and step the physics once, returning where the TCPs are), ``grasp`` and
     ``release``. The teleoperation generator swaps in a robot cell
     (:class:`tacumi_transfer.sim.teleop.RobotEmbodiment`).
+
+    A hand is a collision-free body (frame = TCP) given, before each step, the
+    velocity that carries it to the next planned pose, then set exactly onto
+    that pose; its weight is cancelled. The solver sees it move, as it sees a
+    robot's link: a grasp tied to a world pivot teleported each step has no
+    velocity in the solve, and with PyBullet's error reduction the held cable
+    trailed the hand by 15 ms (``docs/pybullet_notes.md``).
     """
 
     renders_hands = True
+    HAND_MASS_KG = 5.0
+    """Heavy against the cable's pull (a few newtons moves it by micrometres within a step)."""
 
     def __init__(self, layout: BoardLayout, physics_rate_hz: float) -> None:
         self.world = CableWorld(layout, time_step=1.0 / physics_rate_hz)
+        self.dt = 1.0 / physics_rate_hz
+        self.bodies: dict[str, int] = {}
+        self.poses: dict[str, np.ndarray] = {}
+
+    def _body(self, hand: str, T_world_tcp: np.ndarray) -> int:
+        if hand not in self.bodies:
+            bc = self.world.bc
+            self.bodies[hand] = bc.createMultiBody(self.HAND_MASS_KG, -1, -1, T_world_tcp[:3, 3].tolist(),
+                                                   Rotation.from_matrix(T_world_tcp[:3, :3]).as_quat().tolist())
+            self.poses[hand] = T_world_tcp.copy()
+        return self.bodies[hand]
 
     def drive(self, poses: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        bc = self.world.bc
         for h in HANDS:
-            self.world.move_grasp(h, poses[h])
+            body = self._body(h, poses[h])
+            T0, T1 = self.poses[h], poses[h]
+            v = (T1[:3, 3] - T0[:3, 3]) / self.dt
+            w = T0[:3, :3] @ Rotation.from_matrix(T0[:3, :3].T @ T1[:3, :3]).as_rotvec() / self.dt
+            bc.resetBaseVelocity(body, v.tolist(), w.tolist())
+            bc.applyExternalForce(body, -1, [0.0, 0.0, 9.81 * self.HAND_MASS_KG], T0[:3, 3].tolist(),
+                                  pybullet.WORLD_FRAME)
         self.world.step()
+        for h in HANDS:
+            T = poses[h]
+            bc.resetBasePositionAndOrientation(self.bodies[h], T[:3, 3].tolist(),
+                                               Rotation.from_matrix(T[:3, :3]).as_quat().tolist())
+            self.poses[h] = T.copy()
         return poses
 
     def grasp(self, hand: str, link: int, fraction: float, T_world_tcp: np.ndarray) -> None:
-        self.world.grasp(hand, link, fraction, T_world_tcp)
+        self.world.grasp(hand, link, fraction, T_world_tcp, holder=(self._body(hand, T_world_tcp), -1))
 
     def release(self, hand: str) -> None:
         self.world.release(hand)
