@@ -172,12 +172,10 @@ def _sync_map_retime(out: Path, demo: Path, cal: dict, stages: dict, commands: l
     write_episode(demo.with_name("handheld_0000_sync.h5"), synced)
     stages["sync"] = {"rate_hz": report.rate_hz, "frames": report.frames,
                       "dropped_tracker_frames": {s.key: s.dropped_frames for s in report.streams if "tracker" in s.key}}
-    from .mapping import estimate_tracker_latency
-    from .mapping.latency import MIN_CORRELATION
+    from .mapping import resolve_latency
 
     T_tracker_tcp, T_vive_world = np.array(cal["tracker"].T_tracker_tcp), np.array(cal["board"].T_vive_world)
-    estimate = estimate_tracker_latency(demo, T_tracker_tcp, T_vive_world)
-    latency_s = estimate.offset_s if estimate.correlation >= MIN_CORRELATION else 0.0
+    latency_s, estimate = resolve_latency("auto", demo, T_tracker_tcp, T_vive_world)
     cal["tracker_latency_s"] = latency_s
     with EpisodeFile(demo) as ep:  # the demo scores against the generator's truth; the stages never read it
         truth = (ep.read_ground_truth() or {}).get("clock_offsets", {})

@@ -453,14 +453,13 @@ def cmd_replay(args) -> int:
 
 def cmd_compare(args) -> int:
     from ..compare import compare_episodes, plot_comparison
-    from ..robots import Payload
-
     from ..mapping import resolve_latency
+    from ..robots import Payload
 
     cals = _calibrations(args.calibration, ("tracker", "board", "ft"), "the wrench comparison")
     ft = cals["ft"]
-    latency_s, estimate = resolve_latency(args.tracker_latency_ms, args.demo, np.array(cals["tracker"].T_tracker_tcp),
-                                          np.array(cals["board"].T_vive_world))
+    T_tracker_tcp, T_vive_world = np.array(cals["tracker"].T_tracker_tcp), np.array(cals["board"].T_vive_world)
+    latency_s, estimate = resolve_latency(args.tracker_latency_ms, args.demo, T_tracker_tcp, T_vive_world)
     _report_latency(latency_s, estimate)
     payload = Payload(float(ft.mass), np.array(ft.com), np.zeros((3, 3)))
     inject = None
@@ -474,8 +473,8 @@ def cmd_compare(args) -> int:
         except (ValueError, IndexError):
             raise InputError("--inject-error wants DEG,MM[,AXIS] (e.g. 5,10 or 5,10,x)") from None
         inject = (deg, mm * 1e-3, axis)
-    results = compare_episodes(args.demo, args.replayed, T_tracker_tcp=np.array(cals["tracker"].T_tracker_tcp),
-                               T_vive_world=np.array(cals["board"].T_vive_world), payload=payload,
+    results = compare_episodes(args.demo, args.replayed, T_tracker_tcp=T_tracker_tcp,
+                               T_vive_world=T_vive_world, payload=payload,
                                inject_error=inject, bandwidth_hz=args.bandwidth, floor_replayed=args.floor,
                                latency_s=latency_s)
     plots = []

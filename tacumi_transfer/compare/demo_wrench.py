@@ -101,7 +101,8 @@ def mapped_demo_wrench(path: str | os.PathLike, *, T_tracker_tcp: np.ndarray, T_
     for start, end in trigger_intervals:
         excluded |= (t >= start) & (t < end + pad_s)
     compensated = filtered - load
-    bias = drift_bias(t, compensated, free & ~excluded, rest_s=rest_s) if retare_free else \
-        np.broadcast_to(compensated[t < t[0] + rest_s].mean(axis=0), compensated.shape)
+    # Without free windows drift_bias is the single tare on the first rest_s seconds.
+    bias = drift_bias(t, compensated, free & ~excluded if retare_free else np.zeros(len(t), dtype=bool),
+                      rest_s=rest_s)
     external_G = compensated - bias
     return DemoWrench(t, map_wrench(T_R_G, external_G), excluded, rate)

@@ -26,6 +26,7 @@ from ..errors import InputError
 from ..robots import default_gripper
 from ..sync.gripper_state import free_mask
 from ..sync.offset import OffsetEstimate, estimate_clock_offset
+from ..sync.resample import nearest_previous
 from .tcp import tcp_trajectory
 
 MIN_CORRELATION = 0.3
@@ -53,8 +54,8 @@ def estimate_tracker_latency(path: str | os.PathLike, T_tracker_tcp: np.ndarray,
         free = free_mask(ep, hand, t)
         if ep.has_stream(f"{hand}/trigger_state"):
             s = ep.stream(f"{hand}/trigger_state")
-            k = np.clip(np.searchsorted(s.timestamps[()], t, side="right") - 1, 0, len(s.timestamps) - 1)
-            free &= np.asarray(s.data[()])[k] == 0
+            k, _ = nearest_previous(np.asarray(s.timestamps[()]), t)
+            free &= np.asarray(s.data[()])[np.clip(k, 0, None)] == 0
     T_world_sensor = path_world.T_world_tcp @ T_tcp_sensor
     sos = signal.butter(4, band_hz, btype="band", fs=rate_hz, output="sos")
     dt = 1.0 / rate_hz
