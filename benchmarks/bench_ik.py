@@ -24,11 +24,13 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 from tacumi_transfer.episode import write_episode, open_episode  # noqa: E402
-from tacumi_transfer.mapping.ik import IkOptions, IkSolver  # noqa: E402
-from tacumi_transfer.mapping.panda import Q_HOME, TCP, load_panda  # noqa: E402
-from tacumi_transfer.mapping.placement import load_placement  # noqa: E402
+from tacumi_transfer.robots.ik import IkOptions, IkSolver  # noqa: E402
+from tacumi_transfer.robots import load_robot  # noqa: E402
+from tacumi_transfer.robots.placement import load_placement  # noqa: E402
 from tacumi_transfer.mapping.tcp import tcp_trajectory  # noqa: E402
 from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode  # noqa: E402
+
+Q_HOME = load_robot("panda").q_home
 
 
 def targets_from_demo(seed: int, path: str) -> dict[str, np.ndarray]:
@@ -81,7 +83,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episode", default="/tmp/tacumi_bench_ik.h5")
     args = parser.parse_args()
-    arm = load_panda()
+    arm = load_robot("panda")
     options = IkOptions()
     targets = targets_from_demo(args.seed, args.episode)
     out = {"frames_per_arm": {h: len(t) for h, t in targets.items()}, "tolerance_mm": options.tol_position_m * 1e3,

@@ -23,11 +23,13 @@ import numpy as np  # noqa: E402
 import pybullet  # noqa: E402
 from pybullet_utils import bullet_client  # noqa: E402
 
-from tacumi_transfer.mapping.panda import Q_HOME  # noqa: E402
-from tacumi_transfer.mapping.placement import load_placement  # noqa: E402
-from tacumi_transfer.replay import CellConfig, RobotCell, SimFranka  # noqa: E402
+from tacumi_transfer.robots import load_robot  # noqa: E402
+from tacumi_transfer.robots.placement import load_placement  # noqa: E402
+from tacumi_transfer.sim import FrankaPair, RecorderConfig, SensorRecorder, SimFranka, TaskWorld  # noqa: E402
 from tacumi_transfer.sim.board import sample_board_layout  # noqa: E402
 from tacumi_transfer.sim.scene import CableWorld  # noqa: E402
+
+Q_HOME = load_robot("panda").q_home
 
 AMPLITUDE = np.array([0.15, 0.1, 0.15, 0.1, 0.15, 0.1, 0.15])
 
@@ -39,14 +41,16 @@ def _targets(t: float) -> tuple[np.ndarray, np.ndarray]:
 def cell_rtf(rate: float, iterations: int, seconds: float) -> float:
     layout = sample_board_layout(np.random.default_rng(0))
     bases = load_placement()
-    with RobotCell(layout, bases, {a: Q_HOME for a in bases}, CellConfig(rate, iterations)) as cell:
-        cell.world.grasp("right", layout.n_links - 1, 0.5, cell.T_world_tcp("right"),
-                         holder=(cell.robots["right"].body, cell.robots["right"].link_index["tcp"]))
+    body = FrankaPair(bases, {a: Q_HOME for a in bases})
+    with TaskWorld(layout, body, physics_rate_hz=rate, solver_iterations=iterations) as world:
+        recorder = SensorRecorder(world, RecorderConfig(), np.random.default_rng(0))
+        world.cable.grasp("right", layout.n_links - 1, 0.5, world.T_world_tcp("right"), holder=body.holder("right"))
         n = int(seconds * rate)
         t0 = time.perf_counter()
         for i in range(n):
             q, dq = _targets(i / rate)
-            cell.step({"left": (Q_HOME, np.zeros(7)), "right": (q, dq)})
+            world.step({"left": (Q_HOME, np.zeros(7)), "right": (q, dq)})
+            recorder.record()
         return seconds / (time.perf_counter() - t0)
 
 

@@ -58,7 +58,7 @@ def main() -> None:
         t = ep.stream("left/joint_position").timestamps[()]
         q = {a: ep.stream(f"{a}/joint_position").data[()] for a in ("left", "right")}
         labels = ep.labels
-    limits = load_franka_limits()
+    limits = load_robot("panda").limits
     ours = retime(t, q, labels)
     rows = []
     for (first, last, class_id), skill in zip(skill_spans(t, labels, breaks=path_breaks(q)), ours.skills):

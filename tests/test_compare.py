@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tacumi_transfer.calibration.wrench_mapping import map_wrench
+from tacumi_transfer.wrench import map_wrench
 from tacumi_transfer.compare.api import sensor_mounting_error
-from tacumi_transfer.compare.demo_wrench import trigger_intervals_from_state
+from tacumi_transfer.sync.triggers import trigger_intervals_from_state
 from tacumi_transfer.compare.metrics import VerdictThresholds, compare_skill, signal_ranges, verdict
 from tacumi_transfer.robots import Payload
 

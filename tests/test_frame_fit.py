@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from tacumi_transfer.calibration.wrench_mapping import map_wrench
+from tacumi_transfer.wrench import map_wrench
 from tacumi_transfer.compare.frame_fit import fit_frame_error
 
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from tacumi_transfer.calibration.synthetic import write_calibration_sessions
+from tacumi_transfer.sim.calibration_sessions import write_calibration_sessions
 from tacumi_transfer.cli.main import main
 from tacumi_transfer.episode import open_episode, validate_episode, write_episode
 from tacumi_transfer.retiming import check_limits
@@ -39,7 +39,7 @@ def mapped(setup):
 def test_mapped_episode_validates_and_reaches_the_demo(mapped, capsys):
     validate_episode(mapped)
     with open_episode(mapped) as ep:
-        report = ep.metadata.extra["report"]
+        report = ep.metadata.stage.report
     for arm in ("left", "right"):
         assert report["arms"][arm]["reached_fraction"] > 0.97
         assert min(report["arms"][arm]["min_joint_margin_rad"]) >= 0.02 - 1e-9
@@ -73,3 +73,20 @@ def test_retime_of_an_unmapped_episode_is_a_user_error(setup, tmp_path, capsys):
     assert main(["retime", str(demo), "--out", str(tmp_path / "x.h5")]) == 2
     assert "not a mapped episode" in capsys.readouterr().err
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_map_and_retime_accept_in_memory_episodes_and_agree_with_the_files(setup, mapped):
+    from tacumi_transfer.calibration import RigCalibration
+    from tacumi_transfer.episode import read_episode
+    from tacumi_transfer.mapping import map_episode
+    from tacumi_transfer.retiming import retime_mapped
+
+    root, demo = setup
+    rig = RigCalibration.from_files([root / "tracker.yaml", root / "board.yaml"])
+    in_memory = map_episode(read_episode(demo), rig).episode()
+    with open_episode(mapped) as ep:
+        for arm in ("left", "right"):
+            np.testing.assert_array_equal(in_memory.stream(f"{arm}/joint_position").data,
+                                          ep.stream(f"{arm}/joint_position").data[()])
+    traj, retimed = retime_mapped(in_memory)
+    assert retimed.metadata.stage.stage == "retimed" and traj.q["left"].shape[1] == 7

@@ -8,16 +8,19 @@ import pytest
 
 from tacumi_transfer.calibration.board import register_board
 from tacumi_transfer.errors import DegenerateMotionError
-from tacumi_transfer.mapping.collision import arms_collide, build_collision_model
-from tacumi_transfer.mapping.ik import IkOptions, IkSolver
-from tacumi_transfer.mapping.panda import FLANGE, Q_HOME, load_panda
-from tacumi_transfer.mapping.placement import base_pose
+from tacumi_transfer.robots.collision import arms_collide, build_collision_model
+from tacumi_transfer.robots.ik import IkOptions, IkSolver
+from tacumi_transfer.robots import load_robot
+from tacumi_transfer.robots.placement import base_pose
 from tacumi_transfer.sim.board import BOARD_FIDUCIALS, default_T_vive_world
+
+Q_HOME = load_robot("panda").q_home
+FLANGE = load_robot("panda").flange
 
 
 @pytest.fixture(scope="module")
 def arm():
-    return load_panda()
+    return load_robot("panda")
 
 
 def _smooth_joint_path(arm, n=600, seed=0):

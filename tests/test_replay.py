@@ -7,17 +7,20 @@ import pybullet
 import pytest
 from pybullet_utils import bullet_client
 
-from tacumi_transfer.calibration.wrench_mapping import map_wrench, point_force_wrench
+from tacumi_transfer.wrench import map_wrench, point_force_wrench
 from tacumi_transfer.episode import validate_episode, write_episode
 from tacumi_transfer.episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
-from tacumi_transfer.mapping.ik import IkSolver
-from tacumi_transfer.mapping.panda import Q_HOME, load_panda
-from tacumi_transfer.mapping.placement import load_placement
-from tacumi_transfer.replay import (CellConfig, ReplayConfig, RobotCell, SimFranka, external_wrench_robot,
-                                    gripper_events, replay_retimed, robot_tool_payload)
+from tacumi_transfer.robots.ik import IkSolver
+from tacumi_transfer.robots import load_robot
+from tacumi_transfer.robots.placement import load_placement
+from tacumi_transfer.episode.stages import Retimed, SkillRecord
+from tacumi_transfer.replay import ReplayConfig, external_wrench_robot, gripper_events, replay_retimed, robot_tool_payload
 from tacumi_transfer.robots import robots_dir
+from tacumi_transfer.sim import FrankaPair, RecorderConfig, SensorRecorder, SimFranka, TaskWorld
 from tacumi_transfer.transforms import homogeneous
 from tacumi_transfer.sim.board import layout_to_dict, sample_board_layout
+
+Q_HOME = load_robot("panda").q_home
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +36,7 @@ def _bare_client():
 
 
 def test_pybullet_tcp_matches_pinocchio_forward_kinematics():
-    arm = load_panda()
+    arm = load_robot("panda")
     bc = _bare_client()
     T_world_base = load_placement()["left"]
     robot = SimFranka.load(bc, T_world_base, Q_HOME)
@@ -87,7 +90,7 @@ def test_tare_removes_the_tool_weight_in_every_posture():
     bc = _bare_client()
     robot = SimFranka.load(bc, load_placement()["right"], Q_HOME)
     rng = np.random.default_rng(1)
-    arm = load_panda()
+    arm = load_robot("panda")
     for _ in range(3):
         q = np.clip(Q_HOME + rng.normal(0, 0.4, 7), arm.q_min + 0.1, arm.q_max - 0.1)
         robot.reset(q)
@@ -108,11 +111,18 @@ def test_tare_removes_the_tool_weight_in_every_posture():
 
 def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(layout):
     """Two independent readings of the same force: the F/T joint after tare and the grasp constraints."""
-    arm = load_panda()
+    arm = load_robot("panda")
     ik = IkSolver(arm)
     bases = load_placement()
-    with RobotCell(layout, bases, {a: Q_HOME for a in bases}, CellConfig()) as cell:
-        end = cell.world.cable_points()[-2] * 0.2 + cell.world.cable_points()[-1] * 0.8
+    body = FrankaPair(bases, {a: Q_HOME for a in bases})
+    with TaskWorld(layout, body) as world:
+        recorder = SensorRecorder(world, RecorderConfig(), np.random.default_rng(0))
+
+        def step(command):
+            world.step(command)
+            recorder.record()
+
+        end = world.cable.cable_points()[-2] * 0.2 + world.cable.cable_points()[-1] * 0.8
         T_target = np.eye(4)
         T_target[:3, :3] = np.diag([1.0, -1.0, -1.0])
         T_target[:3, 3] = end
@@ -121,22 +131,22 @@ def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(
         lifted = T_target.copy()
         lifted[2, 3] += 0.08
         q_lift = ik.solve(T_base @ lifted, q_grasp)[0]
-        cell.robots["right"].reset(q_grasp)
+        body.arms["right"].reset(q_grasp)
         hold = {"left": (Q_HOME, np.zeros(7))}
         for _ in range(60):
-            cell.step(hold | {"right": (q_grasp, np.zeros(7))})
-        assert cell.close_gripper("right")
+            step(hold | {"right": (q_grasp, np.zeros(7))})
+        assert world.close_jaw("right")
         for s in np.linspace(0, 1, 480):
             q = q_grasp + (3 * s ** 2 - 2 * s ** 3) * (q_lift - q_grasp)
-            cell.step(hold | {"right": (q, np.zeros(7))})
+            step(hold | {"right": (q, np.zeros(7))})
         grasp_wrench = []
         for _ in range(240):
-            cell.step(hold | {"right": (q_lift, np.zeros(7))})
-            grasp_wrench.append(cell.grasp_wrench_world("right"))
-        log = cell.log
+            step(hold | {"right": (q_lift, np.zeros(7))})
+            grasp_wrench.append(world.grasp_wrench_world("right"))
+        log = recorder.robot
         q_log = log.arrays("q", "right")
         T_world_R = np.stack([bases["right"] @ arm.fk(q, arm.flange_id) for q in q_log])
-        external = external_wrench_robot(log.arrays("ft_wrench", "right"), T_world_R, cell.dt)
+        external = external_wrench_robot(log.arrays("ft_wrench", "right"), T_world_R, world.dt)
         # The grasp wrench is the hand's pull on the cable (world axes, about the TCP); the tool feels minus that.
         T_world_tcp = np.stack([bases["right"] @ arm.fk(q) for q in q_log])
         k = slice(-120, None)
@@ -148,7 +158,7 @@ def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(
 
 def _tiny_retimed(tmp_path, layout):
     """A 3-s retimed episode: the right arm descends onto the cable end, locks, lifts; the left waits."""
-    arm = load_panda()
+    arm = load_robot("panda")
     ik = IkSolver(arm)
     bases = load_placement()
     from tacumi_transfer.sim.scene import CableWorld
@@ -169,12 +179,11 @@ def _tiny_retimed(tmp_path, layout):
     q_right = np.array(q_right)
     dq_right = np.gradient(q_right, 1e-3, axis=0)
     q_left = np.repeat(Q_HOME[None], n, 0)
+    stage = Retimed(source="tiny", mapped="tiny_mapped", scene=layout_to_dict(layout),
+                    T_world_base={a: T_.tolist() for a, T_ in bases.items()},
+                    skills=[SkillRecord(class_id=0, demo_start=0.0, demo_end=3.0, robot_start=0.0, robot_end=3.0)])
     ep = Episode(EpisodeMetadata(platform="sim", task="cable_mounting", operator="test", calibration_ref="",
-                                 episode_id="tiny_retimed",
-                                 extra={"stage": "retimed", "scene": layout_to_dict(layout),
-                                        "T_world_base": {a: T_.tolist() for a, T_ in bases.items()},
-                                        "skills": [{"class_id": 0, "demo_start": 0.0, "demo_end": 3.0,
-                                                    "robot_start": 0.0, "robot_end": 3.0}]}))
+                                 episode_id="tiny_retimed", stage=stage))
     for a, (qa, dqa) in {"left": (q_left, np.zeros_like(q_left)), "right": (q_right, dq_right)}.items():
         ep.add(Stream(a, "joint_position", t, qa, 1000.0))
         ep.add(Stream(a, "joint_velocity", t, dqa, 1000.0))
@@ -195,13 +204,12 @@ def test_replayed_episode_passes_validate_and_carries_the_events(tmp_path, layou
     report = validate_episode(out)
     keys = {s.key for s in report.streams}
     assert {"right/ft_wrench", "right/flange_pose", "right/tcp_pose", "right/demo_time", "left/tactile_image"} <= keys
-    assert episode.metadata.extra["stage"] == "replayed"
+    assert episode.metadata.stage.stage == "replayed"
 
 
 def test_gripper_events_follow_grasping_skills_and_lock_release_triggers():
-    skills = [{"class_id": 0, "robot_start": 0.0}, {"class_id": 1, "robot_start": 2.0},
-              {"class_id": 2, "robot_start": 3.0}, {"class_id": 4, "robot_start": 5.0},
-              {"class_id": 0, "robot_start": 5.2}]
+    starts = [(0, 0.0), (1, 2.0), (2, 3.0), (4, 5.0), (0, 5.2)]
+    skills = [SkillRecord(class_id=c, demo_start=0.0, demo_end=0.0, robot_start=t, robot_end=t) for c, t in starts]
     triggers = {"right": [TriggerInterval(0.5, 1.0, 1), TriggerInterval(1.0, 1.1, 2), TriggerInterval(4.0, 4.1, 3)]}
     events = [(e.time, e.arm, e.close) for e in gripper_events(skills, triggers)]
     assert events == [(1.0, "right", True), (2.0, "left", True), (4.0, "right", False), (5.0, "left", False)]
@@ -236,9 +244,48 @@ def test_a_nudged_replay_moves_the_bases_and_the_floor_of_a_replay_against_itsel
     plain = write_episode(tmp_path / "plain.h5", replay_retimed(retimed, ReplayConfig())[1])
     nudged_episode = replay_retimed(retimed, ReplayConfig(nudge_m=10e-6))[1]
     nudged = write_episode(tmp_path / "nudged.h5", nudged_episode)
-    shift = np.asarray(nudged_episode.metadata.extra["T_world_base"]["right"]) - np.asarray(load_placement()["right"])
+    shift = np.asarray(nudged_episode.metadata.stage.T_world_base["right"]) - np.asarray(load_placement()["right"])
     np.testing.assert_allclose(shift[:3, 3], [10e-6, 0.0, 0.0], atol=1e-12)
     assert repeatability_floor(plain, plain).overall.force_nrmse == 0.0
     floor = repeatability_floor(plain, nudged)
     # Lifting a cable end is not a chaotic contact: 10 um moves its wrench by a tiny fraction of its range.
     assert 0.0 <= floor.overall.force_nrmse < 0.05
+
+
+def test_replay_accepts_an_in_memory_episode_and_gives_the_same_robot_motion(tmp_path, layout):
+    from tacumi_transfer.episode import read_episode
+
+    path = _tiny_retimed(tmp_path, layout)
+    from_file = replay_retimed(path, ReplayConfig(), max_robot_s=0.5)[1]
+    from_memory = replay_retimed(read_episode(path), ReplayConfig(), max_robot_s=0.5)[1]
+    np.testing.assert_array_equal(from_file.stream("right/joint_position").data,
+                                  from_memory.stream("right/joint_position").data)
+    assert from_memory.metadata.stage.retimed.startswith("<memory:")
+
+
+def _with_stage_json(path, edit):
+    import json
+
+    import h5py
+
+    with h5py.File(path, "r+") as f:
+        doc = json.loads(f["metadata"].attrs["stage"])
+        edit(doc)
+        f["metadata"].attrs["stage"] = json.dumps(doc)
+    return path
+
+
+@pytest.mark.parametrize("edit, field", [
+    (lambda d: d["skills"][0].pop("robot_end"), "skills.0.robot_end"),
+    (lambda d: d["T_world_base"]["left"][0].__setitem__(0, 3.0), "T_world_base.left"),
+    (lambda d: d.__setitem__("stage", "exploded"), "stage"),
+])
+def test_a_corrupt_stage_record_is_refused_in_one_line_naming_the_file_and_the_field(tmp_path, layout, capsys, edit,
+                                                                                     field):
+    from tacumi_transfer.cli.main import main
+
+    path = _with_stage_json(_tiny_retimed(tmp_path, layout), edit)
+    assert main(["replay", str(path), "--out", str(tmp_path / "out.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(path) in err[0] and field in err[0], err
+    assert not (tmp_path / "out.h5").exists()

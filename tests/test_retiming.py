@@ -8,10 +8,11 @@ import ruckig
 
 from tacumi_transfer.conventions import EVENT_CLASSES
 from tacumi_transfer.episode import Labels
-from tacumi_transfer.mapping.panda import Q_HOME, load_panda
+from tacumi_transfer.robots import load_robot
 from tacumi_transfer.retiming import CloudApiRefused, check_limits, retime, skill_spans, state_to_state
 from tacumi_transfer.retiming.guard import checked_calculate, checked_update, franka_input
-from tacumi_transfer.robots import load_franka_limits
+
+Q_HOME = load_robot("panda").q_home
 
 RATE = 60.0
 
@@ -64,7 +65,7 @@ def test_time_map_is_monotonic_and_covers_the_demo(retimed):
 
 def test_robot_reaches_the_demo_points_at_the_mapped_times(retimed):
     t, q, _, traj = retimed
-    arm = load_panda()
+    arm = load_robot("panda")
     # at the end of each skill the robot rests exactly on the demo's last point of that skill
     for skill in traj.skills:
         k = int(round(skill.robot_end / 1e-3)) - 1
@@ -73,7 +74,7 @@ def test_robot_reaches_the_demo_points_at_the_mapped_times(retimed):
 
 
 def test_state_to_state_move_is_within_limits_and_at_rest():
-    limits = load_franka_limits()
+    limits = load_robot("panda").limits
     q1 = Q_HOME + np.array([1.0, -0.5, 0.8, 0.6, -1.0, 0.5, 1.5])
     q, dq, ddq = state_to_state(limits, Q_HOME, q1)
     np.testing.assert_allclose(q[0], Q_HOME)
@@ -105,7 +106,7 @@ class _RecordingOtg:
 
 def test_regression_intermediate_positions_never_reach_ruckig():
     """ruckig's PyPI build sends intermediate positions to a cloud API: the guard refuses them first."""
-    inp = franka_input(load_franka_limits())
+    inp = franka_input(load_robot("panda").limits)
     inp.current_position = Q_HOME.tolist()
     inp.target_position = (Q_HOME + 0.1).tolist()
     inp.intermediate_positions = [(Q_HOME + 0.05).tolist()]
@@ -118,7 +119,7 @@ def test_regression_intermediate_positions_never_reach_ruckig():
 
 
 def test_guarded_calls_pass_through_without_intermediate_positions():
-    inp = franka_input(load_franka_limits())
+    inp = franka_input(load_robot("panda").limits)
     inp.current_position = Q_HOME.tolist()
     inp.target_position = (Q_HOME + 0.1).tolist()
     otg = _RecordingOtg()
@@ -132,6 +133,6 @@ def test_regression_following_a_still_path_ends_at_rest():
 
     t = np.arange(0, 0.5, 1 / RATE)
     q = np.tile(Q_HOME, (len(t), 1)) + 1e-10 * np.arange(len(t))[:, None]
-    result = follow(t, q, 1.0, load_franka_limits())
+    result = follow(t, q, 1.0, load_robot("panda").limits)
     np.testing.assert_allclose(result.q[-1], q[-1], atol=1e-6)
     assert np.abs(result.dq[-1]).max() < 1e-5

@@ -6,25 +6,27 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tacumi_transfer.mapping.panda import FLANGE, Q_HOME, load_panda
-from tacumi_transfer.robots import default_gripper, load_franka_limits
+from tacumi_transfer.robots import default_gripper, load_robot
+
+Q_HOME = load_robot("panda").q_home
+FLANGE = load_robot("panda").flange
 
 
 def test_planning_velocity_limits_match_libfranka_margins():
-    limits = load_franka_limits()
+    limits = load_robot("panda").limits
     np.testing.assert_allclose(limits.dq_max_planning, [2.129, 2.1515, 2.144, 2.1365, 2.564, 2.549, 2.549], atol=1e-4)
 
 
 def test_limits_file_matches_example_robot_data_position_limits():
-    model = load_panda().model
-    limits = load_franka_limits()
+    model = load_robot("panda").model
+    limits = load_robot("panda").limits
     np.testing.assert_allclose(model.lowerPositionLimit[:7], limits.q_min, atol=1e-4)
     np.testing.assert_allclose(model.upperPositionLimit[:7], limits.q_max, atol=1e-4)
 
 
 def test_gripper_mounts_on_the_panda_flange():
     """Appending the gripper at panda_link8 puts its TCP where T_flange_tcp says."""
-    panda = pin.buildModelFromUrdf(str(load_panda().urdf_path))  # the plain URDF, without our added tcp frame
+    panda = pin.buildModelFromUrdf(str(load_robot("panda").urdf_path))  # the plain URDF, without our added tcp frame
     gripper = default_gripper()
     mounted = pin.appendModel(panda, gripper.model, panda.getFrameId(FLANGE), pin.SE3.Identity())
     data = mounted.createData()

@@ -15,7 +15,7 @@ from tacumi_transfer.segmentation.metrics import boundary_f1, edit_score, evalua
 from tacumi_transfer.segmentation.models import build_model, smoothing_loss
 from tacumi_transfer.segmentation.train import (Sequence, TrainConfig, load_segmenter, save_segmenter,
                                                 train_segmenter)
-from tacumi_transfer.segmentation.trigger_filter import filter_trigger_intervals
+from tacumi_transfer.sync.triggers import filter_trigger_intervals
 from tacumi_transfer.segmentation.windows import make_windows, soft_vote
 
 

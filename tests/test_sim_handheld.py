@@ -208,17 +208,28 @@ def test_regression_min_jerk_never_leaves_the_unit_interval():
     assert s.max() <= 1.0 and s.min() >= 0.0
 
 
-def _demo_wrench_error(episode_file, ep, **options):
-    """Per-axis RMSE (N, Nm) of the mapped demo wrench against the physics, both low-passed at 4 Hz."""
-    from tacumi_transfer.calibration.wrench_mapping import map_wrench
-    from tacumi_transfer.sync.resample import zero_phase_lowpass as lowpass
-    from tacumi_transfer.compare.demo_wrench import mapped_demo_wrench
-    from tacumi_transfer.robots import Payload
+def _true_rig(ep, latency=False):
+    """The rig calibration the generator used (its ground truth), optionally with the true latencies."""
+    from tacumi_transfer.calibration.rig import RigCalibration
+    from tacumi_transfer.wrench import Payload
 
     cal = ep.ground_truth["calibration"]
     payload = Payload(float(cal["payload_mass"]), np.asarray(cal["payload_com"]), np.zeros((3, 3)))
-    demo = mapped_demo_wrench(episode_file, T_tracker_tcp=cal["T_tracker_tcp"], T_vive_world=cal["T_vive_world"],
-                              payload=payload, **options)
+    rig = RigCalibration({h: np.asarray(cal["T_tracker_tcp"]) for h in ("left", "right")},
+                         np.asarray(cal["T_vive_world"]), payload)
+    if latency:
+        offsets = ep.ground_truth["clock_offsets"]
+        rig = rig.with_latency({h: offsets[f"tracker_latency_{h}_s"] for h in ("left", "right")})
+    return rig
+
+
+def _demo_wrench_error(episode_file, ep, **options):
+    """Per-axis RMSE (N, Nm) of the mapped demo wrench against the physics, both low-passed at 4 Hz."""
+    from tacumi_transfer.wrench import map_wrench
+    from tacumi_transfer.sync.resample import zero_phase_lowpass as lowpass
+    from tacumi_transfer.compare.demo_wrench import DemoWrenchOptions, mapped_demo_wrench
+
+    demo = mapped_demo_wrench(episode_file, _true_rig(ep), DemoWrenchOptions(**options))
     gt = ep.ground_truth["physics"]
     T_tcp_R = default_gripper().T("tcp", "handle")
     truth = []
@@ -254,8 +265,7 @@ def test_tracker_latency_is_recovered_from_the_ft_tremor_signal(episode_file, ep
     """The F/T payload's inertia in the tremor band against the tracker's acceleration: the lag is the latency."""
     from tacumi_transfer.mapping.latency import MIN_CORRELATION, estimate_tracker_latency
 
-    cal = ep.ground_truth["calibration"]
     truth = ep.ground_truth["clock_offsets"]["tracker_latency_right_s"]
-    estimate = estimate_tracker_latency(episode_file, cal["T_tracker_tcp"], cal["T_vive_world"])
+    estimate = estimate_tracker_latency(episode_file, _true_rig(ep))
     assert estimate.correlation > MIN_CORRELATION
     assert estimate.offset_s == pytest.approx(truth, abs=0.003)

@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tacumi_transfer.calibration.wrench_mapping import map_wrench, point_force_wrench
+from tacumi_transfer.wrench import map_wrench, point_force_wrench
 
 
 @pytest.fixture

@@ -6,11 +6,12 @@ from .files import BoardCalibration, FtCalibration, PivotCalibration, TrackerCal
 from .ft_payload import FtCalibrationResult, compensate, gravity_wrench, identify_payload
 from .hand_eye import HandEyeOptions, HandEyeResult, closed_form, solve_hand_eye
 from .pivot import PivotResult, solve_pivot
-from .wrench_mapping import map_wrench, point_force_wrench
+from .rig import RigCalibration
+from ..wrench import map_wrench, point_force_wrench
 
 __all__ = [
     "BoardCalibration", "FtCalibration", "FtCalibrationResult", "calibrate_board", "HandEyeOptions", "HandEyeResult", "PivotCalibration",
-    "PivotResult", "TrackerCalibration", "calibrate_ft", "calibrate_pivot", "calibrate_tracker",
+    "PivotResult", "RigCalibration", "TrackerCalibration", "calibrate_ft", "calibrate_pivot", "calibrate_tracker",
     "closed_form", "compensate", "gravity_wrench", "identify_payload", "load_calibration", "map_wrench",
     "point_force_wrench", "save_calibration", "solve_hand_eye", "solve_pivot",
 ]

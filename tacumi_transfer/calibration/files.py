@@ -18,6 +18,7 @@ from pydantic import BaseModel, Field, ValidationError, field_validator
 from .._atomic import write_text_atomic
 from ..errors import InputError
 from ..transforms import check_transform
+from ..wrench import Payload
 
 Matrix4 = list[list[float]]
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -40,6 +41,8 @@ class _Common(BaseModel):
 
 class TrackerCalibration(_Common):
     kind: Literal["tracker"] = "tracker"
+    hand: Literal["left", "right"] | None = None
+    """The hand whose tracker this calibrates; None: both trackers sit alike on their grippers."""
     T_flange_tracker: Matrix4
     T_base_world: Matrix4
     T_tracker_tcp: Matrix4
@@ -66,6 +69,10 @@ class FtCalibration(_Common):
     residual_rms_force_n: float
     residual_rms_torque_nm: float
     condition_number: float
+
+    def payload(self) -> Payload:
+        """The identified payload in the sensor frame (no rotational inertia: a static calibration)."""
+        return Payload.point_mass(self.mass, self.com)
 
 
 class BoardCalibration(_Common):

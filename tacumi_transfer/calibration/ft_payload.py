@@ -20,10 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 from ..errors import DegenerateMotionError, InputError
-from ..robots import Payload
+from ..wrench import Payload
 
 
 @dataclass
@@ -50,13 +49,18 @@ class FtCalibrationResult:
         return Payload(self.mass, self.com, np.zeros((3, 3)) if inertia_com is None else inertia_com)
 
 
+MASS, MASS_COM, FORCE_BIAS, TORQUE_BIAS = slice(0, 1), slice(1, 4), slice(4, 7), slice(7, 10)
+"""Where each unknown sits in ``phi = [m, m c (3), f_b (3), tau_b (3)]``."""
+FORCE, TORQUE = slice(0, 3), slice(3, 6)
+
+
 def regressor(g_sensor: np.ndarray) -> np.ndarray:
     """The 6x10 matrix mapping ``phi`` to ``[f; tau]`` for gravity ``g_sensor`` (sensor frame)."""
     Y = np.zeros((6, 10))
-    Y[:3, 0] = g_sensor
-    Y[3:, 1:4] = -pin.skew(g_sensor)
-    Y[:3, 4:7] = np.eye(3)
-    Y[3:, 7:10] = np.eye(3)
+    Y[FORCE, MASS] = g_sensor[:, None]
+    Y[TORQUE, MASS_COM] = -pin.skew(g_sensor)
+    Y[FORCE, FORCE_BIAS] = np.eye(3)
+    Y[TORQUE, TORQUE_BIAS] = np.eye(3)
     return Y
 
 
@@ -90,8 +94,9 @@ def identify_payload(T_base_sensor, wrench_sensor, gravity_base=(0.0, 0.0, -9.81
         raise InputError(f"identified payload mass {mass:.4f} kg is not positive: check the gravity vector "
                          "and the sign of the wrench readings")
     r = (A @ phi - b).reshape(-1, 6)
-    return FtCalibrationResult(mass, phi[1:4] / mass, phi[4:7], phi[7:10], np.linalg.norm(r[:, :3], axis=1),
-                               np.linalg.norm(r[:, 3:], axis=1), float(np.linalg.cond(A)))
+    return FtCalibrationResult(mass, phi[MASS_COM] / mass, phi[FORCE_BIAS], phi[TORQUE_BIAS],
+                               np.linalg.norm(r[:, FORCE], axis=1), np.linalg.norm(r[:, TORQUE], axis=1),
+                               float(np.linalg.cond(A)))
 
 
 def gravity_wrench(payload: Payload, R_base_sensor: np.ndarray, gravity_base) -> np.ndarray:
@@ -126,28 +131,3 @@ def compensate(wrench_sensor, R_base_sensor, payload: Payload, force_bias, torqu
             inertial = inertia * pin.Motion(acc[k]) + v.cross(inertia * v)
             out[k] += inertial.vector
     return out
-
-
-def payload_wrench(payload: Payload, T_world_sensor: np.ndarray, dt: float,
-                   gravity_world=(0.0, 0.0, -9.81)) -> np.ndarray:
-    """``(N, 6)`` wrench the payload puts on the sensor (sensor frame): weight minus inertia.
-
-    Velocities and accelerations come from central differences of the sampled
-    sensor poses (``dt`` apart): ``a_com = a + alpha x c + w x (w x c)``,
-    ``f = m (g - a_com)``, ``tau = c x f - I_c alpha - w x (I_c w)``.
-    """
-    R = T_world_sensor[:, :3, :3]
-    p = T_world_sensor[:, :3, 3]
-    a_world = np.gradient(np.gradient(p, dt, axis=0), dt, axis=0)
-    rotvec = Rotation.from_matrix(R[:-1].transpose(0, 2, 1) @ R[1:]).as_rotvec() / dt  # body rates between samples
-    w_body = np.vstack([rotvec[:1], (rotvec[:-1] + rotvec[1:]) / 2, rotvec[-1:]])
-    alpha = np.gradient(w_body, dt, axis=0)
-    Rt = R.transpose(0, 2, 1)
-    g_s = Rt @ np.asarray(gravity_world)
-    a_s = np.einsum("nij,nj->ni", Rt, a_world)
-    c = payload.com
-    a_com = a_s + np.cross(alpha, c) + np.cross(w_body, np.cross(w_body, c))
-    f = payload.mass * (g_s - a_com)
-    Iw = w_body @ payload.inertia_com.T
-    tau = np.cross(c, f) - alpha @ payload.inertia_com.T - np.cross(w_body, Iw)
-    return np.concatenate([f, tau], axis=1)

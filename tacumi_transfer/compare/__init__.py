@@ -2,12 +2,12 @@
 
 from .api import (ReplayWrench, WrenchComparison, compare_episodes, compare_wrenches, repeatability_floor,
                   replay_wrench, sensitivity, sensor_mounting_error, skills_above_floor)
-from .demo_wrench import DemoWrench, mapped_demo_wrench
+from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
 from .frame_fit import FrameFit, fit_frame_error
 from .metrics import AXES, SkillComparison, VerdictThresholds
 from .plots import plot_comparison
 
-__all__ = ["AXES", "DemoWrench", "FrameFit", "ReplayWrench", "SkillComparison", "VerdictThresholds",
+__all__ = ["AXES", "DemoWrench", "DemoWrenchOptions", "FrameFit", "ReplayWrench", "SkillComparison", "VerdictThresholds",
            "WrenchComparison", "compare_episodes", "compare_wrenches", "fit_frame_error", "mapped_demo_wrench",
            "plot_comparison", "repeatability_floor", "replay_wrench", "sensitivity", "sensor_mounting_error",
            "skills_above_floor"]

@@ -17,18 +17,17 @@ whole recording: a calibration residual, reported with the comparison.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..episode.io import EpisodeFile
+from ..calibration.rig import RigCalibration
+from ..episode.io import EpisodeSource, open_source, source_name
+from ..episode.stages import Replayed, SkillRecord, require_stage
 from ..errors import InputError
-from ..replay.wrench import external_wrench_robot
-from ..robots import Payload
+from ..replay.wrench import robot_contact_wrench
 from ..sync.resample import zero_phase_lowpass
-from ..transforms import matrix_from_xyzquat
-from .demo_wrench import DemoWrench, mapped_demo_wrench
+from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
 from .frame_fit import FrameFit, fit_frame_error
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
 
@@ -40,7 +39,8 @@ class ReplayWrench:
     demo_time: np.ndarray
     wrench_R: np.ndarray
     rate_hz: float
-    skills: list[dict]
+    skills: list[SkillRecord]
+    record: Replayed | None = None
 
 
 @dataclass
@@ -81,33 +81,16 @@ class WrenchComparison:
         return out
 
 
-def robot_contact_wrench(ep: EpisodeFile, hand: str = "right") -> tuple[np.ndarray, np.ndarray, float]:
-    """``(t, wrench (N, 6), rate)``: a robot episode's contact wrench in {R} (wrist F/T tared with the tool model)."""
-    for key in (f"{hand}/ft_wrench", f"{hand}/flange_pose"):
-        if not ep.has_stream(key):
-            raise InputError("robot episode lacks a stream", file=str(ep.path), stream=key)
-    if "T_world_base" not in ep.metadata.extra:
-        raise InputError("robot episode has no base placement (metadata extra.T_world_base)", file=str(ep.path))
-    ft = ep.stream(f"{hand}/ft_wrench")
-    t = np.asarray(ft.timestamps[()])
-    T_base_flange = matrix_from_xyzquat(np.asarray(ep.stream(f"{hand}/flange_pose").data[()]))
-    T_world_base = np.asarray(ep.metadata.extra["T_world_base"][hand])
-    rate = 1.0 / float(np.median(np.diff(t)))
-    return t, external_wrench_robot(np.asarray(ft.data[()]), T_world_base @ T_base_flange, 1.0 / rate), rate
-
-
-def replay_wrench(path: str | os.PathLike, hand: str = "right") -> ReplayWrench:
+def replay_wrench(source: EpisodeSource, hand: str = "right") -> ReplayWrench:
     """The replayed arm's contact wrench in {R} from its episode (wrist F/T, flange poses, time map)."""
-    with EpisodeFile(path) as ep:
-        meta = ep.metadata
-        if meta.extra.get("stage") != "replayed":
-            raise InputError("not a replayed episode (run `tacumi-transfer replay` first)", file=str(path))
+    path = source_name(source)
+    with open_source(source) as ep:
+        record = require_stage(ep.metadata.stage, Replayed, file=path)
         if not ep.has_stream(f"{hand}/demo_time"):
-            raise InputError("replayed episode lacks a stream", file=str(path), stream=f"{hand}/demo_time")
+            raise InputError("replayed episode lacks a stream", file=path, stream=f"{hand}/demo_time")
         t, wrench, rate = robot_contact_wrench(ep, hand)
         demo_time = np.asarray(ep.stream(f"{hand}/demo_time").data[()])
-        skills = meta.extra.get("skills", [])
-    return ReplayWrench(t, demo_time, wrench, rate, skills)
+    return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), record)
 
 
 def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: float = 4.0,
@@ -119,7 +102,7 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
     step = max(1, int(round(replay.rate_hz / sample_rate_hz)))
     rows, skill_idx = [], []
     for i, skill in enumerate(replay.skills):
-        sel = np.flatnonzero((replay.time >= skill["robot_start"]) & (replay.time < skill["robot_end"]))[::step]
+        sel = np.flatnonzero((replay.time >= skill.robot_start) & (replay.time < skill.robot_end))[::step]
         rows.append(sel)
         skill_idx.append(np.full(len(sel), i))
     idx = np.concatenate(rows) if rows else np.zeros(0, dtype=int)
@@ -139,8 +122,8 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
         sel = which == i
         if sel.sum() < 3:
             continue
-        skills.append(compare_skill(i, skill.get("class_name", str(skill["class_id"])), float(skill["demo_start"]),
-                                    float(skill["demo_end"]), demo_s[sel], replay_s[sel], ranges, thresholds))
+        skills.append(compare_skill(i, skill.class_name, skill.demo_start, skill.demo_end, demo_s[sel], replay_s[sel],
+                                    ranges, thresholds))
     overall = compare_skill(-1, "all", float(t_demo.min()), float(t_demo.max()), demo_s, replay_s, ranges, thresholds)
     return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which, fit_frame_error(demo_s, replay_s))
 
@@ -155,38 +138,34 @@ def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: st
     return E
 
 
-def compare_episodes(demo_path: str | os.PathLike, replayed_path: str | os.PathLike, *, T_tracker_tcp: np.ndarray,
-                     T_vive_world: np.ndarray, payload: Payload, T_R_G: np.ndarray | None = None,
+def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalibration, *,
                      inject_error: tuple[float, float, str] | None = None, bandwidth_hz: float = 4.0,
-                     latency_s: float = 0.0, floor_replayed: str | os.PathLike | None = None,
-                     thresholds: VerdictThresholds = VerdictThresholds()) -> dict[str, WrenchComparison]:
+                     floor_replayed: EpisodeSource | None = None,
+                     thresholds: VerdictThresholds = VerdictThresholds(),
+                     options: DemoWrenchOptions = DemoWrenchOptions()) -> dict[str, WrenchComparison]:
     """``{"calibrated": ...}`` and, with ``inject_error=(deg, m, axis)``, ``{"injected": ...}``.
 
     The injected error is a wrong belief about the demo sensor's frame {G}
     (:func:`sensor_mounting_error`), used consistently wherever the pipeline
     uses that frame: the {G}->{R} mapping and the sensor orientation that the
-    gravity/inertia compensation needs. ``latency_s`` is the right tracker's
-    latency (removed from its timestamps, as in ``map``). With ``floor_replayed``
-    (a nudged replay of the same retimed file), ``{"floor": ...}`` holds
-    :func:`repeatability_floor` and each comparison's ``extra["floor"]`` its summary.
+    gravity/inertia compensation needs. The rig's tracker latencies are removed
+    (as in ``map``). With ``floor_replayed`` (a nudged replay of the same retimed
+    file), ``{"floor": ...}`` holds :func:`repeatability_floor` and each
+    comparison's ``extra["floor"]`` its summary.
     """
-    from ..robots import default_gripper
-
-    replay = replay_wrench(replayed_path)
-    gripper = default_gripper()
-    T_R_G = gripper.T("handle", "ft_sensor") if T_R_G is None else np.asarray(T_R_G)
-    T_tcp_G = gripper.T("tcp", "ft_sensor")
-    cal = dict(T_tracker_tcp=T_tracker_tcp, T_vive_world=T_vive_world, payload=payload, latency_s=latency_s)
-    out = {"calibrated": compare_wrenches(mapped_demo_wrench(demo_path, T_R_G=T_R_G, T_tcp_G=T_tcp_G, **cal), replay,
+    if not (np.isfinite(bandwidth_hz) and 0.1 <= bandwidth_hz <= 100.0):
+        raise InputError(f"comparison bandwidth must lie within 0.1-100 Hz, got {bandwidth_hz:g}")
+    replay = replay_wrench(replayed)
+    out = {"calibrated": compare_wrenches(mapped_demo_wrench(demo, rig, options), replay,
                                           bandwidth_hz=bandwidth_hz, thresholds=thresholds)}
     if inject_error is not None:
         E = sensor_mounting_error(*inject_error)
-        wrong = mapped_demo_wrench(demo_path, T_R_G=T_R_G @ E, T_tcp_G=T_tcp_G @ E, **cal)
+        wrong = mapped_demo_wrench(demo, rig.with_mount_error(E), options)
         out["injected"] = compare_wrenches(wrong, replay, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
         out["injected"].extra["error"] = {"deg": inject_error[0], "offset_m": inject_error[1], "axis": inject_error[2]}
         out["injected"].extra["rise"] = sensitivity(out["calibrated"], out["injected"])
     if floor_replayed is not None:
-        floor = repeatability_floor(replayed_path, floor_replayed, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
+        floor = repeatability_floor(replayed, floor_replayed, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
         per_skill = {s.index: s.force_nrmse for s in floor.skills}
         for comparison in out.values():
             comparison.extra["floor"] = {"force_nrmse": floor.overall.force_nrmse,
@@ -206,7 +185,7 @@ def skills_above_floor(comparison: WrenchComparison, floor_per_skill: dict[int, 
                    for s in comparison.skills))
 
 
-def repeatability_floor(replayed_path: str | os.PathLike, nudged_path: str | os.PathLike, *,
+def repeatability_floor(replayed_path: EpisodeSource, nudged_path: EpisodeSource, *,
                         bandwidth_hz: float = 4.0,
                         thresholds: VerdictThresholds = VerdictThresholds()) -> WrenchComparison:
     """The same metrics between two replays of one retimed file, one nudged (``replay --nudge-um``).
@@ -220,7 +199,7 @@ def repeatability_floor(replayed_path: str | os.PathLike, nudged_path: str | os.
     replay = replay_wrench(replayed_path)
     nudged = replay_wrench(nudged_path)
     if len(nudged.time) != len(replay.time) or nudged.skills != replay.skills:
-        raise InputError("the two replays do not come from the same retimed file", file=str(nudged_path))
+        raise InputError("the two replays do not come from the same retimed file", file=source_name(nudged_path))
     reference = DemoWrench(nudged.time, nudged.wrench_R, np.zeros(len(nudged.time), dtype=bool), nudged.rate_hz)
     on_robot_clock = ReplayWrench(replay.time, replay.time, replay.wrench_R, replay.rate_hz, replay.skills)
     return compare_wrenches(reference, on_robot_clock, bandwidth_hz=bandwidth_hz, thresholds=thresholds)

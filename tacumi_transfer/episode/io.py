@@ -8,10 +8,12 @@ gzip-compressed, one frame per chunk.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator, Union
 
 import h5py
 import numpy as np
@@ -21,6 +23,7 @@ from ..errors import InputError
 from .model import Episode, EpisodeMetadata, Labels, Segment, Stream, TriggerInterval
 from .schema import (FORMAT_NAME, SCHEMA_VERSION, SEGMENT_DTYPE, STREAM_SPECS, TRIGGER_DTYPE,
                      StreamSpec)
+from .stages import parse_stage
 
 _METADATA_FIELDS = ("platform", "task", "operator", "calibration_ref", "episode_id")
 
@@ -84,7 +87,9 @@ def write_episode(path: str | os.PathLike, episode: Episode) -> Path:
                 meta.attrs[name] = getattr(episode.metadata, name)
             meta.attrs["units"] = json.dumps({"length": "m", "angle": "rad", "time": "s", "mass": "kg",
                                               "force": "N", "torque": "Nm"})
-            meta.attrs["extra"] = json.dumps(episode.metadata.extra)
+            meta.attrs["extra"] = json.dumps(episode.metadata.extra, allow_nan=False)
+            if episode.metadata.stage is not None:
+                meta.attrs["stage"] = episode.metadata.stage.model_dump_json()
             streams = f.create_group("streams")
             for stream in episode.streams.values():
                 owner = streams.require_group(stream.owner)
@@ -117,6 +122,7 @@ class EpisodeFile:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
+        self._metadata: EpisodeMetadata | None = None
         if not self.path.is_file():
             raise InputError("no such file", file=str(self.path))
         try:
@@ -157,10 +163,17 @@ class EpisodeFile:
 
     @property
     def metadata(self) -> EpisodeMetadata:
-        attrs = self._h5["metadata"].attrs
-        values = {name: str(attrs.get(name, "")) for name in _METADATA_FIELDS}
-        extra = json.loads(attrs.get("extra", "{}"))
-        return EpisodeMetadata(extra=extra, **values)
+        """The metadata, with the stage record validated (:mod:`.stages`); parsed once per open file."""
+        if self._metadata is None:
+            attrs = self._h5["metadata"].attrs
+            values = {name: _text(attrs.get(name, "")) for name in _METADATA_FIELDS}
+            extra = _json_attr(attrs, "extra", self.path, {})
+            if not isinstance(extra, dict):
+                raise InputError("metadata 'extra' must be a JSON object", file=str(self.path), stream="metadata/extra")
+            stage = parse_stage(_json_attr(attrs, "stage", self.path, None), file=str(self.path))
+            self._metadata = EpisodeMetadata(extra=extra, stage=stage, **values)
+        m = self._metadata  # a fresh copy each time: callers may edit theirs
+        return dataclasses.replace(m, extra=dict(m.extra), stage=None if m.stage is None else m.stage.model_copy(deep=True))
 
     def stream_keys(self) -> list[str]:
         if "streams" not in self._h5:
@@ -211,6 +224,21 @@ class EpisodeFile:
         return episode
 
 
+def _text(value) -> str:
+    return value.decode(errors="replace") if isinstance(value, bytes) else str(value)
+
+
+def _json_attr(attrs, name: str, path, default):
+    """A JSON metadata attribute, parsed; malformed JSON is a one-line error naming the attribute."""
+    if name not in attrs:
+        return default
+    try:
+        return json.loads(_text(attrs[name]))
+    except (ValueError, RecursionError) as exc:
+        raise InputError(f"metadata '{name}' is not valid JSON: {_short(exc)}", file=str(path),
+                         stream=f"metadata/{name}") from None
+
+
 def _short(exc: BaseException) -> str:
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
@@ -224,3 +252,22 @@ def read_episode(path: str | os.PathLike, *, ground_truth: bool = False) -> Epis
     """Read a whole episode into memory."""
     with EpisodeFile(path) as f:
         return f.load(ground_truth=ground_truth)
+
+
+EpisodeSource = Union[str, os.PathLike, Episode, EpisodeFile]
+"""What every stage's API takes as input: a file path, an open file or an in-memory episode."""
+
+
+@contextlib.contextmanager
+def open_source(source: EpisodeSource) -> Iterator[EpisodeFile | Episode]:
+    """An object with the episode read interface for ``source``; files are opened (lazily) and closed."""
+    if isinstance(source, (Episode, EpisodeFile)):
+        yield source
+        return
+    with EpisodeFile(source) as ep:
+        yield ep
+
+
+def source_name(source: EpisodeSource) -> str:
+    """The name of ``source`` for messages and stage records (the path, or ``<memory:id>``)."""
+    return str(source.path) if isinstance(source, (Episode, EpisodeFile)) else str(source)

@@ -24,6 +24,11 @@ from ..conventions import PLATFORMS
 from ..errors import InputError
 
 MANIFEST_NAME = "manifest.yaml"
+
+
+def episode_name(domain: str, index: int) -> str:
+    """The file name of a dataset's episode ``index`` (``handheld_0003.h5``)."""
+    return f"{domain}_{index:04d}.h5"
 SPLITS = ("train", "val", "test")
 
 

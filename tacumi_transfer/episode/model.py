@@ -92,7 +92,12 @@ class Labels:
 
 @dataclass
 class EpisodeMetadata:
-    """Who recorded what, on which platform; never simulator-only truth."""
+    """Who recorded what, on which platform; never simulator-only truth.
+
+    ``stage`` is the typed record of the stage that made the episode
+    (:mod:`tacumi_transfer.episode.stages`); ``extra`` holds free-form user metadata that no
+    stage relies on.
+    """
 
     platform: str
     task: str
@@ -100,11 +105,17 @@ class EpisodeMetadata:
     calibration_ref: str = ""
     episode_id: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    stage: Any = None
 
 
 @dataclass
 class Episode:
-    """A whole episode in memory (or with lazy stream data)."""
+    """A whole episode in memory (or with lazy stream data).
+
+    It offers the read interface of :class:`tacumi_transfer.episode.io.EpisodeFile`
+    (``stream``, ``has_stream``, ``stream_keys``, ``metadata``, ``labels``, ``path``), so every
+    stage accepts either; ``path`` is ``<memory:episode_id>`` for messages.
+    """
 
     metadata: EpisodeMetadata
     streams: dict[str, Stream] = field(default_factory=dict)
@@ -115,4 +126,22 @@ class Episode:
         self.streams[stream.key] = stream
 
     def stream(self, key: str) -> Stream:
-        return self.streams[key]
+        from ..errors import InputError
+
+        try:
+            return self.streams[key]
+        except KeyError:
+            raise InputError("stream not found", file=self.path, stream=key) from None
+
+    def has_stream(self, key: str) -> bool:
+        return key in self.streams
+
+    def stream_keys(self) -> list[str]:
+        return list(self.streams)
+
+    @property
+    def path(self) -> str:
+        return f"<memory:{self.metadata.episode_id or 'episode'}>"
+
+    def read_ground_truth(self) -> dict[str, Any] | None:
+        return self.ground_truth

@@ -67,9 +67,10 @@ STREAM_SPECS: dict[str, StreamSpec] = {spec.name: spec for spec in (
                "GelSight-type fingertip image"),
     StreamSpec("camera_rgb", "image", (None, None, 3), "uint8", "rgb", "camera", 60.0,
                "fixed third-person RGB camera"),
-    StreamSpec("joint_position", "vector", (7,), "float64", "rad", "joint", 1000.0, "robot joint positions"),
-    StreamSpec("joint_velocity", "vector", (7,), "float64", "rad/s", "joint", 1000.0, "robot joint velocities"),
-    StreamSpec("joint_torque", "vector", (7,), "float64", "Nm", "joint", 1000.0, "robot joint torques"),
+    # Joint vectors have the robot's joint count (its RobotModel.dof), not a fixed size.
+    StreamSpec("joint_position", "vector", (None,), "float64", "rad", "joint", 1000.0, "robot joint positions"),
+    StreamSpec("joint_velocity", "vector", (None,), "float64", "rad/s", "joint", 1000.0, "robot joint velocities"),
+    StreamSpec("joint_torque", "vector", (None,), "float64", "Nm", "joint", 1000.0, "robot joint torques"),
     StreamSpec("demo_time", "vector", (), "float64", "s", "clock", 1000.0,
                "time map: the demo time a robot sample tracks (retimed robot episodes)"),
     StreamSpec("gripper_width", "vector", (), "float64", "m", "gripper", 60.0, "jaw opening"),

@@ -1,10 +1,9 @@
-"""Stage 3: kinematic mapping of TCP trajectories onto Franka Pandas (Pinocchio)."""
+"""Stage 3: kinematic mapping of TCP trajectories onto robot arms (Pinocchio)."""
 
 from .api import MappingResult, map_episode, write_mapped
-from .ik import IkOptions, IkSolver, IkTrajectory
-from .latency import estimate_tracker_latency, resolve_latency
-from .panda import PandaArm, load_panda
-from .placement import base_pose, load_placement, search_placement
+from .latency import LatencyEstimate, apply_latencies, estimate_tracker_latency, resolve_latencies
+from .placement import search_placement
+from .tcp import TcpTrajectory, tcp_trajectory
 
-__all__ = ["IkOptions", "IkSolver", "IkTrajectory", "MappingResult", "PandaArm", "base_pose", "estimate_tracker_latency", "load_panda",
-           "load_placement", "map_episode", "resolve_latency", "search_placement", "write_mapped"]
+__all__ = ["LatencyEstimate", "MappingResult", "TcpTrajectory", "apply_latencies", "estimate_tracker_latency",
+           "map_episode", "resolve_latencies", "search_placement", "tcp_trajectory", "write_mapped"]

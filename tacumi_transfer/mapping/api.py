@@ -1,8 +1,9 @@
-"""Map a demonstration onto two Pandas: TCP paths -> placement -> IK -> reachability report.
+"""Map a demonstration onto two robot arms: TCP paths -> placement -> IK -> reachability report.
 
 The mapped result is written as an episode (platform ``sim``) holding, per arm,
 ``joint_position`` and the ``tcp_pose`` targets (``T_base_tcp``) on the mapping
-clock, the demo's labels, and the base placements and report in metadata.
+clock, the demo's labels, and a :class:`~tacumi_transfer.episode.stages.Mapped` stage
+record (robot, base placements, scene, tracker latencies, report).
 """
 
 from __future__ import annotations
@@ -13,14 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..episode.io import EpisodeFile, write_episode
-from ..episode.model import Episode, EpisodeMetadata, Stream
+from ..calibration.rig import RigCalibration
+from ..episode.io import EpisodeSource, open_source, source_name, write_episode
+from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
+from ..episode.stages import Mapped
 from ..errors import InputError
+from ..robots import DEFAULT_ROBOT, IkOptions, IkSolver, IkTrajectory, load_robot
+from ..robots.collision import arms_collide, build_collision_model
+from ..robots.placement import load_placement
 from ..transforms import xyzquat_from_matrix
-from .collision import arms_collide, build_collision_model
-from .ik import IkOptions, IkSolver, IkTrajectory
-from .panda import Q_HOME, load_panda
-from .placement import load_placement, search_placement
+from .placement import search_placement
 from .tcp import shared_clock, tcp_trajectory
 
 ARMS = ("left", "right")
@@ -66,43 +69,66 @@ class MappingResult:
     arms: dict[str, ArmMapping]
     arm_arm_collision_frames: list[int]
     rate_hz: float
+    robot: str = DEFAULT_ROBOT
+    source_metadata: EpisodeMetadata | None = None
+    labels: Labels | None = None
+    latency_s: dict[str, float] = field(default_factory=dict)
 
     def report(self) -> dict:
-        arm = load_panda()
-        return {"source": self.source, "rate_hz": self.rate_hz,
+        arm = load_robot(self.robot)
+        return {"source": self.source, "robot": self.robot, "rate_hz": self.rate_hz,
                 "arms": {h: m.report(arm.q_min, arm.q_max) for h, m in self.arms.items()},
-                "arm_arm_collision_frames": len(self.arm_arm_collision_frames)}
+                "arm_arm_collision_frames": len(self.arm_arm_collision_frames),
+                "tracker_latency_ms": {h: v * 1e3 for h, v in self.latency_s.items()}}
+
+    def episode(self) -> Episode:
+        """The mapping as an episode: per arm ``joint_position`` and ``tcp_pose`` (``T_base_tcp``), demo labels."""
+        meta = self.source_metadata or EpisodeMetadata(platform="handheld", task="cable_mounting")
+        scene = getattr(meta.stage, "scene", None)
+        stage = Mapped(source=self.source, robot=self.robot, scene=scene, rate_hz=self.rate_hz,
+                       T_world_base={h: m.T_world_base.tolist() for h, m in self.arms.items()},
+                       tracker_latency_s=self.latency_s, report=self.report())
+        episode = Episode(EpisodeMetadata(platform="sim", task=meta.task, operator=meta.operator,
+                                          calibration_ref=meta.calibration_ref,
+                                          episode_id=f"{meta.episode_id}_mapped", extra=dict(meta.extra),
+                                          stage=stage), labels=self.labels)
+        for hand, m in self.arms.items():
+            episode.add(Stream(hand, "joint_position", m.time, m.ik.q, self.rate_hz))
+            episode.add(Stream(hand, "tcp_pose", m.time, xyzquat_from_matrix(m.T_base_tcp), self.rate_hz))
+        return episode
 
 
-def map_episode(path: str | os.PathLike, T_tracker_tcp: np.ndarray, T_vive_world: np.ndarray, *,
-                placement: dict[str, np.ndarray] | None = None, search: bool = False, rate_hz: float = 60.0,
-                collision_stride: int = 6, options: IkOptions = IkOptions(),
-                latency_s: dict[str, float] | None = None) -> MappingResult:
-    """Map both hands of a handheld episode onto two Pandas (see module docstring).
+def map_episode(source: EpisodeSource, rig: RigCalibration, *, placement: dict[str, np.ndarray] | None = None,
+                search: bool = False, rate_hz: float = 60.0, collision_stride: int = 6,
+                options: IkOptions = IkOptions(), robot: str = DEFAULT_ROBOT) -> MappingResult:
+    """Map both hands of a handheld episode (path or :class:`Episode`) onto two arms (see module docstring).
 
-    ``latency_s`` (per hand, s) is each tracker's latency, removed from its timestamps
-    (:func:`.tcp.tcp_trajectory`); unknown hands keep theirs.
+    Each tracker's latency (``rig.latency_s``) is removed from its timestamps (:func:`.tcp.tcp_trajectory`).
     """
-    latency_s = latency_s or {}
-    arm = load_panda()
+    if not (np.isfinite(rate_hz) and 1.0 <= rate_hz <= 1000.0):
+        raise InputError(f"mapping rate must lie within 1-1000 Hz, got {rate_hz:g}")
+    arm = load_robot(robot)
     placement = placement or load_placement()
     solver = IkSolver(arm, options)
     collision = build_collision_model(arm)
     arms = {}
-    with EpisodeFile(path) as ep:
-        clock = shared_clock(ep, ARMS, rate_hz, latency_s)
+    path = source_name(source)
+    with open_source(source) as ep:
+        meta, labels = ep.metadata, ep.labels
+        clock = shared_clock(ep, ARMS, rate_hz, rig)
+        if len(clock) < 2:
+            raise InputError("the trackers overlap for less than two mapping frames", file=path)
         for hand in ARMS:
             if hand not in placement:
-                raise InputError(f"placement has no base pose for the {hand} arm", file=str(path))
-            traj = tcp_trajectory(ep, hand, T_tracker_tcp, T_vive_world, clock=clock,
-                                  latency_s=latency_s.get(hand, 0.0))
+                raise InputError(f"placement has no base pose for the {hand} arm", file=path)
+            traj = tcp_trajectory(ep, hand, rig, clock=clock)
             T_world_base = placement[hand]
             if search:
                 R = T_world_base[:3, :3]
                 T_world_base = search_placement(arm, traj.T_world_tcp, center_xy=T_world_base[:2, 3],
                                                 yaw0=float(np.arctan2(R[1, 0], R[0, 0]))).T_world_base
             targets = np.linalg.inv(T_world_base) @ traj.T_world_tcp
-            ik = solver.solve_trajectory(targets, Q_HOME)
+            ik = solver.solve_trajectory(targets, arm.q_home)
             manip = np.array([arm.manipulability(q) for q in ik.q])
             selfc = [i for i in range(0, len(ik.q), collision_stride) if collision.self_collision(ik.q[i])]
             arms[hand] = ArmMapping(hand, T_world_base, traj.time, targets, ik, manip, selfc)
@@ -110,23 +136,9 @@ def map_episode(path: str | os.PathLike, T_tracker_tcp: np.ndarray, T_vive_world
     left, right = arms["left"], arms["right"]
     between = [i for i in range(0, n, collision_stride)
                if arms_collide(collision, left.ik.q[i], left.T_world_base, collision, right.ik.q[i], right.T_world_base)]
-    return MappingResult(str(path), arms, between, rate_hz)
+    return MappingResult(path, arms, between, rate_hz, robot, meta, labels, dict(rig.latency_s))
 
 
 def write_mapped(out: str | os.PathLike, result: MappingResult) -> Path:
-    """The mapping as an episode: per arm ``joint_position`` and ``tcp_pose`` (``T_base_tcp``), demo labels."""
-    with EpisodeFile(result.source) as ep:
-        labels = ep.labels
-        source_meta = ep.metadata
-    episode = Episode(EpisodeMetadata(platform="sim", task=source_meta.task, operator=source_meta.operator,
-                                      calibration_ref=source_meta.calibration_ref,
-                                      episode_id=f"{source_meta.episode_id}_mapped",
-                                      extra={"stage": "mapped", "source": result.source,
-                                             **({"scene": source_meta.extra["scene"]} if "scene" in source_meta.extra
-                                                else {}),
-                                             "T_world_base": {h: m.T_world_base.tolist() for h, m in result.arms.items()},
-                                             "report": result.report()}), labels=labels)
-    for hand, m in result.arms.items():
-        episode.add(Stream(hand, "joint_position", m.time, m.ik.q, result.rate_hz))
-        episode.add(Stream(hand, "tcp_pose", m.time, xyzquat_from_matrix(m.T_base_tcp), result.rate_hz))
-    return write_episode(out, episode)
+    """Write :meth:`MappingResult.episode` (atomically)."""
+    return write_episode(out, result.episode())

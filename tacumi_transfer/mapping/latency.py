@@ -10,20 +10,23 @@ delayed by the tracker's latency. Cross-correlating the two (world axes, pooled,
 :func:`tacumi_transfer.sync.offset.estimate_clock_offset`) gives that latency
 on the F/T clock, which is the episode clock.
 
-Only the hand with the F/T sensor can be measured; both trackers are the same
-model on the same link, so ``map`` applies the estimate to both.
+Only a hand with an F/T sensor can be measured this way. Each tracker has its own
+latency, so one hand's estimate is never applied to the other: a hand without a
+measurable signal says so (:class:`LatencyEstimate` ``measured=False``) and uses the
+value the user gives for it (``--tracker-latency-ms left=12,right=auto``), else none.
 """
 
 from __future__ import annotations
 
-import os
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
 
-from ..episode.io import EpisodeFile
+from ..calibration.rig import RigCalibration
+from ..conventions import HANDS
+from ..episode.io import EpisodeSource, open_source
 from ..errors import InputError
-from ..robots import default_gripper
 from ..sync.gripper_state import free_mask
 from ..sync.offset import OffsetEstimate, estimate_clock_offset
 from ..sync.resample import nearest_previous
@@ -33,23 +36,24 @@ MIN_CORRELATION = 0.3
 """Below this the tremor signal is too weak to trust (e.g. a robot-held tool, or no free motion)."""
 
 
-def estimate_tracker_latency(path: str | os.PathLike, T_tracker_tcp: np.ndarray, T_vive_world: np.ndarray, *,
-                             hand: str = "right", band_hz: tuple[float, float] = (6.0, 14.0),
-                             rate_hz: float = 200.0, max_lag_s: float = 0.1) -> OffsetEstimate:
+def estimate_tracker_latency(source: EpisodeSource, rig: RigCalibration, *, hand: str = "right",
+                             band_hz: tuple[float, float] = (6.0, 14.0), rate_hz: float = 200.0,
+                             max_lag_s: float = 0.1) -> OffsetEstimate:
     """The tracker's latency (s) behind the F/T sensor of ``hand`` (see module docstring).
 
     ``offset_s`` is the latency: subtract it from the tracker's timestamps
     (``map --tracker-latency-ms``). ``correlation`` under :data:`MIN_CORRELATION`
     means no usable signal.
     """
-    T_tcp_sensor = default_gripper().T("tcp", "ft_sensor")
-    with EpisodeFile(path) as ep:
+    T_tcp_sensor = rig.T_tcp_G
+    rig = rig.with_latency({hand: 0.0})  # measure against the raw tracker clock
+    with open_source(source) as ep:
         key = f"{hand}/ft_wrench"
         if not ep.has_stream(key):
-            raise InputError("no F/T stream to measure the tracker latency against", file=str(path), stream=key)
+            raise InputError("no F/T stream to measure the tracker latency against", file=str(ep.path), stream=key)
         ft = ep.stream(key)
         t_ft, force = np.asarray(ft.timestamps[()]), np.asarray(ft.data[()])[:, :3]
-        path_world = tcp_trajectory(ep, hand, T_tracker_tcp, T_vive_world, rate_hz=rate_hz)
+        path_world = tcp_trajectory(ep, hand, rig, rate_hz=rate_hz)
         t = path_world.time
         free = free_mask(ep, hand, t)
         if ep.has_stream(f"{hand}/trigger_state"):
@@ -69,17 +73,49 @@ def estimate_tracker_latency(path: str | os.PathLike, T_tracker_tcp: np.ndarray,
                                  grid_rate_hz=rate_hz)
 
 
-def resolve_latency(spec: str | float | None, path: str | os.PathLike, T_tracker_tcp: np.ndarray,
-                    T_vive_world: np.ndarray) -> tuple[float, OffsetEstimate | None]:
-    """``(latency_s, estimate)`` from a user's ``--tracker-latency-ms``: a number (ms), ``"auto"``
-    (:func:`estimate_tracker_latency`; 0 when its correlation is under :data:`MIN_CORRELATION`),
-    or None/0 for none."""
-    if spec is None or spec == "" or spec == 0:
-        return 0.0, None
-    if str(spec).strip().lower() == "auto":
-        estimate = estimate_tracker_latency(path, T_tracker_tcp, T_vive_world)
-        return (estimate.offset_s if estimate.correlation >= MIN_CORRELATION else 0.0), estimate
-    try:
-        return float(spec) * 1e-3, None
-    except ValueError:
-        raise InputError(f"--tracker-latency-ms wants a number of milliseconds or 'auto', got {spec!r}") from None
+@dataclass(frozen=True)
+class LatencyEstimate:
+    """One tracker's latency as the mapping uses it."""
+
+    hand: str
+    latency_s: float
+    """The latency removed from this tracker's timestamps (s)."""
+    source: str
+    """``measured`` (from this hand's own F/T signal), ``given`` (the user's value) or ``none``."""
+    correlation: float | None = None
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        return {"hand": self.hand, "latency_ms": self.latency_s * 1e3, "source": self.source,
+                "correlation": self.correlation, "note": self.note}
+
+
+def resolve_latencies(spec: dict[str, float | str], source: EpisodeSource, rig: RigCalibration) -> dict[str, LatencyEstimate]:
+    """Each hand's latency from a per-hand spec: seconds, or ``"auto"`` (estimated from that hand's
+    own F/T sensor; a hand without one, or whose correlation is under :data:`MIN_CORRELATION`,
+    says so and gets 0). Hands missing from ``spec`` get 0."""
+    out = {}
+    with open_source(source) as ep:
+        for hand in HANDS:
+            value = spec.get(hand, 0.0)
+            if value != "auto":
+                out[hand] = LatencyEstimate(hand, float(value), "given" if value else "none")
+                continue
+            if not ep.has_stream(f"{hand}/ft_wrench"):
+                out[hand] = LatencyEstimate(hand, 0.0, "none", None,
+                                            f"no F/T sensor on the {hand} hand: its tracker latency cannot be "
+                                            f"measured; give it with --tracker-latency-ms {hand}=MS (using 0 ms)")
+                continue
+            est = estimate_tracker_latency(ep, rig, hand=hand)
+            if est.correlation < MIN_CORRELATION:
+                out[hand] = LatencyEstimate(hand, 0.0, "none", est.correlation,
+                                            f"no usable tremor signal on the {hand} hand (correlation "
+                                            f"{est.correlation:.2f}); using 0 ms")
+            else:
+                out[hand] = LatencyEstimate(hand, est.offset_s, "measured", est.correlation,
+                                            f"estimated from the {hand} F/T sensor")
+    return out
+
+
+def apply_latencies(rig: RigCalibration, latencies: dict[str, LatencyEstimate]) -> RigCalibration:
+    return rig.with_latency({h: e.latency_s for h, e in latencies.items()})

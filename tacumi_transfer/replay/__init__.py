@@ -1,9 +1,7 @@
-"""Replay on simulated Pandas (PyBullet): the robot cell, the replay driver, the wrist wrench."""
+"""Replay on simulated robots (PyBullet): the replay driver and the wrist contact wrench."""
 
 from .api import GripperEvent, ReplayConfig, ReplayResult, gripper_events, replay_retimed, write_replayed
-from .cell import CellConfig, RobotCell
-from .robot import SimFranka, build_robot_urdf
-from .wrench import external_wrench_robot, robot_tool_payload
+from .wrench import external_wrench_robot, robot_contact_wrench, robot_tool_payload
 
-__all__ = ["CellConfig", "GripperEvent", "ReplayConfig", "ReplayResult", "RobotCell", "SimFranka", "build_robot_urdf",
-           "external_wrench_robot", "gripper_events", "replay_retimed", "robot_tool_payload", "write_replayed"]
+__all__ = ["GripperEvent", "ReplayConfig", "ReplayResult", "external_wrench_robot", "gripper_events",
+           "replay_retimed", "robot_contact_wrench", "robot_tool_payload", "write_replayed"]

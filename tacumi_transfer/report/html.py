@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 
 from .._atomic import write_text_atomic
+from ..jsonio import dumps
 
 _STYLE = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1150px;
@@ -191,17 +192,7 @@ def render_report(summary: dict, images: dict[str, bytes]) -> str:
 def write_report(out_dir: str | Path, summary: dict, images: dict[str, bytes]) -> Path:
     """``report.html`` and ``summary.json`` in ``out_dir``, each written atomically."""
     out_dir = Path(out_dir)
-    write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2, default=_json_default))
+    write_text_atomic(out_dir / "summary.json", dumps(summary))
     path = out_dir / "report.html"
     write_text_atomic(path, render_report(summary, images))
     return path
-
-
-def _json_default(v):
-    import numpy as np
-
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    return str(v)

@@ -18,12 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import EVENT_CLASSES
-from ..episode.io import EpisodeFile, write_episode
+from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
+from ..episode.stages import Mapped, Retimed, SkillRecord, require_stage
 from ..errors import InputError
-from ..mapping.panda import Q_HOME, load_panda
-from ..robots import load_franka_limits
+from ..robots import DEFAULT_ROBOT, JointLimits, load_robot
 from .follow import ALPHA_LADDER, follow, tcp_error
 from .guard import state_to_state
 
@@ -32,27 +31,12 @@ ARMS = ("left", "right")
 
 
 @dataclass
-class SkillTiming:
-    class_id: int
-    demo_start: float
-    demo_end: float
-    robot_start: float
-    robot_end: float
-    alpha: float
-    max_tcp_error_mm: dict[str, float]
-
-    @property
-    def class_name(self) -> str:
-        return EVENT_CLASSES[self.class_id]
-
-
-@dataclass
 class RetimedTrajectory:
     q: dict[str, np.ndarray]
     dq: dict[str, np.ndarray]
     ddq: dict[str, np.ndarray]
     demo_time: np.ndarray
-    skills: list[SkillTiming] = field(default_factory=list)
+    skills: list[SkillRecord] = field(default_factory=list)
 
     @property
     def robot_time(self) -> np.ndarray:
@@ -90,8 +74,9 @@ def _pad(arrays: dict, n: int) -> None:
     for arm, (q, dq, ddq) in arrays.items():
         extra = n - len(q)
         if extra > 0:
-            arrays[arm] = (np.vstack([q, np.repeat(q[-1:], extra, 0)]), np.vstack([dq, np.zeros((extra, 7))]),
-                           np.vstack([ddq, np.zeros((extra, 7))]))
+            dof = q.shape[1]
+            arrays[arm] = (np.vstack([q, np.repeat(q[-1:], extra, 0)]), np.vstack([dq, np.zeros((extra, dof))]),
+                           np.vstack([ddq, np.zeros((extra, dof))]))
 
 
 def path_breaks(q_paths: dict[str, np.ndarray], max_step_rad: float = 0.15) -> np.ndarray:
@@ -101,18 +86,18 @@ def path_breaks(q_paths: dict[str, np.ndarray], max_step_rad: float = 0.15) -> n
 
 
 def retime(t: np.ndarray, q_paths: dict[str, np.ndarray], labels: Labels | None, *, tolerance_m: float = 1e-3,
-           q_start: dict[str, np.ndarray] | None = None) -> RetimedTrajectory:
+           q_start: dict[str, np.ndarray] | None = None, robot: str = DEFAULT_ROBOT) -> RetimedTrajectory:
     """Retime both arms' joint paths (on demo clock ``t``) skill by skill (see module docstring)."""
-    arm = load_panda()
-    limits = load_franka_limits()
+    arm = load_robot(robot)
+    limits = arm.limits
 
     def fk_positions(Q):
         return arm.fk_many(Q)[:, :3, 3]
 
-    q_start = q_start or {a: Q_HOME for a in q_paths}
+    q_start = q_start or {a: arm.q_home for a in q_paths}
     parts = {a: ([], [], []) for a in q_paths}
     demo_parts: list[np.ndarray] = []
-    skills: list[SkillTiming] = []
+    skills: list[SkillRecord] = []
     current = {a: np.asarray(q_start[a], dtype=float) for a in q_paths}
     robot_clock = 0.0
     for first, last, class_id in skill_spans(t, labels, breaks=path_breaks(q_paths)):
@@ -148,8 +133,9 @@ def retime(t: np.ndarray, q_paths: dict[str, np.ndarray], labels: Labels | None,
                 lst.append(arr)
             current[a] = m[0][-1]
         demo_parts.append(demo)
-        skills.append(SkillTiming(class_id, float(tp[0]), float(tp[-1]), robot_clock, robot_clock + n * DT, alpha,
-                                  {a: e * 1e3 for a, e in errors.items()}))
+        skills.append(SkillRecord(class_id=class_id, demo_start=float(tp[0]), demo_end=float(tp[-1]),
+                                  robot_start=robot_clock, robot_end=robot_clock + n * DT, alpha=alpha,
+                                  max_tcp_error_mm={a: e * 1e3 for a, e in errors.items()}))
         robot_clock += n * DT
     out = {a: tuple(np.vstack(lst) for lst in parts[a]) for a in q_paths}
     return RetimedTrajectory({a: v[0] for a, v in out.items()}, {a: v[1] for a, v in out.items()},
@@ -165,14 +151,17 @@ class LimitCheck:
     acceleration: float
     jerk: float
 
+    ROUND_OFF = 1e-6
+    """Finite differences of a trajectory planned at the limit overshoot it by float round-off."""
+
     @property
     def ok(self) -> bool:
-        return max(self.position, self.velocity, self.acceleration, self.jerk) <= 1.0
+        return max(self.position, self.velocity, self.acceleration, self.jerk) <= 1.0 + self.ROUND_OFF
 
 
-def check_limits(q: np.ndarray, dt: float = DT) -> LimitCheck:
-    """Finite differences at ``dt`` against Franka's FCI limits (ratio to the limit)."""
-    lim = load_franka_limits()
+def check_limits(q: np.ndarray, dt: float = DT, limits: JointLimits | None = None) -> LimitCheck:
+    """Finite differences at ``dt`` against the robot's limits (ratio to the limit; default the Panda's)."""
+    lim = limits or load_robot(DEFAULT_ROBOT).limits
     v = np.diff(q, axis=0) / dt
     a = np.diff(v, axis=0) / dt
     j = np.diff(a, axis=0) / dt
@@ -183,28 +172,29 @@ def check_limits(q: np.ndarray, dt: float = DT) -> LimitCheck:
                       float(np.max(np.abs(j) / lim.dddq_max)))
 
 
-def retime_mapped(path: str | os.PathLike, *, tolerance_m: float = 1e-3) -> tuple[RetimedTrajectory, Episode]:
-    """Retime a mapped episode file; returns the trajectory and the robot-side episode to write."""
-    with EpisodeFile(path) as ep:
+def retime_mapped(source: EpisodeSource, *, tolerance_m: float = 1e-3) -> tuple[RetimedTrajectory, Episode]:
+    """Retime a mapped episode (path or :class:`Episode`); returns the trajectory and the robot-side episode."""
+    path = source_name(source)
+    with open_source(source) as ep:
         meta = ep.metadata
-        if meta.extra.get("stage") != "mapped":
-            raise InputError("not a mapped episode (run `tacumi-transfer map` first)", file=str(path))
+        record = require_stage(meta.stage, Mapped, file=path)
         streams = {a: ep.stream(f"{a}/joint_position") for a in ARMS if ep.has_stream(f"{a}/joint_position")}
         if not streams:
-            raise InputError("no joint_position streams", file=str(path))
+            raise InputError("no joint_position streams", file=path)
         t = np.asarray(next(iter(streams.values())).timestamps[()])
         for a, s in streams.items():
             if not np.array_equal(np.asarray(s.timestamps[()]), t):
-                raise InputError("the arms' joint paths are on different clocks", file=str(path),
+                raise InputError("the arms' joint paths are on different clocks", file=path,
                                  stream=f"{a}/joint_position")
         q_paths = {a: np.asarray(s.data[()]) for a, s in streams.items()}
         labels = ep.labels
-    traj = retime(t, q_paths, labels, tolerance_m=tolerance_m)
+    traj = retime(t, q_paths, labels, tolerance_m=tolerance_m, robot=record.robot)
     tau = traj.robot_time
+    stage = Retimed(**(record.model_dump() | dict(stage="retimed", mapped=path, skills=traj.skills,
+                                                  stop_at_skills=True)))
     episode = Episode(EpisodeMetadata(platform="sim", task=meta.task, operator=meta.operator,
                                       calibration_ref=meta.calibration_ref, episode_id=f"{meta.episode_id}_retimed",
-                                      extra={**meta.extra, "stage": "retimed", "mapped": str(path),
-                                             "skills": [s.__dict__ | {"class_name": s.class_name} for s in traj.skills]}))
+                                      extra=dict(meta.extra), stage=stage))
     for a in traj.q:
         episode.add(Stream(a, "joint_position", tau, traj.q[a], 1000.0))
         episode.add(Stream(a, "joint_velocity", tau, traj.dq[a], 1000.0))

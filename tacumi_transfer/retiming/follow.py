@@ -64,8 +64,8 @@ def follow(t_path: np.ndarray, q_path: np.ndarray, alpha: float, limits: JointLi
     rate = demo_rate_profile(t_path[-1] - t_path[0], alpha, dt, ramp_s)
     n_track = len(rate)
     t_demo = np.minimum(t_path[0] + np.cumsum(rate) * dt, t_path[-1])
-    target_q = np.stack([np.interp(t_demo, t_path, q_path[:, j]) for j in range(7)], axis=1)
-    target_v = rate[:, None] * np.stack([np.interp(t_demo, t_path, v_path[:, j]) for j in range(7)], axis=1)
+    target_q = np.stack([np.interp(t_demo, t_path, q_path[:, j]) for j in range(q_path.shape[1])], axis=1)
+    target_v = rate[:, None] * np.stack([np.interp(t_demo, t_path, v_path[:, j]) for j in range(q_path.shape[1])], axis=1)
     # ruckig refuses a target beyond the limit; the lag this causes shows up as tracking error.
     target_v = np.clip(target_v, -0.98 * limits.dq_max_planning, 0.98 * limits.dq_max_planning)
     target_v[-1] = 0.0
@@ -73,12 +73,13 @@ def follow(t_path: np.ndarray, q_path: np.ndarray, alpha: float, limits: JointLi
     target_a = np.gradient(target_v, dt, axis=0) if n_track > 1 else np.zeros_like(target_v)
     target_a = np.clip(target_a, -0.9 * limits.ddq_max, 0.9 * limits.ddq_max)
     target_a[-1] = 0.0
-    otg = ruckig.Ruckig(7, dt)
+    dof = q_path.shape[1]
+    otg = ruckig.Ruckig(dof, dt)
     inp = franka_input(limits)
-    out = ruckig.OutputParameter(7)
+    out = ruckig.OutputParameter(dof)
     inp.current_position = q_path[0].tolist()
-    inp.current_velocity = inp.current_acceleration = [0.0] * 7
-    Q, V, A, T = [q_path[0].copy()], [np.zeros(7)], [np.zeros(7)], [t_path[0]]
+    inp.current_velocity = inp.current_acceleration = [0.0] * dof
+    Q, V, A, T = [q_path[0].copy()], [np.zeros(dof)], [np.zeros(dof)], [t_path[0]]
     k = 0
     while True:
         i = min(k, n_track - 1)
@@ -90,11 +91,11 @@ def follow(t_path: np.ndarray, q_path: np.ndarray, alpha: float, limits: JointLi
             # Within round-off of a (near-)resting target, where ruckig's synchronisation can
             # fail: step onto the target at rest.
             Q.append(np.array(inp.target_position))
-            V.append(np.zeros(7))
-            A.append(np.zeros(7))
+            V.append(np.zeros(dof))
+            A.append(np.zeros(dof))
             T.append(t_demo[i])
             inp.current_position = inp.target_position
-            inp.current_velocity = inp.current_acceleration = [0.0] * 7
+            inp.current_velocity = inp.current_acceleration = [0.0] * dof
             k += 1
             if k >= n_track:
                 break
@@ -133,7 +134,7 @@ def _update_with_fallbacks(otg, inp, out):
     velocity = list(inp.target_velocity)
     for relax in (None, "acceleration", "velocity"):
         if relax == "acceleration":
-            inp.target_acceleration = [0.0] * 7
+            inp.target_acceleration = [0.0] * len(velocity)
         elif relax == "velocity":
             inp.target_velocity = [0.5 * v for v in velocity]
         try:
@@ -146,7 +147,7 @@ def _update_with_fallbacks(otg, inp, out):
 def tcp_error(fk_positions, result: FollowResult, t_path: np.ndarray, q_path: np.ndarray, stride: int = 5) -> float:
     """Largest TCP distance (m) between robot and demo at the same demo time (every ``stride`` samples)."""
     idx = np.arange(0, len(result.q), stride)
-    demo_q = np.stack([np.interp(result.demo_time[idx], t_path, q_path[:, j]) for j in range(7)], axis=1)
+    demo_q = np.stack([np.interp(result.demo_time[idx], t_path, q_path[:, j]) for j in range(q_path.shape[1])], axis=1)
     return float(np.max(np.linalg.norm(fk_positions(result.q[idx]) - fk_positions(demo_q), axis=1)))
 
 

@@ -25,8 +25,8 @@ def check_no_intermediate_positions(inp: ruckig.InputParameter) -> None:
 
 
 def franka_input(limits: JointLimits, *, position_margin_rad: float = 0.0) -> ruckig.InputParameter:
-    """A 7-DoF input with Franka's limits (velocity with libfranka's margin)."""
-    inp = ruckig.InputParameter(7)
+    """A ruckig input for the robot's joints with its limits (velocity with libfranka's margin)."""
+    inp = ruckig.InputParameter(limits.dof)
     inp.max_velocity = limits.dq_max_planning.tolist()
     inp.max_acceleration = limits.ddq_max.tolist()
     inp.max_jerk = limits.dddq_max.tolist()
@@ -52,10 +52,10 @@ def state_to_state(limits: JointLimits, q0, q1, dt: float = 1e-3) -> tuple[np.nd
     """
     inp = franka_input(limits)
     inp.current_position, inp.target_position = list(q0), list(q1)
-    inp.current_velocity = inp.current_acceleration = [0.0] * 7
-    inp.target_velocity = inp.target_acceleration = [0.0] * 7
-    otg = ruckig.Ruckig(7)
-    traj = ruckig.Trajectory(7)
+    inp.current_velocity = inp.current_acceleration = [0.0] * limits.dof
+    inp.target_velocity = inp.target_acceleration = [0.0] * limits.dof
+    otg = ruckig.Ruckig(limits.dof)
+    traj = ruckig.Trajectory(limits.dof)
     result = checked_calculate(otg, inp, traj)
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise RuntimeError(f"ruckig could not plan the move: {result}")

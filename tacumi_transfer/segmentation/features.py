@@ -29,11 +29,12 @@ from torch import nn
 
 from ..conventions import DEFAULT_COMMON_RATE_HZ
 from ..episode.io import EpisodeFile
+from ..episode.stages import base_poses
 from ..errors import InputError
 from ..sync import synchronise
 from ..sync.resample import bin_mean
 from ..transforms import matrix_from_xyzquat, xyzquat_from_matrix
-from .trigger_filter import filter_trigger_intervals
+from ..sync.triggers import filter_trigger_intervals
 
 MODALITIES = ("camera", "tactile", "ft", "pose")
 DIMS = {"camera": 256, "tactile": 256, "ft": 6, "pose": 14}
@@ -127,6 +128,11 @@ def camera_encoder(weights: str | None = None) -> nn.Module:
     return nn.Sequential(body, SpatialSoftmax(), nn.Linear(2 * 512, 256))
 
 
+def is_robot_episode(ep) -> bool:
+    """A robot's episode (teleop demo or replay: joint-space streams and a base placement), not a handheld one."""
+    return ep.metadata.platform in ("teleop", "sim") and hasattr(ep.metadata.stage, "T_world_base")
+
+
 class FeatureExtractor:
     """Turns an episode into a ``(frames, dim)`` feature matrix and its per-frame labels."""
 
@@ -137,25 +143,25 @@ class FeatureExtractor:
         self.tactile = tactile_encoder(config.tactile_weights).eval() if "tactile" in config.modalities else None
         self.camera = camera_encoder(config.camera_weights).eval() if "camera" in config.modalities else None
 
-    def _calibration(self, kind: str):
-        from ..calibration import load_calibration
+    def _rig(self):
+        """The rig calibration named in the config (default: ``calibration/tacumi_default_*.yaml``), loaded once."""
+        if getattr(self, "_rig_cache", None) is None:
+            from ..calibration.rig import RigCalibration
 
-        path = getattr(self.config, f"{kind}_calibration") or _default_calibration(kind)
-        return load_calibration(path, kind=kind)
+            kinds = ("tracker", "board", "ft") if self.config.ft_mode == "contact" else ("tracker", "board")
+            paths = [getattr(self.config, f"{k}_calibration") or _default_calibration(k) for k in kinds]
+            self._rig_cache = RigCalibration.from_files(paths, need=kinds, stage="the segmenter's features")
+        return self._rig_cache
 
-    def _contact_wrench(self, ep: EpisodeFile, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    def _contact_wrench(self, ep) -> tuple[np.ndarray, np.ndarray]:
         """``(t, contact wrench in {R})`` of the right hand, on a robot or through the handheld calibration."""
-        from ..compare.api import robot_contact_wrench
         from ..compare.demo_wrench import mapped_demo_wrench
-        from ..robots import Payload
+        from ..replay.wrench import robot_contact_wrench
 
-        if ep.has_stream("right/flange_pose"):
+        if is_robot_episode(ep):
             t, wrench, _ = robot_contact_wrench(ep, "right")
             return t, wrench
-        ft = self._calibration("ft")
-        demo = mapped_demo_wrench(path, T_tracker_tcp=np.array(self._calibration("tracker").T_tracker_tcp),
-                                  T_vive_world=np.array(self._calibration("board").T_vive_world),
-                                  payload=Payload(float(ft.mass), np.array(ft.com), np.zeros((3, 3))))
+        demo = mapped_demo_wrench(ep, self._rig())
         return demo.time, demo.wrench_R
 
     def _images(self, encoder: nn.Module, images: np.ndarray, batch: int = 64) -> np.ndarray:
@@ -204,7 +210,7 @@ class FeatureExtractor:
         if m == "camera":
             return self._images(self.camera, need("scene/camera_rgb").data)
         if m == "ft" and self.config.ft_mode == "contact":
-            t, wrench = self._contact_wrench(ep, path)
+            t, wrench = self._contact_wrench(ep)
             values, _ = bin_mean(t, wrench, clock)
             return np.nan_to_num(values).astype(np.float32)
         if m == "ft":
@@ -225,14 +231,15 @@ class FeatureExtractor:
         if m == "pose":
             # T_world_tcp (board frame) on every platform: trackers through the calibration, robots by FK.
             poses = []
+            robot = is_robot_episode(ep)
             for hand in ("left", "right"):
-                if f"{hand}/tcp_pose" in synced.streams and "T_world_base" in ep.metadata.extra:
-                    T_world_base = np.asarray(ep.metadata.extra["T_world_base"][hand])
-                    T_world_tcp = T_world_base @ matrix_from_xyzquat(synced.streams[f"{hand}/tcp_pose"].data)
+                if robot:
+                    T_world_base = base_poses(ep.metadata.stage)[hand]
+                    T_world_tcp = T_world_base @ matrix_from_xyzquat(need(f"{hand}/tcp_pose").data)
                 else:
-                    T_world_vive = np.linalg.inv(np.array(self._calibration("board").T_vive_world))
-                    T_tracker_tcp = np.array(self._calibration("tracker").T_tracker_tcp)
-                    T_world_tcp = T_world_vive @ matrix_from_xyzquat(need(f"{hand}/tracker_pose").data) @ T_tracker_tcp
+                    rig = self._rig()
+                    T_world_tcp = (np.linalg.inv(rig.T_vive_world) @ matrix_from_xyzquat(need(f"{hand}/tracker_pose").data)
+                                   @ rig.tracker_tcp(hand))
                 poses.append(xyzquat_from_matrix(T_world_tcp))
             return np.concatenate(poses, axis=1).astype(np.float32)
         raise AssertionError(m)

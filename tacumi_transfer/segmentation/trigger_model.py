@@ -5,7 +5,7 @@ deviation (the lock's ratchet ring and the release spike are fast), the mean
 detrended by a 1-s running median (the slow task forces drop out). The model
 labels every bin ``none``, ``pull``, ``lock`` or ``release``; runs of trigger
 labels become intervals, which :func:`filter_with_model` replaces with reference
-noise (:mod:`.trigger_filter`) before the F/T enters the event segmenter or the
+noise (:mod:`tacumi_transfer.sync.triggers`) before the F/T enters the event segmenter or the
 wrench comparison.
 """
 
@@ -18,7 +18,7 @@ from ..conventions import TRIGGER_EVENTS
 from ..sync.resample import bin_mean, common_clock
 from .features import FeatureConfig
 from .train import Segmenter, Sequence, TrainConfig, train_segmenter
-from .trigger_filter import filter_trigger_intervals
+from ..sync.triggers import filter_trigger_intervals
 
 TRIGGER_RATE_HZ = 200.0
 N_TRIGGER_CLASSES = len(TRIGGER_EVENTS)

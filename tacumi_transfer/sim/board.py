@@ -87,9 +87,10 @@ def layout_to_dict(layout: BoardLayout) -> dict:
     return doc
 
 
-def layout_from_dict(doc: dict) -> BoardLayout:
-    """Inverse of :func:`layout_to_dict`; unknown keys raise ``TypeError``."""
-    doc = dict(doc)
+def layout_from_dict(doc) -> BoardLayout:
+    """Inverse of :func:`layout_to_dict` (also takes a validated :class:`tacumi_transfer.episode.stages.Scene`);
+    unknown keys raise ``TypeError``."""
+    doc = dict(doc.model_dump() if hasattr(doc, "model_dump") else doc)
     clips = tuple(ClipPose(**{k: float(v) for k, v in c.items()}) for c in doc.pop("clips"))
     for key in ("anchor", "clip_size"):
         if key in doc:

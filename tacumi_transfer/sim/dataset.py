@@ -1,15 +1,24 @@
-"""Write datasets of synthetic demonstrations (handheld and teleop): episode files plus the manifest."""
+"""Write datasets of synthetic demonstrations (handheld and teleop): episode files plus the manifest.
+
+Episode ``i`` of a dataset with seed ``S`` is generated from its own seed
+(:func:`episode_seed`), so the files are identical however many worker processes
+generate them and in whatever order.
+"""
 
 from __future__ import annotations
 
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from ..episode.io import write_episode
-from ..episode.manifest import DatasetManifest, ManifestEntry, write_manifest
+from ..episode.manifest import DatasetManifest, ManifestEntry, episode_name, write_manifest
 from .handheld import HandheldConfig, generate_handheld_episode
+
+DOMAINS = ("handheld", "teleop")
 
 
 def split_for(index: int, n: int) -> str:
@@ -32,8 +41,12 @@ TELEOP_SEED_OFFSET = 10_000
 """Teleop episode seeds are drawn apart from the handheld ones, so their layouts are new boards."""
 
 
-def episode_name(domain: str, index: int) -> str:
-    return f"{domain}_{index:04d}.h5"
+def default_config(domain: str, camera: bool = True):
+    if domain == "handheld":
+        return HandheldConfig(render_camera=camera)
+    from .teleop import quick_teleop_config
+
+    return quick_teleop_config(render_camera=camera)
 
 
 def generate_dataset_episode(domain: str, index: int, seed: int, config=None):
@@ -52,21 +65,52 @@ def dataset_manifest(domain: str, episodes: int) -> DatasetManifest:
         for i in range(episodes)])
 
 
-def write_handheld_dataset(out: str | Path, *, episodes: int, seed: int = 0,
-                           config: HandheldConfig = HandheldConfig(), progress: bool = True) -> DatasetManifest:
-    """Generate ``episodes`` demonstrations into ``out`` with a manifest (deterministic for ``seed``)."""
-    return _write_dataset(Path(out), "handheld", episodes, seed, config, progress)
+def _generate_job(job: tuple[str, str, int, int, object]) -> str:
+    """One episode in a worker process (top level so it pickles)."""
+    domain, folder, index, seed, config = job
+    path = Path(folder) / episode_name(domain, index)
+    write_episode(path, generate_dataset_episode(domain, index, seed, config))
+    return str(path)
 
 
-def write_teleop_dataset(out: str | Path, *, episodes: int, seed: int = 0, config=None,
-                         progress: bool = True) -> DatasetManifest:
-    """``episodes`` teleoperated robot demonstrations (:mod:`.teleop`); every episode is a test episode."""
-    return _write_dataset(Path(out), "teleop", episodes, seed, config, progress)
+def write_dataset(out: str | Path, domain: str, *, episodes: int, seed: int = 0, camera: bool = True, config=None,
+                  workers: int = 1, progress: bool = True, indices=None) -> DatasetManifest:
+    """Generate ``episodes`` demonstrations of ``domain`` into ``out`` with a manifest, on ``workers`` processes.
 
-
-def _write_dataset(out: Path, domain: str, episodes: int, seed: int, config, progress: bool) -> DatasetManifest:
-    for i in tqdm(range(episodes), desc=f"{domain} demos", unit="episode", disable=not progress):
-        write_episode(out / episode_name(domain, i), generate_dataset_episode(domain, i, seed, config))
+    ``indices`` limits the work to some episodes (resuming); the manifest always lists all of them.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = config if config is not None else default_config(domain, camera)
+    if not camera and hasattr(config, "render_camera"):
+        config = replace(config, render_camera=False)
+    todo = list(range(episodes)) if indices is None else list(indices)
+    jobs = [(domain, str(out), i, seed, config) for i in todo]
+    bar = tqdm(total=len(jobs), desc=f"{domain} demos", unit="episode", disable=not progress)
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for _ in pool.map(_generate_job, jobs):
+                bar.update()
+    else:
+        for job in jobs:
+            _generate_job(job)
+            bar.update()
+    bar.close()
     manifest = dataset_manifest(domain, episodes)
     write_manifest(out, manifest)
     return manifest
+
+
+def write_handheld_dataset(out: str | Path, *, episodes: int, seed: int = 0,
+                           config: HandheldConfig = HandheldConfig(), progress: bool = True,
+                           workers: int = 1) -> DatasetManifest:
+    """Generate ``episodes`` demonstrations into ``out`` with a manifest (deterministic for ``seed``)."""
+    return write_dataset(out, "handheld", episodes=episodes, seed=seed, config=config, progress=progress,
+                         workers=workers)
+
+
+def write_teleop_dataset(out: str | Path, *, episodes: int, seed: int = 0, config=None,
+                         progress: bool = True, workers: int = 1) -> DatasetManifest:
+    """``episodes`` teleoperated robot demonstrations (:mod:`.teleop`); every episode is a test episode."""
+    return write_dataset(out, "teleop", episodes=episodes, seed=seed, config=config, progress=progress,
+                         workers=workers)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration.ft_payload import payload_wrench  # noqa: F401  (the sensor model's tool load)
+from ..wrench import payload_wrench  # noqa: F401  (the sensor model's tool load)
 from ..transforms import perturb_pose
 
 

@@ -117,7 +117,7 @@ def interpolate_poses(timestamps: np.ndarray, xyzquat: np.ndarray, clock: np.nda
     """
     timestamps = np.asarray(timestamps, dtype=np.float64)
     xyzquat = np.asarray(xyzquat, dtype=np.float64)
-    out = np.full((len(clock), 7), np.nan)
+    out = np.full((len(clock), xyzquat.shape[1]), np.nan)
     inside = (clock >= timestamps[0]) & (clock <= timestamps[-1])
     for j in range(3):
         out[inside, j] = np.interp(clock[inside], timestamps, xyzquat[:, j])

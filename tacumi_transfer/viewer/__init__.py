@@ -1,5 +1,5 @@
-"""3-D replay viewer (meshcat)."""
+"""3-D replay viewer (meshcat), served on the loopback interface only."""
 
-from .meshcat_view import ReplayViewer, ViewerData, load_viewer_data
+from .meshcat_view import ReplayViewer, ViewerData, export_html, load_viewer_data, serve
 
-__all__ = ["ReplayViewer", "ViewerData", "load_viewer_data"]
+__all__ = ["ReplayViewer", "ViewerData", "export_html", "load_viewer_data", "serve"]

@@ -1,15 +1,16 @@
-"""3-D replay viewer (meshcat): the simulated Pandas beside the demo's TCP path and a ghost gripper.
+"""3-D replay viewer (meshcat): the simulated robots beside the demo's TCP path and a ghost gripper.
 
 Scene, in the board (world) frame: the board and clips from the episode's
-scene description; per arm the Panda drawn with example-robot-data's
-collision meshes (about 1 % of the visual meshes' bytes, so an export stays
+scene description; per arm the robot drawn with its collision meshes (about 1 % of the visual meshes' bytes, so an export stays
 small) and the TacUMI gripper as a box at the flange; the demo's TCP path of
 each hand as a line and a translucent ghost gripper following the demo pose
 that the robot is tracking (through the time map). Works on replayed
 episodes (``tacumi-transfer replay``) and teleop episodes (no ghost there).
 
-``serve`` keeps a meshcat server on 127.0.0.1 running the animation;
-``export_html`` writes the same scene as one static page.
+:func:`serve` keeps a meshcat server on 127.0.0.1 (and nowhere else) running the animation
+until Ctrl-C, SIGTERM or SIGHUP; ``export_html`` writes the same scene as one static page.
+Both talk to a server that :func:`tacumi_transfer.viewer.server.loopback_server` starts and
+always stops.
 """
 
 from __future__ import annotations
@@ -21,8 +22,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..episode.io import EpisodeFile
+from ..episode.io import EpisodeFile, EpisodeSource, open_source, source_name
+from ..episode.stages import base_poses
 from ..errors import InputError
+from ..robots import DEFAULT_ROBOT
 from ..transforms import homogeneous, matrix_from_xyzquat
 
 ARMS = ("left", "right")
@@ -41,15 +44,21 @@ class ViewerData:
     demo_path_world: dict[str, np.ndarray] | None
     """(M, 3) demo TCP positions, per arm."""
     scene: dict | None
+    robot: str = DEFAULT_ROBOT
 
 
-def load_viewer_data(path: str | os.PathLike, *, fps: float = 10.0, max_frames: int = 150) -> ViewerData:
+def load_viewer_data(source: EpisodeSource, *, fps: float = 10.0, max_frames: int = 150) -> ViewerData:
     """Subsample a robot episode to at most ``max_frames`` frames at ``fps`` (longer episodes are sped up)."""
-    path = str(path)
-    with EpisodeFile(path) as ep:
+    path = source_name(source)
+    if not (np.isfinite(fps) and 0.1 <= fps <= 120.0):
+        raise InputError(f"--fps must lie within 0.1-120, got {fps:g}")
+    if max_frames < 2:
+        raise InputError(f"--frames must be at least 2, got {max_frames}")
+    with open_source(source) as ep:
         meta = ep.metadata
-        if "T_world_base" not in meta.extra:
-            raise InputError("not a robot episode (no base placement in metadata)", file=path)
+        record = meta.stage
+        if record is None or not hasattr(record, "T_world_base"):
+            raise InputError("not a robot episode (its stage record has no base placement)", file=path)
         key = "right/joint_position"
         if not ep.has_stream(key):
             raise InputError("robot episode has no joint positions", file=path, stream=key)
@@ -57,19 +66,20 @@ def load_viewer_data(path: str | os.PathLike, *, fps: float = 10.0, max_frames: 
         n = int(min(max_frames, max(2, (t_all[-1] - t_all[0]) * fps)))
         idx = np.linspace(0, len(t_all) - 1, n).round().astype(int)
         q = {a: np.asarray(ep.stream(f"{a}/joint_position").data[()])[idx] for a in ARMS}
-        T_world_base = {a: np.asarray(meta.extra["T_world_base"][a]) for a in ARMS}
+        T_world_base = base_poses(record)
         ghost, demo_path = None, None
-        mapped = _mapped_path(meta.extra, path)
+        mapped = _mapped_path(record)
         if mapped is not None and ep.has_stream("right/demo_time"):
             demo_time = np.asarray(ep.stream("right/demo_time").data[()])[idx]
             ghost, demo_path = _demo_tcp(mapped, T_world_base, demo_time)
-        return ViewerData(t_all[idx], q, T_world_base, ghost, demo_path, meta.extra.get("scene"))
+        scene = None if record.scene is None else record.scene.model_dump()
+        return ViewerData(t_all[idx], q, T_world_base, ghost, demo_path, scene, getattr(record, "robot", DEFAULT_ROBOT))
 
 
-def _mapped_path(extra: dict, path: str) -> str | None:
+def _mapped_path(record) -> str | None:
     """The mapped episode a replay came from (retimed -> mapped), if it is still where it was written."""
-    retimed = extra.get("retimed")
-    mapped = extra.get("mapped")
+    retimed = getattr(record, "retimed", None)
+    mapped = getattr(record, "mapped", None)
     for candidate in (mapped, retimed and Path(retimed).with_name(Path(retimed).name.replace("_retimed", "_mapped"))):
         if candidate and Path(candidate).is_file():
             return str(candidate)
@@ -94,20 +104,20 @@ def _demo_tcp(mapped: str, T_world_base: dict, demo_time: np.ndarray):
 class ReplayViewer:
     """Builds the meshcat scene and its animation (see module docstring)."""
 
-    def __init__(self, data: ViewerData, zmq_url: str | None = None) -> None:
+    def __init__(self, data: ViewerData, zmq_url: str) -> None:
         import meshcat
         import pinocchio as pin
         from pinocchio.visualize import MeshcatVisualizer
 
-        from ..mapping.panda import load_panda
-
         import contextlib
         import sys
 
+        from ..robots import load_robot
+
         self.data = data
         with contextlib.redirect_stdout(sys.stderr):  # meshcat announces its URL on stdout; keep --json clean
-            self.vis = meshcat.Visualizer(zmq_url=zmq_url) if zmq_url else meshcat.Visualizer()
-        arm = load_panda()
+            self.vis = meshcat.Visualizer(zmq_url=zmq_url)
+        arm = load_robot(data.robot)
         self.model = arm.model
         geom = pin.buildGeomFromUrdf(arm.model, str(arm.urdf_path), pin.COLLISION, package_dirs=[str(arm.package_dir)])
         self.geom = geom
@@ -115,7 +125,7 @@ class ReplayViewer:
         for a in ARMS:
             viz = MeshcatVisualizer(arm.model, geom, geom)
             viz.initViewer(viewer=self.vis)
-            viz.loadViewerModel(rootNodeName=f"{a}_panda", visual_color=[0.85, 0.85, 0.88, 1.0])
+            viz.loadViewerModel(rootNodeName=f"{a}_{arm.name}", visual_color=[0.85, 0.85, 0.88, 1.0])
             self.viz[a] = viz
         self.flange_id = arm.flange_id
         self._static_scene()
@@ -177,6 +187,38 @@ class ReplayViewer:
         self.animate()
         write_text_atomic(out, self.vis.static_html())
         return Path(out)
+
+
+def export_html(data: ViewerData, out: str | os.PathLike) -> Path:
+    """Write the animation of ``data`` as one self-contained page (a loopback server runs meanwhile)."""
+    from .server import exit_on_signals, loopback_server
+
+    with exit_on_signals(), loopback_server() as (zmq_url, _):
+        return ReplayViewer(data, zmq_url).export_html(out)
+
+
+def serve(source: EpisodeSource, *, fps: float = 10.0, max_frames: int = 150, as_json: bool = False) -> int:
+    """Serve the animation on 127.0.0.1 until Ctrl-C, SIGTERM or SIGHUP; the server ends with it."""
+    import json
+    import sys
+    import time
+
+    from .server import _Terminated, exit_on_signals, loopback_server
+
+    data = load_viewer_data(source, fps=fps, max_frames=max_frames)
+    try:
+        with exit_on_signals(), loopback_server() as (zmq_url, web_url):
+            viewer = ReplayViewer(data, zmq_url)
+            viewer.animate(fps)
+            if as_json:
+                print(json.dumps({"url": web_url, "frames": len(data.time)}), flush=True)
+            else:
+                print(f"meshcat on 127.0.0.1 only: {web_url}  -- Ctrl-C to stop", flush=True)
+            while True:
+                time.sleep(0.5)
+    except (KeyboardInterrupt, _Terminated):
+        print("viewer stopped", file=sys.stderr)
+        return 0
 
 
 def _translation(p) -> np.ndarray:

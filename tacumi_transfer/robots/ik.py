@@ -1,4 +1,4 @@
-"""Inverse kinematics of TCP trajectories on the Panda (Pinocchio), frame by frame.
+"""Inverse kinematics of TCP trajectories on a robot arm (Pinocchio), frame by frame.
 
 Per frame, warm-started from the previous solution, damped least squares on the
 6-D pose error in the TCP frame:
@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
 
-from .panda import PandaArm
+from .model import RobotModel
 
 
 @dataclass(frozen=True)
@@ -43,13 +43,13 @@ class IkOptions:
 @dataclass
 class IkTrajectory:
     q: np.ndarray
-    """(N, 7) joint positions (rad)."""
+    """(N, dof) joint positions (rad)."""
     position_residual_m: np.ndarray
     rotation_residual_rad: np.ndarray
     reached: np.ndarray
     """(N,) residual within tolerance."""
     at_limit: np.ndarray
-    """(N, 7) joints sitting on their (margined) bound at the solution."""
+    """(N, dof) joints sitting on their (margined) bound at the solution."""
     iterations: np.ndarray
     jumps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     """Frame indices where the joint change from the previous frame exceeds ``max_step_rad``."""
@@ -62,8 +62,9 @@ class IkTrajectory:
 class IkSolver:
     """Warm-started DLS IK with clamped joint limits and a null-space posture term."""
 
-    def __init__(self, arm: PandaArm, options: IkOptions = IkOptions()) -> None:
+    def __init__(self, arm: RobotModel, options: IkOptions = IkOptions()) -> None:
         self.arm, self.opt = arm, options
+        self.data = arm.create_data()  # this solver's own workspace: never shared
         self.lo = arm.q_min + options.limit_margin_rad
         self.hi = arm.q_max - options.limit_margin_rad
         self.mid = (arm.q_min + arm.q_max) / 2
@@ -73,7 +74,7 @@ class IkSolver:
 
     def solve(self, T_target: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, float, float, int]:
         """One frame: ``(q, position residual m, rotation residual rad, iterations)``."""
-        model, data, fid, opt = self.arm.model, self.arm.data, self.arm.tcp_id, self.opt
+        model, data, fid, opt = self.arm.model, self.data, self.arm.tcp_id, self.opt
         target = pin.SE3(T_target[:3, :3], T_target[:3, 3])
         lo, hi = self.lo, self.hi
         q = np.minimum(np.maximum(q0, lo), hi)
@@ -109,21 +110,19 @@ class IkSolver:
         return q, float(np.sqrt(ep)), float(np.sqrt(er)), it
 
     def _restart_seeds(self, q: np.ndarray) -> list[np.ndarray]:
-        """The home posture and the current one with the wrist (joint 7) turned half a turn back."""
-        from .panda import Q_HOME
-
-        seeds = [Q_HOME.copy()]
+        """The home posture and the current one with the wrist (the last joint) turned half a turn back."""
+        seeds = [self.arm.q_home.copy()]
         for shift in (-np.pi, np.pi):
             s = q.copy()
-            s[6] += shift
-            if self.lo[6] <= s[6] <= self.hi[6]:
+            s[-1] += shift
+            if self.lo[-1] <= s[-1] <= self.hi[-1]:
                 seeds.append(s)
         return seeds
 
     def solve_trajectory(self, T_targets: np.ndarray, q0: np.ndarray) -> IkTrajectory:
         """Every frame of ``T_targets`` (N, 4, 4; ``T_base_tcp``), warm-started from ``q0``."""
         n = len(T_targets)
-        Q = np.empty((n, 7))
+        Q = np.empty((n, self.arm.dof))
         pos, rot, its = np.empty(n), np.empty(n), np.empty(n, dtype=int)
         q = np.asarray(q0, dtype=float)
         tol_p, tol_r = self.opt.tol_position_m * 1.5, self.opt.tol_rotation_rad * 1.5

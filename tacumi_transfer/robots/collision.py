@@ -1,9 +1,9 @@
-"""Self-collision and arm-arm collision of Pandas carrying the TacUMI gripper (Pinocchio + coal).
+"""Self-collision and arm-arm collision of arms carrying the TacUMI gripper (Pinocchio + coal).
 
-Collision geometry: example-robot-data's Panda collision meshes without the
-Franka hand (the TacUMI gripper replaces it), plus the gripper URDF's collision
-primitives fixed to ``panda_link8``. Self-collision pairs: all pairs minus the
-SRDF's disabled ones and the gripper against the links it is bolted to.
+Collision geometry: the robot's collision meshes without its own hand (``hand_links`` in
+``robot.yaml``; the TacUMI gripper replaces it), plus the gripper URDF's collision
+primitives fixed to the flange. Self-collision pairs: all pairs minus the SRDF's disabled
+ones and the gripper against the links it is bolted to (``gripper_neighbours``).
 """
 
 from __future__ import annotations
@@ -14,11 +14,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from ..robots import default_gripper
-from .panda import FLANGE, PandaArm
-
-_HAND_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
-_GRIPPER_NEIGHBOURS = ("panda_link6", "panda_link7", "panda_link8")
+from .gripper import default_gripper
+from .model import RobotModel
 
 
 @dataclass
@@ -30,7 +27,7 @@ class ArmCollisionModel:
 
     def q_full(self, q_arm: np.ndarray) -> np.ndarray:
         q = pin.neutral(self.model)
-        q[:7] = q_arm
+        q[:len(q_arm)] = q_arm  # arm joints come first; the locked hand joints stay neutral
         return q
 
     def self_collision(self, q_arm: np.ndarray) -> bool:
@@ -41,18 +38,19 @@ class ArmCollisionModel:
         return list(self.geom_data.oMg)
 
 
-def build_collision_model(arm: PandaArm) -> ArmCollisionModel:
-    full = arm._full_model
-    panda = pin.buildGeomFromUrdf(full, str(arm.urdf_path), pin.COLLISION, package_dirs=[str(arm.package_dir)])
+def build_collision_model(arm: RobotModel) -> ArmCollisionModel:
+    full = arm.full_model
+    robot_geom = pin.buildGeomFromUrdf(full, str(arm.urdf_path), pin.COLLISION, package_dirs=[str(arm.package_dir)])
     geom = pin.GeometryModel()
-    for obj in panda.geometryObjects:
-        if full.frames[obj.parentFrame].name not in _HAND_LINKS:
+    hand_links = set(arm.spec.hand_links)
+    for obj in robot_geom.geometryObjects:
+        if full.frames[obj.parentFrame].name not in hand_links:
             geom.addGeometryObject(obj.copy())
     gripper = default_gripper()
     g_geom = pin.buildGeomFromUrdf(gripper.model, str(gripper.urdf_path), pin.COLLISION)
     g_data = g_geom.createData()
     pin.updateGeometryPlacements(gripper.model, gripper.data, g_geom, g_data, pin.neutral(gripper.model))
-    flange = full.getFrameId(FLANGE)
+    flange = full.getFrameId(arm.flange)
     frame = full.frames[flange]
     added = []
     for obj, oMg in zip(g_geom.geometryObjects, g_data.oMg):
@@ -61,8 +59,10 @@ def build_collision_model(arm: PandaArm) -> ArmCollisionModel:
         geom.addGeometryObject(new)
         added.append(name)
     geom.addAllCollisionPairs()
-    pin.removeCollisionPairs(full, geom, str(arm.srdf_path))
-    neighbours = [o.name for o in geom.geometryObjects if full.frames[o.parentFrame].name in _GRIPPER_NEIGHBOURS]
+    if arm.srdf_path is not None:
+        pin.removeCollisionPairs(full, geom, str(arm.srdf_path))
+    neighbour_links = set(arm.spec.gripper_neighbours)
+    neighbours = [o.name for o in geom.geometryObjects if full.frames[o.parentFrame].name in neighbour_links]
     for a in added:
         for b in added + neighbours:
             if a != b:

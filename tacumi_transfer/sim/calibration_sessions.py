@@ -16,22 +16,22 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..mapping.panda import Q_HOME, load_panda
-from ..robots import Payload, default_gripper
+from ..robots import default_gripper, load_robot
+from ..wrench import Payload
 from ..transforms import perturb_pose
 
 
-def flange_pose(q_arm: np.ndarray) -> np.ndarray:
-    """``T_base_flange`` for 7 arm joints (example-robot-data Panda, Pinocchio forward kinematics)."""
-    arm = load_panda()
+def flange_pose(q_arm: np.ndarray, robot: str = "panda") -> np.ndarray:
+    """``T_base_flange`` of the robot's arm joints (Pinocchio forward kinematics)."""
+    arm = load_robot(robot)
     return arm.fk(q_arm, arm.flange_id)
 
 
 def random_arm_configurations(n: int, rng: np.random.Generator, spread_rad: float = 0.6) -> np.ndarray:
     """``n`` configurations around the home posture, inside the joint limits with a margin."""
-    arm = load_panda()
+    arm = load_robot("panda")
     lo, hi = arm.q_min + 0.1, arm.q_max - 0.1
-    q = Q_HOME + rng.uniform(-spread_rad, spread_rad, size=(n, 7))
+    q = arm.q_home + rng.uniform(-spread_rad, spread_rad, size=(n, arm.dof))
     return np.clip(q, lo, hi)
 
 
@@ -173,7 +173,7 @@ def synthetic_pivot_session(n_poses: int = 40, seed: int = 0, *, tilt_deg: float
 
 def _board_points(rng: np.random.Generator, noise_m: float = 5e-4) -> dict:
     """The default board's fiducials as the calibrated TCP touches them in the tracking world."""
-    from ..sim.board import BOARD_FIDUCIALS, default_T_vive_world
+    from .board import BOARD_FIDUCIALS, default_T_vive_world
 
     T = default_T_vive_world()
     vive = BOARD_FIDUCIALS @ T[:3, :3].T + T[:3, 3] + rng.normal(0, noise_m / np.sqrt(3), BOARD_FIDUCIALS.shape)
@@ -195,7 +195,7 @@ def write_calibration_sessions(out, *, seed: int = 0, n_pairs: int = 30, n_outli
 
     from .._atomic import write_text_atomic
     from ..episode.io import write_episode
-    from ..sim.board import default_T_vive_world
+    from .board import default_T_vive_world
 
     out = Path(out)
     he = synthetic_hand_eye_session(n_pairs, seed, n_outliers=n_outliers)

@@ -1,41 +1,23 @@
-"""Robot and gripper descriptions from ``robots/``, loaded with Pinocchio.
+"""The TacUMI gripper: frame placements and the payload below its sensors, from its URDF (Pinocchio).
 
 Geometry the calibration needs (flange-to-TCP, flange-to-F/T-sensor, the payload
-distal of the sensor) comes from the URDF here, not from constants in code.
+distal of the sensor) comes from ``robots/tacumi_gripper.urdf``, never from constants in code.
 """
 
 from __future__ import annotations
 
 import os
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from ..wrench import Payload
+from .paths import robots_dir
+
 GRIPPER_URDF = "tacumi_gripper.urdf"
-
-
-def robots_dir() -> Path:
-    """The ``robots/`` folder (``TACUMI_ROBOTS_DIR`` overrides the repository's)."""
-    override = os.environ.get("TACUMI_ROBOTS_DIR")
-    return Path(override) if override else Path(__file__).resolve().parent.parent / "robots"
-
-
-@dataclass(frozen=True)
-class Payload:
-    """Rigid-body inertia of what hangs below a sensor, in the sensor frame."""
-
-    mass: float
-    com: np.ndarray
-    """Centre of mass (m) in the sensor frame."""
-    inertia_com: np.ndarray
-    """3x3 rotational inertia about the centre of mass (kg m^2), sensor axes."""
-
-    def as_pinocchio(self) -> pin.Inertia:
-        return pin.Inertia(self.mass, self.com, self.inertia_com)
 
 
 class GripperModel:
@@ -115,35 +97,3 @@ def _descendants(children: dict[str, list[str]], root: str) -> list[str]:
 @lru_cache(maxsize=1)
 def default_gripper() -> GripperModel:
     return GripperModel()
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """Franka's FCI joint limits (rad, rad/s, rad/s^2, rad/s^3, Nm) with libfranka's margin."""
-
-    q_min: np.ndarray
-    q_max: np.ndarray
-    dq_max: np.ndarray
-    ddq_max: np.ndarray
-    dddq_max: np.ndarray
-    tau_max: np.ndarray
-    velocity_epsilon: float
-    lost_packets: int
-    control_period_s: float
-
-    @property
-    def dq_max_planning(self) -> np.ndarray:
-        """Velocity limit to plan against: ``dq_max - eps - lost_packets * period * ddq_max``."""
-        return self.dq_max - self.velocity_epsilon - self.lost_packets * self.control_period_s * self.ddq_max
-
-
-def load_franka_limits(path: str | os.PathLike | None = None) -> JointLimits:
-    """Read ``robots/franka_limits.yaml`` (``yaml.safe_load``)."""
-    import yaml
-
-    path = Path(path) if path else robots_dir() / "franka_limits.yaml"
-    doc = yaml.safe_load(path.read_text())
-    margin = doc["libfranka_margin"]
-    arrays = {k: np.asarray(doc[k], dtype=float) for k in ("q_min", "q_max", "dq_max", "ddq_max", "dddq_max", "tau_max")}
-    return JointLimits(**arrays, velocity_epsilon=float(margin["velocity_epsilon"]),
-                       lost_packets=int(margin["lost_packets"]), control_period_s=float(margin["control_period_s"]))

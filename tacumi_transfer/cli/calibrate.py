@@ -1,0 +1,50 @@
+"""``calibrate {tracker,pivot,ft,board}``: the rig's calibrations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .common import EXIT_OK, fmt_matrix, print_json
+
+
+def cmd_calibrate(args) -> int:
+    from ..pipeline import CalibrateStage
+
+    report = CalibrateStage(args.which, args.input, args.out).run()
+    cal = report.calibration
+    if args.json:
+        print_json(cal.model_dump())
+        return EXIT_OK
+    if cal.kind == "tracker":
+        print(f"tracker-to-TCP from {cal.n_samples} pairs ({cal.n_inliers} inliers): "
+              f"residual RMS {cal.residual_rms_mm:.3f} mm, {cal.residual_rms_deg:.4f} deg")
+        print("T_flange_tracker =\n" + fmt_matrix(cal.T_flange_tracker) + "\nT_base_world =\n"
+              + fmt_matrix(cal.T_base_world))
+    elif cal.kind == "board":
+        print(f"board registration from {cal.n_samples} points: residual RMS {cal.residual_rms_mm:.3f} mm")
+        print("T_vive_world =\n" + fmt_matrix(cal.T_vive_world))
+    elif cal.kind == "pivot":
+        print(f"pivot from {cal.n_samples} poses ({cal.n_inliers} inliers): residual RMS {cal.residual_rms_mm:.3f} mm")
+        print(f"p_tracker_tcp = {np.round(cal.p_tracker_tcp, 5).tolist()} m")
+    else:
+        print(f"F/T payload from {cal.n_samples} orientations (condition number {cal.condition_number:.1f}): "
+              f"residual RMS {cal.residual_rms_force_n:.4f} N, {cal.residual_rms_torque_nm:.5f} Nm")
+        print(f"mass {cal.mass:.4f} kg, com {np.round(np.array(cal.com) * 1e3, 2).tolist()} mm, "
+              f"force bias {np.round(cal.force_bias, 4).tolist()} N, torque bias {np.round(cal.torque_bias, 5).tolist()} Nm")
+    if args.out:
+        print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("calibrate", help="tracker-to-TCP, pivot or F/T payload calibration")
+    csub = p.add_subparsers(dest="which", required=True, metavar="KIND")
+    for kind, text in (("tracker", "robot-world-hand-eye: T_base_flange X = Y T_world_tracker"),
+                       ("pivot", "pivot calibration of the TCP in the tracker frame"),
+                       ("ft", "F/T bias, payload mass and centre of mass (Kubus)"),
+                       ("board", "board registration: T_vive_world from touched board points")):
+        c = csub.add_parser(kind, help=text, description=text)
+        c.add_argument("input", help="JSON samples or a calibration-session episode (.h5)")
+        c.add_argument("--out", help="write the calibration YAML here")
+        c.add_argument("--json", action="store_true", help="print the result as JSON")
+        c.set_defaults(func=cmd_calibrate)

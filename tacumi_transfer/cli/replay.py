@@ -1,0 +1,156 @@
+"""``replay``, ``compare``, ``view``: the robot re-enacts the demo, and how its forces compare."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..pipeline import CompareStage, ExportViewStage, ReplayStage, parse_latency
+from .common import EXIT_OK, number, print_json
+from .kinematics import report_latencies
+
+
+def _drop_grasp(text: str) -> tuple[str, int]:
+    arm, _, k = text.partition(":")
+    try:
+        return arm, int(k)
+    except ValueError:
+        raise InputError(f"--drop-grasp wants ARM:K (e.g. left:1), got {text!r}") from None
+
+
+def cmd_replay(args) -> int:
+    from ..replay import ReplayConfig
+    from ..sim.sensors import CameraModel
+
+    config = ReplayConfig(physics_rate_hz=args.physics_rate, solver_iterations=args.solver_iterations,
+                          camera=CameraModel(rate_hz=args.camera_rate) if args.camera_rate > 0 else None,
+                          nudge_m=args.nudge_um * 1e-6,
+                          drop_grasps=tuple(_drop_grasp(d) for d in args.drop_grasp or ()))
+    report = ReplayStage(args.retimed, args.out, config, args.scene).run(progress=not args.json)
+    summary = report.summary()
+    if args.json:
+        print_json(summary)
+        return EXIT_OK
+    r = report.result
+    print(f"replayed {r.robot_s:.1f} s of robot time in {r.wall_s:.1f} s "
+          f"({r.real_time_factor:.2f}x real time); clips holding the cable: {r.clips}")
+    for t, arm, caught in r.caught:
+        print(f"  {t:8.2f} s  {arm:5s} jaw closed {'on the cable' if caught else 'on nothing'}")
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def _inject(text: str | None):
+    if not text:
+        return None
+    parts = text.split(",")
+    try:
+        deg, mm = float(parts[0]), float(parts[1])
+        axis = parts[2] if len(parts) > 2 else "z"
+        if axis not in ("x", "y", "z") or len(parts) > 3 or not (np.isfinite(deg) and np.isfinite(mm)):
+            raise ValueError(axis)
+        if abs(deg) > 90 or abs(mm) > 200:
+            raise ValueError(text)
+    except (ValueError, IndexError):
+        raise InputError("--inject-error wants DEG,MM[,AXIS] (e.g. 5,10 or 5,10,x; |DEG| <= 90, |MM| <= 200)") from None
+    return deg, mm * 1e-3, axis
+
+
+def cmd_compare(args) -> int:
+    stage = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
+                         _inject(args.inject_error), args.floor, args.plots, args.bandwidth)
+    report = stage.run()
+    report_latencies(report.latencies)
+    if args.json:
+        print_json(report.summary())
+        return EXIT_OK
+    results = report.results
+    for name, r in results.items():
+        o, per_skill = r.overall, r.skill_force_nrmse()
+        print(f"{name}: force NRMSE {o.force_nrmse:.3f} (per skill: median {per_skill['median']:.3f}, "
+              f"duration-weighted {per_skill['duration_weighted']:.3f}), torque NRMSE {o.torque_nrmse:.3f}; "
+              f"verdicts {r.verdict_counts()}")
+        print("  per-axis NRMSE " + " ".join(f"{a} {v:.3f}" for a, v in o.nrmse.items()))
+        if r.frame_fit is not None:
+            ff = r.frame_fit
+            print(f"  frame fit: rotation {np.round(ff.rotation_deg, 2).tolist()} deg, "
+                  f"offset {np.round(ff.offset_mm, 1).tolist()} mm ({ff.samples} samples)")
+        if "floor" in r.extra:
+            fl = r.extra["floor"]
+            print(f"  repeatability floor (nudged replay): force NRMSE {fl['force_nrmse']:.3f}, per-skill median "
+                  f"{fl['skill_median']:.3f}; skills beyond 2x their floor and the match threshold: "
+                  f"{fl['skills_above_floor']}/{len(r.skills)}")
+        rise = r.extra.get("rise")
+        if rise:
+            print("  rise over the calibrated run: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items()))
+    print(f"{'#':>3} {'skill':20s} {'demo s':>13} {'F nrmse':>8} {'T nrmse':>8} {'r(fx,fy,fz)':>20} "
+          f"{'peak demo':>9} {'peak sim':>8}  verdict")
+    for s in results["calibrated"].skills:
+        r = ", ".join("nan" if np.isnan(s.pearson[a]) else f"{s.pearson[a]:.2f}" for a in ("fx", "fy", "fz"))
+        print(f"{s.index:3d} {s.class_name:20s} {s.demo_start:6.1f}-{s.demo_end:6.1f} {s.force_nrmse:8.3f} "
+              f"{s.torque_nrmse:8.3f} {r:>20} {s.peak_force_demo_n:9.2f} {s.peak_force_replay_n:8.2f}  {s.verdict}")
+    for p in report.plots:
+        print(f"wrote {p}")
+    return EXIT_OK
+
+
+def cmd_view(args) -> int:
+    if args.export:
+        report = ExportViewStage(args.episode, args.export, args.fps, args.frames).run()
+        summary = report.summary()
+        if args.json:
+            print_json(summary)
+        else:
+            print(f"wrote {summary['out']} ({summary['bytes'] / 1e6:.1f} MB, {summary['frames']} frames)")
+        return EXIT_OK
+    from ..viewer import serve
+
+    return serve(args.episode, fps=args.fps, max_frames=args.frames, as_json=args.json)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("replay", help="replay a retimed demo on two simulated robots in the cable world (PyBullet)")
+    p.add_argument("retimed", help="retimed episode from `tacumi-transfer retime`")
+    p.add_argument("--out", required=True, help="output robot episode")
+    p.add_argument("--scene", help="scene description YAML (board layout) when the episode carries none")
+    p.add_argument("--physics-rate", type=number(30.0, 10000.0), default=240.0,
+                   help="physics = control rate in Hz (default 240, the demos' rate; 1000 follows every 1 kHz sample)")
+    p.add_argument("--solver-iterations", type=number(1, 1000, integer=True), default=30,
+                   help="PyBullet constraint-solver iterations")
+    p.add_argument("--camera-rate", type=number(0.0, 240.0), default=0.0,
+                   help="third-person camera rate in Hz (default 0: none)")
+    p.add_argument("--nudge-um", type=number(-10000.0, 10000.0), default=0.0,
+                   help="shift both bases this many micrometres along world x: a repeatability run for "
+                        "`compare --floor` (e.g. 10)")
+    p.add_argument("--drop-grasp", action="append", metavar="ARM:K",
+                   help="fault injection for tests: skip ARM's K-th jaw closing (0-based; repeatable)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("compare", help="per-skill wrench comparison: replayed robot vs mapped demo, in {R}")
+    p.add_argument("demo", help="the handheld demo episode")
+    p.add_argument("replayed", help="its replay from `tacumi-transfer replay`")
+    p.add_argument("--calibration", action="append", metavar="YAML",
+                   help="tracker, board and ft calibration files (repeat)")
+    p.add_argument("--inject-error", metavar="DEG,MM[,AXIS]",
+                   help="also compare with a sensor-frame calibration error: DEG about the sensor AXIS (default z), "
+                        "MM along its x")
+    p.add_argument("--bandwidth", type=number(0.1, 100.0), default=4.0,
+                   help="common low-pass in Hz (default 4: below the hand tremor band, 8-12 Hz)")
+    p.add_argument("--floor", metavar="NUDGED",
+                   help="a second replay of the same retimed file with `replay --nudge-um`: the simulator's own "
+                        "repeatability, reported per skill beside the mismatch")
+    p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto|left=..,right=..",
+                   help="the trackers' latencies, as given to `map` (default 0)")
+    p.add_argument("--plots", metavar="DIR", help="write overlay and per-skill plots (PNG) here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("view", help="3-D replay in meshcat: simulated robots, demo TCP path, ghost gripper")
+    p.add_argument("episode", help="replayed (or teleop) robot episode")
+    p.add_argument("--export", metavar="FILE", help="write a static HTML animation instead of serving live")
+    p.add_argument("--fps", type=number(0.1, 120.0), default=10.0, help="animation frames per second (default 10)")
+    p.add_argument("--frames", type=number(2, 100000, integer=True), default=150,
+                   help="at most this many frames (default 150)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_view)

@@ -1,0 +1,217 @@
+"""Typed stage records: what each pipeline stage wrote about an episode, validated on read.
+
+Every episode made by a stage carries one record in ``/metadata`` (attribute ``stage``,
+JSON), a pydantic model per stage, so a stage reading its input gets typed fields or a
+one-line error naming the file and the field, never a ``KeyError`` deep inside:
+
+- :class:`Recorded`: a demonstration as recorded (generator, seed and scene for simulated
+  ones; nothing required for real ones);
+- :class:`Synchronised`: resampled onto one clock (``sync``);
+- :class:`Teleop`: a teleoperated robot demonstration (the robot, its bases, the scene);
+- :class:`Mapped` (``map``) -> :class:`Retimed` (``retime``) -> :class:`Replayed` (``replay``):
+  each later record extends the earlier one, so a replayed episode still knows its bases,
+  scene and skills.
+
+Matrices are 4x4 row-major lists in metres (rigid; checked on read).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError,
+                      field_validator)
+
+from ..conventions import EVENT_CLASSES, HANDS
+from ..errors import InputError
+from ..transforms import check_transform
+
+
+def _rigid(value: list[list[float]]) -> list[list[float]]:
+    try:
+        check_transform(value)
+    except InputError as exc:
+        raise ValueError(exc.message) from None
+    return value
+
+
+Matrix4 = Annotated[list[list[float]], AfterValidator(_rigid)]
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Hand = Literal["left", "right"]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _Record(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ClipDoc(_Record):
+    x: Finite
+    y: Finite
+    yaw: Finite
+
+
+class Scene(_Record):
+    """The board layout (see :class:`tacumi_transfer.sim.board.BoardLayout`), m and rad."""
+
+    clips: list[ClipDoc] = Field(min_length=1)
+    anchor: Vector3 = [0.0, 0.0, 0.025]
+    cable_length: Annotated[float, Field(gt=0, le=10)] = 0.80
+    n_links: Annotated[int, Field(ge=2, le=200)] = 20
+    cable_radius: Annotated[float, Field(gt=0, le=0.05)] = 0.003
+    cable_mass: Annotated[float, Field(gt=0, le=10)] = 0.06
+    slot_height: Annotated[float, Field(gt=0, le=1)] = 0.025
+    clip_size: Vector3 = [0.02, 0.03, 0.035]
+
+
+class Recorded(_Record):
+    stage: Literal["recorded"] = "recorded"
+    generator: str | None = None
+    seed: int | None = None
+    scene: Scene | None = None
+    source: str | None = None
+    """Where the recording came from (a bag, a store), for imported episodes."""
+
+
+class Synchronised(_Record):
+    stage: Literal["synchronised"] = "synchronised"
+    rate_hz: Annotated[float, Field(gt=0)]
+    method: str
+    offsets_s: dict[str, Finite] = {}
+    scene: Scene | None = None
+    generator: str | None = None
+    seed: int | None = None
+
+
+class Teleop(_Record):
+    stage: Literal["teleop"] = "teleop"
+    generator: str | None = None
+    seed: int | None = None
+    scene: Scene | None = None
+    robot: str = "panda"
+    T_world_base: dict[Hand, Matrix4]
+
+
+TeleopStage = Teleop
+
+
+class Mapped(_Record):
+    stage: Literal["mapped"] = "mapped"
+    source: str
+    """The demonstration this was mapped from (path or episode id)."""
+    robot: str = "panda"
+    scene: Scene | None = None
+    T_world_base: dict[Hand, Matrix4]
+    rate_hz: Annotated[float, Field(gt=0)] = 60.0
+    tracker_latency_s: dict[Hand, Finite] = {}
+    report: dict[str, Any] = {}
+    """The mapping's reachability report (see :meth:`tacumi_transfer.mapping.MappingResult.report`)."""
+
+
+class SkillRecord(_Record):
+    class_id: Annotated[int, Field(ge=0, lt=len(EVENT_CLASSES))]
+    class_name: str = ""
+    demo_start: Finite
+    demo_end: Finite
+    robot_start: Finite
+    robot_end: Finite
+    alpha: Finite = 1.0
+    """Mean demo seconds per robot second over the skill (1 = the demo's pace)."""
+    max_tcp_error_mm: dict[str, Finite] = {}
+    stops_at_end: bool = True
+
+    @field_validator("robot_end")
+    @classmethod
+    def _ordered(cls, value: float, info) -> float:
+        start = info.data.get("robot_start")
+        if start is not None and value < start:
+            raise ValueError("robot_end lies before robot_start")
+        return value
+
+    def model_post_init(self, __context) -> None:
+        if not self.class_name:
+            self.class_name = EVENT_CLASSES[self.class_id]
+
+
+class Retimed(Mapped):
+    stage: Literal["retimed"] = "retimed"
+    mapped: str
+    skills: list[SkillRecord]
+    speed: str = "demo"
+    stop_at_skills: bool = False
+
+
+class GraspRecord(_Record):
+    time: Finite
+    arm: Hand
+    caught: bool
+
+
+class EventRecord(_Record):
+    """A task event in the replay: grasp (caught or not), release, clip capture (robot time)."""
+
+    kind: Literal["grasp", "release", "clip"]
+    hand: Hand
+    time: Finite
+    ok: bool
+    clip: int | None = None
+
+
+class Replayed(Retimed):
+    stage: Literal["replayed"] = "replayed"
+    retimed: str
+    physics_rate_hz: Annotated[float, Field(gt=0)]
+    solver_iterations: Annotated[int, Field(gt=0)]
+    control: str = "position"
+    nudge_m: Finite = 0.0
+    clips_captured: list[int] = []
+    grasps: list[GraspRecord] = []
+    events: list[EventRecord] = []
+    real_time_factor: Finite = 0.0
+    faults: list[str] = []
+    """Fault injections applied to this replay (tests), e.g. ``drop-grasp:left:2``."""
+
+
+StageRecord = Annotated[Union[Recorded, Synchronised, Teleop, Mapped, Retimed, Replayed],
+                        Field(discriminator="stage")]
+_ADAPTER = TypeAdapter(StageRecord)
+STAGE_NAMES = ("recorded", "synchronised", "teleop", "mapped", "retimed", "replayed")
+
+
+def parse_stage(doc: Any, *, file: str | None = None):
+    """The stage record of a metadata document (a dict), or an :class:`InputError` naming the field."""
+    if doc is None:
+        return None
+    try:
+        return _ADAPTER.validate_python(doc)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"][1:] if p not in STAGE_NAMES) or "stage"
+        raise InputError(f"invalid stage record field {loc}: {err['msg']}", file=file,
+                         stream="metadata/stage") from None
+
+
+STAGE_HINTS = {Mapped: "run `tacumi-transfer map` first", Retimed: "run `tacumi-transfer retime` first",
+               Replayed: "run `tacumi-transfer replay` first"}
+
+
+def require_stage(record, kind: type, *, file: str | None = None, exact: bool = True):
+    """``record`` if it is a ``kind`` record (exactly, or a subclass with ``exact=False``), else a one-line error."""
+    ok = type(record) is kind if exact else isinstance(record, kind)
+    if not ok:
+        name = kind.model_fields["stage"].default
+        found = "no stage record" if record is None else f"a {record.stage!r} episode"
+        hint = STAGE_HINTS.get(kind, "")
+        raise InputError(f"not a {name} episode ({found}{'; ' + hint if hint else ''})", file=file)
+    return record
+
+
+def base_poses(record) -> dict[str, np.ndarray]:
+    """``{arm: T_world_base}`` arrays of a robot stage record."""
+    return {arm: np.asarray(T, dtype=float) for arm, T in record.T_world_base.items()}
+
+
+__all__ = ["ClipDoc", "EventRecord", "GraspRecord", "HANDS", "Mapped", "Matrix4", "Recorded", "Replayed",
+           "Retimed", "Scene", "SkillRecord", "StageRecord", "Synchronised", "Teleop", "base_poses",
+           "parse_stage", "require_stage"]

@@ -1,0 +1,484 @@
+"""The pipeline's stages as plain objects: inputs in, a typed report out, shared by the CLI and the demo.
+
+Each stage is a dataclass of its inputs (paths or in-memory episodes, calibration files,
+options in SI units) with :meth:`run`, which calls the library API and returns a report.
+Every report gives :meth:`summary` (strict-JSON data: what ``--json`` prints and the demo's
+``summary.json`` holds) and :meth:`command` (the ``tacumi-transfer`` line that reruns the
+stage on its own), so nobody copies command lines or file names by hand.
+"""
+
+from __future__ import annotations
+
+import shlex
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..conventions import HANDS
+from ..episode.io import EpisodeSource, source_name
+from ..errors import InputError
+
+PROG = "tacumi-transfer"
+
+
+def _q(value) -> str:
+    return shlex.quote(str(value))
+
+
+# --- tracker latency specs ----------------------------------------------------------------------
+
+def parse_latency(text: str | None) -> dict[str, float | str]:
+    """``--tracker-latency-ms``: ``MS`` or ``auto`` for both hands, or ``left=MS|auto,right=MS|auto``.
+
+    Returns seconds (or ``"auto"``) per hand; a hand not named gets 0.
+    """
+    if text is None or str(text).strip() == "":
+        return {}
+    text = str(text).strip()
+
+    def value(v: str, hand: str | None):
+        v = v.strip().lower()
+        if v == "auto":
+            return "auto"
+        try:
+            ms = float(v)
+        except ValueError:
+            ms = float("nan")
+        if not np.isfinite(ms) or not 0.0 <= ms <= 1000.0:
+            raise InputError(f"--tracker-latency-ms wants milliseconds within 0-1000 or 'auto'"
+                             f"{' for the ' + hand + ' hand' if hand else ''}, got {v!r}")
+        return ms * 1e-3
+
+    if "=" not in text:
+        v = value(text, None)
+        return {h: v for h in HANDS}
+    out: dict[str, float | str] = {}
+    for part in text.split(","):
+        hand, sep, v = part.partition("=")
+        hand = hand.strip()
+        if not sep or hand not in HANDS or hand in out:
+            raise InputError(f"--tracker-latency-ms wants MS, auto, or left=MS|auto,right=MS|auto; got {text!r}")
+        out[hand] = value(v, hand)
+    return out
+
+
+def format_latency(spec: dict[str, float | str]) -> str | None:
+    if not spec:
+        return None
+
+    def one(v):
+        return "auto" if v == "auto" else f"{float(v) * 1e3:g}"
+
+    values = {h: spec.get(h, 0.0) for h in HANDS}
+    if values["left"] == values["right"]:
+        return one(values["left"])
+    return ",".join(f"{h}={one(values[h])}" for h in HANDS)
+
+
+def _check_out(path: Path | None, *, what: str = "--out") -> None:
+    """Refuse an output path that cannot be written, before any work (a folder, a missing parent's parent)."""
+    if path is None:
+        return
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{what} is a folder; give a file name", file=str(path))
+    parent = path.parent if str(path.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise InputError(f"{what}'s parent is not a folder", file=str(path))
+
+
+# --- reports ------------------------------------------------------------------------------------
+
+@dataclass
+class StageReport:
+    """What a stage produced: ``summary()`` for machines, ``command()`` to rerun it."""
+
+    stage: Any
+
+    def summary(self) -> dict:
+        raise NotImplementedError
+
+    def command(self) -> str:
+        return self.stage.command()
+
+
+# --- calibration ---------------------------------------------------------------------------------
+
+@dataclass
+class CalibrateStage:
+    kind: str
+    input: Path
+    out: Path | None = None
+
+    def command(self) -> str:
+        return f"{PROG} calibrate {self.kind} {_q(self.input)}" + (f" --out {_q(self.out)}" if self.out else "")
+
+    def run(self) -> "CalibrateReport":
+        from ..calibration import (calibrate_board, calibrate_ft, calibrate_pivot, calibrate_tracker,
+                                   save_calibration)
+
+        _check_out(self.out)
+        run = {"tracker": calibrate_tracker, "pivot": calibrate_pivot, "ft": calibrate_ft,
+               "board": calibrate_board}[self.kind]
+        cal = run(self.input)
+        if self.out:
+            save_calibration(self.out, cal)
+        return CalibrateReport(self, cal)
+
+
+@dataclass
+class CalibrateReport(StageReport):
+    calibration: Any
+
+    def summary(self) -> dict:
+        return self.calibration.model_dump() | ({"out": str(self.stage.out)} if self.stage.out else {})
+
+
+# --- synthesis -----------------------------------------------------------------------------------
+
+@dataclass
+class SynthStage:
+    domain: str
+    out: Path
+    episodes: int = 1
+    seed: int = 0
+    camera: bool = True
+    workers: int = 1
+    pairs: int = 30
+
+    def command(self) -> str:
+        cmd = f"{PROG} synth --domain {self.domain} --out {_q(self.out)} --seed {self.seed}"
+        if self.domain == "calibration":
+            return cmd + (f" --pairs {self.pairs}" if self.pairs != 30 else "")
+        cmd += f" --episodes {self.episodes}"
+        cmd += "" if self.camera else " --no-camera"
+        return cmd + (f" --workers {self.workers}" if self.workers > 1 else "")
+
+    def run(self, progress: bool = True) -> "SynthReport":
+        import time
+
+        if self.domain not in ("handheld", "teleop", "calibration"):
+            raise InputError(f"--domain must be handheld, teleop or calibration, got {self.domain!r}")
+        if self.episodes < 1 or self.episodes > 10000:
+            raise InputError(f"--episodes must lie within 1-10000, got {self.episodes}")
+        if self.workers < 1:
+            raise InputError(f"--workers must be at least 1, got {self.workers}")
+        if not 3 <= self.pairs <= 10000:
+            raise InputError(f"--pairs must lie within 3-10000, got {self.pairs}")
+        if Path(self.out).exists() and not Path(self.out).is_dir():
+            raise InputError("--out must be a folder", file=str(self.out))
+        t0 = time.perf_counter()
+        if self.domain == "calibration":
+            from ..sim.calibration_sessions import write_calibration_sessions
+
+            files = write_calibration_sessions(Path(self.out), seed=self.seed, n_pairs=self.pairs)
+            return SynthReport(self, {k: str(v) for k, v in files.items()}, time.perf_counter() - t0)
+        from ..sim.dataset import write_dataset
+
+        manifest = write_dataset(Path(self.out), self.domain, episodes=self.episodes, seed=self.seed,
+                                 camera=self.camera, workers=self.workers, progress=progress)
+        files = {"out": str(self.out), "episodes": [e.file for e in manifest.episodes],
+                 "splits": {s: sum(e.split == s for e in manifest.episodes) for s in ("train", "val", "test")}}
+        return SynthReport(self, files, time.perf_counter() - t0)
+
+
+@dataclass
+class SynthReport(StageReport):
+    files: dict
+    wall_s: float
+
+    def summary(self) -> dict:
+        return self.files | {"wall_s": self.wall_s}
+
+
+# --- sync ----------------------------------------------------------------------------------------
+
+@dataclass
+class SyncStage:
+    episode: EpisodeSource
+    out: Path | None = None
+    rate_hz: float = 1000.0 / 60.0
+    method: str = "bin_mean"
+    offsets_s: dict[str, float] = field(default_factory=dict)
+
+    def command(self) -> str:
+        cmd = f"{PROG} sync {_q(source_name(self.episode))} --out {_q(self.out)}"
+        if abs(self.rate_hz - 1000.0 / 60.0) > 1e-9:
+            cmd += f" --rate {self.rate_hz:g}"
+        if self.method != "bin_mean":
+            cmd += f" --method {self.method}"
+        return cmd + "".join(f" --offset {_q(f'{k}={v:g}')}" for k, v in self.offsets_s.items())
+
+    def run(self) -> "SyncReport":
+        from ..episode.io import open_source, write_episode
+        from ..sync import synchronise
+
+        _check_out(self.out)
+        with open_source(self.episode) as ep:
+            synced, report = synchronise(ep, rate_hz=self.rate_hz, offsets_s=self.offsets_s, method=self.method)
+        if self.out:
+            write_episode(self.out, synced)
+        return SyncReport(self, synced, report)
+
+
+@dataclass
+class SyncReport(StageReport):
+    episode: Any
+    report: Any
+
+    def summary(self) -> dict:
+        from dataclasses import asdict
+
+        r = self.report
+        return {"out": None if self.stage.out is None else str(self.stage.out), "rate_hz": r.rate_hz,
+                "frames": r.frames, "t_start": r.t_start, "t_end": r.t_end, "offsets_s": dict(self.stage.offsets_s),
+                "streams": [asdict(s) for s in r.streams]}
+
+
+# --- map -----------------------------------------------------------------------------------------
+
+@dataclass
+class MapStage:
+    episode: EpisodeSource
+    calibrations: list[Path]
+    out: Path | None = None
+    latency: dict[str, float | str] = field(default_factory=dict)
+    placement: Path | None = None
+    search_base: bool = False
+    rate_hz: float = 60.0
+    robot: str = "panda"
+
+    def command(self) -> str:
+        cmd = f"{PROG} map {_q(source_name(self.episode))}"
+        cmd += "".join(f" --calibration {_q(c)}" for c in self.calibrations)
+        lat = format_latency(self.latency)
+        cmd += f" --tracker-latency-ms {lat}" if lat else ""
+        cmd += f" --placement {_q(self.placement)}" if self.placement else ""
+        cmd += " --search-base" if self.search_base else ""
+        cmd += f" --rate {self.rate_hz:g}" if self.rate_hz != 60.0 else ""
+        cmd += f" --robot {self.robot}" if self.robot != "panda" else ""
+        return cmd + (f" --out {_q(self.out)}" if self.out else "")
+
+    def run(self) -> "MapReport":
+        from ..calibration.rig import RigCalibration
+        from ..mapping import apply_latencies, map_episode, resolve_latencies, write_mapped
+        from ..robots.placement import load_placement
+
+        _check_out(self.out)
+        rig = RigCalibration.from_files(self.calibrations, need=("tracker", "board"), stage="the mapping")
+        placement = load_placement(self.placement) if self.placement else None
+        latencies = resolve_latencies(self.latency, self.episode, rig)
+        rig = apply_latencies(rig, latencies)
+        result = map_episode(self.episode, rig, placement=placement, search=self.search_base, rate_hz=self.rate_hz,
+                             robot=self.robot)
+        if self.out:
+            write_mapped(self.out, result)
+        return MapReport(self, result, latencies)
+
+
+@dataclass
+class MapReport(StageReport):
+    result: Any
+    latencies: dict
+
+    def summary(self) -> dict:
+        return self.result.report() | {"out": None if self.stage.out is None else str(self.stage.out),
+                                       "tracker_latency": {h: e.as_dict() for h, e in self.latencies.items()}}
+
+
+# --- retime --------------------------------------------------------------------------------------
+
+@dataclass
+class RetimeStage:
+    mapped: EpisodeSource
+    out: Path | None = None
+    tolerance_mm: float = 1.0
+
+    def command(self) -> str:
+        cmd = f"{PROG} retime {_q(source_name(self.mapped))} --out {_q(self.out)}"
+        return cmd + (f" --tolerance-mm {self.tolerance_mm:g}" if self.tolerance_mm != 1.0 else "")
+
+    def run(self) -> "RetimeReport":
+        import time
+
+        from ..retiming import retime_mapped, write_retimed
+
+        if not (np.isfinite(self.tolerance_mm) and 0.01 <= self.tolerance_mm <= 100.0):
+            raise InputError(f"--tolerance-mm must lie within 0.01-100, got {self.tolerance_mm:g}")
+        _check_out(self.out)
+        t0 = time.perf_counter()
+        traj, episode = retime_mapped(self.mapped, tolerance_m=self.tolerance_mm * 1e-3)
+        wall = time.perf_counter() - t0
+        if self.out:
+            write_retimed(self.out, episode)
+        return RetimeReport(self, traj, episode, wall)
+
+
+@dataclass
+class RetimeReport(StageReport):
+    trajectory: Any
+    episode: Any
+    wall_s: float
+
+    def summary(self) -> dict:
+        from ..retiming import check_limits
+        from ..robots import load_robot
+
+        traj = self.trajectory
+        limits = load_robot(self.episode.metadata.stage.robot).limits
+        errors = [max(s.max_tcp_error_mm.values()) for s in traj.skills]
+        return {"out": None if self.stage.out is None else str(self.stage.out),
+                "demo_duration_s": float(traj.demo_time[-1] - traj.demo_time[0]),
+                "robot_duration_s": float(traj.robot_time[-1]),
+                "limit_ratio": {a: check_limits(q, limits=limits).__dict__ for a, q in traj.q.items()},
+                "max_tcp_error_mm": float(max(errors)) if errors else 0.0,
+                "skills_within_tolerance": int(sum(e <= self.stage.tolerance_mm for e in errors)),
+                "wall_s": self.wall_s,
+                "skills": [{"class": s.class_name, "demo_s": s.demo_end - s.demo_start,
+                            "robot_s": s.robot_end - s.robot_start, "alpha": s.alpha,
+                            "max_tcp_error_mm": s.max_tcp_error_mm} for s in traj.skills]}
+
+
+# --- replay --------------------------------------------------------------------------------------
+
+@dataclass
+class ReplayStage:
+    retimed: EpisodeSource
+    out: Path | None = None
+    config: Any = None
+    scene: Path | None = None
+
+    def command(self) -> str:
+        from ..replay import ReplayConfig
+
+        c = self.config or ReplayConfig()
+        cmd = f"{PROG} replay {_q(source_name(self.retimed))} --out {_q(self.out)}"
+        cmd += f" --physics-rate {c.physics_rate_hz:g}" if c.physics_rate_hz != 240.0 else ""
+        cmd += f" --solver-iterations {c.solver_iterations}" if c.solver_iterations != 30 else ""
+        cmd += f" --camera-rate {c.camera.rate_hz:g}" if c.camera is not None else ""
+        cmd += f" --nudge-um {c.nudge_m * 1e6:g}" if c.nudge_m else ""
+        cmd += "".join(f" --drop-grasp {a}:{k}" for a, k in c.drop_grasps)
+        return cmd + (f" --scene {_q(self.scene)}" if self.scene else "")
+
+    def run(self, progress: bool = False) -> "ReplayReport":
+        from ..replay import ReplayConfig, replay_retimed, write_replayed
+
+        _check_out(self.out)
+        layout = None
+        if self.scene:
+            layout = load_scene_file(self.scene)
+        result, episode = replay_retimed(self.retimed, self.config or ReplayConfig(), scene=layout, progress=progress)
+        if self.out:
+            write_replayed(self.out, episode)
+        return ReplayReport(self, result, episode)
+
+
+def load_scene_file(path: Path):
+    """A board layout YAML (``--scene``), validated like an episode's scene record."""
+    import yaml
+    from pydantic import ValidationError
+
+    from ..episode.stages import Scene
+    from ..sim.board import layout_from_dict
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+        return layout_from_dict(Scene.model_validate(doc))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError) as exc:
+        raise InputError(f"cannot read the scene description: {str(exc).splitlines()[0]}", file=str(path)) from None
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise InputError(f"invalid scene field {'.'.join(str(p) for p in err['loc']) or '(root)'}: {err['msg']}",
+                         file=str(path)) from None
+
+
+@dataclass
+class ReplayReport(StageReport):
+    result: Any
+    episode: Any
+
+    def summary(self) -> dict:
+        return self.result.summary() | {"out": None if self.stage.out is None else str(self.stage.out)}
+
+
+# --- compare -------------------------------------------------------------------------------------
+
+@dataclass
+class CompareStage:
+    demo: EpisodeSource
+    replayed: EpisodeSource
+    calibrations: list[Path]
+    latency: dict[str, float | str] = field(default_factory=dict)
+    inject_error: tuple[float, float, str] | None = None
+    floor: EpisodeSource | None = None
+    plots: Path | None = None
+    bandwidth_hz: float = 4.0
+
+    def command(self) -> str:
+        cmd = f"{PROG} compare {_q(source_name(self.demo))} {_q(source_name(self.replayed))}"
+        cmd += "".join(f" --calibration {_q(c)}" for c in self.calibrations)
+        lat = format_latency(self.latency)
+        cmd += f" --tracker-latency-ms {lat}" if lat else ""
+        if self.inject_error is not None:
+            deg, m, axis = self.inject_error
+            cmd += f" --inject-error {deg:g},{m * 1e3:g},{axis}"
+        cmd += f" --floor {_q(source_name(self.floor))}" if self.floor is not None else ""
+        cmd += f" --bandwidth {self.bandwidth_hz:g}" if self.bandwidth_hz != 4.0 else ""
+        return cmd + (f" --plots {_q(self.plots)}" if self.plots else "")
+
+    def run(self) -> "CompareReport":
+        from ..calibration.rig import RigCalibration
+        from ..compare import compare_episodes, plot_comparison
+        from ..mapping import apply_latencies, resolve_latencies
+
+        rig = RigCalibration.from_files(self.calibrations, need=("tracker", "board", "ft"),
+                                        stage="the wrench comparison")
+        latencies = resolve_latencies(self.latency, self.demo, rig)
+        rig = apply_latencies(rig, latencies)
+        results = compare_episodes(self.demo, self.replayed, rig, inject_error=self.inject_error,
+                                   bandwidth_hz=self.bandwidth_hz, floor_replayed=self.floor)
+        plots = [str(p) for p in plot_comparison(results, Path(self.plots))] if self.plots else []
+        return CompareReport(self, results, latencies, plots)
+
+
+@dataclass
+class CompareReport(StageReport):
+    results: dict
+    latencies: dict
+    plots: list
+
+    def summary(self) -> dict:
+        return ({name: r.summary() for name, r in self.results.items()}
+                | {"plots": self.plots, "tracker_latency": {h: e.as_dict() for h, e in self.latencies.items()}})
+
+
+# --- viewer --------------------------------------------------------------------------------------
+
+@dataclass
+class ExportViewStage:
+    episode: EpisodeSource
+    out: Path
+    fps: float = 10.0
+    frames: int = 150
+
+    def command(self) -> str:
+        return f"{PROG} view {_q(source_name(self.episode))} --export {_q(self.out)}"
+
+    def run(self) -> "ExportViewReport":
+        from ..viewer import export_html, load_viewer_data
+
+        _check_out(self.out, what="--export")
+        data = load_viewer_data(self.episode, fps=self.fps, max_frames=self.frames)
+        path = export_html(data, self.out)
+        return ExportViewReport(self, path, len(data.time))
+
+
+@dataclass
+class ExportViewReport(StageReport):
+    path: Path
+    frames: int
+
+    def summary(self) -> dict:
+        return {"out": str(self.path), "frames": self.frames, "bytes": Path(self.path).stat().st_size}

@@ -1,0 +1,139 @@
+"""The cable-mounting task world: board, clips and cable, with the task's grasp and clip rules.
+
+One world serves the handheld demo, the teleoperated robot and the replaying robot; only
+the :class:`~tacumi_transfer.sim.embodiment.Embodiment` changes. The rules are the
+world's (:class:`TaskRules`), so a demo and its replay obey the same rules by construction:
+
+- **grasp**: a closing jaw catches the cable point nearest its TCP if it lies within
+  ``grasp_capture_m`` (two point constraints tie it to the embodiment's holder body, whose
+  link frame is the TCP; the held points keep their place relative to the TCP, no snap),
+  else it closes on nothing;
+- **clip**: clip ``k`` captures the cable held by the ``clip_hand`` jaw when that jaw's TCP
+  comes within ``clip_capture_m`` of the clip's slot (the held point is pinned at the
+  slot). A radius on the held point itself would fire millimetres early, since a jaw may
+  hold the cable up to ``grasp_capture_m`` from its TCP, and the clip and the pressing jaw
+  then fight.
+
+Every grasp, release and clip capture is logged as a :class:`TaskEvent` with its time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .board import BoardLayout
+from .embodiment import Embodiment
+from .scene import CableWorld
+
+
+@dataclass(frozen=True)
+class TaskRules:
+    grasp_capture_m: float = 0.015
+    clip_capture_m: float = 0.002
+    clip_hand: str = "left"
+
+
+@dataclass(frozen=True)
+class TaskEvent:
+    kind: str
+    """``grasp``, ``release`` or ``clip``."""
+    hand: str
+    time: float
+    """World time (s) at which it happened."""
+    ok: bool
+    """grasp: the jaw caught the cable; release: it held the cable; clip: captured."""
+    clip: int | None = None
+    link: int | None = None
+    fraction: float | None = None
+    distance_m: float | None = None
+    """grasp: distance from the TCP to the nearest cable point."""
+
+
+class TaskWorld:
+    """The task world of ``layout`` driven by ``embodiment`` (see module docstring)."""
+
+    def __init__(self, layout: BoardLayout, embodiment: Embodiment, *, rules: TaskRules = TaskRules(),
+                 physics_rate_hz: float = 240.0, solver_iterations: int = 30) -> None:
+        self.rules = rules
+        self.dt = 1.0 / physics_rate_hz
+        self.physics_rate_hz = physics_rate_hz
+        self.cable = CableWorld(layout, time_step=self.dt, solver_iterations=solver_iterations)
+        self.body = embodiment
+        embodiment.attach(self.cable)
+        self.t = 0.0
+        self.steps = 0
+        self.events: list[TaskEvent] = []
+        self.clipped: dict[int, float] = {}
+        """Captured clips and their capture times."""
+
+    @property
+    def layout(self) -> BoardLayout:
+        return self.cable.layout
+
+    # --- the rules ----------------------------------------------------------------------------
+
+    def close_jaw(self, hand: str) -> bool:
+        """Close ``hand``'s jaw; True when it caught the cable (grasp rule)."""
+        T = self.body.T_world_tcp(hand)
+        link, fraction, distance = self.cable.nearest_cable_point(T[:3, 3])
+        ok = distance <= self.rules.grasp_capture_m
+        if ok:
+            self.cable.grasp(hand, link, fraction, T, holder=self.body.holder(hand))
+        self.events.append(TaskEvent("grasp", hand, self.t, ok, link=link, fraction=fraction, distance_m=distance))
+        return ok
+
+    def open_jaw(self, hand: str) -> None:
+        held = self.cable.is_grasped(hand)
+        self.cable.release(hand)
+        self.events.append(TaskEvent("release", hand, self.t, held))
+
+    def _capture_clips(self) -> None:
+        hand = self.rules.clip_hand
+        grasp = self.cable.grasps.get(hand)
+        if grasp is None:
+            return
+        tcp = self.body.T_world_tcp(hand)[:3, 3]
+        for k, clip in enumerate(self.layout.clips):
+            if k in self.clipped:
+                continue
+            if np.linalg.norm(tcp - clip.slot_point(self.layout.slot_height)) < self.rules.clip_capture_m:
+                self.cable.clip(k, grasp.link, grasp.fraction)
+                self.clipped[k] = self.t
+                self.events.append(TaskEvent("clip", hand, self.t, True, clip=k, link=grasp.link,
+                                             fraction=grasp.fraction))
+
+    # --- stepping -----------------------------------------------------------------------------
+
+    def step(self, command: dict) -> None:
+        """One physics step under ``command`` (the embodiment's), then the clip rule."""
+        self.body.apply(command)
+        self.cable.step()
+        self.body.settle()
+        self.t += self.dt
+        self.steps += 1
+        self._capture_clips()
+
+    # --- state --------------------------------------------------------------------------------
+
+    def T_world_tcp(self, hand: str) -> np.ndarray:
+        return self.body.T_world_tcp(hand)
+
+    def is_grasped(self, hand: str) -> bool:
+        return self.cable.is_grasped(hand)
+
+    def grasp_wrench_world(self, hand: str) -> np.ndarray:
+        """``[f, tau]`` (N, Nm; world axes, torque about the TCP) ``hand`` applies to the cable; zeros when open."""
+        if not self.cable.is_grasped(hand):
+            return np.zeros(6)
+        return self.cable.grasp_wrench_world(hand, self.body.T_world_tcp(hand))
+
+    def close(self) -> None:
+        self.cable.close()
+
+    def __enter__(self) -> "TaskWorld":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
