@@ -190,7 +190,5 @@ def test_synth_calibration_cli_writes_sessions(tmp_path, capsys):
 
 
 def test_synth_unknown_domain_is_a_user_error(tmp_path, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["synth", "--domain", "robotx", "--out", str(tmp_path)])
-    assert exc.value.code == 2
+    assert main(["synth", "--domain", "robotx", "--out", str(tmp_path)]) == 2
     assert "invalid choice" in capsys.readouterr().err

@@ -90,3 +90,71 @@ def test_map_and_retime_accept_in_memory_episodes_and_agree_with_the_files(setup
                                           ep.stream(f"{arm}/joint_position").data[()])
     traj, retimed = retime_mapped(in_memory)
     assert retimed.metadata.stage.stage == "retimed" and traj.q["left"].shape[1] == 7
+
+
+def test_retime_json_reports_durations_limit_ratios_tracking_error_and_wall_time(mapped, tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["retime", str(mapped), "--out", str(tmp_path / "r.h5"), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert {"demo_duration_s", "robot_duration_s", "skills", "limit_ratio", "max_tcp_error_mm", "wall_s"} <= set(report)
+    assert all({"demo_s", "robot_s"} <= set(s) for s in report["skills"])
+    for ratios in report["limit_ratio"].values():
+        assert max(ratios.values()) <= 1.0 + 1e-6
+    assert report["max_tcp_error_mm"] <= 1.0
+    # Where the limits allow the demo's pace the robot keeps it: a few percent over the demo, not several times.
+    assert report["robot_duration_s"] <= 1.25 * report["demo_duration_s"]
+
+
+def _mapped_with(mapped, tmp_path, edit):
+    import shutil
+
+    import h5py
+
+    out = tmp_path / "edited_mapped.h5"
+    shutil.copy(mapped, out)
+    with h5py.File(out, "r+") as f:
+        edit(f)
+    return out
+
+
+def _replace_joint_path(f, arm, q, t=None):
+    g = f[f"streams/{arm}/joint_position"]
+    del g["data"]
+    g.create_dataset("data", data=q)
+    if t is not None:
+        del g["timestamps"]
+        g.create_dataset("timestamps", data=t)
+
+
+@pytest.mark.parametrize("case", ["beyond_limits", "one_sample", "nan"])
+def test_retime_refuses_a_bad_mapped_path_in_one_line_within_a_second(mapped, tmp_path, capsys, case):
+    import time
+
+    def edit(f):
+        q = f["streams/left/joint_position/data"][()]
+        t = f["streams/left/joint_position/timestamps"][()]
+        if case == "beyond_limits":
+            q[100, 3] += 5.0
+            _replace_joint_path(f, "left", q)
+        elif case == "nan":
+            q[7, 0] = np.nan
+            _replace_joint_path(f, "left", q)
+        else:
+            for arm in ("left", "right"):
+                _replace_joint_path(f, arm, f[f"streams/{arm}/joint_position/data"][:1], t[:1])
+
+    bad = _mapped_with(mapped, tmp_path, edit)
+    capsys.readouterr()
+    t0 = time.perf_counter()
+    assert main(["retime", str(bad), "--out", str(tmp_path / "x.h5")]) == 2
+    assert time.perf_counter() - t0 < 1.0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(bad) in err[0] and "left/joint_position" in err[0], err
+    assert not (tmp_path / "x.h5").exists()
+
+
+@pytest.mark.parametrize("tolerance", ["0", "-1", "nan", "inf"])
+def test_retime_refuses_a_non_positive_or_non_finite_tolerance_at_once(mapped, tmp_path, capsys, tolerance):
+    assert main(["retime", str(mapped), "--out", str(tmp_path / "x.h5"), "--tolerance-mm", tolerance]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--tolerance-mm" in err[0]

@@ -9,7 +9,7 @@ import ruckig
 from tacumi_transfer.conventions import EVENT_CLASSES
 from tacumi_transfer.episode import Labels
 from tacumi_transfer.robots import load_robot
-from tacumi_transfer.retiming import CloudApiRefused, check_limits, retime, skill_spans, state_to_state
+from tacumi_transfer.retiming import CloudApiRefused, RetimeOptions, check_limits, retime, skill_spans, state_to_state
 from tacumi_transfer.retiming.guard import checked_calculate, checked_update, franka_input
 
 Q_HOME = load_robot("panda").q_home
@@ -64,13 +64,15 @@ def test_time_map_is_monotonic_and_covers_the_demo(retimed):
 
 
 def test_robot_reaches_the_demo_points_at_the_mapped_times(retimed):
-    t, q, _, traj = retimed
+    t, q, labels, _ = retimed
     arm = load_robot("panda")
-    # at the end of each skill the robot rests exactly on the demo's last point of that skill
+    # with --stop-at-skills, at the end of each skill the robot rests exactly on the demo's last point of that skill
+    traj = retime(t, q, labels, options=RetimeOptions(stop_at_skills=True))
     for skill in traj.skills:
         k = int(round(skill.robot_end / 1e-3)) - 1
         i = int(np.argmin(np.abs(t - skill.demo_end)))
         np.testing.assert_allclose(arm.fk(traj.q["left"][k])[:3, 3], arm.fk(q["left"][i])[:3, 3], atol=1e-6)
+        assert np.abs(traj.dq["left"][k]).max() < 1e-9
 
 
 def test_state_to_state_move_is_within_limits_and_at_rest():
@@ -127,12 +129,60 @@ def test_guarded_calls_pass_through_without_intermediate_positions():
     assert otg.calls == 1
 
 
-def test_regression_following_a_still_path_ends_at_rest():
-    """ruckig's synchronisation failed within round-off of a resting target (seen in the demo): we snap there."""
-    from tacumi_transfer.retiming.follow import follow
-
+def test_regression_a_still_path_is_timed_from_rest_to_rest():
+    """ruckig's synchronisation once failed within round-off of a resting target (seen in the demo)."""
     t = np.arange(0, 0.5, 1 / RATE)
     q = np.tile(Q_HOME, (len(t), 1)) + 1e-10 * np.arange(len(t))[:, None]
-    result = follow(t, q, 1.0, load_robot("panda").limits)
-    np.testing.assert_allclose(result.q[-1], q[-1], atol=1e-6)
-    assert np.abs(result.dq[-1]).max() < 1e-5
+    traj = retime(t, {"left": q, "right": q}, None, q_start={"left": Q_HOME, "right": Q_HOME})
+    np.testing.assert_allclose(traj.q["left"][-1], q[-1], atol=1e-6)
+    assert np.abs(traj.dq["left"][-1]).max() < 1e-5
+
+
+def _gentle_path(duration=6.0, amplitude=0.2):
+    t = np.arange(0, duration, 1 / RATE)
+    wave = np.sin(2 * np.pi * 0.2 * t)[:, None]
+    return t, {"left": Q_HOME + amplitude * wave * np.array([1, 0.5, 0.8, 0.3, 1, 0.6, 1.2]),
+               "right": Q_HOME - amplitude * wave * np.array([0.7, 0.4, 1, 0.2, 0.5, 0.5, 1])}
+
+
+def test_the_demo_pace_is_kept_where_the_limits_allow_it():
+    t, q = _gentle_path()
+    traj = retime(t, q, None, q_start={a: v[0] for a, v in q.items()})
+    # from rest to rest: the ends ramp (the demo itself starts and ends moving), the rest is the demo's pace
+    assert traj.robot_time[-1] <= (t[-1] - t[0]) * 1.05
+    pace = np.diff(traj.demo_time) / 1e-3
+    assert pace.max() <= 1.0 + 1e-9
+    assert np.median(pace) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_max_speed_goes_faster_than_the_demo_where_the_limits_allow():
+    t, q = _gentle_path()
+    start = {a: v[0] for a, v in q.items()}
+    demo = retime(t, q, None, q_start=start)
+    fast = retime(t, q, None, q_start=start, options=RetimeOptions(speed="max"))
+    assert fast.robot_time[-1] < 0.6 * demo.robot_time[-1]
+    for arm_q in fast.q.values():
+        assert check_limits(arm_q).ok
+
+
+def test_the_robot_does_not_stop_between_skills_unless_asked(retimed):
+    t, q, labels, traj = retimed
+    k = int(round(traj.skills[1].robot_start / 1e-3))
+    assert np.abs(traj.dq["left"][k]).max() > 0.05  # moving through the boundary
+    stopped = retime(t, q, labels, options=RetimeOptions(stop_at_skills=True))
+    k = int(round(stopped.skills[1].robot_start / 1e-3))
+    assert np.abs(stopped.dq["left"][k - 1]).max() < 1e-9
+    assert stopped.robot_time[-1] > traj.robot_time[-1]
+
+
+def test_jerk_stays_within_the_limit_where_plain_topp_ra_breaks_it(retimed):
+    """TOPP-RA's bang-bang path acceleration breaks the jerk limit at 1 kHz; the averaged time law does not."""
+    from tacumi_transfer.retiming.profile import path_spline, reference, sample_profile, topp_ra
+
+    t, q, _, traj = retimed
+    limits = load_robot("panda").limits
+    Q = np.concatenate([q["left"], q["right"]], axis=1)
+    profile = topp_ra(t, Q, np.tile(limits.dq_max_planning, 2), np.tile(limits.ddq_max, 2), grid_factor=1)
+    plain, _, _ = reference(path_spline(t, Q), *sample_profile(profile))
+    assert check_limits(plain[:, :7], limits=limits).jerk > 1.0
+    assert check_limits(traj.q["left"], limits=limits).jerk <= 1.0 + 1e-6

@@ -23,7 +23,7 @@ def report_latencies(latencies: dict) -> None:
 def cmd_map(args) -> int:
     out = Path(args.out) if args.out else Path(args.episode).with_name(Path(args.episode).stem + "_mapped.h5")
     stage = MapStage(args.episode, args.calibration, out, parse_latency(args.tracker_latency_ms),
-                     args.placement, args.search_base, args.rate, args.robot)
+                     args.placement, args.search_base, args.rate, args.robot, args.smooth_hz)
     report = stage.run()
     report_latencies(report.latencies)
     summary = report.summary()
@@ -45,7 +45,7 @@ def cmd_map(args) -> int:
 
 
 def cmd_retime(args) -> int:
-    report = RetimeStage(args.mapped, args.out, args.tolerance_mm).run()
+    report = RetimeStage(args.mapped, args.out, args.tolerance_mm, args.speed, args.stop_at_skills).run()
     summary = report.summary()
     if args.json:
         print_json(summary)
@@ -77,13 +77,21 @@ def register(sub) -> None:
     p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto|left=..,right=..",
                    help="each tracker's latency, removed from its timestamps: milliseconds, or 'auto' to estimate "
                         "it from that hand's F/T sensor; per hand as left=MS|auto,right=MS|auto (default 0)")
+    p.add_argument("--smooth-hz", type=number(0.0, 500.0), default=12.0,
+                   help="zero-phase low-pass of the TCP paths before IK, removing the tracker's jitter (default 12; "
+                        "0: raw)")
     p.add_argument("--out", help="output mapped episode (default EPISODE_mapped.h5 beside the input)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_map)
 
-    p = sub.add_parser("retime", help="retime a mapped demo under the robot's limits (ruckig)")
+    p = sub.add_parser("retime", help="retime a mapped demo under the robot's limits (TOPP-RA, jerk-limited)")
     p.add_argument("mapped", help="mapped episode from `tacumi-transfer map`")
     p.add_argument("--out", required=True, help="output robot-time episode (1 kHz)")
+    p.add_argument("--speed", choices=("demo", "max"), default="demo",
+                   help="demo: the demonstration's pace where the limits allow, never faster (default); "
+                        "max: as fast as the limits allow")
+    p.add_argument("--stop-at-skills", action="store_true",
+                   help="come to rest at every skill boundary (default: only where the joint path breaks)")
     p.add_argument("--tolerance-mm", type=number(0.0, 100.0, lo_open=True), default=1.0,
                    help="TCP tracking tolerance (default 1 mm)")
     p.add_argument("--json", action="store_true")

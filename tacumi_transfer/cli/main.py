@@ -39,7 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as exc:  # --help, --version, or an argument error (already printed)
+            return exc.code if isinstance(exc.code, int) else EXIT_USAGE
         return args.func(args)
     except InputError as exc:
         print(f"tacumi-transfer: error: {exc.one_line()}", file=sys.stderr)

@@ -105,6 +105,8 @@ class Mapped(_Record):
     T_world_base: dict[Hand, Matrix4]
     rate_hz: Annotated[float, Field(gt=0)] = 60.0
     tracker_latency_s: dict[Hand, Finite] = {}
+    smooth_hz: Finite | None = None
+    """The low-pass applied to the TCP paths before IK (None: raw tracker paths)."""
     report: dict[str, Any] = {}
     """The mapping's reachability report (see :meth:`tacumi_transfer.mapping.MappingResult.report`)."""
 

@@ -249,6 +249,7 @@ class MapStage:
     search_base: bool = False
     rate_hz: float = 60.0
     robot: str = "panda"
+    smooth_hz: float = 12.0
 
     def command(self) -> str:
         cmd = f"{PROG} map {_q(source_name(self.episode))}"
@@ -259,6 +260,7 @@ class MapStage:
         cmd += " --search-base" if self.search_base else ""
         cmd += f" --rate {self.rate_hz:g}" if self.rate_hz != 60.0 else ""
         cmd += f" --robot {self.robot}" if self.robot != "panda" else ""
+        cmd += f" --smooth-hz {self.smooth_hz:g}" if self.smooth_hz != 12.0 else ""
         return cmd + (f" --out {_q(self.out)}" if self.out else "")
 
     def run(self) -> "MapReport":
@@ -272,7 +274,7 @@ class MapStage:
         latencies = resolve_latencies(self.latency, self.episode, rig)
         rig = apply_latencies(rig, latencies)
         result = map_episode(self.episode, rig, placement=placement, search=self.search_base, rate_hz=self.rate_hz,
-                             robot=self.robot)
+                             robot=self.robot, smooth_hz=self.smooth_hz or None)
         if self.out:
             write_mapped(self.out, result)
         return MapReport(self, result, latencies)
@@ -295,21 +297,27 @@ class RetimeStage:
     mapped: EpisodeSource
     out: Path | None = None
     tolerance_mm: float = 1.0
+    speed: str = "demo"
+    stop_at_skills: bool = False
 
     def command(self) -> str:
         cmd = f"{PROG} retime {_q(source_name(self.mapped))} --out {_q(self.out)}"
+        cmd += f" --speed {self.speed}" if self.speed != "demo" else ""
+        cmd += " --stop-at-skills" if self.stop_at_skills else ""
         return cmd + (f" --tolerance-mm {self.tolerance_mm:g}" if self.tolerance_mm != 1.0 else "")
 
     def run(self) -> "RetimeReport":
         import time
 
-        from ..retiming import retime_mapped, write_retimed
+        from ..retiming import RetimeOptions, retime_mapped, write_retimed
 
         if not (np.isfinite(self.tolerance_mm) and 0.01 <= self.tolerance_mm <= 100.0):
             raise InputError(f"--tolerance-mm must lie within 0.01-100, got {self.tolerance_mm:g}")
+        options = RetimeOptions(tolerance_m=self.tolerance_mm * 1e-3, speed=self.speed,
+                                stop_at_skills=self.stop_at_skills)
         _check_out(self.out)
         t0 = time.perf_counter()
-        traj, episode = retime_mapped(self.mapped, tolerance_m=self.tolerance_mm * 1e-3)
+        traj, episode = retime_mapped(self.mapped, options=options)
         wall = time.perf_counter() - t0
         if self.out:
             write_retimed(self.out, episode)
@@ -330,15 +338,18 @@ class RetimeReport(StageReport):
         limits = load_robot(self.episode.metadata.stage.robot).limits
         errors = [max(s.max_tcp_error_mm.values()) for s in traj.skills]
         return {"out": None if self.stage.out is None else str(self.stage.out),
+                "speed": self.stage.speed, "stop_at_skills": self.stage.stop_at_skills,
                 "demo_duration_s": float(traj.demo_time[-1] - traj.demo_time[0]),
                 "robot_duration_s": float(traj.robot_time[-1]),
                 "limit_ratio": {a: check_limits(q, limits=limits).__dict__ for a, q in traj.q.items()},
-                "max_tcp_error_mm": float(max(errors)) if errors else 0.0,
+                "max_tcp_error_mm": traj.max_tcp_error_m * 1e3,
                 "skills_within_tolerance": int(sum(e <= self.stage.tolerance_mm for e in errors)),
                 "wall_s": self.wall_s,
+                "pieces": [p.__dict__ for p in traj.pieces],
                 "skills": [{"class": s.class_name, "demo_s": s.demo_end - s.demo_start,
                             "robot_s": s.robot_end - s.robot_start, "alpha": s.alpha,
-                            "max_tcp_error_mm": s.max_tcp_error_mm} for s in traj.skills]}
+                            "max_tcp_error_mm": s.max_tcp_error_mm, "stops_at_end": s.stops_at_end}
+                           for s in traj.skills]}
 
 
 # --- replay --------------------------------------------------------------------------------------

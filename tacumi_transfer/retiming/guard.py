@@ -24,14 +24,14 @@ def check_no_intermediate_positions(inp: ruckig.InputParameter) -> None:
                               "remote cloud API; tacumi-transfer never uses them")
 
 
-def franka_input(limits: JointLimits, *, position_margin_rad: float = 0.0) -> ruckig.InputParameter:
-    """A ruckig input for the robot's joints with its limits (velocity with libfranka's margin)."""
-    inp = ruckig.InputParameter(limits.dof)
-    inp.max_velocity = limits.dq_max_planning.tolist()
-    inp.max_acceleration = limits.ddq_max.tolist()
-    inp.max_jerk = limits.dddq_max.tolist()
-    inp.min_position = (limits.q_min + position_margin_rad).tolist()
-    inp.max_position = (limits.q_max - position_margin_rad).tolist()
+def franka_input(limits: JointLimits, *, position_margin_rad: float = 0.0, arms: int = 1) -> ruckig.InputParameter:
+    """A ruckig input for ``arms`` arms' joints with their limits (velocity with libfranka's margin)."""
+    inp = ruckig.InputParameter(limits.dof * arms)
+    inp.max_velocity = np.tile(limits.dq_max_planning, arms).tolist()
+    inp.max_acceleration = np.tile(limits.ddq_max, arms).tolist()
+    inp.max_jerk = np.tile(limits.dddq_max, arms).tolist()
+    inp.min_position = np.tile(limits.q_min + position_margin_rad, arms).tolist()
+    inp.max_position = np.tile(limits.q_max - position_margin_rad, arms).tolist()
     return inp
 
 
@@ -46,16 +46,18 @@ def checked_calculate(otg: ruckig.Ruckig, inp: ruckig.InputParameter, trajectory
 
 
 def state_to_state(limits: JointLimits, q0, q1, dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Time-optimal jerk-limited move between two states at rest, sampled every ``dt``.
+    """Time-optimal jerk-limited move between two states at rest, sampled every ``dt``; ``q0``/``q1``
+    may hold several arms' joints one after the other (they arrive together).
 
     Returns ``(q, dq, ddq)`` including both end points.
     """
-    inp = franka_input(limits)
+    n = len(q0)
+    inp = franka_input(limits, arms=n // limits.dof)
     inp.current_position, inp.target_position = list(q0), list(q1)
-    inp.current_velocity = inp.current_acceleration = [0.0] * limits.dof
-    inp.target_velocity = inp.target_acceleration = [0.0] * limits.dof
-    otg = ruckig.Ruckig(limits.dof)
-    traj = ruckig.Trajectory(limits.dof)
+    inp.current_velocity = inp.current_acceleration = [0.0] * n
+    inp.target_velocity = inp.target_acceleration = [0.0] * n
+    otg = ruckig.Ruckig(n)
+    traj = ruckig.Trajectory(n)
     result = checked_calculate(otg, inp, traj)
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise RuntimeError(f"ruckig could not plan the move: {result}")
