@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 from tacumi_transfer.calibration.rig import RigCalibration  # noqa: E402
 from tacumi_transfer.episode import open_episode, write_episode  # noqa: E402
 from tacumi_transfer.mapping import map_episode  # noqa: E402
-from tacumi_transfer.retiming import RetimeOptions, check_limits, path_breaks, retime, skill_spans  # noqa: E402
+from tacumi_transfer.retiming import RetimeOptions, check_limits, path_breaks, retime  # noqa: E402
 from tacumi_transfer.robots import load_robot  # noqa: E402
 from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode  # noqa: E402
 
@@ -90,7 +90,9 @@ def bench_seed(seed: int, workdir: Path) -> dict:
     toppra_max = [toppra_duration(t[i:j + 1], Q[i:j + 1], v, a) for i, j in pieces]
     toppra_demo = [toppra_duration(t[i:j + 1], Q[i:j + 1], v, a, demo_cap=True) for i, j in pieces]
     per_skill = []
-    for (first, last, _), skill in zip(skill_spans(t, labels, breaks=breaks), runs["max_skills"].skills):
+    for skill in runs["max_skills"].skills:
+        first = int(np.searchsorted(t, skill.demo_start - 1e-9))
+        last = int(np.searchsorted(t, skill.demo_end - 1e-9))
         if last - first < 3:
             continue
         toppra_s, _ = toppra_duration(t[first:last + 1], Q[first:last + 1], v, a)

@@ -65,6 +65,20 @@ def cmd_compare(args) -> int:
         print_json(report.summary())
         return EXIT_OK
     results = report.results
+    cal = results["calibrated"]
+    if cal.verdict is not None:
+        print(f"verdict: {cal.verdict.overall.replace('_', ' ')}")
+        for reason in cal.verdict.reasons:
+            print(f"  - {reason}")
+    failed = [e for e in cal.events if e.failed]
+    print(f"task events: {len(cal.events) - len(failed)}/{len(cal.events)} re-enacted")
+    for e in cal.events:
+        robot = "-" if e.robot_t is None else f"{e.robot_t:7.2f}"
+        print(f"  demo {e.demo_t:7.2f} s  robot {robot} s  {e.hand:5s} {e.kind:7s} {e.status:12s} {e.note}")
+    for name, est in ((n, r.calibration_estimate) for n, r in results.items() if r.calibration_estimate is not None):
+        fmt = lambda v: "n/a" if v is None else f"{v:+.2f}"  # noqa: E731
+        print(f"{name} mount correction: rotation [{', '.join(fmt(v) for v in est.rotation_deg)}] deg, offset "
+              f"[{', '.join(fmt(v) for v in est.offset_mm)}] mm ({est.note})")
     for name, r in results.items():
         o, per_skill = r.overall, r.skill_force_nrmse()
         print(f"{name}: force NRMSE {o.force_nrmse:.3f} (per skill: median {per_skill['median']:.3f}, "

@@ -28,8 +28,11 @@ from ..errors import InputError
 from ..replay.wrench import robot_contact_wrench
 from ..sync.resample import zero_phase_lowpass
 from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
+from .events import EventCheck, check_events, demo_events, first_failure
 from .frame_fit import FrameFit, fit_frame_error
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
+from .mount import MountEstimate, MountOptions, MountSamples, estimate_mount, mount_samples
+from .verdict import TransferThresholds, TransferVerdict, mark_dependent_skills, transfer_verdict
 
 
 @dataclass
@@ -41,6 +44,9 @@ class ReplayWrench:
     rate_hz: float
     skills: list[SkillRecord]
     record: Replayed | None = None
+    unmapped: np.ndarray | None = None
+    """(N,) True where the robot moves while its demo time stands still (the moves between path pieces and
+    from the start posture): those samples have no demo counterpart."""
 
 
 @dataclass
@@ -54,6 +60,11 @@ class WrenchComparison:
     skill_of_sample: np.ndarray
     frame_fit: FrameFit | None = None
     extra: dict = field(default_factory=dict)
+    events: list[EventCheck] = field(default_factory=list)
+    verdict: TransferVerdict | None = None
+    demo_G: np.ndarray | None = None
+    """(M, 6) the demo's contact wrench in its own sensor frame {G} at the compared samples."""
+    calibration_estimate: MountEstimate | None = None
 
     def table(self) -> list[dict]:
         return [s.as_dict() for s in self.skills]
@@ -69,7 +80,11 @@ class WrenchComparison:
 
     def summary(self) -> dict:
         """The machine-readable result: overall metrics, verdict counts, skill statistics, frame fit, skills."""
-        return {"overall": self.overall.as_dict(), "verdicts": self.verdict_counts(),
+        return {"verdict": None if self.verdict is None else self.verdict.as_dict(),
+                "events": [e.as_dict() for e in self.events],
+                "calibration_estimate": None if self.calibration_estimate is None else
+                self.calibration_estimate.as_dict(),
+                "overall": self.overall.as_dict(), "verdicts": self.verdict_counts(),
                 "skill_force_nrmse": self.skill_force_nrmse(),
                 "frame_fit": None if self.frame_fit is None else self.frame_fit.as_dict(),
                 "skills": self.table(), **self.extra}
@@ -90,7 +105,10 @@ def replay_wrench(source: EpisodeSource, hand: str = "right") -> ReplayWrench:
             raise InputError("replayed episode lacks a stream", file=path, stream=f"{hand}/demo_time")
         t, wrench, rate = robot_contact_wrench(ep, hand)
         demo_time = np.asarray(ep.stream(f"{hand}/demo_time").data[()])
-    return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), record)
+        flange = np.asarray(ep.stream(f"{hand}/flange_pose").data[()])[:, :3]
+    speed = np.linalg.norm(np.gradient(flange, t, axis=0), axis=1)
+    still_map = np.abs(np.gradient(demo_time)) < 1e-9
+    return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), record, still_map & (speed > 1e-3))
 
 
 def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: float = 4.0,
@@ -111,10 +129,16 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
     inside = (t_demo >= demo.time[0]) & (t_demo <= demo.time[-1])
     k = np.clip(np.searchsorted(demo.time, t_demo), 0, len(demo.time) - 1)
     keep = inside & ~demo.excluded[k]
+    if replay.unmapped is not None:
+        keep &= ~replay.unmapped[idx]
     idx, which, t_demo = idx[keep], which[keep], t_demo[keep]
     if len(idx) == 0:
         raise InputError("the replay and the demo share no comparable samples (check the time map)")
     demo_s = np.stack([np.interp(t_demo, demo.time, demo_f[:, a]) for a in range(6)], axis=1)
+    demo_G = None
+    if demo.wrench_G is not None:
+        demo_G_f = zero_phase_lowpass(demo.wrench_G, demo.rate_hz, bandwidth_hz)
+        demo_G = np.stack([np.interp(t_demo, demo.time, demo_G_f[:, a]) for a in range(6)], axis=1)
     replay_s = replay_f[idx]
     ranges = signal_ranges(demo_s, thresholds)
     skills = []
@@ -123,9 +147,10 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
         if sel.sum() < 3:
             continue
         skills.append(compare_skill(i, skill.class_name, skill.demo_start, skill.demo_end, demo_s[sel], replay_s[sel],
-                                    ranges, thresholds))
+                                    None, thresholds))
     overall = compare_skill(-1, "all", float(t_demo.min()), float(t_demo.max()), demo_s, replay_s, ranges, thresholds)
-    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which, fit_frame_error(demo_s, replay_s))
+    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which, fit_frame_error(demo_s, replay_s),
+                            demo_G=demo_G)
 
 
 def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: str = "z") -> np.ndarray:
@@ -142,7 +167,9 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                      inject_error: tuple[float, float, str] | None = None, bandwidth_hz: float = 4.0,
                      floor_replayed: EpisodeSource | None = None,
                      thresholds: VerdictThresholds = VerdictThresholds(),
-                     options: DemoWrenchOptions = DemoWrenchOptions()) -> dict[str, WrenchComparison]:
+                     options: DemoWrenchOptions = DemoWrenchOptions(),
+                     transfer: TransferThresholds = TransferThresholds(),
+                     mount: MountOptions = MountOptions()) -> dict[str, WrenchComparison]:
     """``{"calibrated": ...}`` and, with ``inject_error=(deg, m, axis)``, ``{"injected": ...}``.
 
     The injected error is a wrong belief about the demo sensor's frame {G}
@@ -156,11 +183,14 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     if not (np.isfinite(bandwidth_hz) and 0.1 <= bandwidth_hz <= 100.0):
         raise InputError(f"comparison bandwidth must lie within 0.1-100 Hz, got {bandwidth_hz:g}")
     replay = replay_wrench(replayed)
+    checks = replay_event_checks(demo, replay)
+    rigs = {"calibrated": rig}
     out = {"calibrated": compare_wrenches(mapped_demo_wrench(demo, rig, options), replay,
                                           bandwidth_hz=bandwidth_hz, thresholds=thresholds)}
     if inject_error is not None:
         E = sensor_mounting_error(*inject_error)
-        wrong = mapped_demo_wrench(demo, rig.with_mount_error(E), options)
+        rigs["injected"] = rig.with_mount_error(E)
+        wrong = mapped_demo_wrench(demo, rigs["injected"], options)
         out["injected"] = compare_wrenches(wrong, replay, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
         out["injected"].extra["error"] = {"deg": inject_error[0], "offset_m": inject_error[1], "axis": inject_error[2]}
         out["injected"].extra["rise"] = sensitivity(out["calibrated"], out["injected"])
@@ -174,7 +204,40 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                                          "per_skill": per_skill,
                                          "skills_above_floor": skills_above_floor(comparison, per_skill, thresholds)}
         out["floor"] = floor
+    for name in ("calibrated", "injected"):
+        if name in out:
+            comparison = out[name]
+            comparison.events = checks
+            mark_dependent_skills(comparison.skills, checks)
+            comparison.verdict = transfer_verdict(comparison.skills, checks, transfer,
+                                                  comparison.extra.get("floor", {}).get("per_skill"))
+            comparison.calibration_estimate = estimate_mount(comparison_mount_samples(comparison, rigs[name], checks),
+                                                             mount)
     return out
+
+
+def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration,
+                             checks: list[EventCheck]) -> MountSamples:
+    """The comparison's paired samples for the mount estimate, up to the first failed task event."""
+    failure = first_failure(checks)
+    keep = np.ones(len(comparison.demo_time), dtype=bool) if failure is None else comparison.demo_time < failure.demo_t
+    from ..replay.wrench import ROBOT_SENSOR_FRAME
+    from ..robots import default_gripper
+
+    T_tcp_R = default_gripper().T("tcp", ROBOT_SENSOR_FRAME)
+    return mount_samples(comparison.demo_G[keep], comparison.replay[keep], rig.T_tcp_G, T_tcp_R,
+                         comparison.demo_time[keep])
+
+
+def replay_event_checks(demo: EpisodeSource, replay: ReplayWrench) -> list[EventCheck]:
+    """The demo's task events (labels and triggers) against the replay's (:mod:`.events`)."""
+    with open_source(demo) as ep:
+        labels = ep.labels
+    if labels is None:
+        raise InputError("the demo has no labels: its grasps and releases are not known", file=source_name(demo))
+    expected = demo_events(labels.frame_timestamps, labels.frame_class_ids, labels.triggers)
+    events = [] if replay.record is None else replay.record.events
+    return check_events(expected, events, replay.time, replay.demo_time)
 
 
 def skills_above_floor(comparison: WrenchComparison, floor_per_skill: dict[int, float],

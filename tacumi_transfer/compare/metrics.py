@@ -1,14 +1,17 @@
 """Per-skill agreement between two wrench signals sampled at the same instants.
 
-Per axis: RMSE (N or Nm); RMSE normalised by the reference signal's range over
-the whole compared recording (a per-skill range is often just sensor noise,
-which would make short quiet skills look terrible), floored at
-``range_floor``; Pearson correlation (NaN where either signal is constant).
-Per skill, the headline: the force-vector NRMSE, the RMSE of the force error's
-norm over the range of the reference force magnitude across the recording
-(frame-independent, so it does not favour axes the cable happens not to pull
-along); the peak contact force of each signal and their difference; and a
-verdict from :class:`VerdictThresholds`.
+Per skill the headline is the force-vector NRMSE: the RMS of the force error's norm
+(frame-independent, so it does not favour axes the cable happens not to pull along)
+over the skill's own scale, the peak demo force magnitude within the skill, floored at
+``range_floor`` (0.5 N): a skill where the demo pulls with 2 N and the robot feels
+nothing scores 1.0, however large the forces elsewhere in the recording, and a quiet
+skill is judged against the floor, not against its noise. Likewise per axis (RMSE over
+the skill's peak absolute value on that axis, floored) and for torque. Also: Pearson
+correlation (NaN where either signal is constant), the peak contact force of each signal
+and a verdict from :class:`VerdictThresholds`.
+
+The whole recording's figure (:func:`compare_skill` with :func:`signal_ranges`) keeps the
+recording-wide normalisation, the range of the reference over all compared samples.
 """
 
 from __future__ import annotations
@@ -51,6 +54,8 @@ class SkillComparison:
     """Force-vector NRMSE (the verdict's measure)."""
     torque_nrmse: float = field(default=float("nan"))
     """Torque-vector NRMSE."""
+    note: str = ""
+    """Why the verdict is what it is, where the numbers alone do not say (a failed task event)."""
 
     @property
     def peak_error_n(self) -> float:
@@ -66,6 +71,15 @@ def signal_ranges(reference: np.ndarray, thresholds: VerdictThresholds = Verdict
     norms = np.ptp(np.stack([np.linalg.norm(reference[:, :3], axis=1), np.linalg.norm(reference[:, 3:], axis=1)], 1), 0)
     floor = np.array([thresholds.range_floor[0]] * 3 + [thresholds.range_floor[1]] * 3 + list(thresholds.range_floor))
     return np.maximum(np.concatenate([span, norms]), floor)
+
+
+def skill_scales(reference: np.ndarray, thresholds: VerdictThresholds = VerdictThresholds()) -> np.ndarray:
+    """A skill's own normalisation of ``(n, 6)`` reference samples, floored: per-axis peak |value|, then the
+    peak force and torque magnitudes."""
+    peaks = np.abs(reference).max(axis=0)
+    norms = np.array([np.linalg.norm(reference[:, :3], axis=1).max(), np.linalg.norm(reference[:, 3:], axis=1).max()])
+    floor = np.array([thresholds.range_floor[0]] * 3 + [thresholds.range_floor[1]] * 3 + list(thresholds.range_floor))
+    return np.maximum(np.concatenate([peaks, norms]), floor)
 
 
 def _pearson(a: np.ndarray, b: np.ndarray) -> float:
@@ -85,9 +99,11 @@ def verdict(force_nrmse: float, peak_demo: float, peak_replay: float,
 
 
 def compare_skill(index: int, class_name: str, demo_start: float, demo_end: float, demo: np.ndarray,
-                  replay: np.ndarray, ranges: np.ndarray,
+                  replay: np.ndarray, ranges: np.ndarray | None = None,
                   thresholds: VerdictThresholds = VerdictThresholds()) -> SkillComparison:
-    """Metrics for one skill: ``demo`` and ``replay`` are ``(n, 6)`` at the same instants."""
+    """Metrics for one skill: ``demo`` and ``replay`` are ``(n, 6)`` at the same instants; ``ranges`` (8,) are
+    the normalisation (default: the skill's own, :func:`skill_scales`)."""
+    ranges = skill_scales(demo, thresholds) if ranges is None else ranges
     err = replay - demo
     rmse = np.sqrt(np.mean(err ** 2, axis=0))
     nrmse = rmse / ranges[:6]

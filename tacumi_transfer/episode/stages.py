@@ -158,6 +158,8 @@ class EventRecord(_Record):
     time: Finite
     ok: bool
     clip: int | None = None
+    distance_m: Finite | None = None
+    """grasp: how far the nearest cable point was from the TCP."""
 
 
 class Replayed(Retimed):

@@ -190,7 +190,9 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
             world.step({a: (traj[a][0][k], traj[a][1][k]) for a in ARMS})
             recorder.record()
         clips = sorted(world.clipped)
-        task_events = [EventRecord(kind=e.kind, hand=e.hand, time=e.time, ok=e.ok, clip=e.clip) for e in world.events]
+        world_events = list(world.events)
+        task_events = [EventRecord(kind=e.kind, hand=e.hand, time=e.time, ok=e.ok, clip=e.clip,
+                                   distance_m=e.distance_m) for e in world_events]
     wall = time.perf_counter() - wall0
     result = ReplayResult(events, caught, clips, wall, n_steps / config.physics_rate_hz, task_events)
     stage = Replayed(**(record.model_dump() | dict(
@@ -217,7 +219,23 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
         keep = labels.frame_timestamps <= t[-1]
         ts, ids = labels.frame_timestamps[keep], np.asarray(labels.frame_class_ids)[keep]
         episode.labels = Labels(ts, ids, Labels.segments_from_frames(ts, ids), labels.triggers)
+    episode.ground_truth = physics_truth(recorder, world_events)
     return result, episode
+
+
+def physics_truth(recorder: SensorRecorder, events) -> dict:
+    """The simulator's own state (for tests and diagnosis; no stage reads it): per physics step each
+    hand's TCP pose, grasp wrench on the cable (world axes, about the TCP) and grasp state."""
+    from ..sim.handheld import events_truth
+    from ..transforms import xyzquat_from_matrix
+
+    log = recorder.physics
+    physics = {"time": np.asarray(log.time)}
+    for h in log.hands:
+        physics[f"tcp_{h}"] = xyzquat_from_matrix(np.asarray(log.tcp[h]))
+        physics[f"{h}_wrench_world"] = np.asarray(log.wrench[h])
+        physics[f"{h}_grasped"] = np.asarray(log.grasped[h])
+    return {"physics": physics, "events": events_truth(events)}
 
 
 def write_replayed(out: str | os.PathLike, episode: Episode) -> Path:

@@ -63,6 +63,9 @@ class RetimeOptions:
     """The speed profile is planned at these fractions of the velocity and acceleration limits: the
     moving-average time law and the spline between grid points must not push it over."""
     max_refinements: int = 8
+    min_skill_s: float = 0.3
+    """Label runs shorter than this are flicker (a tension hovering at the label threshold) and merge into
+    the skill before them."""
     break_step_rad: float = 0.15
     """A joint change between two mapped samples beyond this is a discontinuity (a reconfiguration)."""
 
@@ -214,7 +217,8 @@ def retime(t: np.ndarray, q_paths: dict[str, np.ndarray], labels: Labels | None,
     if len(t) < 2:
         raise InputError("a mapped path needs at least 2 samples")
     breaks = path_breaks(q_paths, options.break_step_rad)
-    spans = skill_spans(t, labels, breaks=breaks)
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    spans = skill_spans(t, labels, min_frames=max(3, int(np.ceil(options.min_skill_s * rate))), breaks=breaks)
     stops = [first for first, _, _ in spans] if options.stop_at_skills else []
     q_start = q_start or {a: arm.q_home for a in arms}
     current = np.concatenate([np.asarray(q_start[a], dtype=float) for a in arms])

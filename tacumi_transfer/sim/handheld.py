@@ -197,9 +197,10 @@ def _build_episode(script: TaskScript, world: TaskWorld, recorder: SensorRecorde
     return ep
 
 
-def events_truth(world: TaskWorld) -> dict:
-    """The world's task events as arrays (``kind``/``hand`` as comma-joined names), for ground truth."""
-    ev = world.events
+def events_truth(world) -> dict:
+    """A world's task events (or a list of them) as arrays (``kind``/``hand`` as comma-joined names), for ground truth."""
+    ev = world if isinstance(world, list) else world.events
     return {"kind": ",".join(e.kind for e in ev), "hand": ",".join(e.hand for e in ev),
             "time": np.array([e.time for e in ev], dtype=float), "ok": np.array([e.ok for e in ev], dtype=bool),
-            "clip": np.array([-1 if e.clip is None else e.clip for e in ev], dtype=np.int16)}
+            "clip": np.array([-1 if e.clip is None else e.clip for e in ev], dtype=np.int16),
+            "distance_m": np.array([np.nan if e.distance_m is None else e.distance_m for e in ev], dtype=float)}

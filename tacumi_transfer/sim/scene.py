@@ -41,6 +41,10 @@ class Grasp:
     """Where along ``link`` the grasp is centred."""
     held_by_body: bool = False
     """True when the constraints tie the cable to a simulated gripper link (a robot), not to the world."""
+    target_tcp: np.ndarray | None = None
+    """(2, 3) where the closing jaw brings the held points (TCP frame); None: they stay where they were caught."""
+    steps_left: int = 0
+    """Physics steps until the points reach ``target_tcp``."""
 
 
 def _quat_from_matrix(R: np.ndarray) -> list[float]:
@@ -179,7 +183,7 @@ class CableWorld:
         return [0.0, 0.0, (fraction - 0.5) * self.layout.link_length]
 
     def grasp(self, name: str, link: int, fraction: float, T_world_tcp: np.ndarray,
-              holder: tuple[int, int] | None = None) -> None:
+              holder: tuple[int, int] | None = None, center_steps: int = 0) -> None:
         """Hand ``name`` (TCP at ``T_world_tcp``) closes on ``link`` around ``fraction``.
 
         The pads hold the cable at two points ``pad_span`` apart along the link, so
@@ -190,6 +194,9 @@ class CableWorld:
         whose inertial frame is that link frame): the constraints then tie the
         cable to that link, so the grasp force flows through the robot; without
         it they tie the cable to world points that :meth:`move_grasp` carries.
+        ``center_steps`` > 0 (a body-held grasp): the closing jaws push the held segment along the
+        TCP's x (the pads close along it) until its midpoint lies on x = 0, over that many steps
+        (:meth:`close_jaws`); along the pads (y) and the fingers (z) it stays where it was caught.
         """
         self.release(name)
         half = self.pad_span / 2 / self.layout.link_length
@@ -204,7 +211,22 @@ class CableWorld:
             self.bc.changeConstraint(cid, maxForce=self.grasp_max_force)
             cids.append(cid)
             points_tcp.append(p_tcp)
-        self.grasps[name] = Grasp(tuple(cids), link, np.array(points_tcp), float(fraction), holder is not None)
+        grasp = Grasp(tuple(cids), link, np.array(points_tcp), float(fraction), holder is not None)
+        if center_steps > 0 and holder is not None:
+            # The pads push the held segment as a whole across the jaw until it is centred between them.
+            grasp.target_tcp = grasp.points_tcp - [grasp.points_tcp[:, 0].mean(), 0.0, 0.0]
+            grasp.steps_left = int(center_steps)
+        self.grasps[name] = grasp
+
+    def close_jaws(self) -> None:
+        """One step of every closing jaw: its held points move a step towards the jaw's centre plane."""
+        for grasp in self.grasps.values():
+            if grasp.steps_left <= 0:
+                continue
+            grasp.points_tcp = grasp.points_tcp + (grasp.target_tcp - grasp.points_tcp) / grasp.steps_left
+            grasp.steps_left -= 1
+            for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp):
+                self.bc.changeConstraint(cid, jointChildPivot=p_tcp.tolist(), maxForce=self.grasp_max_force)
 
     def nearest_cable_point(self, point: np.ndarray) -> tuple[int, float, float]:
         """``(link, fraction, distance m)`` of the cable point closest to ``point`` (world)."""

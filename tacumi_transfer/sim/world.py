@@ -6,8 +6,9 @@ world's (:class:`TaskRules`), so a demo and its replay obey the same rules by co
 
 - **grasp**: a closing jaw catches the cable point nearest its TCP if it lies within
   ``grasp_capture_m`` (two point constraints tie it to the embodiment's holder body, whose
-  link frame is the TCP; the held points keep their place relative to the TCP, no snap),
-  else it closes on nothing;
+  link frame is the TCP; the held points keep their place relative to the TCP, or, with
+  ``jaw_centering_s``, are drawn onto the jaw's centre plane as parallel pads would), else it
+  closes on nothing;
 - **clip**: clip ``k`` captures the cable held by the ``clip_hand`` jaw when that jaw's TCP
   comes within ``clip_capture_m`` of the clip's slot (the held point is pinned at the
   slot). A radius on the held point itself would fire millimetres early, since a jaw may
@@ -33,6 +34,10 @@ class TaskRules:
     grasp_capture_m: float = 0.015
     clip_capture_m: float = 0.002
     clip_hand: str = "left"
+    jaw_centering_s: float = 0.15
+    """A closing parallel jaw pulls the caught cable onto its centre plane over this time (the pads close
+    along the TCP's x), so a cable caught off-centre is held as one caught centrally; 0: the cable stays
+    where it was caught (a jaw that closes around it without touching it first)."""
 
 
 @dataclass(frozen=True)
@@ -80,7 +85,8 @@ class TaskWorld:
         link, fraction, distance = self.cable.nearest_cable_point(T[:3, 3])
         ok = distance <= self.rules.grasp_capture_m
         if ok:
-            self.cable.grasp(hand, link, fraction, T, holder=self.body.holder(hand))
+            self.cable.grasp(hand, link, fraction, T, holder=self.body.holder(hand),
+                             center_steps=int(round(self.rules.jaw_centering_s / self.dt)))
         self.events.append(TaskEvent("grasp", hand, self.t, ok, link=link, fraction=fraction, distance_m=distance))
         return ok
 
@@ -109,6 +115,7 @@ class TaskWorld:
     def step(self, command: dict) -> None:
         """One physics step under ``command`` (the embodiment's), then the clip rule."""
         self.body.apply(command)
+        self.cable.close_jaws()
         self.cable.step()
         self.body.settle()
         self.t += self.dt

@@ -1,0 +1,216 @@
+"""The F/T mount's calibration error estimated from wrenches: demo against replay, where they agree.
+
+The demo's sensor reads ``w_G`` in its frame {G}; the pipeline maps it into the robot's
+wrist frame {R} through the believed mount ``T_R_G``. If the mount is off, the true one is
+``T_R_G C`` with a correction ``C = (R_c, p_c)`` ({G} axes). Both wrenches are compared in the
+TCP frame (the demo's through the believed ``T_tcp_G``, the replay's through the gripper's
+exact ``T_tcp_R``): there the correction is ``C_tcp = T_tcp_G C T_tcp_G^-1`` and
+
+    f_r = R f_d,      tau_r = R tau_d + p x (R f_d)        (d: demo, r: replay; (R, p) = C_tcp)
+
+A rotation preserves force magnitudes; an offset shows in torque against force. Torques are
+taken about the TCP, near where the cable pulls, because about the sensor origin (0.1-0.2 m
+away) every few-percent difference in force magnitude between the runs adds a torque
+``r x df`` that an offset ``p`` of centimetres would have to explain. Only
+samples where the replay re-enacts the demo carry weight: before the first failed task
+event, both forces above ``min_force_n`` and their magnitudes within
+``magnitude_tolerance`` of each other (where the cable pulls harder in one run, its
+direction differs for reasons no frame explains). ``C`` minimises the weighted residuals of
+both equations (force in N, torque scaled by ``torque_scale_m``) by Gauss-Newton on
+``(rotation vector, offset)``, with Tukey weights re-fitted on the residuals (an embodiment
+difference is inconsistent from skill to skill; a mount error is the same everywhere).
+
+Uncertainty: a block bootstrap over time (blocks of ``block_s`` seconds keep the
+correlation of neighbouring samples) gives a 95 % interval per component. A component is
+**not identifiable** when its interval is wider than ``max_ci_deg`` / ``max_ci_mm`` (the
+forces never leave one direction, say: then the rotation about it and the offset along it
+are unobservable); the estimate then says so instead of giving a number.
+
+Several demos pool their usable samples (:func:`pooled_mount_estimate`): the same mount
+serves every demo of a rig.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..wrench import map_wrench
+
+
+@dataclass(frozen=True)
+class MountOptions:
+    min_force_n: float = 0.5
+    magnitude_tolerance: float = 0.15
+    torque_scale_m: float = 0.05
+    """Torque residuals (Nm) are divided by this lever (m) to weigh like force residuals (N)."""
+    block_s: float = 1.0
+    bootstrap: int = 200
+    max_ci_deg: float = 2.0
+    max_ci_mm: float = 4.0
+    min_samples: int = 200
+    iterations: int = 12
+    seed: int = 0
+
+
+@dataclass
+class MountSamples:
+    """Paired wrenches ``(N, 6)`` at the same instants in the (believed) TCP frame, and the believed ``T_tcp_G``."""
+
+    demo_tcp: np.ndarray
+    replay_tcp: np.ndarray
+    time: np.ndarray
+    """(N,) demo time (s), for the bootstrap blocks (pooled demos are offset so blocks never straddle two)."""
+
+    T_tcp_G: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    def usable(self, options: MountOptions) -> np.ndarray:
+        n_d = np.linalg.norm(self.demo_tcp[:, :3], axis=1)
+        n_r = np.linalg.norm(self.replay_tcp[:, :3], axis=1)
+        return ((n_d > options.min_force_n) & (n_r > options.min_force_n)
+                & (np.abs(n_d - n_r) <= options.magnitude_tolerance * np.maximum(n_d, n_r)))
+
+    @staticmethod
+    def concatenate(parts: list["MountSamples"]) -> "MountSamples":
+        offset, times = 0.0, []
+        for p in parts:
+            times.append(p.time - p.time.min() + offset)
+            offset = times[-1].max() + 10.0
+        return MountSamples(np.concatenate([p.demo_tcp for p in parts]), np.concatenate([p.replay_tcp for p in parts]),
+                            np.concatenate(times), parts[0].T_tcp_G)
+
+
+@dataclass
+class MountEstimate:
+    rotation_deg: list[float | None]
+    """Rotation vector of the correction ``R_c`` (deg, {G} axes); None where not identifiable."""
+    offset_mm: list[float | None]
+    """Offset ``p_c`` of the correction (mm, {G} axes); None where not identifiable."""
+    rotation_ci_deg: list[list[float]]
+    offset_ci_mm: list[list[float]]
+    samples: int
+    identifiable: bool
+    note: str = ""
+    rotation_deg_raw: list[float] = field(default_factory=list)
+    offset_mm_raw: list[float] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"rotation_deg": self.rotation_deg, "offset_mm": self.offset_mm,
+                "rotation_ci_deg": self.rotation_ci_deg, "offset_ci_mm": self.offset_ci_mm,
+                "samples": self.samples, "identifiable": self.identifiable, "note": self.note,
+                "convention": "correction C to apply to the F/T mount: T_R_G_true = T_R_G_believed C; "
+                              "rotation vector and offset in the sensor frame {G}"}
+
+    def correction(self) -> np.ndarray:
+        """``C`` as a 4x4 (unidentifiable components left at zero)."""
+        C = np.eye(4)
+        C[:3, :3] = Rotation.from_rotvec(np.radians([v or 0.0 for v in self.rotation_deg])).as_matrix()
+        C[:3, 3] = np.array([v or 0.0 for v in self.offset_mm]) * 1e-3
+        return C
+
+
+def mount_samples(demo_G: np.ndarray, replay_R: np.ndarray, T_tcp_G: np.ndarray, T_tcp_R: np.ndarray,
+                  time: np.ndarray) -> MountSamples:
+    """Pair the demo's wrench in {G} (through the believed ``T_tcp_G``) with the replay's in {R} (through the
+    exact ``T_tcp_R``), both in the TCP frame, torque about the TCP."""
+    return MountSamples(map_wrench(T_tcp_G, demo_G), map_wrench(T_tcp_R, replay_R), np.asarray(time, float),
+                        np.asarray(T_tcp_G, float))
+
+
+def _to_sensor_frame(theta: np.ndarray, p: np.ndarray, T_tcp_G: np.ndarray) -> np.ndarray:
+    """``C = T_tcp_G^-1 C_tcp T_tcp_G`` as (rotation vector deg, offset mm) in {G}."""
+    C_tcp = np.eye(4)
+    C_tcp[:3, :3] = Rotation.from_rotvec(theta).as_matrix()
+    C_tcp[:3, 3] = p
+    C = np.linalg.inv(T_tcp_G) @ C_tcp @ T_tcp_G
+    return np.concatenate([Rotation.from_matrix(C[:3, :3]).as_rotvec(degrees=True), C[:3, 3] * 1e3])
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) matrices ``[v]x`` with ``[v]x u = v x u``."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
+    return S
+
+
+def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton with Tukey re-weighting: the correction's rotation vector (rad) and offset (m)."""
+    theta, p = np.zeros(3), np.zeros(3)
+    s = options.torque_scale_m
+    weights = w.copy()
+    for it in range(options.iterations):
+        R = Rotation.from_rotvec(theta).as_matrix()
+        f = d[:, :3] @ R.T
+        tau = d[:, 3:] @ R.T
+        res_f = r[:, :3] - f
+        res_t = (r[:, 3:] - tau - np.cross(p, f)) / s
+        # The model linearised in (dtheta, dp) with R <- exp(dtheta) R, f = R f_d, tau = R tau_d:
+        #   d(R f_d) = -[f]x dtheta,   d(R tau_d + p x R f_d) = (-[tau]x - [p]x [f]x) dtheta - [f]x dp
+        Sf, St = _skew(f), _skew(tau)
+        P = _skew(np.repeat(p[None], len(f), 0))
+        J_f = np.concatenate([-Sf, np.zeros((len(f), 3, 3))], axis=2)
+        J_t = np.concatenate([(-St - P @ Sf) / s, -Sf / s], axis=2)
+        J = np.concatenate([J_f, J_t], axis=1).reshape(-1, 6)
+        res = np.concatenate([res_f, res_t], axis=1).reshape(-1)
+        sw = np.repeat(np.sqrt(weights), 6)
+        dx, *_ = np.linalg.lstsq(J * sw[:, None], res * sw, rcond=None)
+        theta = (Rotation.from_rotvec(dx[:3]) * Rotation.from_rotvec(theta)).as_rotvec()
+        p = p + dx[3:]
+        if it >= 2:  # Tukey biweight on the per-sample residual norm, scale from its median
+            e = np.sqrt(np.sum(res_f ** 2, axis=1) + np.sum(res_t ** 2, axis=1))
+            c = 4.685 * 1.4826 * max(np.median(e), 1e-9)
+            weights = w * np.clip(1 - (e / c) ** 2, 0, None) ** 2
+        if np.linalg.norm(dx) < 1e-10:
+            break
+    return theta, p
+
+
+def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()) -> MountEstimate:
+    """The mount correction from paired samples (module docstring)."""
+    use = samples.usable(options)
+    n = int(use.sum())
+    nan3 = [[None, None]] * 3
+    if n < options.min_samples:
+        return MountEstimate([None] * 3, [None] * 3, nan3, nan3, n, False,
+                             f"not identifiable: {n} usable samples (need {options.min_samples}) where the replay's "
+                             "force agrees with the demo's in magnitude")
+    d, r, t = samples.demo_tcp[use], samples.replay_tcp[use], samples.time[use]
+    w = np.ones(n)
+    theta, p = _fit(d, r, w, options)
+    estimate = _to_sensor_frame(theta, p, samples.T_tcp_G)
+    blocks = np.floor((t - t.min()) / options.block_s).astype(int)
+    ids = np.unique(blocks)
+    rng = np.random.default_rng(options.seed)
+    boot = []
+    members = [np.flatnonzero(blocks == b) for b in ids]
+    for _ in range(options.bootstrap):
+        pick = rng.integers(0, len(ids), len(ids))
+        idx = np.concatenate([members[k] for k in pick])
+        th_b, p_b = _fit(d[idx], r[idx], w[idx], MountOptions(**{**options.__dict__, "iterations": 6}))
+        boot.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
+    boot = np.array(boot)
+    lo, hi = np.percentile(boot, 2.5, axis=0), np.percentile(boot, 97.5, axis=0)
+    rot, off = estimate[:3], estimate[3:]
+    widths = hi - lo
+    ok_rot = widths[:3] <= options.max_ci_deg
+    ok_off = widths[3:] <= options.max_ci_mm
+    axes = "xyz"
+    bad = [f"rotation about {axes[i]}" for i in range(3) if not ok_rot[i]] + \
+          [f"offset along {axes[i]}" for i in range(3) if not ok_off[i]]
+    note = (f"{n} usable samples in {len(ids)} blocks" +
+            (f"; not identifiable: {', '.join(bad)} (95 % interval wider than {options.max_ci_deg:g} deg / "
+             f"{options.max_ci_mm:g} mm)" if bad else ""))
+    return MountEstimate([float(v) if ok else None for v, ok in zip(rot, ok_rot)],
+                         [float(v) if ok else None for v, ok in zip(off, ok_off)],
+                         [[float(a), float(b)] for a, b in zip(lo[:3], hi[:3])],
+                         [[float(a), float(b)] for a, b in zip(lo[3:], hi[3:])],
+                         n, not bad, note, rot.tolist(), off.tolist())
+
+
+def pooled_mount_estimate(parts: list[MountSamples], options: MountOptions = MountOptions()) -> MountEstimate:
+    """One estimate from several demos of one rig (their usable samples pooled)."""
+    return estimate_mount(MountSamples.concatenate(parts), options)

@@ -1,0 +1,94 @@
+"""The F/T mount error from paired demo and replay wrenches: recovered when observable, refused when not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from tacumi_transfer.compare.api import sensor_mounting_error
+from tacumi_transfer.compare.mount import MountOptions, estimate_mount, mount_samples, pooled_mount_estimate
+from tacumi_transfer.robots import default_gripper
+from tacumi_transfer.wrench import map_wrench
+
+GRIPPER = default_gripper()
+T_TCP_G = GRIPPER.T("tcp", "ft_sensor")
+T_TCP_R = GRIPPER.T("tcp", "handle")
+FAST = MountOptions(bootstrap=60)
+
+
+def _contact(rng, n=2000, spread=1.5, along=(0.0, -1.5, 0.3)):
+    """Contact wrenches about the TCP (TCP frame): a cable pulling mostly ``along``, varying by ``spread``."""
+    f = np.asarray(along) + rng.normal(0, spread, (n, 3))
+    tau = rng.normal(0, 0.004, (n, 3))
+    return np.concatenate([f, tau], axis=1), np.arange(n) * 0.01
+
+
+def _readings(w_tcp, rng, noise=(0.02, 0.0005)):
+    """What the demo's sensor {G} reads and what the replay's wrist {R} reads for the same contact."""
+    scale = np.array([noise[0]] * 3 + [noise[1]] * 3)
+    demo_G = map_wrench(np.linalg.inv(T_TCP_G), w_tcp) + rng.normal(0, 1, w_tcp.shape) * scale
+    replay_R = map_wrench(np.linalg.inv(T_TCP_R), w_tcp) + rng.normal(0, 1, w_tcp.shape) * scale
+    return demo_G, replay_R
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_correction_of_an_injected_mount_error_is_recovered(seed):
+    rng = np.random.default_rng(seed)
+    w, t = _contact(rng)
+    demo_G, replay_R = _readings(w, rng)
+    E = sensor_mounting_error(5.0, 0.010, "z")
+    est = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G @ E, T_TCP_R, t), FAST)
+    C = np.linalg.inv(E)
+    assert est.identifiable
+    np.testing.assert_allclose(est.rotation_deg, Rotation.from_matrix(C[:3, :3]).as_rotvec(degrees=True), atol=0.2)
+    np.testing.assert_allclose(est.offset_mm, C[:3, 3] * 1e3, atol=0.5)
+
+
+def test_a_right_mount_gives_an_interval_around_zero():
+    rng = np.random.default_rng(3)
+    w, t = _contact(rng)
+    est = estimate_mount(mount_samples(*_readings(w, rng), T_TCP_G, T_TCP_R, t), FAST)
+    assert est.identifiable
+    for lo, hi in est.rotation_ci_deg:
+        assert lo <= 0.0 <= hi and hi - lo < 1.0
+    for lo, hi in est.offset_ci_mm:
+        assert lo <= 0.0 <= hi and hi - lo < 2.0
+
+
+def test_forces_along_one_direction_leave_the_rotation_about_it_not_identifiable():
+    rng = np.random.default_rng(4)
+    w, t = _contact(rng, spread=0.0, along=(0.0, -1.5, 0.0))
+    w[:, :3] *= rng.uniform(0.7, 1.3, (len(w), 1))  # magnitude varies, direction never does
+    est = estimate_mount(mount_samples(*_readings(w, rng), T_TCP_G, T_TCP_R, t), FAST)
+    assert not est.identifiable and "not identifiable" in est.note
+    assert None in est.rotation_deg or None in est.offset_mm
+
+
+def test_too_few_agreeing_samples_say_not_identifiable_instead_of_a_number():
+    rng = np.random.default_rng(5)
+    w, t = _contact(rng, n=100)
+    est = estimate_mount(mount_samples(*_readings(w, rng), T_TCP_G, T_TCP_R, t), FAST)
+    assert not est.identifiable and est.rotation_deg == [None] * 3 and "usable samples" in est.note
+
+
+def test_samples_where_the_replay_pulls_much_harder_carry_no_weight():
+    """An embodiment difference (the replay's cable pulling 60 % harder) is gated out, not read as a frame error."""
+    rng = np.random.default_rng(6)
+    w, t = _contact(rng)
+    demo_G, replay_R = _readings(w, rng)
+    replay_R[:600] *= 1.6
+    est = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G, T_TCP_R, t), FAST)
+    assert est.identifiable and max(abs(v) for v in est.rotation_deg) < 0.3
+
+
+def test_pooling_demos_narrows_the_interval():
+    rng = np.random.default_rng(7)
+    parts = []
+    for _ in range(4):
+        w, t = _contact(rng, n=600)
+        parts.append(mount_samples(*_readings(w, rng, noise=(0.08, 0.002)), T_TCP_G, T_TCP_R, t))
+    one = estimate_mount(parts[0], FAST)
+    pooled = pooled_mount_estimate(parts, FAST)
+    width = lambda e: max(hi - lo for lo, hi in e.rotation_ci_deg)  # noqa: E731
+    assert pooled.samples > 3 * one.samples and width(pooled) < width(one)

@@ -1,0 +1,98 @@
+"""The transfer verdict end to end on a short demo: events re-enacted, a dropped grasp, the JSON contract."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tacumi_transfer.calibration import RigCalibration
+from tacumi_transfer.cli.main import main
+from tacumi_transfer.compare import compare_episodes
+from tacumi_transfer.episode import open_episode, write_episode
+from tacumi_transfer.mapping import map_episode
+from tacumi_transfer.replay import ReplayConfig, replay_retimed
+from tacumi_transfer.retiming import retime_mapped
+from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
+from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
+from tacumi_transfer.wrench import Payload
+
+
+def _true_rig(path) -> RigCalibration:
+    with open_episode(path) as ep:
+        gt = ep.read_ground_truth()
+    cal, offsets = gt["calibration"], gt["clock_offsets"]
+    rig = RigCalibration({h: np.asarray(cal["T_tracker_tcp"]) for h in ("left", "right")},
+                         np.asarray(cal["T_vive_world"]),
+                         Payload(float(cal["payload_mass"]), np.asarray(cal["payload_com"]), np.zeros((3, 3))))
+    return rig.with_latency({h: offsets[f"tracker_latency_{h}_s"] for h in ("left", "right")})
+
+
+@pytest.fixture(scope="module")
+def demo_and_replays(tmp_path_factory):
+    root = tmp_path_factory.mktemp("verdict")
+    layout = sample_board_layout(np.random.default_rng(7), LayoutRanges(clips=1))
+    demo = write_episode(root / "demo.h5", generate_handheld_episode(7, HandheldConfig(render_camera=False), layout))
+    rig = _true_rig(demo)
+    _, retimed = retime_mapped(map_episode(demo, rig).episode())
+    retimed_path = write_episode(root / "retimed.h5", retimed)
+    replayed = write_episode(root / "replayed.h5", replay_retimed(retimed, ReplayConfig())[1])
+    dropped = write_episode(root / "dropped.h5",
+                            replay_retimed(retimed, ReplayConfig(drop_grasps=(("left", 0),)))[1])
+    return root, demo, rig, retimed_path, replayed, dropped
+
+
+def test_the_replay_re_enacts_every_task_event_of_the_demo(demo_and_replays):
+    _, demo, rig, _, replayed, _ = demo_and_replays
+    result = compare_episodes(demo, replayed, rig)["calibrated"]
+    kinds = [(e.kind, e.hand, e.status) for e in result.events]
+    assert ("grasp", "left", "caught") in kinds and ("clip", "left", "captured") in kinds
+    assert ("grasp", "right", "caught") in kinds and ("release", "right", "released") in kinds
+    assert not any(e.failed for e in result.events)
+    for e in result.events:  # robot times follow the demo's pace (the retimer keeps it)
+        assert e.robot_t is not None and abs(e.robot_t - e.demo_t) < 3.0
+
+
+def test_a_dropped_grasp_is_reported_its_dependent_skills_mismatch_and_the_demo_does_not_transfer(demo_and_replays):
+    _, demo, rig, _, _, dropped = demo_and_replays
+    result = compare_episodes(demo, dropped, rig)["calibrated"]
+    failed = [e for e in result.events if e.failed]
+    assert failed and (failed[0].kind, failed[0].hand, failed[0].status) == ("grasp", "left", "missed")
+    assert any(e.kind == "clip" and e.status == "not_captured" for e in result.events)
+    dependent = [s for s in result.skills if s.demo_end > failed[0].demo_t]
+    assert dependent and all(s.verdict == "mismatch" and "depends on" in s.note for s in dependent)
+    assert result.verdict.overall == "does_not_transfer"
+    assert "left grasp" in result.verdict.reasons[0] and "missed" in result.verdict.reasons[0]
+
+
+def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_json(demo_and_replays, tmp_path,
+                                                                                   capsys):
+    import yaml
+
+    root, demo, rig, _, replayed, dropped = demo_and_replays
+    files = []
+    for kind, doc in (("tracker", {"kind": "tracker", "T_flange_tracker": np.eye(4).tolist(), "T_base_world":
+                                   np.eye(4).tolist(), "T_tracker_tcp": rig.T_tracker_tcp["right"].tolist(),
+                                   "residual_rms_mm": 0.0, "residual_rms_deg": 0.0, "n_samples": 1, "n_inliers": 1}),
+                      ("board", {"kind": "board", "T_vive_world": rig.T_vive_world.tolist(), "residual_rms_mm": 0.0,
+                                 "n_samples": 1, "n_inliers": 1}),
+                      ("ft", {"kind": "ft", "mass": float(rig.payload.mass), "com": rig.payload.com.tolist(),
+                              "force_bias": [0, 0, 0], "torque_bias": [0, 0, 0], "gravity_base": [0, 0, -9.81],
+                              "residual_rms_force_n": 0.0, "residual_rms_torque_nm": 0.0, "condition_number": 1.0,
+                              "n_samples": 1, "n_inliers": 1})):
+        files += ["--calibration", str(tmp_path / f"{kind}.yaml")]
+        (tmp_path / f"{kind}.yaml").write_text(yaml.safe_dump(doc))
+    latency = ",".join(f"{h}={rig.latency_s[h] * 1e3:.3f}" for h in ("left", "right"))
+    capsys.readouterr()
+    assert main(["compare", str(demo), str(dropped), *files, "--tracker-latency-ms", latency,
+                 "--inject-error", "5,10,z", "--json"]) == 0
+    out = capsys.readouterr().out
+    report = json.loads(out, parse_constant=lambda c: pytest.fail(f"bare {c} in the JSON"))
+    for name in ("calibrated", "injected"):
+        part = report[name]
+        assert {"events", "calibration_estimate", "verdict"} <= set(part)
+        assert part["verdict"]["overall"] == "does_not_transfer" and part["verdict"]["reasons"]
+        assert {"kind", "hand", "demo_t", "robot_t", "ok", "note"} <= set(part["events"][0])
+        est = part["calibration_estimate"]
+        assert {"rotation_deg", "offset_mm", "rotation_ci_deg", "offset_ci_mm", "samples", "identifiable"} <= set(est)
