@@ -69,7 +69,76 @@ def _schema(f):
     f.attrs["schema_version"] = 99
 
 
+def _extra_not_json(f):
+    f["metadata"].attrs["extra"] = "{not json"
+
+
+def _labels_without_frames(f):
+    del f["labels/frames"]
+
+
+def _schema_not_a_number(f):
+    f.attrs["schema_version"] = "abc"
+
+
+def _rate_not_a_number(f):
+    f["streams/right/ft_wrench"].attrs["rate_hz"] = "fast"
+
+
+def _unknown_stream(f):
+    f["streams/right"].copy("gripper_width", "gripper_width_x")
+
+
+def _empty_stream(f):
+    _replace(f, "streams/right/tracker_pose/timestamps", np.zeros(0))
+    _replace(f, "streams/right/tracker_pose/data", np.zeros((0, 7)))
+
+
+def _zero_quaternion(f):
+    d = f["streams/left/tracker_pose/data"][()]
+    d[5, 3:] = 0
+    _replace(f, "streams/left/tracker_pose/data", d)
+
+
+def _declared_10_gb(f):
+    del f["streams/scene/camera_rgb/data"]
+    f["streams/scene/camera_rgb"].create_dataset("data", shape=(180, 4000, 5000, 3), dtype="uint8",
+                                                 chunks=(1, 100, 100, 3))
+
+
+def _tracker_in_millimetres(f):
+    d = f["streams/right/tracker_pose/data"][()]
+    d[:, :3] = d[:, :3] * 1000 + 1000
+    _replace(f, "streams/right/tracker_pose/data", d)
+
+
+def _ft_in_millinewtons(f):
+    _replace(f, "streams/right/ft_wrench/data", f["streams/right/ft_wrench/data"][()] * 1000)
+
+
+def _labels_in_milliseconds(f):
+    _replace(f, "labels/frames/timestamps", f["labels/frames/timestamps"][()] * 1000)
+
+
+def _trigger_ending_at_inf(f):
+    d = f["labels/triggers/right"][()]
+    d[1]["end"] = np.inf
+    _replace(f, "labels/triggers/right", d)
+
+
 CASES = {
+    "label frames in milliseconds": (_labels_in_milliseconds, "stream labels/frames", "label frames span"),
+    "trigger interval ending at inf": (_trigger_ending_at_inf, "stream labels/triggers/right, index 1", "not finite"),
+    "metadata extra not JSON": (_extra_not_json, "stream metadata/extra", "not valid JSON"),
+    "labels without frames": (_labels_without_frames, "stream labels", "lacks its 'frames'"),
+    "schema version not a number": (_schema_not_a_number, "", "schema version 'abc' is not a number"),
+    "rate not a number": (_rate_not_a_number, "stream right/ft_wrench", "rate_hz attribute 'fast'"),
+    "unknown stream name": (_unknown_stream, "stream right/gripper_width_x", "unknown stream name"),
+    "empty stream": (_empty_stream, "stream right/tracker_pose", "empty"),
+    "zero quaternion": (_zero_quaternion, "stream left/tracker_pose, index 5", "quaternion norm"),
+    "declared size far beyond the file": (_declared_10_gb, "stream scene/camera_rgb", "declares 10300 MiB"),
+    "tracker in millimetres": (_tracker_in_millimetres, "stream right/tracker_pose, index 0", "millimetres"),
+    "F/T in millinewtons": (_ft_in_millinewtons, "stream right/ft_wrench, index", "implausible"),
     "non-monotonic timestamps": (_nonmonotonic, "stream right/tracker_pose, index 21", "non-monotonic"),
     "duplicated timestamps": (_duplicated, "stream right/ft_wrench, index 100", "duplicated"),
     "NaN sample": (_nan_sample, "stream right/ft_wrench, index 1234", "NaN"),
@@ -95,12 +164,18 @@ def test_bad_episode_gives_one_line_error_and_exit_2(tmp_path, episode_path, cap
     shutil.copy(episode_path, bad)
     _edit(bad, edit)
     digest = file_digest(bad)
-    code, err = _run(capsys, "validate", str(bad))
-    assert code == 2
-    assert len(err.splitlines()) == 1
-    assert str(bad) in err and where in err and what in err
-    assert "Traceback" not in err
+    commands = [["info", str(bad), "--json"], ["validate", str(bad)],
+                ["sync", str(bad), "--out", str(tmp_path / "synced.h5")]]
+    if case == "gap":  # info and sync report gaps (dropped frames, frame age) instead of refusing them
+        commands = commands[1:2]
+    for command in commands:
+        code, err = _run(capsys, *command)
+        assert code == 2, command
+        assert len(err.splitlines()) == 1
+        assert str(bad) in err and where in err and what in err, err
+        assert "Traceback" not in err
     assert file_digest(bad) == digest
+    assert not (tmp_path / "synced.h5").exists()
 
 
 def test_not_hdf5(tmp_path, capsys):

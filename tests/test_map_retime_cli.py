@@ -158,3 +158,28 @@ def test_retime_refuses_a_non_positive_or_non_finite_tolerance_at_once(mapped, t
     assert main(["retime", str(mapped), "--out", str(tmp_path / "x.h5"), "--tolerance-mm", tolerance]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--tolerance-mm" in err[0]
+
+
+@pytest.fixture(scope="module")
+def retimed(mapped, tmp_path_factory):
+    out = tmp_path_factory.mktemp("retimed") / "retimed.h5"
+    assert main(["retime", str(mapped), "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize("stream,shift", [("joint_position", 5.0), ("joint_velocity", 50.0)])
+def test_regression_validate_refuses_a_retimed_path_beyond_the_robots_limits(retimed, tmp_path, capsys, stream,
+                                                                             shift):
+    def edit(f):
+        name = f"streams/right/{stream}/data"
+        q = f[name][()]
+        q[100:200, 0] += shift
+        del f[name]
+        f.create_dataset(name, data=q)
+
+    assert main(["validate", str(retimed)]) == 0
+    bad = _mapped_with(retimed, tmp_path, edit)
+    capsys.readouterr()
+    assert main(["validate", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"right/{stream}, index 100" in err[0] and "joint 1" in err[0], err

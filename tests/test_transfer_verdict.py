@@ -66,11 +66,10 @@ def test_a_dropped_grasp_is_reported_its_dependent_skills_mismatch_and_the_demo_
     assert "left grasp" in result.verdict.reasons[0] and "missed" in result.verdict.reasons[0]
 
 
-def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_json(demo_and_replays, tmp_path,
-                                                                                   capsys):
+def _calibration_files(rig, tmp_path) -> list[str]:
+    """``--calibration`` arguments for YAML files holding ``rig``'s true calibration."""
     import yaml
 
-    root, demo, rig, _, replayed, dropped = demo_and_replays
     files = []
     for kind, doc in (("tracker", {"kind": "tracker", "T_flange_tracker": np.eye(4).tolist(), "T_base_world":
                                    np.eye(4).tolist(), "T_tracker_tcp": rig.T_tracker_tcp["right"].tolist(),
@@ -83,6 +82,13 @@ def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_
                               "n_samples": 1, "n_inliers": 1})):
         files += ["--calibration", str(tmp_path / f"{kind}.yaml")]
         (tmp_path / f"{kind}.yaml").write_text(yaml.safe_dump(doc))
+    return files
+
+
+def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_json(demo_and_replays, tmp_path,
+                                                                                   capsys):
+    root, demo, rig, _, replayed, dropped = demo_and_replays
+    files = _calibration_files(rig, tmp_path)
     latency = ",".join(f"{h}={rig.latency_s[h] * 1e3:.3f}" for h in ("left", "right"))
     capsys.readouterr()
     assert main(["compare", str(demo), str(dropped), *files, "--tracker-latency-ms", latency,
@@ -96,3 +102,25 @@ def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_
         assert {"kind", "hand", "demo_t", "robot_t", "ok", "note"} <= set(part["events"][0])
         est = part["calibration_estimate"]
         assert {"rotation_deg", "offset_mm", "rotation_ci_deg", "offset_ci_mm", "samples", "identifiable"} <= set(est)
+
+
+def test_regression_one_nan_among_the_replayed_wrenches_is_refused_naming_stream_and_index(demo_and_replays,
+                                                                                          tmp_path, capsys):
+    import shutil
+
+    import h5py
+
+    _, demo, rig, _, replayed, _ = demo_and_replays
+    bad = tmp_path / "nan_replayed.h5"
+    shutil.copy(replayed, bad)
+    with h5py.File(bad, "r+") as f:
+        data = f["streams/right/ft_wrench/data"][()]
+        data[2905, 2] = np.nan
+        del f["streams/right/ft_wrench/data"]
+        f.create_dataset("streams/right/ft_wrench/data", data=data)
+    capsys.readouterr()
+    assert main(["compare", str(demo), str(bad), *_calibration_files(rig, tmp_path), "--json"]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert captured.out == "" and len(err) == 1
+    assert str(bad) in err[0] and "right/ft_wrench, index 2905" in err[0] and "NaN" in err[0]

@@ -108,6 +108,10 @@ def load_calibration(path: str | os.PathLike, kind: str | None = None):
         cal = _Envelope.model_validate({"calibration": raw}).calibration
     except yaml.YAMLError as exc:
         raise InputError(f"not valid YAML: {str(exc).splitlines()[0]}", file=str(path)) from None
+    except UnicodeDecodeError:
+        raise InputError("not a UTF-8 text file", file=str(path)) from None
+    except RecursionError:
+        raise InputError("not valid YAML: nested too deeply", file=str(path)) from None
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"][1:])

@@ -49,6 +49,7 @@ class FtCalibrationResult:
         return Payload(self.mass, self.com, np.zeros((3, 3)) if inertia_com is None else inertia_com)
 
 
+MAX_PAYLOAD_KG = 20.0
 MASS, MASS_COM, FORCE_BIAS, TORQUE_BIAS = slice(0, 1), slice(1, 4), slice(4, 7), slice(7, 10)
 """Where each unknown sits in ``phi = [m, m c (3), f_b (3), tau_b (3)]``."""
 FORCE, TORQUE = slice(0, 3), slice(3, 6)
@@ -93,6 +94,9 @@ def identify_payload(T_base_sensor, wrench_sensor, gravity_base=(0.0, 0.0, -9.81
     if mass <= 0:
         raise InputError(f"identified payload mass {mass:.4f} kg is not positive: check the gravity vector "
                          "and the sign of the wrench readings")
+    if mass > MAX_PAYLOAD_KG:
+        raise InputError(f"identified payload mass {mass:.1f} kg is implausible for a handheld gripper (over "
+                         f"{MAX_PAYLOAD_KG:g} kg): wrenches in mN or Nmm, or gravity not in m/s^2?")
     r = (A @ phi - b).reshape(-1, 6)
     return FtCalibrationResult(mass, phi[MASS_COM] / mass, phi[FORCE_BIAS], phi[TORQUE_BIAS],
                                np.linalg.norm(r[:, FORCE], axis=1), np.linalg.norm(r[:, TORQUE], axis=1),

@@ -23,6 +23,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeFile
 from ..errors import InputError
 from ..robots import default_gripper
@@ -35,7 +36,9 @@ def _load_json(path: Path):
     try:
         return json.loads(path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"not valid JSON: {exc}", file=str(path)) from None
+        raise InputError(f"not valid JSON: {str(exc).splitlines()[0]}", file=str(path)) from None
+    except RecursionError:
+        raise InputError("not valid JSON: nested too deeply", file=str(path)) from None
 
 
 def _is_episode(path: Path) -> bool:
@@ -61,12 +64,8 @@ def _check_exists(path: Path) -> None:
 
 
 def _episode_poses(ep: EpisodeFile, key: str) -> np.ndarray:
-    stream = ep.stream(key)
-    data = np.asarray(stream.data[()], dtype=np.float64)
-    bad = np.flatnonzero(~np.isfinite(data).all(axis=1))
-    if bad.size:
-        raise InputError("pose is NaN or inf", file=str(ep.path), stream=key, index=int(bad[0]))
-    return matrix_from_xyzquat(data)
+    """The stream's poses as 4x4s, checked (finite, unit quaternions, metres: :func:`load_stream`)."""
+    return matrix_from_xyzquat(load_stream(ep, key)[1])
 
 
 def load_hand_eye_pairs(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -107,6 +106,18 @@ def load_pivot_poses(path: str | os.PathLike) -> np.ndarray:
     return np.array(out).reshape(-1, 4, 4)
 
 
+def _gravity(value, path: Path, stream: str) -> np.ndarray:
+    """Gravity in the base frame (m/s^2): a finite 3-vector of about 9.81 m/s^2."""
+    try:
+        gravity = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        gravity = np.full(3, np.nan)
+    if gravity.shape != (3,) or not np.isfinite(gravity).all() or not 9.0 < np.linalg.norm(gravity) < 10.5:
+        raise InputError("gravity_base must be a finite 3-vector of about 9.81 m/s^2", file=str(path),
+                         stream=stream)
+    return gravity
+
+
 def load_ft_samples(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(T_base_sensor (N,4,4), wrench (N,6), gravity_base (3,))`` from JSON or a session episode."""
     path = Path(path)
@@ -114,8 +125,8 @@ def load_ft_samples(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np
     if _is_episode(path):
         with EpisodeFile(path) as ep:
             T_flange = _episode_poses(ep, "right/flange_pose")
-            wrench = np.asarray(ep.stream("right/ft_wrench").data[()], dtype=np.float64)
-            gravity = np.asarray(ep.metadata.extra.get("gravity_base", DEFAULT_GRAVITY), dtype=np.float64)
+            wrench = load_stream(ep, "right/ft_wrench")[1]
+            gravity = _gravity(ep.metadata.extra.get("gravity_base", DEFAULT_GRAVITY), path, "metadata/extra")
         if len(T_flange) != len(wrench):
             raise InputError(f"{len(T_flange)} flange poses for {len(wrench)} wrenches", file=str(path),
                              stream="right/ft_wrench")
@@ -123,10 +134,7 @@ def load_ft_samples(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np
         return T_flange @ T_flange_sensor, wrench, gravity
     doc = _load_json(path)
     samples = _list(doc, "samples", path)
-    gravity = np.asarray(doc.get("gravity_base", DEFAULT_GRAVITY), dtype=np.float64)
-    if gravity.shape != (3,) or not np.isfinite(gravity).all() or not 9.0 < np.linalg.norm(gravity) < 10.5:
-        raise InputError("gravity_base must be a finite 3-vector of about 9.81 m/s^2", file=str(path),
-                         stream="gravity_base")
+    gravity = _gravity(doc.get("gravity_base", DEFAULT_GRAVITY), path, "gravity_base")
     T, W = [], []
     for i, item in enumerate(samples):
         T.append(check_transform(_field(item, "T_base_sensor", path, "samples", i), what="T_base_sensor",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import EXIT_OK, fmt_matrix, print_json
+from .common import EXIT_OK, fmt_matrix, out_file, print_json
 
 
 def cmd_calibrate(args) -> int:
@@ -45,6 +45,6 @@ def register(sub) -> None:
                        ("board", "board registration: T_vive_world from touched board points")):
         c = csub.add_parser(kind, help=text, description=text)
         c.add_argument("input", help="JSON samples or a calibration-session episode (.h5)")
-        c.add_argument("--out", help="write the calibration YAML here")
+        c.add_argument("--out", type=out_file, help="write the calibration YAML here")
         c.add_argument("--json", action="store_true", help="print the result as JSON")
         c.set_defaults(func=cmd_calibrate)

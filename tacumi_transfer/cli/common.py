@@ -42,6 +42,27 @@ def number(lo: float | None = None, hi: float | None = None, *, integer: bool = 
     return parse
 
 
+def out_file(text: str) -> Path:
+    """An argparse type: an output *file* path (refused at once if it names a folder or lies under a file)."""
+    path = Path(text)
+    if not text or path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise argparse.ArgumentTypeError(f"{str(parent)!r} is a file, not a folder")
+            break
+    return path
+
+
+def out_folder(text: str) -> Path:
+    """An argparse type: an output *folder* path (refused at once if it names a file)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file; give a folder")
+    return path
+
+
 def episode_paths(path: str) -> list[Path]:
     """A file, or every ``.h5`` file of a folder."""
     p = Path(path)

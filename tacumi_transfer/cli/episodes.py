@@ -8,7 +8,7 @@ from dataclasses import asdict
 import numpy as np
 
 from ..errors import InputError
-from .common import EXIT_OK, episode_paths, number, print_json
+from .common import EXIT_OK, episode_paths, number, out_file, print_json
 
 
 def cmd_info(args) -> int:
@@ -31,8 +31,12 @@ def cmd_info(args) -> int:
 
 def cmd_validate(args) -> int:
     from ..episode.validate import validate_episode
+    from ..pipeline.checks import check_robot_limits
 
-    results = [validate_episode(p, max_gap_frames=args.max_gap_frames) for p in episode_paths(args.path)]
+    results = []
+    for p in episode_paths(args.path):
+        results.append(validate_episode(p, max_gap_frames=args.max_gap_frames))
+        check_robot_limits(p)  # robot episodes: joints inside the robot's limits
     if args.json:
         print_json({"valid": True, "episodes": [r.path for r in results]})
     else:
@@ -72,6 +76,7 @@ def cmd_sync(args) -> int:
 
 def _estimate_alignment(ep, spec: str) -> dict[str, float]:
     """``--align A,B``: offset of stream B against A from speed (poses) or magnitude (others)."""
+    from ..episode.checks import load_stream
     from ..episode.schema import STREAM_SPECS
     from ..sync import estimate_clock_offset, pose_speed, vector_magnitude
 
@@ -81,10 +86,10 @@ def _estimate_alignment(ep, spec: str) -> dict[str, float]:
     signals = []
     for key in keys:
         stream = ep.stream(key)
-        ts, data = np.asarray(stream.timestamps[()]), np.asarray(stream.data[()])
-        kind = STREAM_SPECS[stream.name].kind
+        kind = STREAM_SPECS[stream.name].kind if stream.name in STREAM_SPECS else None
         if kind == "image":
             raise InputError("cannot align on an image stream", file=str(ep.path), stream=key)
+        ts, data = load_stream(ep, key)
         signals.append((ts, pose_speed(ts, data) if kind == "pose" else vector_magnitude(data.reshape(len(data), -1))))
     try:
         est = estimate_clock_offset(signals[0][0], signals[0][1], signals[1][0], signals[1][1])
@@ -112,7 +117,7 @@ def register(sub) -> None:
     p.add_argument("path", help="episode file (.h5)")
     p.add_argument("--rate", type=number(0.1, 10000.0), default=1000.0 / 60.0,
                    help="common clock rate in Hz (default 16.67)")
-    p.add_argument("--out", required=True, help="output episode file")
+    p.add_argument("--out", required=True, type=out_file, help="output episode file")
     p.add_argument("--method", choices=("bin_mean", "lowpass"), default="bin_mean",
                    help="anti-alias rule for fast streams (default bin_mean)")
     p.add_argument("--offset", action="append", metavar="STREAM=SECONDS",

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..pipeline import MapStage, RetimeStage, parse_latency
-from .common import EXIT_OK, note, number, print_json
+from .common import EXIT_OK, note, number, out_file, print_json
 
 
 def report_latencies(latencies: dict) -> None:
@@ -80,13 +80,13 @@ def register(sub) -> None:
     p.add_argument("--smooth-hz", type=number(0.0, 500.0), default=12.0,
                    help="zero-phase low-pass of the TCP paths before IK, removing the tracker's jitter (default 12; "
                         "0: raw)")
-    p.add_argument("--out", help="output mapped episode (default EPISODE_mapped.h5 beside the input)")
+    p.add_argument("--out", type=out_file, help="output mapped episode (default EPISODE_mapped.h5 beside the input)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("retime", help="retime a mapped demo under the robot's limits (TOPP-RA, jerk-limited)")
     p.add_argument("mapped", help="mapped episode from `tacumi-transfer map`")
-    p.add_argument("--out", required=True, help="output robot-time episode (1 kHz)")
+    p.add_argument("--out", required=True, type=out_file, help="output robot-time episode (1 kHz)")
     p.add_argument("--speed", choices=("demo", "max"), default="demo",
                    help="demo: the demonstration's pace where the limits allow, never faster (default); "
                         "max: as fast as the limits allow")

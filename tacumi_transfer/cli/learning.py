@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from .common import EXIT_OK, number, print_json
+from .common import EXIT_OK, number, out_file, print_json
 
 
 def cmd_metrics(args) -> int:
@@ -45,6 +45,12 @@ def _extractor(args, config):
     return FeatureExtractor(config, cache_dir=args.cache or Path(args.dataset) / ".features")
 
 
+def _best(info: dict) -> str:
+    if info["best_val_accuracy"] is None:
+        return "no validation split: kept the epoch of lowest training loss"
+    return f"best validation accuracy {info['best_val_accuracy']:.2f} %"
+
+
 def cmd_train_trigger(args) -> int:
     from ..segmentation.train import save_segmenter
     from ..segmentation.trigger_model import load_trigger_sequences, train_trigger_model
@@ -56,12 +62,12 @@ def cmd_train_trigger(args) -> int:
                                       seed=args.seed, progress=True)
     save_segmenter(args.out, model)
     result = {"out": str(args.out), "task": "trigger", "best_val_accuracy": info["best_val_accuracy"],
-              "epochs_run": info["epochs_run"]}
+              "selected_by": info["selected_by"], "epochs_run": info["epochs_run"]}
     if args.json:
         print_json(result)
     else:
-        print(f"trained trigger-artefact {args.arch or 'tcn'} ({info['epochs_run']} epochs, best validation accuracy "
-              f"{info['best_val_accuracy']:.2f} %); wrote {args.out}")
+        print(f"trained trigger-artefact {args.arch or 'tcn'} ({info['epochs_run']} epochs, {_best(info)}); "
+              f"wrote {args.out}")
     return EXIT_OK
 
 
@@ -83,12 +89,12 @@ def cmd_train(args) -> int:
     save_segmenter(args.out, seg)
     result = {"out": str(args.out), "arch": arch, "modalities": list(config.modalities),
               "epochs_run": info["epochs_run"], "best_val_accuracy": info["best_val_accuracy"],
-              "train_windows": info["train_windows"]}
+              "selected_by": info["selected_by"], "train_windows": info["train_windows"]}
     if args.json:
         print_json(result)
     else:
         print(f"trained {arch} on {len(train)} episodes ({info['train_windows']} windows), "
-              f"{info['epochs_run']} epochs, best validation accuracy {info['best_val_accuracy']:.2f} %; wrote {args.out}")
+              f"{info['epochs_run']} epochs, {_best(info)}; wrote {args.out}")
     return EXIT_OK
 
 
@@ -149,7 +155,7 @@ def register(sub) -> None:
     p.add_argument("dataset", help="dataset folder with manifest.yaml")
     p.add_argument("--arch", choices=("bilstm", "tcn", "transformer", "mstcn"),
                    help="architecture (default: bilstm for events, tcn for the trigger model)")
-    p.add_argument("--out", required=True, help="checkpoint (.safetensors)")
+    p.add_argument("--out", required=True, type=out_file, help="checkpoint (.safetensors)")
     p.add_argument("--epochs", type=number(1, 100000, integer=True), default=30)
     p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0)
     p.add_argument("--class-balanced", action="store_true", help="inverse-sqrt-frequency class weights")

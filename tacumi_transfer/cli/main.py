@@ -45,11 +45,21 @@ def main(argv: list[str] | None = None) -> int:
             return exc.code if isinstance(exc.code, int) else EXIT_USAGE
         return args.func(args)
     except InputError as exc:
+        _close_progress_bars()
         print(f"tacumi-transfer: error: {exc.one_line()}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
+        _close_progress_bars()
         print("tacumi-transfer: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+
+
+def _close_progress_bars() -> None:
+    """Finish open progress bars first, so that the error line stands on a line of its own."""
+    tqdm = sys.modules.get("tqdm")
+    if tqdm is not None:
+        for bar in list(getattr(tqdm.tqdm, "_instances", ())):
+            bar.close()
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..pipeline import CompareStage, ExportViewStage, ReplayStage, parse_latency
-from .common import EXIT_OK, number, print_json
+from .common import EXIT_OK, number, out_file, out_folder, print_json
 from .kinematics import report_latencies
 
 
@@ -125,7 +125,7 @@ def cmd_view(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("replay", help="replay a retimed demo on two simulated robots in the cable world (PyBullet)")
     p.add_argument("retimed", help="retimed episode from `tacumi-transfer retime`")
-    p.add_argument("--out", required=True, help="output robot episode")
+    p.add_argument("--out", required=True, type=out_file, help="output robot episode")
     p.add_argument("--scene", help="scene description YAML (board layout) when the episode carries none")
     p.add_argument("--physics-rate", type=number(30.0, 10000.0), default=240.0,
                    help="physics = control rate in Hz (default 240, the demos' rate; 1000 follows every 1 kHz sample)")
@@ -156,13 +156,13 @@ def register(sub) -> None:
                         "repeatability, reported per skill beside the mismatch")
     p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto|left=..,right=..",
                    help="the trackers' latencies, as given to `map` (default 0)")
-    p.add_argument("--plots", metavar="DIR", help="write overlay and per-skill plots (PNG) here")
+    p.add_argument("--plots", metavar="DIR", type=out_folder, help="write overlay and per-skill plots (PNG) here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("view", help="3-D replay in meshcat: simulated robots, demo TCP path, ghost gripper")
     p.add_argument("episode", help="replayed (or teleop) robot episode")
-    p.add_argument("--export", metavar="FILE", help="write a static HTML animation instead of serving live")
+    p.add_argument("--export", metavar="FILE", type=out_file, help="write a static HTML animation instead of serving live")
     p.add_argument("--fps", type=number(0.1, 120.0), default=10.0, help="animation frames per second (default 10)")
     p.add_argument("--frames", type=number(2, 100000, integer=True), default=150,
                    help="at most this many frames (default 150)")

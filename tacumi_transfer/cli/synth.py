@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import EXIT_OK, number, print_json
+from .common import EXIT_OK, number, out_folder, print_json
 
 
 def cmd_synth(args) -> int:
@@ -35,7 +35,7 @@ def register(sub) -> None:
     p.add_argument("--domain", default="handheld", choices=("handheld", "teleop", "calibration"),
                    help="handheld demos (default), teleop robot demos (simulated Franka pair, slower operator), "
                         "or calibration sessions")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, type=out_folder, help="output folder")
     p.add_argument("--episodes", type=number(1, 10000, integer=True), default=1,
                    help="demonstrations to generate (default 1)")
     p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0,
@@ -49,7 +49,7 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("demo", help="run the pipeline on the built-in simulated default")
-    p.add_argument("--out", default="tacumi_demo", help="output folder (default ./tacumi_demo)")
+    p.add_argument("--out", default="tacumi_demo", type=out_folder, help="output folder (default ./tacumi_demo)")
     p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0)
     p.add_argument("--full", action="store_true",
                    help="paper-scale dataset: 28 handheld demos (about 30k frames), 6 teleop demos, 4 models")

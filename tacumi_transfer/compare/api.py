@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..calibration.rig import RigCalibration
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name
 from ..episode.stages import Replayed, SkillRecord, require_stage
 from ..errors import InputError
@@ -104,8 +105,11 @@ def replay_wrench(source: EpisodeSource, hand: str = "right") -> ReplayWrench:
         if not ep.has_stream(f"{hand}/demo_time"):
             raise InputError("replayed episode lacks a stream", file=path, stream=f"{hand}/demo_time")
         t, wrench, rate = robot_contact_wrench(ep, hand)
-        demo_time = np.asarray(ep.stream(f"{hand}/demo_time").data[()])
-        flange = np.asarray(ep.stream(f"{hand}/flange_pose").data[()])[:, :3]
+        t_map, demo_time = load_stream(ep, f"{hand}/demo_time")
+        if len(t_map) != len(t) or np.any(np.diff(demo_time) < -1e-9):
+            raise InputError("the time map is not monotonic or not on the F/T clock", file=path,
+                             stream=f"{hand}/demo_time")
+        flange = load_stream(ep, f"{hand}/flange_pose")[1][:, :3]
     speed = np.linalg.norm(np.gradient(flange, t, axis=0), axis=1)
     still_map = np.abs(np.gradient(demo_time)) < 1e-9
     return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), record, still_map & (speed > 1e-3))

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..calibration.rig import RigCalibration
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source
 from ..errors import InputError
 from ..mapping.tcp import tcp_trajectory, tracker_span
@@ -68,15 +69,12 @@ def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: Demo
     with open_source(source) as ep:
         if not ep.has_stream(key):
             raise InputError("demo has no F/T stream for this hand", file=str(ep.path), stream=key)
-        stream = ep.stream(key)
-        t = np.asarray(stream.timestamps[()])
-        raw = np.asarray(stream.data[()], dtype=np.float64)
+        t, raw = load_stream(ep, key)
         if len(t) < 2:
             raise InputError("F/T stream has fewer than 2 samples", file=str(ep.path), stream=key)
         if trigger_intervals is None:
             if ep.has_stream(f"{hand}/trigger_state"):
-                s = ep.stream(f"{hand}/trigger_state")
-                trigger_intervals = trigger_intervals_from_state(s.timestamps[()], s.data[()])
+                trigger_intervals = trigger_intervals_from_state(*load_stream(ep, f"{hand}/trigger_state"))
             else:
                 labels = ep.labels
                 trigger_intervals = [(iv.start, iv.end) for iv in (labels.triggers.get(hand, []) if labels else [])]

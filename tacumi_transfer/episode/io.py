@@ -23,6 +23,7 @@ from ..errors import InputError
 from .model import Episode, EpisodeMetadata, Labels, Segment, Stream, TriggerInterval
 from .schema import (FORMAT_NAME, SCHEMA_VERSION, SEGMENT_DTYPE, STREAM_SPECS, TRIGGER_DTYPE,
                      StreamSpec)
+from .checks import check_labels
 from .stages import parse_stage
 
 _METADATA_FIELDS = ("platform", "task", "operator", "calibration_ref", "episode_id")
@@ -141,7 +142,11 @@ class EpisodeFile:
         if attrs.get("format") != FORMAT_NAME:
             raise InputError(f"not a {FORMAT_NAME} file (missing or wrong 'format' attribute)",
                              file=str(self.path))
-        version = int(attrs.get("schema_version", -1))
+        try:
+            version = int(attrs.get("schema_version", -1))
+        except (TypeError, ValueError):
+            raise InputError(f"schema version {attrs.get('schema_version')!r} is not a number",
+                             file=str(self.path)) from None
         if version != SCHEMA_VERSION:
             raise InputError(f"schema version {version} is not supported (this build reads {SCHEMA_VERSION})",
                              file=str(self.path))
@@ -191,7 +196,16 @@ class EpisodeFile:
             if part not in group or not isinstance(group[part], h5py.Dataset):
                 raise InputError(f"missing '{part}' dataset", file=str(self.path), stream=key)
         rate = group.attrs.get("rate_hz")
-        return Stream(owner, name, group["timestamps"], group["data"], None if rate is None else float(rate))
+        if rate is not None:
+            try:
+                rate = float(rate)
+            except (TypeError, ValueError):
+                raise InputError(f"rate_hz attribute {rate!r} is not a number", file=str(self.path),
+                                 stream=key) from None
+            if not (np.isfinite(rate) and rate > 0):
+                raise InputError(f"rate_hz attribute {rate!r} is not a positive rate", file=str(self.path),
+                                 stream=key)
+        return Stream(owner, name, group["timestamps"], group["data"], rate)
 
     def has_stream(self, key: str) -> bool:
         return key in self.stream_keys()
@@ -200,14 +214,31 @@ class EpisodeFile:
     def labels(self) -> Labels | None:
         if "labels" not in self._h5:
             return None
+        file = str(self.path)
         g = self._h5["labels"]
+        if not isinstance(g, h5py.Group) or "frames" not in g or not isinstance(g["frames"], h5py.Group):
+            raise InputError("labels group lacks its 'frames' group", file=file, stream="labels")
         frames = g["frames"]
-        segments = [Segment(float(s), float(e), int(c)) for s, e, c in g["segments"][()]] if "segments" in g else []
-        triggers = {}
-        if "triggers" in g:
-            for hand, ds in g["triggers"].items():
-                triggers[hand] = [TriggerInterval(float(s), float(e), int(t)) for s, e, t in ds[()]]
-        return Labels(frames["timestamps"][()], frames["class_id"][()], segments, triggers)
+        for part in ("timestamps", "class_id"):
+            if part not in frames or not isinstance(frames[part], h5py.Dataset):
+                raise InputError(f"labels lack frames/{part}", file=file, stream="labels/frames")
+        try:
+            segments = ([Segment(float(s), float(e), int(c)) for s, e, c in g["segments"][()]]
+                        if "segments" in g else [])
+            triggers = {}
+            if "triggers" in g:
+                for hand, ds in g["triggers"].items():
+                    triggers[hand] = [TriggerInterval(float(s), float(e), int(t)) for s, e, t in ds[()]]
+            ts, ids = np.asarray(frames["timestamps"][()]), np.asarray(frames["class_id"][()])
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:
+            raise InputError(f"labels are malformed: {_short(exc)}", file=file, stream="labels") from None
+        if ts.ndim != 1 or ids.shape != ts.shape or not np.issubdtype(ts.dtype, np.number) \
+                or not np.issubdtype(ids.dtype, np.integer):
+            raise InputError(f"label frames must be 1-D numbers with one integer class id each (got {ts.shape} "
+                             f"{ts.dtype} timestamps, {ids.shape} {ids.dtype} ids)", file=file, stream="labels/frames")
+        check_labels(ts, ids, [(s.start, s.end, s.class_id) for s in segments],
+                     {h: [(t.start, t.end, t.trigger_id) for t in items] for h, items in triggers.items()}, file=file)
+        return Labels(ts, ids, segments, triggers)
 
     def read_ground_truth(self) -> dict[str, Any] | None:
         """Simulator-only truth (true calibration, clock offsets, ...); for tests and reports."""

@@ -68,9 +68,14 @@ def read_manifest(folder: str | os.PathLike) -> DatasetManifest:
     try:
         raw = yaml.safe_load(path.read_text())
         manifest = DatasetManifest.model_validate(raw)
-    except (yaml.YAMLError, ValidationError) as exc:
-        first = str(exc).splitlines()
-        raise InputError(f"invalid manifest: {' '.join(first[:3])}", file=str(path)) from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"invalid manifest: {str(exc).splitlines()[0]}", file=str(path)) from None
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"]) or "(root)"
+        raise InputError(f"invalid manifest field {loc}: {err['msg']}", file=str(path)) from None
+    except (UnicodeDecodeError, RecursionError) as exc:
+        raise InputError(f"invalid manifest: {type(exc).__name__}", file=str(path)) from None
     for i, entry in enumerate(manifest.episodes):
         if not (Path(folder) / entry.file).is_file():
             raise InputError(f"episode file {entry.file!r} listed but missing", file=str(path),

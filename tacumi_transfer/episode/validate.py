@@ -9,11 +9,11 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 
-import h5py
 import numpy as np
 
-from ..conventions import EVENT_CLASSES, PLATFORMS, TRIGGER_EVENTS
+from ..conventions import EVENT_CLASSES, PLATFORMS
 from ..errors import InputError
+from .checks import check_dataset, check_label_span, check_values_chunked
 from .io import EpisodeFile
 from .schema import OWNERS, STREAM_SPECS
 
@@ -33,6 +33,8 @@ class StreamSummary:
     sample_shape: tuple[int, ...]
     dropped_frames: int
     longest_gap_s: float
+    start_s: float
+    end_s: float
 
 
 @dataclass
@@ -60,7 +62,7 @@ def check_timestamps(timestamps: np.ndarray, *, file: str, stream: str,
         what = "duplicated" if dt[bad[0]] == 0 else "non-monotonic"
         raise InputError(f"{what} timestamp ({ts[i]:.6f} s after {ts[i - 1]:.6f} s)",
                          file=file, stream=stream, index=offset + i)
-    if rate_hz and max_gap_frames:
+    if rate_hz and max_gap_frames and np.isfinite(max_gap_frames):
         limit = max_gap_frames / rate_hz
         bad = np.flatnonzero(dt > limit)
         if bad.size:
@@ -76,17 +78,6 @@ def gap_statistics(timestamps: np.ndarray, rate_hz: float) -> tuple[int, float]:
         return 0, 0.0
     missing = np.rint(dt * rate_hz) - 1.0
     return int(np.clip(missing, 0, None).sum()), float(dt.max())
-
-
-def _check_finite(ds: h5py.Dataset, *, file: str, stream: str) -> None:
-    if not np.issubdtype(ds.dtype, np.floating):
-        return
-    for start in range(0, len(ds), _CHUNK):
-        block = ds[start:start + _CHUNK]
-        flat = block.reshape(len(block), -1)
-        bad = np.flatnonzero(~np.isfinite(flat).all(axis=1))
-        if bad.size:
-            raise InputError("sample is NaN or inf", file=file, stream=stream, index=start + int(bad[0]))
 
 
 def validate_episode(path: str | os.PathLike, *, max_gap_frames: float = DEFAULT_MAX_GAP_FRAMES) -> ValidationReport:
@@ -112,26 +103,12 @@ def _validate_open(ep: EpisodeFile, file: str, max_gap_frames: float) -> Validat
                                  file=file, stream=owner)
     for key in ep.stream_keys():
         report.streams.append(_validate_stream(ep, key, file, max_gap_frames))
-    labels = ep.labels
+    labels = ep.labels  # its content is checked as it is read (episode.checks.check_labels)
     if labels is not None:
-        check_timestamps(labels.frame_timestamps, file=file, stream="labels/frames")
         ids = np.asarray(labels.frame_class_ids)
-        if len(ids) != len(labels.frame_timestamps):
-            raise InputError(f"{len(ids)} class ids for {len(labels.frame_timestamps)} timestamps",
-                             file=file, stream="labels/frames")
-        bad = np.flatnonzero((ids < 0) | (ids >= len(EVENT_CLASSES)))
-        if bad.size:
-            raise InputError(f"class id {ids[bad[0]]} out of range", file=file, stream="labels/frames",
-                             index=int(bad[0]))
-        for i, seg in enumerate(labels.segments):
-            if not (seg.end > seg.start) or not 0 <= seg.class_id < len(EVENT_CLASSES):
-                raise InputError("segment must have end > start and a known class",
-                                 file=file, stream="labels/segments", index=i)
-        for hand, intervals in labels.triggers.items():
-            for i, trig in enumerate(intervals):
-                if not (trig.end > trig.start) or not 0 <= trig.trigger_id < len(TRIGGER_EVENTS):
-                    raise InputError("trigger interval must have end > start and a known trigger id",
-                                     file=file, stream=f"labels/triggers/{hand}", index=i)
+        if report.streams:
+            check_label_span(labels.frame_timestamps, min(s.start_s for s in report.streams),
+                             max(s.end_s for s in report.streams), file=file)
         report.label_counts = {EVENT_CLASSES[c]: int(n) for c, n in zip(*np.unique(ids, return_counts=True))}
         report.segments = len(labels.segments)
     return report
@@ -139,27 +116,23 @@ def _validate_open(ep: EpisodeFile, file: str, max_gap_frames: float) -> Validat
 
 def _validate_stream(ep: EpisodeFile, key: str, file: str, max_gap_frames: float) -> StreamSummary:
     stream = ep.stream(key)
-    spec = STREAM_SPECS.get(stream.name)
-    if spec is None:
-        raise InputError(f"unknown stream name {stream.name!r}", file=file, stream=key)
+    check_dataset(stream, file=file)
+    spec = STREAM_SPECS[stream.name]
     ts_ds, data_ds = stream.timestamps, stream.data
-    if ts_ds.ndim != 1:
-        raise InputError(f"timestamps must be 1-D, got shape {ts_ds.shape}", file=file, stream=key)
-    if data_ds.shape[:1] != ts_ds.shape:
-        raise InputError(f"{data_ds.shape[0] if data_ds.ndim else 0} samples for {ts_ds.shape[0]} timestamps",
-                         file=file, stream=key)
-    if not spec.check_sample_shape(data_ds.shape[1:]):
-        want = tuple("*" if d is None else d for d in spec.sample_shape)
-        raise InputError(f"sample shape {data_ds.shape[1:]} does not match {want}", file=file, stream=key)
     if len(ts_ds) == 0:
         raise InputError("stream is empty", file=file, stream=key)
     rate = stream.rate_hz or spec.nominal_rate_hz
-    ts = ts_ds[()]
+    ts = np.asarray(ts_ds[()])
+    if not np.issubdtype(ts.dtype, np.number):
+        raise InputError(f"timestamps are {ts.dtype}, not numbers", file=file, stream=key)
     check_timestamps(ts, file=file, stream=key, rate_hz=rate, max_gap_frames=max_gap_frames)
-    _check_finite(data_ds, file=file, stream=key)
-    if spec.kind == "image" and len(data_ds):
-        data_ds[-1]  # decompress one chunk: a cut-off file fails here, not in a later stage
+    if spec.kind == "image":
+        if len(data_ds):
+            data_ds[-1]  # decompress one chunk: a cut-off file fails here, not in a later stage
+    else:
+        check_values_chunked(stream.name, data_ds, file=file, stream=key)
     dropped, longest = gap_statistics(ts, rate)
     duration = float(ts[-1] - ts[0])
     measured = (len(ts) - 1) / duration if duration > 0 else float("nan")
-    return StreamSummary(key, len(ts), rate, measured, duration, tuple(data_ds.shape[1:]), dropped, longest)
+    return StreamSummary(key, len(ts), rate, measured, duration, tuple(data_ds.shape[1:]), dropped, longest,
+                         float(ts[0]), float(ts[-1]))

@@ -25,6 +25,7 @@ from scipy import signal
 
 from ..calibration.rig import RigCalibration
 from ..conventions import HANDS
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source
 from ..errors import InputError
 from ..sync.gripper_state import free_mask
@@ -51,15 +52,15 @@ def estimate_tracker_latency(source: EpisodeSource, rig: RigCalibration, *, hand
         key = f"{hand}/ft_wrench"
         if not ep.has_stream(key):
             raise InputError("no F/T stream to measure the tracker latency against", file=str(ep.path), stream=key)
-        ft = ep.stream(key)
-        t_ft, force = np.asarray(ft.timestamps[()]), np.asarray(ft.data[()])[:, :3]
+        t_ft, wrench = load_stream(ep, key)
+        force = wrench[:, :3]
         path_world = tcp_trajectory(ep, hand, rig, rate_hz=rate_hz)
         t = path_world.time
         free = free_mask(ep, hand, t)
         if ep.has_stream(f"{hand}/trigger_state"):
-            s = ep.stream(f"{hand}/trigger_state")
-            k, _ = nearest_previous(np.asarray(s.timestamps[()]), t)
-            free &= np.asarray(s.data[()])[np.clip(k, 0, None)] == 0
+            ts, state = load_stream(ep, f"{hand}/trigger_state")
+            k, _ = nearest_previous(ts, t)
+            free &= np.asarray(state)[np.clip(k, 0, None)] == 0
     T_world_sensor = path_world.T_world_tcp @ T_tcp_sensor
     sos = signal.butter(4, band_hz, btype="band", fs=rate_hz, output="sos")
     dt = 1.0 / rate_hz

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..calibration.rig import RigCalibration
+from ..episode.checks import load_stream
 from ..errors import InputError
 from ..sync.resample import common_clock, interpolate_poses
 from ..transforms import matrix_from_xyzquat
@@ -51,11 +52,11 @@ def tcp_trajectory(ep, hand: str, rig: RigCalibration, *, rate_hz: float = 60.0,
     """One hand's TCP path in the world frame on ``clock`` (default: its own ``rate_hz`` clock)."""
     key = f"{hand}/tracker_pose"
     tracker_span(ep, hand)
-    stream = ep.stream(key)
-    t = np.asarray(stream.timestamps[()], dtype=np.float64) - rig.latency(hand)
+    t, data = load_stream(ep, key)
+    t = t - rig.latency(hand)
     if clock is None:
         clock = common_clock(max(t[0], 0.0), t[-1], rate_hz)
-    poses = interpolate_poses(t, stream.data[()], clock)
+    poses = interpolate_poses(t, data, clock)
     T_vive_tracker = matrix_from_xyzquat(poses)
     T_world_tcp = np.linalg.inv(rig.T_vive_world) @ T_vive_tracker @ rig.tracker_tcp(hand)
     return TcpTrajectory(hand, clock, T_world_tcp)

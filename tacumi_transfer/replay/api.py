@@ -28,10 +28,12 @@ import numpy as np
 from tqdm import tqdm
 
 from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
 from ..episode.stages import EventRecord, GraspRecord, Replayed, Retimed, SkillRecord, base_poses, require_stage
 from ..errors import InputError
+from ..robots import load_robot
 from ..sim.board import BoardLayout, layout_from_dict
 from ..sim.franka import ARMS, FrankaPair
 from ..sim.recorder import RecorderConfig, SensorRecorder
@@ -139,13 +141,35 @@ def _load_retimed(source: EpisodeSource):
             for key in (f"{arm}/joint_position", f"{arm}/joint_velocity"):
                 if not ep.has_stream(key):
                     raise InputError("retimed episode lacks a joint path", file=path, stream=key)
-            traj[arm] = (np.asarray(ep.stream(f"{arm}/joint_position").data[()], dtype=float),
-                         np.asarray(ep.stream(f"{arm}/joint_velocity").data[()], dtype=float))
+            t_q, q = load_stream(ep, f"{arm}/joint_position")
+            t_dq, dq = load_stream(ep, f"{arm}/joint_velocity")
+            model = load_robot(record.robot)
+            q = model.check_dof(q, file=path, stream=f"{arm}/joint_position")
+            dq = model.check_dof(dq, file=path, stream=f"{arm}/joint_velocity")
+            _check_retimed_path(q, t_q, model.limits, path, f"{arm}/joint_position")
+            if len(t_dq) != len(t_q):
+                raise InputError("joint velocities are not on the joint positions' clock", file=path,
+                                 stream=f"{arm}/joint_velocity")
+            traj[arm] = (q, dq)
         if not ep.has_stream("right/demo_time"):
             raise InputError("retimed episode lacks its time map", file=path, stream="right/demo_time")
-        demo_time = np.asarray(ep.stream("right/demo_time").data[()], dtype=float)
+        t_map, demo_time = load_stream(ep, "right/demo_time")
+        if len(demo_time) != len(traj["right"][0]) or np.any(np.diff(demo_time) < -1e-9):
+            raise InputError("the time map is not monotonic or not on the trajectory's clock", file=path,
+                             stream="right/demo_time")
         labels = ep.labels
     return meta, record, traj, demo_time, labels
+
+
+def _check_retimed_path(q: np.ndarray, t: np.ndarray, limits, path: str, key: str) -> None:
+    """A retimed trajectory the robot may follow: 1 kHz, inside the joint limits."""
+    if len(t) < 2:
+        raise InputError("a retimed trajectory needs at least 2 samples", file=path, stream=key)
+    dt = np.diff(t)
+    if abs(float(np.median(dt)) - 1e-3) > 1e-6:
+        raise InputError(f"a retimed trajectory is sampled at 1 kHz, this one every {np.median(dt) * 1e3:.3f} ms",
+                         file=path, stream=key)
+    limits.check_positions(q, file=path, stream=key)
 
 
 def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(), *,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..episode.checks import load_stream
 from ..episode.stages import base_poses
 from ..errors import InputError
 from ..robots import default_gripper
@@ -48,9 +49,12 @@ def robot_contact_wrench(ep, hand: str = "right") -> tuple[np.ndarray, np.ndarra
     if record is None or not hasattr(record, "T_world_base"):
         raise InputError("not a robot episode: its stage record has no base placement (T_world_base)",
                          file=str(ep.path))
-    ft = ep.stream(f"{hand}/ft_wrench")
-    t = np.asarray(ft.timestamps[()])
-    T_base_flange = matrix_from_xyzquat(np.asarray(ep.stream(f"{hand}/flange_pose").data[()]))
+    t, ft = load_stream(ep, f"{hand}/ft_wrench")
+    t_flange, flange = load_stream(ep, f"{hand}/flange_pose")
+    if len(t_flange) != len(t) or len(t) < 3:
+        raise InputError("the flange poses are not on the wrist F/T's clock", file=str(ep.path),
+                         stream=f"{hand}/flange_pose")
+    T_base_flange = matrix_from_xyzquat(flange)
     T_world_base = base_poses(record)[hand]
     rate = 1.0 / float(np.median(np.diff(t)))
-    return t, external_wrench_robot(np.asarray(ft.data[()]), T_world_base @ T_base_flange, 1.0 / rate), rate
+    return t, external_wrench_robot(ft, T_world_base @ T_base_flange, 1.0 / rate), rate

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
 from ..episode.stages import Mapped, Retimed, SkillRecord, require_stage
@@ -326,19 +327,17 @@ def _read_mapped(source: EpisodeSource):
         meta = ep.metadata
         record = require_stage(meta.stage, Mapped, file=path)
         arm = load_robot(record.robot)
-        streams = {}
+        q_paths, t = {}, None
         for a in ARMS:
             key = f"{a}/joint_position"
             if not ep.has_stream(key):
                 raise InputError("mapped episode lacks a joint path", file=path, stream=key)
-            streams[a] = ep.stream(key)
-        t = np.asarray(streams["left"].timestamps[()], dtype=float)
-        q_paths = {}
-        for a, s in streams.items():
-            key = f"{a}/joint_position"
-            if not np.array_equal(np.asarray(s.timestamps[()]), t):
+            t_a, q = load_stream(ep, key)
+            if t is None:
+                t = t_a
+            elif not np.array_equal(t_a, t):
                 raise InputError("the arms' joint paths are on different clocks", file=path, stream=key)
-            q = arm.check_dof(s.data[()], file=path, stream=key)
+            q = arm.check_dof(q, file=path, stream=key)
             _check_path(q, t, arm.limits, path, key)
             q_paths[a] = q
         labels = ep.labels

@@ -117,6 +117,33 @@ class JointLimits:
         """Velocity limit to plan against: ``dq_max - eps - lost_packets * period * ddq_max``."""
         return self.dq_max - self.velocity_epsilon - self.lost_packets * self.control_period_s * self.ddq_max
 
+    def _joint_array(self, values, file: str | None, stream: str | None) -> np.ndarray:
+        values = np.asarray(values, dtype=float)
+        if values.ndim != 2 or values.shape[1] != self.dof:
+            raise InputError(f"joint samples have shape {values.shape[1:]}, this robot has {self.dof} joints",
+                             file=file, stream=stream)
+        return values
+
+    def check_positions(self, q: np.ndarray, *, file: str | None = None, stream: str | None = None,
+                        tol: float = 1e-6) -> None:
+        """Refuse a joint path ``q`` (N, dof) in rad that leaves ``[q_min, q_max]`` (one line, first sample)."""
+        q = self._joint_array(q, file, stream)
+        outside = (q < self.q_min - tol) | (q > self.q_max + tol)
+        if outside.any():
+            i, j = (int(v[0]) for v in np.nonzero(outside))
+            raise InputError(f"joint {j + 1} at {q[i, j]:+.4f} rad lies outside its limits "
+                             f"[{self.q_min[j]:+.4f}, {self.q_max[j]:+.4f}]", file=file, stream=stream, index=i)
+
+    def check_velocities(self, dq: np.ndarray, *, file: str | None = None, stream: str | None = None,
+                         rel_tol: float = 1e-6) -> None:
+        """Refuse joint velocities ``dq`` (N, dof) in rad/s beyond ``dq_max`` (the hardware limit)."""
+        dq = self._joint_array(dq, file, stream)
+        over = np.abs(dq) > self.dq_max * (1 + rel_tol)
+        if over.any():
+            i, j = (int(v[0]) for v in np.nonzero(over))
+            raise InputError(f"joint {j + 1} moves at {dq[i, j]:+.3f} rad/s, beyond its limit "
+                             f"{self.dq_max[j]:.3f} rad/s", file=file, stream=stream, index=i)
+
 
 def _resolve(source: FileSource, folder: Path) -> tuple[Path, Path]:
     """``(file, package root for package:// URIs)``."""
@@ -224,6 +251,8 @@ def load_robot_spec(name: str) -> tuple[RobotSpec, Path]:
         spec = RobotSpec.model_validate(yaml.safe_load(path.read_text()))
     except yaml.YAMLError as exc:
         raise InputError(f"not valid YAML: {str(exc).splitlines()[0]}", file=str(path)) from None
+    except (UnicodeDecodeError, RecursionError) as exc:
+        raise InputError(f"not a readable YAML file ({type(exc).__name__})", file=str(path)) from None
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"]) or "(root)"

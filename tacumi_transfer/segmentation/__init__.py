@@ -3,7 +3,14 @@
 from .features import FeatureConfig, FeatureExtractor
 from .metrics import SegmentationScores, evaluate
 from .models import build_model
-from .train import Segmenter, Sequence, TrainConfig, load_segmenter, save_segmenter, train_segmenter
+from .train import (
+           Segmenter,
+           Sequence,
+           TrainConfig,
+           load_segmenter,
+           save_segmenter,
+           train_segmenter,
+)
 from .windows import make_windows, soft_vote
 
 __all__ = ["FeatureConfig", "FeatureExtractor", "SegmentationScores", "Segmenter", "Sequence", "TrainConfig",

@@ -41,7 +41,7 @@ def read_label_file(path: Path) -> list[str]:
     try:
         lines = path.read_text().splitlines()
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read label file: {exc}", file=str(path)) from None
+        raise InputError(f"cannot read label file: {str(exc).splitlines()[0]}", file=str(path)) from None
     if lines and lines[0].startswith("###"):
         return " ".join(lines[1:]).split()
     return [line.strip() for line in lines if line.strip()]

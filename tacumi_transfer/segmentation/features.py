@@ -28,13 +28,16 @@ import torchvision
 from torch import nn
 
 from ..conventions import DEFAULT_COMMON_RATE_HZ
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeFile
+from ..episode.model import Stream
 from ..episode.stages import base_poses
 from ..errors import InputError
 from ..sync import synchronise
 from ..sync.resample import bin_mean
-from ..transforms import matrix_from_xyzquat, xyzquat_from_matrix
 from ..sync.triggers import filter_trigger_intervals
+from ..transforms import matrix_from_xyzquat, xyzquat_from_matrix
+from .state import state_mismatch
 
 MODALITIES = ("camera", "tactile", "ft", "pose")
 DIMS = {"camera": 256, "tactile": 256, "ft": 6, "pose": 14}
@@ -97,21 +100,37 @@ def _default_calibration(kind: str) -> Path:
     return robots_dir().parent / "calibration" / f"tacumi_default_{kind}.yaml"
 
 
+_BN_STATS = ("running_mean", "running_var", "num_batches_tracked")
+
+
 def _load_weights(module: nn.Module, path: str | None) -> None:
+    """Load encoder weights from a local file, refusing any that do not fit the encoder.
+
+    Every parameter must be present with its shape, except the ImageNet classifier (``fc.*``, which the
+    encoders drop); keys the encoder lacks are refused, except batch-norm running statistics (the camera
+    encoder's GroupNorm has none). Nothing is loaded silently at random.
+    """
     if path is None:
         return
     p = Path(path)
     if not p.is_file():
         raise InputError("weights file not found", file=str(p))
-    if p.suffix == ".safetensors":
-        from safetensors.torch import load_file
+    try:
+        if p.suffix == ".safetensors":
+            from safetensors.torch import load_file
 
-        state = load_file(str(p))
-    else:
-        state = torch.load(str(p), map_location="cpu", weights_only=True)
-    missing, unexpected = module.load_state_dict(state, strict=False)
-    if len(missing) == len(module.state_dict()):
-        raise InputError("weights file matches none of the encoder's parameters", file=str(p))
+            state = load_file(str(p))
+        else:
+            state = torch.load(str(p), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch and safetensors raise many types for a foreign or corrupt file
+        raise InputError(f"not a readable weights file: {str(exc).splitlines()[0][:120]}", file=str(p)) from None
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise InputError("not a state dict of tensors", file=str(p))
+    problem = state_mismatch(module.state_dict(), state, may_lack=lambda k: k.startswith("fc."),
+                             ignore=lambda k: k.endswith(_BN_STATS))
+    if problem:
+        raise InputError(f"weights do not fit the {type(module).__name__} encoder: {problem}", file=str(p))
+    module.load_state_dict({k: v for k, v in state.items() if k in module.state_dict()}, strict=False)
 
 
 def tactile_encoder(weights: str | None = None) -> nn.Module:
@@ -215,7 +234,7 @@ class FeatureExtractor:
             return np.nan_to_num(values).astype(np.float32)
         if m == "ft":
             need("right/ft_wrench")
-            raw = ep.stream("right/ft_wrench").load()
+            raw = Stream("right", "ft_wrench", *load_stream(ep, "right/ft_wrench"))
             if self.config.trigger_model is not None:
                 from .train import load_segmenter
                 from .trigger_model import filter_with_model

@@ -17,7 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from torchmetrics.classification import MulticlassCalibrationError, MulticlassConfusionMatrix, MulticlassF1Score
+from torchmetrics.classification import (
+    MulticlassCalibrationError,
+    MulticlassConfusionMatrix,
+    MulticlassF1Score,
+)
 
 OVERLAPS = (0.10, 0.25, 0.50)
 

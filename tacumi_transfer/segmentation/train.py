@@ -24,11 +24,12 @@ from torch import nn
 from tqdm import tqdm
 
 from .._atomic import atomic_path
-from ..conventions import EVENT_CLASSES
+from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..errors import InputError
 from .features import FeatureConfig, Normaliser, config_from_json, config_to_json
 from .metrics import SegmentationScores, evaluate
-from .models import MultiStageTCN, build_model, smoothing_loss
+from .models import ARCHITECTURES, MultiStageTCN, build_model, smoothing_loss
+from .state import state_mismatch
 from .windows import make_windows, soft_vote
 
 N_CLASSES = len(EVENT_CLASSES)
@@ -127,24 +128,34 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
             opt.step()
             total += loss.item() * len(idx)
         sched.step()
-        acc = seg.score(val).accuracy if val else -total
+        if not np.isfinite(total):
+            raise InputError(f"training diverged at epoch {epoch + 1} (loss is not finite): check the features' scales")
+        # Without a validation split, keep the epoch of lowest training loss (and say so: no val accuracy).
+        acc = seg.score(val).accuracy if val else None
         history.append({"epoch": epoch, "loss": total / len(X), "val_accuracy": acc})
-        if acc > best_acc:
-            best_acc, since = acc, 0
+        score = acc if val else -total
+        if score > best_acc:
+            best_acc, since = score, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         else:
             since += 1
             if since >= config.patience:
                 break
     model.load_state_dict(best_state)
-    return seg, {"epochs_run": len(history), "best_val_accuracy": best_acc, "history": history,
+    return seg, {"epochs_run": len(history), "best_val_accuracy": best_acc if val else None,
+                 "selected_by": "val_accuracy" if val else "train_loss", "history": history,
                  "train_windows": int(len(X))}
+
+
+def _classes(config: TrainConfig) -> tuple[str, ...]:
+    """The class names a model of ``config`` predicts, index by index."""
+    return TRIGGER_EVENTS if config.task == "trigger" else EVENT_CLASSES
 
 
 def save_segmenter(path: str | os.PathLike, seg: Segmenter) -> Path:
     path = Path(path)
     meta = {"arch": seg.arch, "feature_config": config_to_json(seg.feature_config),
-            "train_config": json.dumps(asdict(seg.train_config)), "classes": json.dumps(list(EVENT_CLASSES)),
+            "train_config": json.dumps(asdict(seg.train_config)), "classes": json.dumps(list(_classes(seg.train_config))),
             "format": "tacumi-segmenter-1", "in_dim": str(len(seg.normaliser.mean))}
     tensors = {f"model.{k}": v.contiguous() for k, v in seg.model.state_dict().items()}
     tensors["normaliser.mean"] = torch.as_tensor(seg.normaliser.mean, dtype=torch.float64)
@@ -169,13 +180,47 @@ def load_segmenter(path: str | os.PathLike, expect_features: FeatureConfig | Non
         raise InputError(f"not a readable safetensors checkpoint: {exc}", file=str(path)) from None
     if meta.get("format") != "tacumi-segmenter-1":
         raise InputError("not a tacumi-transfer segmenter checkpoint", file=str(path))
-    features = config_from_json(meta["feature_config"])
+    for key in ("feature_config", "train_config", "arch", "classes", "in_dim"):
+        if key not in meta:
+            raise InputError(f"checkpoint metadata lacks {key!r}", file=str(path))
+    try:
+        features = config_from_json(meta["feature_config"])
+        train_config = TrainConfig(**json.loads(meta["train_config"]))
+        in_dim = int(meta["in_dim"])
+        classes = json.loads(meta["classes"])
+    except (ValueError, TypeError, KeyError, RecursionError) as exc:
+        raise InputError(f"checkpoint metadata is malformed: {type(exc).__name__}: {str(exc)[:100]}",
+                         file=str(path)) from None
+    if train_config.task not in ("events", "trigger") or classes != list(_classes(train_config)) \
+            or train_config.n_classes != len(classes):
+        raise InputError(f"checkpoint predicts classes {str(classes)[:80]} for task {train_config.task!r}; this "
+                         f"version knows {list(_classes(train_config))}", file=str(path))
+    if train_config.task == "events" and in_dim != features.dim:
+        raise InputError(f"checkpoint declares {in_dim} input features, its feature configuration gives "
+                         f"{features.dim}", file=str(path))
+    if meta["arch"] not in ARCHITECTURES:
+        raise InputError(f"checkpoint architecture {meta['arch']!r} is not one of {', '.join(ARCHITECTURES)}", file=str(path))
     if expect_features is not None and features != expect_features:
         raise InputError(f"checkpoint was trained on features {features.modalities} (image size "
                          f"{features.image_size}), not {expect_features.modalities} (image size "
                          f"{expect_features.image_size})", file=str(path))
-    train_config = TrainConfig(**json.loads(meta["train_config"]))
+    for key in ("normaliser.mean", "normaliser.std"):
+        if key not in tensors:
+            raise InputError(f"checkpoint lacks the tensor {key!r}", file=str(path))
     normaliser = Normaliser(tensors.pop("normaliser.mean").numpy(), tensors.pop("normaliser.std").numpy())
-    model = build_model(meta["arch"], int(meta.get("in_dim", features.dim)), train_config.n_classes)
-    model.load_state_dict({k[len("model."):]: v for k, v in tensors.items()})
+    if normaliser.mean.shape != (in_dim,) or normaliser.std.shape != (in_dim,):
+        raise InputError(f"the normaliser has {normaliser.mean.shape} values for {in_dim} features", file=str(path))
+    if not (np.isfinite(normaliser.mean).all() and np.isfinite(normaliser.std).all() and (normaliser.std > 0).all()):
+        raise InputError("the checkpoint's normaliser holds NaN, inf or non-positive scales", file=str(path))
+    model = build_model(meta["arch"], in_dim, train_config.n_classes)
+    state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    extra = [k for k in tensors if not k.startswith("model.")]
+    problem = state_mismatch(model.state_dict(), {**state, **{k: tensors[k] for k in extra}})
+    if problem:
+        raise InputError(f"the checkpoint's tensors do not fit a {meta['arch']} on {in_dim} features: {problem}",
+                         file=str(path))
+    bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise InputError(f"the checkpoint's tensor {bad[0]!r} holds NaN or inf", file=str(path))
+    model.load_state_dict(state)
     return Segmenter(model, meta["arch"], features, normaliser, train_config)

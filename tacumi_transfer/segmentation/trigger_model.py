@@ -15,10 +15,12 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from ..conventions import TRIGGER_EVENTS
+from ..episode.checks import load_stream
+from ..episode.model import Stream
 from ..sync.resample import bin_mean, common_clock
+from ..sync.triggers import filter_trigger_intervals
 from .features import FeatureConfig
 from .train import Segmenter, Sequence, TrainConfig, train_segmenter
-from ..sync.triggers import filter_trigger_intervals
 
 TRIGGER_RATE_HZ = 200.0
 N_TRIGGER_CLASSES = len(TRIGGER_EVENTS)
@@ -89,7 +91,7 @@ def load_trigger_sequences(folder, split: str | None) -> list[Sequence]:
     out = []
     for path in read_manifest(folder).files(folder, split):
         with EpisodeFile(path) as ep:
-            raw = ep.stream("right/ft_wrench").load()
+            raw = Stream("right", "ft_wrench", *load_stream(ep, "right/ft_wrench"))
             labels = ep.labels
             intervals = [(t.start, t.end, t.trigger_id) for t in (labels.triggers.get("right", []) if labels else [])]
         out.append(trigger_sequence(path.stem, raw.timestamps, raw.data, intervals))

@@ -86,16 +86,15 @@ def write_dataset(out: str | Path, domain: str, *, episodes: int, seed: int = 0,
         config = replace(config, render_camera=False)
     todo = list(range(episodes)) if indices is None else list(indices)
     jobs = [(domain, str(out), i, seed, config) for i in todo]
-    bar = tqdm(total=len(jobs), desc=f"{domain} demos", unit="episode", disable=not progress)
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for _ in pool.map(_generate_job, jobs):
+    with tqdm(total=len(jobs), desc=f"{domain} demos", unit="episode", disable=not progress) as bar:
+        if workers > 1 and len(jobs) > 1:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                for _ in pool.map(_generate_job, jobs):
+                    bar.update()
+        else:
+            for job in jobs:
+                _generate_job(job)
                 bar.update()
-    else:
-        for job in jobs:
-            _generate_job(job)
-            bar.update()
-    bar.close()
     manifest = dataset_manifest(domain, episodes)
     write_manifest(out, manifest)
     return manifest

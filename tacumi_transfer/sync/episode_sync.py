@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..conventions import DEFAULT_COMMON_RATE_HZ, EVENT_CLASSES
+from ..episode.checks import check_label_span, load_stream
 from ..episode.io import EpisodeFile
 from ..episode.model import Episode, Labels, Stream
 from ..episode.schema import STREAM_SPECS
@@ -51,7 +52,12 @@ def synchronise(ep: EpisodeFile, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
     the decimation of fast vector streams: ``bin_mean`` or ``lowpass``.
     """
     if method not in ("bin_mean", "lowpass"):
-        raise ValueError("method must be 'bin_mean' or 'lowpass'")
+        raise InputError(f"method must be 'bin_mean' or 'lowpass', got {method!r}")
+    if not (np.isfinite(rate_hz) and 0.1 <= rate_hz <= 10000.0):
+        raise InputError(f"common clock rate must lie within 0.1-10000 Hz, got {rate_hz:g}")
+    for k, v in (offsets_s or {}).items():
+        if not np.isfinite(v):
+            raise InputError(f"clock offset of {k} is not finite", file=str(ep.path), stream=k)
     offsets_s = dict(offsets_s or {})
     keys = ep.stream_keys()
     unknown = set(offsets_s) - set(keys)
@@ -59,11 +65,15 @@ def synchronise(ep: EpisodeFile, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
         raise InputError("offset given for a stream the episode lacks", file=str(ep.path), stream=sorted(unknown)[0])
     if not keys:
         raise InputError("episode has no streams to synchronise", file=str(ep.path))
-    times = {k: np.asarray(ep.stream(k).timestamps[()], dtype=np.float64) - offsets_s.get(k, 0.0) for k in keys}
+    loaded = {k: load_stream(ep, k) for k in keys}  # every stream checked before any resampling
+    times = {k: loaded[k][0] - offsets_s.get(k, 0.0) for k in keys}
     t_start = max(t[0] for t in times.values())
     t_end = min(t[-1] for t in times.values())
     if t_end <= t_start:
         raise InputError("streams do not overlap in time", file=str(ep.path))
+    if ep.labels is not None:
+        check_label_span(ep.labels.frame_timestamps, min(t[0] for t in times.values()),
+                         max(t[-1] for t in times.values()), file=str(ep.path))
     clock = common_clock(t_start, t_end, rate_hz)
     out = Episode(ep.metadata)
     out.metadata.extra = {**out.metadata.extra, "synchronised": {"rate_hz": rate_hz, "method": method,
@@ -77,7 +87,7 @@ def synchronise(ep: EpisodeFile, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
         dropped, longest = gap_statistics(ts, native)
         stats = StreamSyncStats(key, native, dropped, longest, offset_applied_s=offsets_s.get(key, 0.0))
         if spec.kind in ("wrench", "vector") and native > rate_hz * 1.5:
-            data = np.asarray(stream.data[()], dtype=np.float64)
+            data = loaded[key][1]
             if method == "bin_mean":
                 values, counts = bin_mean(ts, data, clock)
                 empty = counts == 0
@@ -87,9 +97,9 @@ def synchronise(ep: EpisodeFile, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
             else:
                 values = lowpass_then_sample(ts, data, clock, native)
         elif spec.kind == "pose":
-            values = interpolate_poses(ts, stream.data[()], clock)
+            values = interpolate_poses(ts, loaded[key][1], clock)
         elif spec.kind in ("wrench", "vector"):
-            values = interpolate_columns(ts, np.asarray(stream.data[()], dtype=np.float64), clock)
+            values = interpolate_columns(ts, loaded[key][1], clock)
         else:  # image, state: nearest previous sample, never blended
             idx, age = nearest_previous(ts, clock)
             idx = np.clip(idx, 0, None)

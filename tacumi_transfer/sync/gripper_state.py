@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeFile
 from .resample import nearest_previous
 
@@ -18,13 +19,12 @@ def free_mask(ep: EpisodeFile, hand: str, t: np.ndarray, rest_s: float = 0.5) ->
     """``(N,)`` True where the hand's tool holds nothing, at the times ``t`` (s)."""
     t = np.asarray(t, dtype=np.float64)
     if ep.has_stream(f"{hand}/lock_state"):
-        s = ep.stream(f"{hand}/lock_state")
-        held = np.asarray(s.data[()]) != 0
+        ts, lock = load_stream(ep, f"{hand}/lock_state")
+        held = np.asarray(lock) != 0
     elif ep.has_stream(f"{hand}/gripper_width"):
-        s = ep.stream(f"{hand}/gripper_width")
-        width = np.asarray(s.data[()], dtype=np.float64)
+        ts, width = load_stream(ep, f"{hand}/gripper_width")
         held = width < 0.5 * (width.min() + width.max())
     else:
         return t < t[0] + rest_s
-    idx, _ = nearest_previous(np.asarray(s.timestamps[()]), t)
+    idx, _ = nearest_previous(ts, t)
     return ~held[np.clip(idx, 0, None)]  # before the first sample: its state

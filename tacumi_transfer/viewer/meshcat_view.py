@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..episode.checks import load_stream
 from ..episode.io import EpisodeFile, EpisodeSource, open_source, source_name
 from ..episode.stages import base_poses
 from ..errors import InputError
@@ -62,15 +63,21 @@ def load_viewer_data(source: EpisodeSource, *, fps: float = 10.0, max_frames: in
         key = "right/joint_position"
         if not ep.has_stream(key):
             raise InputError("robot episode has no joint positions", file=path, stream=key)
-        t_all = np.asarray(ep.stream(key).timestamps[()])
+        t_all, _ = load_stream(ep, key)
         n = int(min(max_frames, max(2, (t_all[-1] - t_all[0]) * fps)))
         idx = np.linspace(0, len(t_all) - 1, n).round().astype(int)
-        q = {a: np.asarray(ep.stream(f"{a}/joint_position").data[()])[idx] for a in ARMS}
+        q = {}
+        for a in ARMS:
+            t_a, q_a = load_stream(ep, f"{a}/joint_position")
+            if len(t_a) != len(t_all):
+                raise InputError("the arms' joint streams are on different clocks", file=path,
+                                 stream=f"{a}/joint_position")
+            q[a] = q_a[idx]
         T_world_base = base_poses(record)
         ghost, demo_path = None, None
         mapped = _mapped_path(record)
         if mapped is not None and ep.has_stream("right/demo_time"):
-            demo_time = np.asarray(ep.stream("right/demo_time").data[()])[idx]
+            demo_time = load_stream(ep, "right/demo_time")[1][idx]
             ghost, demo_path = _demo_tcp(mapped, T_world_base, demo_time)
         scene = None if record.scene is None else record.scene.model_dump()
         return ViewerData(t_all[idx], q, T_world_base, ghost, demo_path, scene, getattr(record, "robot", DEFAULT_ROBOT))
@@ -92,12 +99,11 @@ def _demo_tcp(mapped: str, T_world_base: dict, demo_time: np.ndarray):
     ghost, line = {}, {}
     with EpisodeFile(mapped) as ep:
         for a in ARMS:
-            s = ep.stream(f"{a}/tcp_pose")
-            t = np.asarray(s.timestamps[()])
-            T_world_tcp = T_world_base[a] @ matrix_from_xyzquat(np.asarray(s.data[()]))
+            t, poses = load_stream(ep, f"{a}/tcp_pose")
+            T_world_tcp = T_world_base[a] @ matrix_from_xyzquat(poses)
             line[a] = T_world_tcp[::3, :3, 3]
             ghost[a] = T_world_base[a] @ matrix_from_xyzquat(
-                interpolate_poses(t, np.asarray(s.data[()]), np.clip(demo_time, t[0], t[-1])))
+                interpolate_poses(t, poses, np.clip(demo_time, t[0], t[-1])))
     return ghost, line
 
 
