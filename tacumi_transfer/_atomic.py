@@ -24,6 +24,21 @@ from pathlib import Path
 from typing import Iterator
 
 
+def output_problem(target: str | os.PathLike) -> str | None:
+    """Why ``target`` cannot receive an output file, or None: it is a folder, or what lies above it is a file.
+
+    Checked before any work (by the CLI's argument types and the pipeline stages), so that a bad
+    ``--out`` is not found only at the rename, minutes later.
+    """
+    path = Path(target)
+    if not str(target) or path.is_dir():
+        return "is a folder; give a file name"
+    for parent in path.parents:
+        if parent.exists():
+            return None if parent.is_dir() else f"lies under {str(parent)!r}, a file, not a folder"
+    return None
+
+
 def _pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

@@ -7,6 +7,7 @@ import math
 import sys
 from pathlib import Path
 
+from .._atomic import output_problem
 from ..errors import InputError
 from ..jsonio import dumps
 
@@ -44,15 +45,10 @@ def number(lo: float | None = None, hi: float | None = None, *, integer: bool = 
 
 def out_file(text: str) -> Path:
     """An argparse type: an output *file* path (refused at once if it names a folder or lies under a file)."""
-    path = Path(text)
-    if not text or path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise argparse.ArgumentTypeError(f"{str(parent)!r} is a file, not a folder")
-            break
-    return path
+    problem = output_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{text!r} {problem}")
+    return Path(text)
 
 
 def out_folder(text: str) -> Path:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..conventions import DEFAULT_SMOOTH_HZ
 from ..pipeline import MapStage, RetimeStage, parse_latency
 from .common import EXIT_OK, note, number, out_file, print_json
 
@@ -77,7 +78,7 @@ def register(sub) -> None:
     p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto|left=..,right=..",
                    help="each tracker's latency, removed from its timestamps: milliseconds, or 'auto' to estimate "
                         "it from that hand's F/T sensor; per hand as left=MS|auto,right=MS|auto (default 0)")
-    p.add_argument("--smooth-hz", type=number(0.0, 500.0), default=12.0,
+    p.add_argument("--smooth-hz", type=number(0.0, 500.0), default=DEFAULT_SMOOTH_HZ,
                    help="zero-phase low-pass of the TCP paths before IK, removing the tracker's jitter (default 12; "
                         "0: raw)")
     p.add_argument("--out", type=out_file, help="output mapped episode (default EPISODE_mapped.h5 beside the input)")

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration.rig import RigCalibration
+from ..conventions import DEFAULT_SMOOTH_HZ
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
 from ..episode.stages import Mapped
@@ -28,11 +29,6 @@ from .placement import search_placement
 from .tcp import shared_clock, tcp_trajectory
 
 ARMS = ("left", "right")
-DEFAULT_SMOOTH_HZ = 12.0
-"""The tracker's white jitter (0.5 mm, 0.05 deg per 60-Hz sample) puts joint accelerations beyond the
-robot's limits into a path followed at the demo's pace; a zero-phase low-pass at 12 Hz keeps the hand's
-motion and its 8-12 Hz tremor and removes most of the jitter: on simulated demos it brings the path
-closer to the true TCP path (95th-percentile error 0.67 -> 0.50 mm)."""
 
 
 @dataclass

@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from ..conventions import HANDS
+from .._atomic import output_problem
+from ..conventions import DEFAULT_SMOOTH_HZ, HANDS
 from ..episode.io import EpisodeSource, source_name
 from ..errors import InputError
 
@@ -78,15 +79,10 @@ def format_latency(spec: dict[str, float | str]) -> str | None:
 
 
 def _check_out(path: Path | None, *, what: str = "--out") -> None:
-    """Refuse an output path that cannot be written, before any work (a folder, a missing parent's parent)."""
-    if path is None:
-        return
-    path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{what} is a folder; give a file name", file=str(path))
-    parent = path.parent if str(path.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise InputError(f"{what}'s parent is not a folder", file=str(path))
+    """Refuse an output path that cannot be written, before any work (:func:`output_problem`)."""
+    problem = None if path is None else output_problem(path)
+    if problem:
+        raise InputError(f"{what} {problem}", file=str(path))
 
 
 # --- reports ------------------------------------------------------------------------------------
@@ -249,7 +245,7 @@ class MapStage:
     search_base: bool = False
     rate_hz: float = 60.0
     robot: str = "panda"
-    smooth_hz: float = 12.0
+    smooth_hz: float = DEFAULT_SMOOTH_HZ
 
     def command(self) -> str:
         cmd = f"{PROG} map {_q(source_name(self.episode))}"
@@ -260,7 +256,7 @@ class MapStage:
         cmd += " --search-base" if self.search_base else ""
         cmd += f" --rate {self.rate_hz:g}" if self.rate_hz != 60.0 else ""
         cmd += f" --robot {self.robot}" if self.robot != "panda" else ""
-        cmd += f" --smooth-hz {self.smooth_hz:g}" if self.smooth_hz != 12.0 else ""
+        cmd += f" --smooth-hz {self.smooth_hz:g}" if self.smooth_hz != DEFAULT_SMOOTH_HZ else ""
         return cmd + (f" --out {_q(self.out)}" if self.out else "")
 
     def run(self) -> "MapReport":
