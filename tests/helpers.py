@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tacumi_transfer.episode import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
+from tacumi_transfer.episode import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval, open_episode
 
 DATA = Path(__file__).parent / "data"
 
@@ -44,3 +44,36 @@ def make_episode(seed: int = 0, duration: float = 3.0, image_hw=(8, 10)) -> Epis
 
 def file_digest(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def true_rig(path):
+    """The generator's true rig calibration (and latencies) of a simulated demo."""
+    from tacumi_transfer.calibration import RigCalibration
+    from tacumi_transfer.wrench import Payload
+
+    with open_episode(path) as ep:
+        gt = ep.read_ground_truth()
+    cal, offsets = gt["calibration"], gt["clock_offsets"]
+    rig = RigCalibration({h: np.asarray(cal["T_tracker_tcp"]) for h in ("left", "right")},
+                         np.asarray(cal["T_vive_world"]),
+                         Payload(float(cal["payload_mass"]), np.asarray(cal["payload_com"]), np.zeros((3, 3))))
+    return rig.with_latency({h: offsets[f"tracker_latency_{h}_s"] for h in ("left", "right")})
+
+
+def calibration_files(rig, tmp_path) -> list[str]:
+    """``--calibration`` arguments for YAML files holding ``rig``'s true calibration."""
+    import yaml
+
+    files = []
+    for kind, doc in (("tracker", {"kind": "tracker", "T_flange_tracker": np.eye(4).tolist(), "T_base_world":
+                                   np.eye(4).tolist(), "T_tracker_tcp": rig.T_tracker_tcp["right"].tolist(),
+                                   "residual_rms_mm": 0.0, "residual_rms_deg": 0.0, "n_samples": 1, "n_inliers": 1}),
+                      ("board", {"kind": "board", "T_vive_world": rig.T_vive_world.tolist(), "residual_rms_mm": 0.0,
+                                 "n_samples": 1, "n_inliers": 1}),
+                      ("ft", {"kind": "ft", "mass": float(rig.payload.mass), "com": rig.payload.com.tolist(),
+                              "force_bias": [0, 0, 0], "torque_bias": [0, 0, 0], "gravity_base": [0, 0, -9.81],
+                              "residual_rms_force_n": 0.0, "residual_rms_torque_nm": 0.0, "condition_number": 1.0,
+                              "n_samples": 1, "n_inliers": 1})):
+        files += ["--calibration", str(tmp_path / f"{kind}.yaml")]
+        (tmp_path / f"{kind}.yaml").write_text(yaml.safe_dump(doc))
+    return files

@@ -6,27 +6,17 @@ import json
 
 import numpy as np
 import pytest
+from helpers import calibration_files as _calibration_files
+from helpers import true_rig as _true_rig
 
-from tacumi_transfer.calibration import RigCalibration
 from tacumi_transfer.cli.main import main
 from tacumi_transfer.compare import compare_episodes
-from tacumi_transfer.episode import open_episode, write_episode
+from tacumi_transfer.episode import write_episode
 from tacumi_transfer.mapping import map_episode
 from tacumi_transfer.replay import ReplayConfig, replay_retimed
 from tacumi_transfer.retiming import retime_mapped
 from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
 from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
-from tacumi_transfer.wrench import Payload
-
-
-def _true_rig(path) -> RigCalibration:
-    with open_episode(path) as ep:
-        gt = ep.read_ground_truth()
-    cal, offsets = gt["calibration"], gt["clock_offsets"]
-    rig = RigCalibration({h: np.asarray(cal["T_tracker_tcp"]) for h in ("left", "right")},
-                         np.asarray(cal["T_vive_world"]),
-                         Payload(float(cal["payload_mass"]), np.asarray(cal["payload_com"]), np.zeros((3, 3))))
-    return rig.with_latency({h: offsets[f"tracker_latency_{h}_s"] for h in ("left", "right")})
 
 
 @pytest.fixture(scope="module")
@@ -64,25 +54,6 @@ def test_a_dropped_grasp_is_reported_its_dependent_skills_mismatch_and_the_demo_
     assert dependent and all(s.verdict == "mismatch" and "depends on" in s.note for s in dependent)
     assert result.verdict.overall == "does_not_transfer"
     assert "left grasp" in result.verdict.reasons[0] and "missed" in result.verdict.reasons[0]
-
-
-def _calibration_files(rig, tmp_path) -> list[str]:
-    """``--calibration`` arguments for YAML files holding ``rig``'s true calibration."""
-    import yaml
-
-    files = []
-    for kind, doc in (("tracker", {"kind": "tracker", "T_flange_tracker": np.eye(4).tolist(), "T_base_world":
-                                   np.eye(4).tolist(), "T_tracker_tcp": rig.T_tracker_tcp["right"].tolist(),
-                                   "residual_rms_mm": 0.0, "residual_rms_deg": 0.0, "n_samples": 1, "n_inliers": 1}),
-                      ("board", {"kind": "board", "T_vive_world": rig.T_vive_world.tolist(), "residual_rms_mm": 0.0,
-                                 "n_samples": 1, "n_inliers": 1}),
-                      ("ft", {"kind": "ft", "mass": float(rig.payload.mass), "com": rig.payload.com.tolist(),
-                              "force_bias": [0, 0, 0], "torque_bias": [0, 0, 0], "gravity_base": [0, 0, -9.81],
-                              "residual_rms_force_n": 0.0, "residual_rms_torque_nm": 0.0, "condition_number": 1.0,
-                              "n_samples": 1, "n_inliers": 1})):
-        files += ["--calibration", str(tmp_path / f"{kind}.yaml")]
-        (tmp_path / f"{kind}.yaml").write_text(yaml.safe_dump(doc))
-    return files
 
 
 def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_json(demo_and_replays, tmp_path,

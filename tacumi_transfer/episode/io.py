@@ -20,7 +20,7 @@ import numpy as np
 
 from .._atomic import atomic_path
 from ..errors import InputError
-from .model import Episode, EpisodeMetadata, Labels, Segment, Stream, TriggerInterval
+from .model import Episode, EpisodeMetadata, FrameSource, Labels, Segment, Stream, TriggerInterval
 from .schema import (FORMAT_NAME, SCHEMA_VERSION, SEGMENT_DTYPE, STREAM_SPECS, TRIGGER_DTYPE,
                      StreamSpec)
 from .checks import check_labels
@@ -39,14 +39,24 @@ def _spec_for(stream: Stream, path: str | os.PathLike) -> StreamSpec:
 
 def _write_stream(group: h5py.Group, stream: Stream, spec: StreamSpec) -> None:
     timestamps = np.asarray(stream.timestamps, dtype=np.float64)
-    data = np.asarray(stream.data, dtype=spec.dtype)
     sub = group.create_group(stream.name)
     sub.create_dataset("timestamps", data=timestamps)
-    if spec.kind == "image":
+    if isinstance(stream.data, FrameSource):
+        shape = stream.data.shape
+        ds = sub.create_dataset("data", shape=shape, dtype=np.uint8, chunks=(1, *shape[1:]) if shape[0] else None,
+                                compression="gzip", compression_opts=4, shuffle=True)
+        n = 0
+        for n, frame in enumerate(stream.data, start=1):
+            ds[n - 1] = frame
+        if n != shape[0]:
+            raise InputError(f"frame source gave {n} frames, {shape[0]} announced", stream=stream.key)
+    elif spec.kind == "image":
+        data = np.asarray(stream.data, dtype=spec.dtype)
         chunks = (1, *data.shape[1:]) if len(data) else None
         sub.create_dataset("data", data=data, chunks=chunks, compression="gzip",
                            compression_opts=4, shuffle=True)
     else:
+        data = np.asarray(stream.data, dtype=spec.dtype)
         sub.create_dataset("data", data=data, compression="gzip" if data.size > 4096 else None)
     sub.attrs["unit"] = spec.unit
     sub.attrs["frame"] = spec.frame

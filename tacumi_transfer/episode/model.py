@@ -10,6 +10,26 @@ import numpy as np
 from ..conventions import EVENT_CLASSES
 
 
+class FrameSource:
+    """Image frames produced one at a time (an importer decoding a bag), so a stream of
+    thousands of frames is written without ever sitting in memory whole.
+
+    ``shape`` is ``(N, H, W, 3)``; iterating yields ``N`` ``(H, W, 3)`` uint8 frames in order.
+    :func:`tacumi_transfer.episode.io.write_episode` accepts it as a stream's ``data``.
+    """
+
+    def __init__(self, shape: tuple[int, ...], frames) -> None:
+        self.shape = tuple(int(n) for n in shape)
+        self.dtype = np.dtype(np.uint8)
+        self._frames = frames
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __iter__(self):
+        return iter(self._frames())
+
+
 @dataclass
 class Stream:
     """One sensor stream at its native rate.

@@ -196,6 +196,23 @@ def parse_stage(doc: Any, *, file: str | None = None):
                          stream="metadata/stage") from None
 
 
+def read_scene_file(path) -> Scene:
+    """A board layout YAML (``--scene``: clips, anchor, cable), validated as a :class:`Scene`."""
+    from pathlib import Path
+
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+        return Scene.model_validate(doc)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError) as exc:
+        raise InputError(f"cannot read the scene description: {str(exc).splitlines()[0]}", file=str(path)) from None
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise InputError(f"invalid scene field {'.'.join(str(p) for p in err['loc']) or '(root)'}: {err['msg']}",
+                         file=str(path)) from None
+
+
 STAGE_HINTS = {Mapped: "run `tacumi-transfer map` first", Retimed: "run `tacumi-transfer retime` first",
                Replayed: "run `tacumi-transfer replay` first"}
 
@@ -218,4 +235,4 @@ def base_poses(record) -> dict[str, np.ndarray]:
 
 __all__ = ["ClipDoc", "EventRecord", "GraspRecord", "HANDS", "Mapped", "Matrix4", "Recorded", "Replayed",
            "Retimed", "Scene", "SkillRecord", "StageRecord", "Synchronised", "Teleop", "base_poses",
-           "parse_stage", "require_stage"]
+           "parse_stage", "read_scene_file", "require_stage"]

@@ -384,21 +384,10 @@ class ReplayStage:
 
 def load_scene_file(path: Path):
     """A board layout YAML (``--scene``), validated like an episode's scene record."""
-    import yaml
-    from pydantic import ValidationError
-
-    from ..episode.stages import Scene
+    from ..episode.stages import read_scene_file
     from ..sim.board import layout_from_dict
 
-    try:
-        doc = yaml.safe_load(Path(path).read_text())
-        return layout_from_dict(Scene.model_validate(doc))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError) as exc:
-        raise InputError(f"cannot read the scene description: {str(exc).splitlines()[0]}", file=str(path)) from None
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        raise InputError(f"invalid scene field {'.'.join(str(p) for p in err['loc']) or '(root)'}: {err['msg']}",
-                         file=str(path)) from None
+    return layout_from_dict(read_scene_file(path))
 
 
 @dataclass

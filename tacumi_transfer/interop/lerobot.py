@@ -1,0 +1,276 @@
+"""Episodes out as a LeRobot v3 dataset (``export lerobot``), for policy training.
+
+Written with pyarrow and pandas (``[lerobot]`` extra), in LeRobot's v3.0 layout::
+
+    meta/info.json                              codebase_version "v3.0", fps, features, path templates
+    meta/stats.json                             per feature min / max / mean / std / count
+    meta/tasks.parquet                          task strings (index) -> task_index
+    meta/episodes/chunk-000/file-000.parquet    per episode: length, tasks, data file, frame range, stats
+    data/chunk-000/file-<e>.parquet             one file per episode (bounded memory)
+    meta/tacumi.json                            event class names, source episodes (ours; LeRobot ignores it)
+
+Every episode is resampled onto ``fps`` frames with the synchronisation stage's rules (fast
+wrenches bin-averaged, poses interpolated on SE(3), images nearest-previous). Features:
+
+- ``observation.<owner>.<stream>``: each vector or pose stream (float32; wrench
+  ``[fx fy fz tx ty tz]`` N, Nm; pose ``[x y z qx qy qz qw]`` m);
+- ``observation.images.<owner>_<stream>``: images (PNG in the parquet, LeRobot's ``image`` dtype;
+  video needs FFmpeg and torchcodec, which this install does not assume);
+- ``observation.state`` / ``action`` where the episode has robot joints: the joint positions of
+  both arms (left then right) and, as action, the next frame's joint positions (the position
+  target a position-controlled arm was given; the last frame repeats);
+- ``event_label``: the per-frame event class id (``conventions.EVENT_CLASSES``; -1 unlabelled);
+- LeRobot's own ``timestamp`` (``frame_index / fps``), ``frame_index``, ``episode_index``,
+  ``index``, ``task_index``.
+
+All episodes of one export must have the same streams and image sizes (one feature set).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._extras import require
+from ..conventions import EVENT_CLASSES
+from ..episode.io import EpisodeSource, open_source, source_name
+from ..episode.schema import STREAM_SPECS
+from ..errors import InputError
+from ..jsonio import dumps
+
+CODEBASE_VERSION = "v3.0"
+DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
+CHUNK_SIZE = 1000
+
+_NAMES = {"ft_wrench": ["fx", "fy", "fz", "tx", "ty", "tz"], "pose": ["x", "y", "z", "qx", "qy", "qz", "qw"]}
+
+
+@dataclass
+class LeRobotExport:
+    out: str
+    episodes: int
+    frames: int
+    fps: int
+    features: list[str]
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _feature_plan(ep) -> dict[str, dict]:
+    """LeRobot feature descriptions for an episode's streams (keyed by stream key)."""
+    plan = {}
+    for key in sorted(ep.stream_keys()):
+        owner, _, name = key.partition("/")
+        spec = STREAM_SPECS[name]
+        stream = ep.stream(key)
+        shape = tuple(stream.data.shape[1:])
+        if spec.kind == "image":
+            plan[key] = {"feature": f"observation.images.{owner}_{name}", "dtype": "image", "shape": list(shape),
+                         "names": ["height", "width", "channels"]}
+        elif spec.kind in ("wrench", "vector", "pose", "state"):
+            width = int(np.prod(shape)) if shape else 1
+            names = _NAMES.get(name) or _NAMES.get(spec.kind) or (
+                [f"{owner}_joint{i + 1}" for i in range(width)] if name.startswith("joint_") else [name])
+            dtype = "int64" if spec.kind == "state" else "float32"
+            plan[key] = {"feature": f"observation.{owner}.{name}", "dtype": dtype, "shape": [width], "names": names}
+    return plan
+
+
+def export_lerobot(sources: list[EpisodeSource], out: str | os.PathLike, *, fps: int = 30,
+                   robot_type: str | None = None, progress: bool = False) -> LeRobotExport:
+    """Write ``sources`` as one LeRobot v3 dataset under ``out`` (a new or empty folder)."""
+    pa = require("pyarrow", "lerobot", purpose="writing LeRobot datasets")
+    require("pandas", "lerobot", purpose="writing LeRobot datasets")
+    import pyarrow.parquet as pq
+
+    from ..sync import synchronise
+
+    if not isinstance(fps, int) or not 1 <= fps <= 1000:
+        raise InputError(f"--fps must be a whole number of frames per second within 1-1000, got {fps!r}")
+    if not sources:
+        raise InputError("no episodes to export")
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise InputError("output folder is not empty (a LeRobot dataset is written whole)", file=str(out))
+    plan, task_names = None, []
+    # Check every episode's streams agree before writing anything.
+    for src in sources:
+        with open_source(src) as ep:
+            this = _feature_plan(ep)
+            if plan is None:
+                plan, first = this, source_name(src)
+            elif this != plan:
+                raise InputError(f"streams or image sizes differ from {first}'s ({sorted(this)} vs {sorted(plan)}); "
+                                 "export episodes of one kind together", file=source_name(src))
+            if ep.metadata.task not in task_names:
+                task_names.append(ep.metadata.task)
+    joints = [k for k in ("left/joint_position", "right/joint_position") if k in plan]
+    features = {v["feature"]: {k: v[k] for k in ("dtype", "shape", "names")} for v in plan.values()}
+    if joints:
+        width = sum(plan[k]["shape"][0] for k in joints)
+        names = [n for k in joints for n in plan[k]["names"]]
+        features["observation.state"] = {"dtype": "float32", "shape": [width], "names": names}
+        features["action"] = {"dtype": "float32", "shape": [width], "names": names}
+    features["event_label"] = {"dtype": "int64", "shape": [1], "names": None}
+    for name in ("timestamp",):
+        features[name] = {"dtype": "float32", "shape": [1], "names": None}
+    for name in ("frame_index", "episode_index", "index", "task_index"):
+        features[name] = {"dtype": "int64", "shape": [1], "names": None}
+
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
+    if tmp.exists():
+        import shutil
+
+        shutil.rmtree(tmp)
+    (tmp / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
+    stats_acc = _Stats()
+    episodes_rows, total, names_out = [], 0, []
+    items = list(enumerate(sources))
+    if progress:
+        from tqdm import tqdm
+
+        items = tqdm(items, desc="export lerobot", unit="episode", leave=False, disable=None)
+    try:
+        for e, src in items:
+            with open_source(src) as ep:
+                synced, _ = synchronise(ep, rate_hz=float(fps))
+                columns, ep_stats = _episode_columns(synced, plan, joints, features, e, total, fps,
+                                                     task_names.index(ep.metadata.task), pa)
+                names_out.append(source_name(src))
+            n = len(columns["frame_index"])
+            chunk, file_index = divmod(e, CHUNK_SIZE)
+            target = tmp / DATA_PATH.format(chunk_index=chunk, file_index=file_index)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            pq.write_table(pa.table(columns), target)
+            row = {"episode_index": e, "tasks": [task_names[columns["task_index"][0].as_py()]], "length": n,
+                   "data/chunk_index": chunk, "data/file_index": file_index,
+                   "dataset_from_index": total, "dataset_to_index": total + n,
+                   "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
+            for feat, st in ep_stats.items():
+                stats_acc.add(feat, st)
+                for stat, value in st.items():
+                    row[f"stats/{feat}/{stat}"] = np.asarray(value, dtype=np.float64).reshape(-1).tolist()
+            episodes_rows.append(row)
+            total += n
+        _write_meta(tmp, features, episodes_rows, task_names, stats_acc, total, fps, robot_type, names_out, pa, pq)
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return LeRobotExport(str(out), len(sources), total, fps, sorted(features))
+
+
+def _episode_columns(ep, plan, joints, features, episode_index, offset, fps, task_index, pa):
+    """The data parquet columns of one synchronised episode, and its per-feature statistics."""
+    from PIL import Image
+
+    first = ep.stream(next(iter(plan)))
+    n = len(first.timestamps)
+    cols, stats = {}, {}
+    for key, p in plan.items():
+        data = np.asarray(ep.stream(key).data)
+        feat = p["feature"]
+        if p["dtype"] == "image":
+            encoded = []
+            for frame in data:
+                buf = io.BytesIO()
+                Image.fromarray(np.asarray(frame, dtype=np.uint8)).save(buf, format="PNG")
+                encoded.append({"bytes": buf.getvalue(), "path": None})
+            cols[feat] = pa.array(encoded, type=pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
+            stats[feat] = _image_stats(data)
+        else:
+            width = p["shape"][0]
+            values = data.reshape(n, width).astype(np.float32 if p["dtype"] == "float32" else np.int64)
+            # LeRobot reads a shape-[1] feature as a scalar column, wider ones as fixed-size lists
+            cols[feat] = pa.array(values[:, 0]) if width == 1 else _fixed_list(values, pa)
+            stats[feat] = _vector_stats(values)
+    if joints:
+        q = np.concatenate([np.asarray(ep.stream(k).data) for k in joints], axis=1).astype(np.float32)
+        action = np.concatenate([q[1:], q[-1:]], axis=0)
+        cols["observation.state"], cols["action"] = _fixed_list(q, pa), _fixed_list(action, pa)
+        stats["observation.state"], stats["action"] = _vector_stats(q), _vector_stats(action)
+    labels = ep.labels
+    label = (np.asarray(labels.frame_class_ids, dtype=np.int64) if labels is not None
+             and len(labels.frame_class_ids) == n else np.full(n, -1, dtype=np.int64))
+    frame = np.arange(n, dtype=np.int64)
+    scalars = {"event_label": label, "timestamp": (frame / fps).astype(np.float32), "frame_index": frame,
+               "episode_index": np.full(n, episode_index, dtype=np.int64), "index": offset + frame,
+               "task_index": np.full(n, task_index, dtype=np.int64)}
+    for name, values in scalars.items():
+        cols[name] = pa.array(values)
+        stats[name] = _vector_stats(values.reshape(n, 1))
+    return {k: cols[k] for k in features}, stats
+
+
+def _fixed_list(values: np.ndarray, pa):
+    flat = pa.array(values.reshape(-1))
+    return pa.FixedSizeListArray.from_arrays(flat, values.shape[1])
+
+
+def _vector_stats(values: np.ndarray) -> dict:
+    v = values.astype(np.float64)
+    return {"min": v.min(axis=0), "max": v.max(axis=0), "mean": v.mean(axis=0), "std": v.std(axis=0),
+            "count": np.array([len(v)])}
+
+
+def _image_stats(frames: np.ndarray) -> dict:
+    """Per-channel statistics in [0, 1], shaped (3, 1, 1) as LeRobot keeps them."""
+    v = np.asarray(frames, dtype=np.float64) / 255.0
+    axes = (0, 1, 2)
+    shape = (3, 1, 1)
+    return {"min": v.min(axis=axes).reshape(shape), "max": v.max(axis=axes).reshape(shape),
+            "mean": v.mean(axis=axes).reshape(shape), "std": v.std(axis=axes).reshape(shape),
+            "count": np.array([len(v)])}
+
+
+class _Stats:
+    """Dataset statistics pooled from per-episode ones (count-weighted mean and variance)."""
+
+    def __init__(self) -> None:
+        self.items: dict[str, list[dict]] = {}
+
+    def add(self, feature: str, stats: dict) -> None:
+        self.items.setdefault(feature, []).append(stats)
+
+    def pooled(self) -> dict:
+        out = {}
+        for feat, parts in self.items.items():
+            counts = np.array([float(p["count"][0]) for p in parts])
+            w = (counts / counts.sum()).reshape((-1,) + (1,) * np.ndim(parts[0]["mean"]))
+            means = np.stack([p["mean"] for p in parts])
+            mean = (w * means).sum(axis=0)
+            var = (w * (np.stack([p["std"] for p in parts]) ** 2 + (means - mean) ** 2)).sum(axis=0)
+            out[feat] = {"min": np.min(np.stack([p["min"] for p in parts]), axis=0).tolist(),
+                         "max": np.max(np.stack([p["max"] for p in parts]), axis=0).tolist(),
+                         "mean": mean.tolist(), "std": np.sqrt(var).tolist(), "count": [int(counts.sum())]}
+        return out
+
+
+def _write_meta(root: Path, features, episodes_rows, task_names, stats_acc, total, fps, robot_type, sources, pa, pq):
+    import pandas as pd
+
+    info = {"codebase_version": CODEBASE_VERSION, "robot_type": robot_type, "total_episodes": len(episodes_rows),
+            "total_frames": total, "total_tasks": len(task_names), "chunks_size": CHUNK_SIZE,
+            "data_files_size_in_mb": 100, "video_files_size_in_mb": 200, "fps": fps,
+            "splits": {"train": f"0:{len(episodes_rows)}"}, "data_path": DATA_PATH, "video_path": None,
+            "features": features}
+    (root / "meta" / "info.json").write_text(dumps(info, indent=4))
+    (root / "meta" / "stats.json").write_text(dumps(stats_acc.pooled(), indent=4))
+    tasks = pd.DataFrame({"task_index": np.arange(len(task_names), dtype=np.int64)},
+                         index=pd.Index(task_names, name="task"))
+    tasks.to_parquet(root / "meta" / "tasks.parquet")
+    pq.write_table(pa.Table.from_pylist(episodes_rows), root / EPISODES_PATH)
+    (root / "meta" / "tacumi.json").write_text(dumps({"event_classes": list(EVENT_CLASSES), "sources": sources,
+                                                      "writer": "tacumi-transfer export lerobot"}, indent=2))
+    json.loads((root / "meta" / "info.json").read_text())  # strict JSON, or fail before the rename
