@@ -106,3 +106,27 @@ def test_manifest_round_trip_and_missing_file(tmp_path, episode):
                                              episodes=[ManifestEntry(file="missing.h5", split="val")]))
     with pytest.raises(InputError, match="missing.h5"):
         read_manifest(tmp_path)
+
+
+def test_images_deflated_in_parallel_are_the_chunks_hdf5_itself_writes(tmp_path):
+    """The writer deflates frames on threads (direct chunk writes); HDF5's own pipeline must give the same bytes."""
+    from helpers import make_episode
+
+    from tacumi_transfer.episode import FrameSource, Stream
+
+    rng = np.random.default_rng(3)
+    frames = rng.integers(0, 40, (37, 24, 32, 3), dtype=np.uint8)  # compressible, an odd count
+    ep = make_episode(0)
+    ep.add(Stream("scene", "camera_rgb", np.arange(37) / 30.0, frames))
+    ep.add(Stream("right", "tactile_image", np.arange(37) / 30.0, FrameSource(frames.shape, lambda: iter(frames))))
+    path = write_episode(tmp_path / "ep.h5", ep)
+    with h5py.File(tmp_path / "reference.h5", "w") as ref:
+        expected = ref.create_dataset("d", data=frames, chunks=(1, 24, 32, 3), compression="gzip",
+                                      compression_opts=4, shuffle=True)
+        with h5py.File(path, "r") as f:
+            for key in ("streams/scene/camera_rgb/data", "streams/right/tactile_image/data"):
+                ds = f[key]
+                assert ds.compression == "gzip" and ds.shuffle
+                np.testing.assert_array_equal(ds[()], frames)
+                for i in (0, 17, 36):
+                    assert ds.id.read_direct_chunk((i, 0, 0, 0)) == expected.id.read_direct_chunk((i, 0, 0, 0))

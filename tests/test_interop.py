@@ -500,6 +500,36 @@ def test_lerobot_export_values_follow_the_episode_streams(lerobot_export):
     assert set(np.unique(labels)) <= {0, 1, 2, 4} and (labels == 1).any()
 
 
+def test_lerobot_export_loads_with_hugging_face_datasets_the_way_lerobot_reads_it(lerobot_export, tmp_path,
+                                                                                   monkeypatch):
+    """LeRobotDataset casts each data parquet to features built from info.json (image -> Image, shape [1] ->
+    Value, [n] -> fixed-length Sequence); datasets, an independent reader, must accept and decode them."""
+    datasets = pytest.importorskip("datasets", reason="Hugging Face datasets is not installed")
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_DATASETS_CACHE", str(tmp_path / "hf"))
+    out, eps = lerobot_export
+    info = json.loads((out / "meta" / "info.json").read_text())
+    features = {}
+    for key, ft in info["features"].items():
+        if ft["dtype"] == "image":
+            features[key] = datasets.Image()
+        elif ft["shape"] == [1]:
+            features[key] = datasets.Value(ft["dtype"])
+        else:
+            features[key] = datasets.Sequence(length=ft["shape"][0], feature=datasets.Value(ft["dtype"]))
+    files = sorted(str(p) for p in (out / "data").rglob("*.parquet"))
+    ds = datasets.Dataset.from_parquet(files, features=datasets.Features(features), cache_dir=str(tmp_path / "hf"))
+    assert len(ds) == info["total_frames"]
+    ds.set_format("torch")
+    frame = ds[int(info["total_frames"]) - 1]
+    h, w, c = info["features"]["observation.images.scene_camera_rgb"]["shape"]
+    assert tuple(frame["observation.images.scene_camera_rgb"].shape) == (c, h, w)
+    assert tuple(frame["observation.state"].shape) == (14,) and int(frame["episode_index"]) == 1
+    src = read_episode(eps[1])
+    assert frame["observation.right.lock_state"].item() in (0, 1)
+    assert int(frame["index"]) == info["total_frames"] - 1 and src.metadata.task == "cable_mounting"
+
+
 def test_lerobot_export_loads_with_lerobots_own_loader(lerobot_export, monkeypatch):
     pytest.importorskip("lerobot", reason="lerobot cannot be installed here: 0.5+ needs Python >= 3.12 and 0.6.1 "
                                           "needs torch < 2.12, beside the pinned torch 2.14.1 on Python 3.11 "

@@ -41,26 +41,62 @@ def _write_stream(group: h5py.Group, stream: Stream, spec: StreamSpec) -> None:
     timestamps = np.asarray(stream.timestamps, dtype=np.float64)
     sub = group.create_group(stream.name)
     sub.create_dataset("timestamps", data=timestamps)
-    if isinstance(stream.data, FrameSource):
-        shape = stream.data.shape
-        ds = sub.create_dataset("data", shape=shape, dtype=np.uint8, chunks=(1, *shape[1:]) if shape[0] else None,
-                                compression="gzip", compression_opts=4, shuffle=True)
-        n = 0
-        for n, frame in enumerate(stream.data, start=1):
-            ds[n - 1] = frame
-        if n != shape[0]:
-            raise InputError(f"frame source gave {n} frames, {shape[0]} announced", stream=stream.key)
-    elif spec.kind == "image":
-        data = np.asarray(stream.data, dtype=spec.dtype)
-        chunks = (1, *data.shape[1:]) if len(data) else None
-        sub.create_dataset("data", data=data, chunks=chunks, compression="gzip",
-                           compression_opts=4, shuffle=True)
+    if spec.kind == "image":
+        frames = stream.data if isinstance(stream.data, FrameSource) else np.asarray(stream.data, dtype=spec.dtype)
+        shape = tuple(frames.shape)
+        if not shape[0]:
+            sub.create_dataset("data", shape=shape, dtype=np.uint8)
+        else:
+            ds = sub.create_dataset("data", shape=shape, dtype=np.uint8, chunks=(1, *shape[1:]),
+                                    compression="gzip", compression_opts=_IMAGE_GZIP_LEVEL, shuffle=True)
+            n = _write_frames(ds, frames)
+            if n != shape[0]:
+                raise InputError(f"frame source gave {n} frames, {shape[0]} announced", stream=stream.key)
     else:
         data = np.asarray(stream.data, dtype=spec.dtype)
         sub.create_dataset("data", data=data, compression="gzip" if data.size > 4096 else None)
     sub.attrs["unit"] = spec.unit
     sub.attrs["frame"] = spec.frame
     sub.attrs["rate_hz"] = float(stream.rate_hz if stream.rate_hz is not None else spec.nominal_rate_hz)
+
+
+_IMAGE_GZIP_LEVEL = 4
+
+
+def _write_frames(ds: h5py.Dataset, frames) -> int:
+    """Write ``frames`` one chunk each, deflated on a thread pool; returns how many were written.
+
+    HDF5 applies its filters on one thread; zlib releases the GIL, so the frames are deflated in
+    parallel here and stored with ``write_direct_chunk``, exactly as the dataset's own filter
+    pipeline (shuffle, then deflate) would store them: shuffling one-byte elements is the identity.
+    Readers see an ordinary gzip-compressed dataset.
+    """
+    import zlib
+    from concurrent.futures import ThreadPoolExecutor
+
+    frame_shape = ds.shape[1:]
+    workers = max(1, min(4, os.cpu_count() or 1))
+    n = 0
+
+    def deflate(frame: np.ndarray) -> bytes:
+        return zlib.compress(frame.tobytes(), _IMAGE_GZIP_LEVEL)
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        batch: list = []
+        for frame in frames:
+            frame = np.ascontiguousarray(frame, dtype=np.uint8)
+            if frame.shape != frame_shape:
+                raise InputError(f"frame {frame.shape} differs from the stream's {frame_shape}", index=n + len(batch))
+            batch.append(frame)
+            if len(batch) == 8 * workers:
+                for chunk in pool.map(deflate, batch):
+                    ds.id.write_direct_chunk((n,) + (0,) * len(frame_shape), chunk)
+                    n += 1
+                batch = []
+        for chunk in pool.map(deflate, batch):
+            ds.id.write_direct_chunk((n,) + (0,) * len(frame_shape), chunk)
+            n += 1
+    return n
 
 
 def _write_tree(group: h5py.Group, tree: dict[str, Any]) -> None:
