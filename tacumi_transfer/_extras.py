@@ -18,6 +18,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "umi": ("zarr", "numcodecs", "imagecodecs"),
     "lerobot": ("pyarrow",),
     "rerun": ("rerun",),
+    "franka": ("pylibfranka", "franky_sim"),
 }
 """Each extra of pyproject.toml and the modules it provides (kept in step by a test)."""
 

@@ -302,7 +302,7 @@ def test_extras_in_pyproject_provide_the_modules_the_code_asks_for():
     project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
     declared = project["optional-dependencies"]
     import_names = {"rosbags": "rosbags", "zarr": "zarr", "numcodecs": "numcodecs", "imagecodecs": "imagecodecs",
-                    "pyarrow": "pyarrow", "pandas": "pandas", "rerun-sdk": "rerun"}
+                    "pyarrow": "pyarrow", "pandas": "pandas", "rerun-sdk": "rerun", "franky-sim": "franky_sim"}
     for extra, modules in EXTRAS.items():
         packages = {d.split("[")[0].split("=")[0].split(">")[0].split("<")[0].strip() for d in declared[extra]}
         assert set(modules) <= {import_names.get(p, p) for p in packages}, extra

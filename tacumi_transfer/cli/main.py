@@ -1,7 +1,7 @@
 """The ``tacumi-transfer`` command: a thin shell over the API (:mod:`tacumi_transfer.pipeline`).
 
-Commands live in one module per group (episodes, calibrate, kinematics, replay, learning,
-interop, synth). Every user mistake surfaces as :class:`~tacumi_transfer.errors.InputError` (or an
+Commands live in one module per group (episodes, calibrate, kinematics, replay, execute,
+learning, interop, synth). Every user mistake surfaces as :class:`~tacumi_transfer.errors.InputError` (or an
 argument error) and is printed as one line on stderr with exit status 2; an interrupt
 exits 130; no traceback.
 """
@@ -13,10 +13,10 @@ import sys
 
 from .. import __version__
 from ..errors import InputError
-from . import calibrate, episodes, interop, kinematics, learning, replay, synth
+from . import calibrate, episodes, execute, interop, kinematics, learning, replay, synth
 from .common import EXIT_INTERRUPTED, EXIT_USAGE
 
-GROUPS = (episodes, calibrate, kinematics, replay, learning, interop, synth)
+GROUPS = (episodes, calibrate, kinematics, replay, execute, learning, interop, synth)
 
 
 class _Parser(argparse.ArgumentParser):

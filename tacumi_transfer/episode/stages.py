@@ -177,10 +177,40 @@ class Replayed(Retimed):
     """Fault injections applied to this replay (tests), e.g. ``drop-grasp:left:2``."""
 
 
-StageRecord = Annotated[Union[Recorded, Synchronised, Teleop, Mapped, Retimed, Replayed],
+class TrackingStats(_Record):
+    """Commanded minus measured joint positions over an execution (rad)."""
+
+    max_rad: Finite
+    rms_rad: Finite
+    final_rad: Finite
+    per_joint_max_rad: list[Finite]
+
+
+class Executed(Retimed):
+    """A retimed trajectory (or one skill of it) streamed to a Franka through libfranka (``execute``)."""
+
+    stage: Literal["executed"] = "executed"
+    retimed: str
+    arm: Hand
+    robot_ip: str
+    libfranka_version: str
+    control: str = "joint_impedance"
+    skill: int | None = None
+    """The executed skill's index in ``skills`` (None: the whole trajectory)."""
+    commands_planned: Annotated[int, Field(ge=0)]
+    commands_sent: Annotated[int, Field(ge=0)]
+    completed: bool
+    stopped: str | None = None
+    """Why the run ended early: ``interrupted`` (Ctrl-C) or the libfranka error line."""
+    tracking: TrackingStats | None = None
+    lost_cycles: Annotated[int, Field(ge=0)] = 0
+    real_time_factor: Finite = 0.0
+
+
+StageRecord = Annotated[Union[Recorded, Synchronised, Teleop, Mapped, Retimed, Replayed, Executed],
                         Field(discriminator="stage")]
 _ADAPTER = TypeAdapter(StageRecord)
-STAGE_NAMES = ("recorded", "synchronised", "teleop", "mapped", "retimed", "replayed")
+STAGE_NAMES = ("recorded", "synchronised", "teleop", "mapped", "retimed", "replayed", "executed")
 
 
 def parse_stage(doc: Any, *, file: str | None = None):
@@ -233,6 +263,6 @@ def base_poses(record) -> dict[str, np.ndarray]:
     return {arm: np.asarray(T, dtype=float) for arm, T in record.T_world_base.items()}
 
 
-__all__ = ["ClipDoc", "EventRecord", "GraspRecord", "HANDS", "Mapped", "Matrix4", "Recorded", "Replayed",
+__all__ = ["ClipDoc", "EventRecord", "Executed", "TrackingStats", "GraspRecord", "HANDS", "Mapped", "Matrix4", "Recorded", "Replayed",
            "Retimed", "Scene", "SkillRecord", "StageRecord", "Synchronised", "Teleop", "base_poses",
            "parse_stage", "read_scene_file", "require_stage"]

@@ -1,0 +1,74 @@
+"""``execute``: stream a retimed trajectory (or one skill) to a Franka through libfranka."""
+
+from __future__ import annotations
+
+from ..episode.io import write_episode
+from ..errors import InputError
+from .common import EXIT_OK, note, number, out_file, print_json
+
+
+def cmd_execute(args) -> int:
+    from ..execution import (
+        ExecutionStopped,
+        PylibfrankaClient,
+        execute,
+        plan_from_retimed,
+        preflight,
+    )
+
+    if not args.dry_run and args.out is None:
+        raise InputError("--out is required unless --dry-run (the executed robot episode is written there)")
+    plan = plan_from_retimed(args.retimed, args.arm, skill=args.skill)
+    client = PylibfrankaClient(args.robot_ip, realtime=args.realtime)
+    if args.dry_run:
+        info = client.info()
+        preflight(plan, info, start_tolerance_rad=args.start_tolerance_rad)
+        client.close()
+        summary = {"dry_run": True, "preflight": "passed", "arm": plan.arm, "robot": plan.robot,
+                   "commands": len(plan.q), "duration_s": len(plan.q) * 1e-3,
+                   "start_gap_rad": float(abs(info.q - plan.q[0]).max())}
+        print_json(summary) if args.json else print(f"pre-flight passed: {len(plan.q)} commands "
+                                                     f"({len(plan.q) * 1e-3:.3f} s) for the {plan.arm} arm; nothing sent")
+        return EXIT_OK
+    try:
+        result = execute(plan, client, robot_ip=args.robot_ip, start_tolerance_rad=args.start_tolerance_rad,
+                         progress=not args.json,
+                         on_start=lambda: note(f"pre-flight passed; streaming {len(plan.q)} commands "
+                                               f"({len(plan.q) * 1e-3:.3f} s) to the {plan.arm} arm at {args.robot_ip}; "
+                                               "Ctrl-C stops the arm"))
+    except KeyboardInterrupt as exc:
+        result = getattr(exc, "result", None)
+        if result is not None and result.record.commands_sent:
+            write_episode(args.out, result.episode)
+            note(f"interrupted: the arm was stopped; {result.record.commands_sent} cycles recorded in {args.out}")
+        raise
+    except ExecutionStopped as exc:
+        if not exc.result.record.commands_sent:
+            raise InputError(f"{exc.message}; nothing was recorded") from None
+        write_episode(args.out, exc.result.episode)
+        raise InputError(f"{exc.message}; the recording up to it is in {args.out}") from None
+    write_episode(args.out, result.episode)
+    summary = result.summary() | {"out": str(args.out)}
+    if args.json:
+        print_json(summary)
+    else:
+        t = result.record.tracking
+        print(f"executed {result.record.commands_sent} commands on the {plan.arm} arm in {result.wall_s:.2f} s "
+              f"(x{result.record.real_time_factor:.2f} real time); tracking error max {t.max_rad * 1e3:.2f} mrad, "
+              f"RMS {t.rms_rad * 1e3:.2f} mrad, final {t.final_rad * 1e3:.2f} mrad; wrote {args.out}")
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("execute", help="stream a retimed trajectory to a Franka (libfranka, joint impedance)")
+    p.add_argument("retimed", help="retimed episode (tacumi-transfer retime)")
+    p.add_argument("--robot-ip", required=True, help="the robot's FCI address (or a franky-sim loopback address)")
+    p.add_argument("--arm", choices=("left", "right"), default="right", help="which arm's trajectory (default right)")
+    p.add_argument("--skill", type=number(0, None, integer=True), help="execute only this skill (index in the record)")
+    p.add_argument("--start-tolerance-rad", type=number(0, 1, lo_open=True), default=0.05,
+                   help="largest joint gap between the robot and the trajectory's start (default 0.05 rad)")
+    p.add_argument("--dry-run", action="store_true", help="connect, read the robot and run the pre-flight; no motion")
+    p.add_argument("--realtime", action="store_true", help="require a real-time kernel (libfranka kEnforce; real robots)")
+    p.add_argument("--out", type=out_file, help="executed robot episode (.h5)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_execute)

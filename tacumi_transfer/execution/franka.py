@@ -1,0 +1,324 @@
+"""Stream a retimed trajectory to a Franka through libfranka, after a pre-flight that refuses before any motion.
+
+The path from ``retime`` to the arm (``execute``):
+
+1. **Plan** (:func:`plan_from_retimed`): one arm's 1 kHz joint positions from a ``Retimed`` episode,
+   the whole trajectory or one skill ``[robot_start, robot_end]`` of its stage record.
+2. **Pre-flight** (:func:`preflight`), each a one-line refusal before a command is sent:
+   the trajectory's robot model must be the connected robot's (libfranka >= 0.10 talks only to an
+   FR3; a Panda needs libfranka < 0.10, which the PyPI bindings do not offer); the joint path must
+   lie within that robot's limits by finite differences at 1 ms (position, velocity, acceleration,
+   jerk: neither libfranka's ``writeOnce`` nor a simulator rejects a step beyond them, the real
+   controller answers with a reflex); the measured start posture must lie within
+   ``start_tolerance_rad`` of the trajectory's first sample on every joint (nothing moves the arm
+   there first).
+3. **Stream** (:func:`execute`): joint positions in libfranka's joint-impedance mode, one per
+   control cycle (``readOnce`` blocks until the robot's next state, so the loop runs at the robot's
+   1 kHz); the last command carries ``motion_finished``. Recorded each cycle: q, dq, q_d, tau_J,
+   both external wrench estimates (``O_F_ext_hat_K``, ``K_F_ext_hat_K``), the command sent, the
+   tracking error (command minus q) and the control period libfranka reports (> 1 ms: lost cycles).
+4. **Stop**: Ctrl-C sends a ``motion_finished`` command holding the last commanded posture and
+   keeps the recording; a libfranka error (reflex, network) ends the run with one line, the
+   recording up to it kept (:class:`ExecutionStopped` carries it).
+
+The robot side talks through :class:`FrankaClient`; :class:`PylibfrankaClient` is libfranka's
+official Python binding (``[franka]`` extra). A test can give another client.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..episode.checks import load_stream
+from ..episode.io import EpisodeSource, open_source, source_name
+from ..episode.model import Episode, EpisodeMetadata, Stream
+from ..episode.stages import Executed, Retimed, TrackingStats, require_stage
+from ..errors import InputError
+from ..retiming.api import check_limits
+from ..robots import RobotModel, load_robot
+
+DT = 1e-3
+LIMIT_TOLERANCE = 1e-6
+"""Finite-difference ratios up to ``1 + LIMIT_TOLERANCE`` pass (the retimer holds limits to ~1e-10)."""
+
+
+@dataclass
+class ExecutionPlan:
+    """One arm's joint trajectory at 1 kHz: ``t`` (N,) s on the retimed clock, ``q`` (N, dof) rad."""
+
+    source: str
+    arm: str
+    robot: str
+    t: np.ndarray
+    q: np.ndarray
+    record: Retimed
+    skill: int | None = None
+
+
+def plan_from_retimed(source: EpisodeSource, arm: str, *, skill: int | None = None) -> ExecutionPlan:
+    """The plan for ``arm`` (``left``/``right``) of a retimed episode, optionally one skill of it."""
+    path = source_name(source)
+    if arm not in ("left", "right"):
+        raise InputError(f"--arm must be left or right, got {arm!r}")
+    with open_source(source) as ep:
+        record = require_stage(ep.metadata.stage, Retimed, file=path)
+        t, q = load_stream(ep, f"{arm}/joint_position")
+    model = load_robot(record.robot)
+    model.check_dof(q, file=path, stream=f"{arm}/joint_position")
+    if skill is not None:
+        if not 0 <= skill < len(record.skills):
+            raise InputError(f"--skill {skill} is out of range: the trajectory has {len(record.skills)} skills "
+                             f"(0-{len(record.skills) - 1})", file=path)
+        s = record.skills[skill]
+        keep = (t >= s.robot_start - 1e-9) & (t <= s.robot_end + 1e-9)
+        if keep.sum() < 2:
+            raise InputError(f"skill {skill} spans fewer than two samples", file=path)
+        t, q = t[keep], q[keep]
+    return ExecutionPlan(path, arm, record.robot, np.asarray(t, float), np.asarray(q, float), record, skill)
+
+
+@dataclass
+class RobotInfo:
+    """What the connected robot reports before motion."""
+
+    robot_type: str
+    """The robot libfranka talks to (``fr3`` for libfranka >= 0.10)."""
+    libfranka_version: str
+    q: np.ndarray
+
+
+def preflight(plan: ExecutionPlan, robot: RobotInfo, *, start_tolerance_rad: float = 0.05) -> RobotModel:
+    """Refuse, in one line, a plan the connected robot must not run; returns the plan's robot model."""
+    from packaging.specifiers import InvalidSpecifier, SpecifierSet
+
+    model = load_robot(plan.robot)
+    lf = model.spec.libfranka
+    if lf is None or lf.robot != robot.robot_type:
+        target = "none" if lf is None else lf.robot
+        raise InputError(f"the trajectory was mapped and retimed for {plan.robot} (libfranka robot {target}), the "
+                         f"connected robot is an {robot.robot_type}; map with --robot {robot.robot_type}",
+                         file=plan.source)
+    try:
+        supported = robot.libfranka_version in SpecifierSet(lf.versions)
+    except InvalidSpecifier:
+        supported = False
+    if not supported:
+        raise InputError(f"{plan.robot} needs libfranka {lf.versions}; this is libfranka {robot.libfranka_version}",
+                         file=plan.source)
+    check = check_limits(plan.q, DT, model.limits)
+    for name in ("position", "velocity", "acceleration", "jerk"):
+        ratio = getattr(check, name)
+        if not np.isfinite(ratio) or ratio > 1.0 + LIMIT_TOLERANCE:
+            raise InputError(f"the {plan.arm} arm's trajectory exceeds {plan.robot}'s {name} limit "
+                             f"({ratio:.3f} x the limit by finite differences at 1 ms); nothing was sent",
+                             file=plan.source, stream=f"{plan.arm}/joint_position")
+    q_measured = np.asarray(robot.q, dtype=float)
+    if q_measured.shape != plan.q[0].shape:
+        raise InputError(f"the robot reports {q_measured.size} joints, the trajectory has {plan.q.shape[1]}",
+                         file=plan.source)
+    gap = np.abs(q_measured - plan.q[0])
+    worst = int(np.argmax(gap))
+    if gap[worst] > start_tolerance_rad:
+        raise InputError(f"the robot stands {gap[worst]:.3f} rad from the trajectory's start on joint {worst + 1} "
+                         f"(tolerance {start_tolerance_rad:g} rad); move it to the start posture first; nothing was "
+                         "sent", file=plan.source, stream=f"{plan.arm}/joint_position", index=0)
+    return model
+
+
+class FrankaClient:
+    """The robot side of an execution: connect, read once, stream joint positions, stop."""
+
+    def info(self) -> RobotInfo:
+        raise NotImplementedError
+
+    def start(self) -> None:
+        """Enter joint-impedance joint-position control."""
+        raise NotImplementedError
+
+    def step(self, q_command: np.ndarray, finished: bool) -> dict:
+        """Wait for the next cycle's state, send ``q_command``; returns the state read (see :data:`STATE_KEYS`)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+STATE_KEYS = ("q", "dq", "q_d", "tau_J", "O_F_ext_hat_K", "K_F_ext_hat_K", "period_s", "time_s")
+
+
+class PylibfrankaClient(FrankaClient):
+    """libfranka through pylibfranka (``[franka]`` extra): ``Robot(ip, RealtimeConfig.kIgnore)``.
+
+    ``kIgnore`` lets it run without a real-time kernel (a simulator, a test); on a real FR3 use a
+    PREEMPT_RT kernel and ``realtime=True`` (``kEnforce``), as Franka requires.
+    """
+
+    def __init__(self, host: str, *, realtime: bool = False) -> None:
+        from .._extras import require
+
+        self.pf = require("pylibfranka", "franka", purpose="executing on a Franka")
+        cfg = self.pf.RealtimeConfig.kEnforce if realtime else self.pf.RealtimeConfig.kIgnore
+        try:
+            self.robot = self.pf.Robot(host, cfg)
+        except Exception as exc:  # pylibfranka raises NetworkException, IncompatibleVersionException, ...
+            raise InputError(f"cannot connect to a Franka at {host}: {type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
+        self.control = None
+
+    def info(self) -> RobotInfo:
+        from importlib.metadata import version
+
+        try:
+            state = self.robot.read_once()
+        except self.errors() as exc:
+            raise InputError(f"cannot read the robot's state: {type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
+        return RobotInfo("fr3", version("pylibfranka"), np.asarray(state.q, dtype=float))
+
+    def start(self) -> None:
+        self.control = self.robot.start_joint_position_control(self.pf.ControllerMode.JointImpedance)
+
+    def step(self, q_command: np.ndarray, finished: bool) -> dict:
+        state, period = self.control.readOnce()
+        command = self.pf.JointPositions([float(x) for x in q_command])
+        command.motion_finished = bool(finished)
+        self.control.writeOnce(command)
+        return {"q": state.q, "dq": state.dq, "q_d": state.q_d, "tau_J": state.tau_J,
+                "O_F_ext_hat_K": state.O_F_ext_hat_K, "K_F_ext_hat_K": state.K_F_ext_hat_K,
+                "period_s": period.to_sec(), "time_s": state.time.to_sec()}
+
+    def errors(self) -> tuple[type, ...]:
+        """libfranka's exceptions; pybind11 does not derive them from one base (NetworkException is no
+        FrankaException), so each is named."""
+        names = ("FrankaException", "NetworkException", "ControlException", "CommandException", "RealtimeException",
+                 "InvalidOperationException")
+        return tuple(getattr(self.pf, n) for n in names if hasattr(self.pf, n))
+
+    def close(self) -> None:
+        self.control = None
+        self.robot = None
+
+
+@dataclass
+class ExecutionResult:
+    episode: Episode
+    record: Executed
+    wall_s: float
+    log: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        r = self.record
+        return {"arm": r.arm, "robot": r.robot, "skill": r.skill, "commands_planned": r.commands_planned,
+                "commands_sent": r.commands_sent, "completed": r.completed, "stopped": r.stopped,
+                "tracking_error_rad": None if r.tracking is None else r.tracking.model_dump(),
+                "lost_cycles": r.lost_cycles, "real_time_factor": r.real_time_factor, "wall_s": self.wall_s}
+
+
+class ExecutionStopped(InputError):
+    """The run ended early (libfranka error or reflex); ``result`` holds the recording up to it."""
+
+    def __init__(self, message: str, result: ExecutionResult) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", start_tolerance_rad: float = 0.05,
+            progress: bool = False, on_start=None) -> ExecutionResult:
+    """Pre-flight, then stream ``plan`` through ``client``; returns the recorded robot episode.
+
+    A Ctrl-C stops the arm (``motion_finished`` at the last command) and re-raises after the result is
+    attached to the ``KeyboardInterrupt`` (``exc.result``); a libfranka error raises
+    :class:`ExecutionStopped` with the partial result. ``on_start()`` is called once the pre-flight
+    has passed, just before the first command.
+    """
+    info = client.info()
+    preflight(plan, info, start_tolerance_rad=start_tolerance_rad)
+    if on_start is not None:
+        on_start()
+    n = len(plan.q)
+    log = {k: [] for k in STATE_KEYS}
+    log["command"] = []
+    errors = client.errors() if hasattr(client, "errors") else ()
+    stopped, sent = None, 0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc=f"execute {plan.arm}", unit="cycle", leave=False, mininterval=0.5, disable=None)
+    t0 = time.perf_counter()
+    interrupted = None
+    try:
+        client.start()
+        for k in range(n):
+            state = client.step(plan.q[k], finished=k == n - 1)
+            sent += 1
+            for key in STATE_KEYS:
+                log[key].append(state[key])
+            log["command"].append(plan.q[k])
+            if bar is not None:
+                bar.update(1)
+    except KeyboardInterrupt as exc:
+        interrupted = exc
+        stopped = "interrupted"
+        try:  # hold the last commanded posture and end the motion
+            client.step(plan.q[max(sent - 1, 0)], finished=True)
+        except BaseException:  # the robot may already have stopped; the recording matters more
+            pass
+    except errors as exc:
+        stopped = f"libfranka: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+    finally:
+        if bar is not None:
+            bar.close()
+        client.close()
+    wall = time.perf_counter() - t0
+    result = _result(plan, info, log, sent, stopped, robot_ip, wall)
+    if interrupted is not None:
+        interrupted.result = result
+        raise interrupted
+    if stopped is not None:
+        raise ExecutionStopped(f"execution stopped after {sent} of {n} commands: {stopped}", result)
+    return result
+
+
+def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped: str | None, robot_ip: str,
+            wall: float) -> ExecutionResult:
+    n = len(plan.q)
+    arrays = {k: np.asarray(v, dtype=float) for k, v in log.items()}
+    tracking, lost = None, 0
+    ep_t = np.asarray(plan.t[:sent], dtype=float)
+    if sent:
+        err = arrays["command"] - arrays["q"]
+        tracking = TrackingStats(max_rad=float(np.abs(err).max()), rms_rad=float(np.sqrt(np.mean(err ** 2))),
+                                 final_rad=float(np.abs(err[-1]).max()),
+                                 per_joint_max_rad=[float(x) for x in np.abs(err).max(axis=0)])
+        lost = int(np.sum(np.maximum(np.round(arrays["period_s"][1:] / DT) - 1, 0)))
+    base = plan.record.model_dump(exclude={"stage"})
+    record = Executed(**base, retimed=plan.source, arm=plan.arm, robot_ip=robot_ip,
+                      libfranka_version=info.libfranka_version, skill=plan.skill, commands_planned=n,
+                      commands_sent=sent, completed=stopped is None and sent == n, stopped=stopped, tracking=tracking,
+                      lost_cycles=lost, real_time_factor=float(sent * DT / wall) if wall > 0 else 0.0)
+    meta = EpisodeMetadata(platform="sim", task="cable_mounting", episode_id=f"{Path(plan.source).stem}_executed",
+                           extra={"executed_on": robot_ip}, stage=record)
+    episode = Episode(meta)
+    if sent:
+        a = plan.arm
+        for name, key in (("joint_position", "q"), ("joint_velocity", "dq"), ("joint_torque", "tau_J"),
+                          ("joint_position_desired", "q_d"), ("joint_position_command", "command"),
+                          ("ext_wrench_base", "O_F_ext_hat_K"), ("ext_wrench_stiffness", "K_F_ext_hat_K"),
+                          ("control_period", "period_s")):
+            episode.add(Stream(a, name, ep_t, arrays[key]))
+        episode.add(Stream(a, "joint_tracking_error", ep_t, arrays["command"] - arrays["q"]))
+        model = load_robot(plan.robot)
+        episode.add(Stream(a, "tcp_pose", ep_t, _poses(model, arrays["q"])))
+    return ExecutionResult(episode, record, wall, arrays)
+
+
+def _poses(model: RobotModel, q: np.ndarray) -> np.ndarray:
+    """``T_base_tcp`` as ``[x y z qx qy qz qw]`` by forward kinematics of the measured joints."""
+    from ..transforms import xyzquat_from_matrix
+
+    return xyzquat_from_matrix(model.fk_many(q))

@@ -1,0 +1,259 @@
+"""`execute` against franky-sim (the libfranka network protocol on 127.x.y.z, MuJoCo FR3): a retimed FR3 skill
+streamed end to end and recorded; pre-flight refusals before any motion; the FR3 model against MuJoCo's."""
+
+from __future__ import annotations
+
+import json
+import random
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from helpers import calibration_files, true_rig
+
+from tacumi_transfer.cli.main import main
+from tacumi_transfer.episode import read_episode, write_episode
+from tacumi_transfer.robots import load_robot
+from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
+from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
+
+pytest.importorskip("pylibfranka", reason="the [franka] extra is not installed")
+pytest.importorskip("franky_sim", reason="the [franka] extra is not installed")
+
+SERVER = Path(__file__).parent / "franka_sim_server.py"
+
+
+def _free_loopback_host() -> str:
+    """A 127.x.y.z address whose FCI port (1337, fixed by libfranka) is free on TCP and UDP."""
+    rng = random.Random()
+    for _ in range(50):
+        host = f"127.{rng.randint(1, 254)}.{rng.randint(1, 254)}.{rng.randint(1, 254)}"
+        try:
+            for kind in (socket.SOCK_STREAM, socket.SOCK_DGRAM):
+                with socket.socket(socket.AF_INET, kind) as s:
+                    s.bind((host, 1337))
+            return host
+        except OSError:
+            continue
+    raise RuntimeError("no free loopback address for port 1337")
+
+
+class SimServer:
+    """franky-sim in a subprocess, started and ended by the test."""
+
+    def __init__(self, q0) -> None:
+        self.host = _free_loopback_host()
+        self.proc = subprocess.Popen([sys.executable, str(SERVER), self.host, ",".join(f"{x:.9f}" for x in q0)],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.time() + 60
+        line = ""
+        while not line.startswith("ready"):
+            line = self.proc.stdout.readline()
+            if (not line and self.proc.poll() is not None) or time.time() > deadline:
+                raise RuntimeError(f"franky-sim did not start: {line}")
+
+    def joint_positions(self) -> np.ndarray:
+        import pylibfranka as pf
+
+        robot = pf.Robot(self.host, pf.RealtimeConfig.kIgnore)
+        q = np.asarray(robot.read_once().q)
+        del robot
+        return q
+
+    def close(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+@pytest.fixture(scope="module")
+def fr3_retimed(tmp_path_factory):
+    """A one-clip handheld demo mapped onto two FR3s and retimed (true calibration)."""
+    root = tmp_path_factory.mktemp("fr3")
+    layout = sample_board_layout(np.random.default_rng(31), LayoutRanges(clips=1))
+    demo = write_episode(root / "demo.h5", generate_handheld_episode(31, HandheldConfig(render_camera=False), layout))
+    rig = true_rig(demo)
+    cal = calibration_files(rig, root)
+    latency = ",".join(f"{h}={rig.latency_s[h] * 1e3:.3f}" for h in ("left", "right"))
+    assert main(["map", str(demo), *cal[:4], "--tracker-latency-ms", latency, "--robot", "fr3",
+                 "--out", str(root / "mapped.h5"), "--json"]) == 0
+    assert main(["retime", str(root / "mapped.h5"), "--out", str(root / "retimed.h5"), "--json"]) == 0
+    return root / "retimed.h5"
+
+
+def _short_skill(retimed, lo=0.3, hi=1.5) -> int:
+    record = read_episode(retimed).metadata.stage
+    spans = [s.robot_end - s.robot_start for s in record.skills]
+    return next(i for i, d in enumerate(spans) if lo <= d <= hi)
+
+
+def _skill_start(retimed, skill, arm="right") -> np.ndarray:
+    ep = read_episode(retimed)
+    s = ep.metadata.stage.skills[skill]
+    stream = ep.streams[f"{arm}/joint_position"]
+    return stream.data[np.searchsorted(stream.timestamps, s.robot_start - 1e-9)]
+
+
+def test_fr3_forward_kinematics_agree_with_mujoco_menagerie_model():
+    mujoco = pytest.importorskip("mujoco")
+    import os
+    import re
+
+    import franky_sim
+
+    assets = os.path.join(os.path.dirname(franky_sim.__file__), "assets")
+    xml = re.sub(r'meshdir="[^"]*"', f'meshdir="{assets}/meshes"', open(os.path.join(assets, "fr3.xml")).read())
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    fr3 = load_robot("fr3")
+    np.testing.assert_allclose(m.jnt_range[:7, 0], fr3.q_min, atol=1e-9)  # the FCI limits in robot.yaml
+    np.testing.assert_allclose(m.jnt_range[:7, 1], fr3.q_max, atol=1e-9)
+    frame = fr3.model.getFrameId("fr3_link7")
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.uniform(fr3.q_min, fr3.q_max)
+        d.qpos[:7] = q
+        mujoco.mj_kinematics(m, d)
+        T = fr3.fk(q, frame)
+        np.testing.assert_allclose(T[:3, 3], d.xpos[m.body("fr3_link7").id], atol=1e-9)
+        np.testing.assert_allclose(T[:3, :3], d.xmat[m.body("fr3_link7").id].reshape(3, 3), atol=1e-9)
+
+
+def test_execute_streams_a_retimed_fr3_skill_and_records_the_robot(fr3_retimed, tmp_path, capsys):
+    skill = _short_skill(fr3_retimed)
+    q0 = _skill_start(fr3_retimed, skill)
+    server = SimServer(q0)
+    try:
+        out = tmp_path / "executed.h5"
+        capsys.readouterr()
+        assert main(["execute", str(fr3_retimed), "--robot-ip", server.host, "--arm", "right", "--skill", str(skill),
+                     "--out", str(out), "--json"]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        q_end = server.joint_positions()
+    finally:
+        server.close()
+    ep = read_episode(out)
+    record = ep.metadata.stage
+    assert record.stage == "executed" and record.completed and record.robot == "fr3"
+    assert record.commands_sent == record.commands_planned == summary["commands_sent"]
+    planned = read_episode(fr3_retimed)
+    s = planned.metadata.stage.skills[skill]
+    traj = planned.streams["right/joint_position"]
+    keep = (traj.timestamps >= s.robot_start - 1e-9) & (traj.timestamps <= s.robot_end + 1e-9)
+    np.testing.assert_array_equal(ep.streams["right/joint_position_command"].data, traj.data[keep])
+    q = ep.streams["right/joint_position"].data
+    err = ep.streams["right/joint_position_command"].data - q
+    np.testing.assert_allclose(ep.streams["right/joint_tracking_error"].data, err)
+    # joint impedance tracking of the commanded path on franky-sim's MuJoCo FR3 (figure in the closing note)
+    assert np.abs(err).max() == pytest.approx(summary["tracking_error_rad"]["max_rad"])
+    assert summary["tracking_error_rad"]["max_rad"] < 0.02
+    assert np.abs(q_end - traj.data[keep][-1]).max() < 0.01  # the arm ended where the skill ends
+    periods = ep.streams["right/control_period"].data
+    assert np.median(periods) == pytest.approx(1e-3)
+    assert not np.any(ep.streams["right/ext_wrench_base"].data)  # franky-sim estimates no external wrench
+    assert main(["validate", str(out)]) == 0
+
+
+@pytest.mark.parametrize("case", ["beyond_limits", "start_far_away", "panda_trajectory"])
+def test_execute_refuses_before_any_motion(case, fr3_retimed, tmp_path, capsys):
+    skill = _short_skill(fr3_retimed)
+    q0 = _skill_start(fr3_retimed, skill)
+    retimed = tmp_path / "retimed.h5"
+    retimed.write_bytes(fr3_retimed.read_bytes())
+    server_q = q0.copy()
+    if case == "beyond_limits":
+        with h5py.File(retimed, "r+") as f:  # a step of 0.01 rad in 1 ms: 10 rad/s on joint 2
+            d = f["streams/right/joint_position/data"][()]
+            t = f["streams/right/joint_position/timestamps"][()]
+            i = int(np.searchsorted(t, read_episode(fr3_retimed).metadata.stage.skills[skill].robot_start)) + 50
+            d[i:, 1] += 0.01
+            f["streams/right/joint_position/data"][...] = d
+        expect = "exceeds fr3's velocity limit"
+    elif case == "start_far_away":
+        server_q[3] += 0.2
+        expect = "0.200 rad from the trajectory's start on joint 4"
+    else:
+        with h5py.File(retimed, "r+") as f:
+            meta = json.loads(f["metadata"].attrs["stage"])
+            meta["robot"] = "panda"
+            f["metadata"].attrs["stage"] = json.dumps(meta)
+        expect = "retimed for panda"
+    server = SimServer(server_q)
+    try:
+        capsys.readouterr()
+        code = main(["execute", str(retimed), "--robot-ip", server.host, "--skill", str(skill),
+                     "--out", str(tmp_path / "executed.h5")])
+        err = capsys.readouterr().err
+        q_after = server.joint_positions()
+    finally:
+        server.close()
+    assert code == 2 and len(err.strip().splitlines()) == 1 and expect in err, err
+    assert not (tmp_path / "executed.h5").exists()
+    assert np.abs(q_after - server_q).max() < 2e-3  # nothing moved the arm
+
+
+def test_execute_dry_run_and_a_missing_robot_are_one_line(fr3_retimed, capsys):
+    code = main(["execute", str(fr3_retimed), "--robot-ip", _free_loopback_host(), "--dry-run"])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot connect to a Franka" in err and len(err.strip().splitlines()) == 1
+
+
+def _moving_execution(retimed, out):
+    """franky-sim at the start of the longest skill and `execute` in a subprocess, one second into the motion."""
+    import os
+
+    record = read_episode(retimed).metadata.stage
+    skill = int(np.argmax([s.robot_end - s.robot_start for s in record.skills]))  # long enough to interrupt
+    server = SimServer(_skill_start(retimed, skill))
+    proc = subprocess.Popen([sys.executable, "-m", "tacumi_transfer", "execute", str(retimed), "--robot-ip",
+                             server.host, "--skill", str(skill), "--out", str(out), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    line = proc.stderr.readline()  # the pre-flight passed: the arm is about to move
+    assert "streaming" in line, line
+    time.sleep(1.0)
+    return server, proc
+
+
+def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_retimed, tmp_path):
+    import signal
+
+    out = tmp_path / "executed.h5"
+    server, proc = _moving_execution(fr3_retimed, out)
+    try:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        time.sleep(0.3)
+        q1 = server.joint_positions()
+        time.sleep(0.3)
+        q2 = server.joint_positions()
+    finally:
+        server.close()
+    assert proc.returncode == 130, err
+    assert out.exists(), err
+    ep = read_episode(out)
+    assert ep.metadata.stage.stopped == "interrupted" and not ep.metadata.stage.completed
+    assert 0 < ep.metadata.stage.commands_sent < ep.metadata.stage.commands_planned
+    assert np.abs(q2 - q1).max() < 1e-3  # the arm stands still after the stop
+    assert not list(tmp_path.glob(".*part"))
+
+
+def test_a_libfranka_error_mid_run_is_one_line_and_keeps_the_partial_recording(fr3_retimed, tmp_path):
+    """The robot end goes away mid-motion (as after a reflex or a cable pull): libfranka raises, the run ends."""
+    out = tmp_path / "executed.h5"
+    server, proc = _moving_execution(fr3_retimed, out)
+    server.proc.kill()
+    server.proc.wait(10)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert len(err.strip().splitlines()) == 1 and "execution stopped after" in err and "libfranka" in err, err
+    ep = read_episode(out)
+    assert ep.metadata.stage.stopped.startswith("libfranka") and not ep.metadata.stage.completed
+    assert 0 < ep.metadata.stage.commands_sent < ep.metadata.stage.commands_planned
