@@ -19,6 +19,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "lerobot": ("pyarrow",),
     "rerun": ("rerun",),
     "franka": ("pylibfranka", "franky_sim"),
+    "ray": ("ray",),
 }
 """Each extra of pyproject.toml and the modules it provides (kept in step by a test)."""
 

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from tacumi_transfer.sim.calibration_sessions import write_calibration_sessions
 from tacumi_transfer.cli.main import main
 from tacumi_transfer.episode import open_episode, validate_episode, write_episode
 from tacumi_transfer.retiming import check_limits
 from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
+from tacumi_transfer.sim.calibration_sessions import write_calibration_sessions
 from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
 
 
@@ -183,3 +183,83 @@ def test_regression_validate_refuses_a_retimed_path_beyond_the_robots_limits(ret
     assert main(["validate", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"right/{stream}, index 100" in err[0] and "joint 1" in err[0], err
+
+
+def test_map_and_retime_of_a_dataset_folder_report_each_episode_resume_and_keep_going_past_a_failure(setup, tmp_path,
+                                                                                                    capsys):
+    import shutil
+
+    root, demo = setup
+    data = tmp_path / "dataset"
+    data.mkdir()
+    shutil.copy(demo, data / "a.h5")
+    shutil.copy(demo, data / "b.h5")
+    (data / "broken.h5").write_bytes(b"not an episode")
+    cal = ["--calibration", str(root / "tracker.yaml"), "--calibration", str(root / "board.yaml")]
+    mapped = tmp_path / "mapped"
+    capsys.readouterr()
+    assert main(["map", str(data), *cal, "--out", str(mapped), "--workers", "2", "--json"]) == 2
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    status = {e["name"]: e["status"] for e in summary["per_episode"]}
+    assert status == {"a": "done", "b": "done", "broken": "failed"}
+    assert "broken: " in captured.err and "not a readable HDF5 file" in captured.err
+    assert "1 of 3 episodes failed" in captured.err.strip().splitlines()[-1]
+    assert json.loads((mapped / "batch_map.json").read_text())["failed"] == 1
+    # the same demo mapped alone gives the same joint paths as in the batch (worker processes change nothing)
+    single = tmp_path / "single.h5"
+    assert main(["map", str(demo), *cal, "--out", str(single)]) == 0
+    with open_episode(single) as ref, open_episode(mapped / "a.h5") as got:
+        np.testing.assert_array_equal(ref.stream("right/joint_position").data[()],
+                                      got.stream("right/joint_position").data[()])
+    # resumed: done episodes are skipped, the broken one is retried
+    (data / "broken.h5").unlink()
+    capsys.readouterr()
+    assert main(["map", str(data), *cal, "--out", str(mapped), "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert {e["name"]: e["status"] for e in again["per_episode"]} == {"a": "skipped", "b": "skipped"}
+    retimed = tmp_path / "retimed"
+    assert main(["retime", str(mapped), "--out", str(retimed), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["done"] == 2 and sorted(p.name for p in retimed.glob("*.h5")) == ["a.h5", "b.h5"]
+    check = check_limits(open_episode(retimed / "a.h5").stream("left/joint_position").data[()])
+    assert check.velocity <= 1 + 1e-6
+
+
+def test_a_dataset_on_local_ray_gives_the_same_per_episode_results_as_the_process_pool(setup, tmp_path, capsys,
+                                                                                      monkeypatch):
+    import shutil
+
+    pytest.importorskip("ray", reason="the [ray] extra is not installed")
+    root, demo = setup
+    data = tmp_path / "dataset"
+    data.mkdir()
+    for name in ("a", "b"):
+        shutil.copy(demo, data / f"{name}.h5")
+    cal = ["--calibration", str(root / "tracker.yaml"), "--calibration", str(root / "board.yaml")]
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    results = {}
+    for name, extra in (("pool", ["--workers", "2"]), ("ray", ["--workers", "2", "--ray", "auto"])):
+        capsys.readouterr()
+        assert main(["map", str(data), *cal, "--out", str(tmp_path / name), *extra, "--json"]) == 0
+        results[name] = json.loads(capsys.readouterr().out)
+    for a, b in zip(results["pool"]["per_episode"], results["ray"]["per_episode"]):
+        assert a["name"] == b["name"] and a["status"] == b["status"] == "done"
+        assert {k: v for k, v in a["summary"].items() if k != "out"} == \
+            {k: v for k, v in b["summary"].items() if k != "out"}
+        with open_episode(a["output"]) as x, open_episode(b["output"]) as y:
+            np.testing.assert_array_equal(x.stream("left/joint_position").data[()], y.stream("left/joint_position").data[()])
+
+
+def test_replay_of_a_dataset_folder_reports_an_unretimed_episode_and_writes_its_summary(mapped, tmp_path, capsys):
+    import shutil
+
+    data = tmp_path / "dataset"
+    data.mkdir()
+    shutil.copy(mapped, data / "m.h5")  # mapped, not retimed: the replay stage refuses it
+    assert main(["replay", str(data), "--out", str(tmp_path / "replayed"), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert "not a retimed episode" in captured.err
+    summary = json.loads((tmp_path / "replayed" / "batch_replay.json").read_text())
+    assert summary["failed"] == 1 and summary["per_episode"][0]["name"] == "m"
+    assert not list((tmp_path / "replayed").glob("*.h5"))

@@ -72,3 +72,41 @@ def episode_paths(path: str) -> list[Path]:
 
 def fmt_matrix(M) -> str:
     return "\n".join("  " + " ".join(f"{v:+.6f}" for v in row) for row in M)
+
+
+def is_dataset(path: str) -> bool:
+    """Whether a stage's input is a dataset folder (batch mode) rather than one episode file."""
+    return Path(path).is_dir()
+
+
+def check_single_out(out) -> None:
+    """The ``--out`` of a one-episode run: a file path (checked before any work, like :func:`out_file`)."""
+    problem = None if out is None else output_problem(out)
+    if problem:
+        raise InputError(f"--out {str(out)!r} {problem}")
+
+
+def run_dataset(stage: str, template, source: str, args) -> int:
+    """Batch mode of ``map``/``retime``/``replay``: every episode of the folder ``source`` into the folder ``--out``."""
+    from ..pipeline.batch import run_batch
+
+    if args.out is None:
+        raise InputError(f"a dataset folder needs --out FOLDER for the {stage} outputs", file=source)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {str(out)!r} is a file; a dataset's outputs go to a folder", file=source)
+    inputs = [p for p in episode_paths(source) if not p.name.startswith("batch_")]
+    report = run_batch(stage, template, inputs, out, workers=getattr(args, "workers", 1), progress=not args.json,
+                       ray=getattr(args, "ray", None))
+    summary = report.summary()
+    for e in report.failed:
+        note(f"{e.name}: {e.error}")
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{stage}: {summary['done']} done, {summary['skipped']} already done, {summary['failed']} failed of "
+              f"{summary['episodes']} episodes in {summary['wall_s']:.1f} s; summary in {out / f'batch_{stage}.json'}")
+    if report.failed:
+        raise InputError(f"{len(report.failed)} of {len(report.episodes)} episodes failed (reasons above and in "
+                         f"{out / f'batch_{stage}.json'}); the others are written; rerun to retry only the failed")
+    return EXIT_OK

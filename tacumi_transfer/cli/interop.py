@@ -37,10 +37,9 @@ def cmd_inspect(args) -> int:
 def cmd_import_rosbag(args) -> int:
     import time
 
+    from ..episode.stages import read_scene_file
     from ..interop.rosbag import import_rosbag
     from ..interop.topic_map import read_topic_map
-
-    from ..episode.stages import read_scene_file
 
     topic_map = read_topic_map(args.topics)
     scene = read_scene_file(args.scene) if args.scene else None

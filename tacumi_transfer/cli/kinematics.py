@@ -6,7 +6,15 @@ from pathlib import Path
 
 from ..conventions import DEFAULT_SMOOTH_HZ
 from ..pipeline import MapStage, RetimeStage, parse_latency
-from .common import EXIT_OK, note, number, out_file, print_json
+from .common import (
+    EXIT_OK,
+    check_single_out,
+    is_dataset,
+    note,
+    number,
+    print_json,
+    run_dataset,
+)
 
 
 def report_latencies(latencies: dict) -> None:
@@ -22,6 +30,11 @@ def report_latencies(latencies: dict) -> None:
 
 
 def cmd_map(args) -> int:
+    if is_dataset(args.episode):
+        template = MapStage(args.episode, args.calibration, None, parse_latency(args.tracker_latency_ms),
+                            args.placement, args.search_base, args.rate, args.robot, args.smooth_hz)
+        return run_dataset("map", template, args.episode, args)
+    check_single_out(args.out)
     out = Path(args.out) if args.out else Path(args.episode).with_name(Path(args.episode).stem + "_mapped.h5")
     stage = MapStage(args.episode, args.calibration, out, parse_latency(args.tracker_latency_ms),
                      args.placement, args.search_base, args.rate, args.robot, args.smooth_hz)
@@ -46,6 +59,10 @@ def cmd_map(args) -> int:
 
 
 def cmd_retime(args) -> int:
+    if is_dataset(args.mapped):
+        return run_dataset("retime", RetimeStage(args.mapped, None, args.tolerance_mm, args.speed, args.stop_at_skills),
+                           args.mapped, args)
+    check_single_out(args.out)
     report = RetimeStage(args.mapped, args.out, args.tolerance_mm, args.speed, args.stop_at_skills).run()
     summary = report.summary()
     if args.json:
@@ -81,13 +98,22 @@ def register(sub) -> None:
     p.add_argument("--smooth-hz", type=number(0.0, 500.0), default=DEFAULT_SMOOTH_HZ,
                    help="zero-phase low-pass of the TCP paths before IK, removing the tracker's jitter (default 12; "
                         "0: raw)")
-    p.add_argument("--out", type=out_file, help="output mapped episode (default EPISODE_mapped.h5 beside the input)")
+    p.add_argument("--out", type=Path, help="output mapped episode (default EPISODE_mapped.h5 beside the input); "
+                   "a folder when EPISODE is a dataset folder")
+    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
+                   help="processes for a dataset folder (default 1)")
+    p.add_argument("--ray", metavar="auto|ADDRESS", help="run a dataset folder on Ray: auto starts a local Ray "
+                   "(--workers CPUs), ADDRESS joins a cluster ([ray] extra)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("retime", help="retime a mapped demo under the robot's limits (TOPP-RA, jerk-limited)")
     p.add_argument("mapped", help="mapped episode from `tacumi-transfer map`")
-    p.add_argument("--out", required=True, type=out_file, help="output robot-time episode (1 kHz)")
+    p.add_argument("--out", required=True, type=Path, help="output robot-time episode (1 kHz); a folder for a dataset")
+    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
+                   help="processes for a dataset folder (default 1)")
+    p.add_argument("--ray", metavar="auto|ADDRESS", help="run a dataset folder on Ray: auto starts a local Ray "
+                   "(--workers CPUs), ADDRESS joins a cluster ([ray] extra)")
     p.add_argument("--speed", choices=("demo", "max"), default="demo",
                    help="demo: the demonstration's pace where the limits allow, never faster (default); "
                         "max: as fast as the limits allow")

@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..errors import InputError
 from ..pipeline import CompareStage, ExportViewStage, ReplayStage, parse_latency
-from .common import EXIT_OK, number, out_file, out_folder, print_json
+from .common import (
+    EXIT_OK,
+    check_single_out,
+    is_dataset,
+    number,
+    out_file,
+    out_folder,
+    print_json,
+    run_dataset,
+)
 from .kinematics import report_latencies
 
 
@@ -26,6 +37,9 @@ def cmd_replay(args) -> int:
                           camera=CameraModel(rate_hz=args.camera_rate) if args.camera_rate > 0 else None,
                           nudge_m=args.nudge_um * 1e-6,
                           drop_grasps=tuple(_drop_grasp(d) for d in args.drop_grasp or ()))
+    if is_dataset(args.retimed):
+        return run_dataset("replay", ReplayStage(args.retimed, None, config, args.scene), args.retimed, args)
+    check_single_out(args.out)
     report = ReplayStage(args.retimed, args.out, config, args.scene).run(progress=not args.json)
     summary = report.summary()
     if args.json:
@@ -125,7 +139,11 @@ def cmd_view(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("replay", help="replay a retimed demo on two simulated robots in the cable world (PyBullet)")
     p.add_argument("retimed", help="retimed episode from `tacumi-transfer retime`")
-    p.add_argument("--out", required=True, type=out_file, help="output robot episode")
+    p.add_argument("--out", required=True, type=Path, help="output robot episode; a folder for a dataset folder")
+    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
+                   help="processes for a dataset folder (default 1)")
+    p.add_argument("--ray", metavar="auto|ADDRESS", help="run a dataset folder on Ray: auto starts a local Ray "
+                   "(--workers CPUs), ADDRESS joins a cluster ([ray] extra)")
     p.add_argument("--scene", help="scene description YAML (board layout) when the episode carries none")
     p.add_argument("--physics-rate", type=number(30.0, 10000.0), default=240.0,
                    help="physics = control rate in Hz (default 240, the demos' rate; 1000 follows every 1 kHz sample)")
