@@ -36,5 +36,11 @@ class InputError(ValueError):
         return self
 
 
+def describe(exc: BaseException) -> str:
+    """``TypeName: first line of the message`` (or just ``TypeName``): a foreign library's error in one line."""
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 class DegenerateMotionError(InputError):
     """Calibration data that does not excite the unknowns; the message says what motion to add."""

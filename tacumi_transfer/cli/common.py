@@ -95,8 +95,7 @@ def run_dataset(stage: str, template, source: str, args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {str(out)!r} is a file; a dataset's outputs go to a folder", file=source)
-    inputs = [p for p in episode_paths(source) if not p.name.startswith("batch_")]
-    report = run_batch(stage, template, inputs, out, workers=getattr(args, "workers", 1), progress=not args.json,
+    report = run_batch(stage, template, episode_paths(source), out, workers=getattr(args, "workers", 1), progress=not args.json,
                        ray=getattr(args, "ray", None))
     summary = report.summary()
     for e in report.failed:
@@ -110,3 +109,11 @@ def run_dataset(stage: str, template, source: str, args) -> int:
         raise InputError(f"{len(report.failed)} of {len(report.episodes)} episodes failed (reasons above and in "
                          f"{out / f'batch_{stage}.json'}); the others are written; rerun to retry only the failed")
     return EXIT_OK
+
+
+def add_dataset_args(p) -> None:
+    """``--workers`` and ``--ray``: how a dataset folder given to ``map``/``retime``/``replay`` runs."""
+    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
+                   help="processes for a dataset folder (default 1)")
+    p.add_argument("--ray", metavar="auto|ADDRESS", help="run a dataset folder on Ray: auto starts a local Ray "
+                   "(--workers CPUs), ADDRESS joins a cluster ([ray] extra)")

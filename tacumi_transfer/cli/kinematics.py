@@ -8,6 +8,7 @@ from ..conventions import DEFAULT_SMOOTH_HZ
 from ..pipeline import MapStage, RetimeStage, parse_latency
 from .common import (
     EXIT_OK,
+    add_dataset_args,
     check_single_out,
     is_dataset,
     note,
@@ -100,20 +101,14 @@ def register(sub) -> None:
                         "0: raw)")
     p.add_argument("--out", type=Path, help="output mapped episode (default EPISODE_mapped.h5 beside the input); "
                    "a folder when EPISODE is a dataset folder")
-    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
-                   help="processes for a dataset folder (default 1)")
-    p.add_argument("--ray", metavar="auto|ADDRESS", help="run a dataset folder on Ray: auto starts a local Ray "
-                   "(--workers CPUs), ADDRESS joins a cluster ([ray] extra)")
+    add_dataset_args(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("retime", help="retime a mapped demo under the robot's limits (TOPP-RA, jerk-limited)")
     p.add_argument("mapped", help="mapped episode from `tacumi-transfer map`")
     p.add_argument("--out", required=True, type=Path, help="output robot-time episode (1 kHz); a folder for a dataset")
-    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
-                   help="processes for a dataset folder (default 1)")
-    p.add_argument("--ray", metavar="auto|ADDRESS", help="run a dataset folder on Ray: auto starts a local Ray "
-                   "(--workers CPUs), ADDRESS joins a cluster ([ray] extra)")
+    add_dataset_args(p)
     p.add_argument("--speed", choices=("demo", "max"), default="demo",
                    help="demo: the demonstration's pace where the limits allow, never faster (default); "
                         "max: as fast as the limits allow")

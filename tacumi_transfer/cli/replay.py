@@ -10,6 +10,7 @@ from ..errors import InputError
 from ..pipeline import CompareStage, ExportViewStage, ReplayStage, parse_latency
 from .common import (
     EXIT_OK,
+    add_dataset_args,
     check_single_out,
     is_dataset,
     number,
@@ -140,10 +141,7 @@ def register(sub) -> None:
     p = sub.add_parser("replay", help="replay a retimed demo on two simulated robots in the cable world (PyBullet)")
     p.add_argument("retimed", help="retimed episode from `tacumi-transfer retime`")
     p.add_argument("--out", required=True, type=Path, help="output robot episode; a folder for a dataset folder")
-    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
-                   help="processes for a dataset folder (default 1)")
-    p.add_argument("--ray", metavar="auto|ADDRESS", help="run a dataset folder on Ray: auto starts a local Ray "
-                   "(--workers CPUs), ADDRESS joins a cluster ([ray] extra)")
+    add_dataset_args(p)
     p.add_argument("--scene", help="scene description YAML (board layout) when the episode carries none")
     p.add_argument("--physics-rate", type=number(30.0, 10000.0), default=240.0,
                    help="physics = control rate in Hz (default 240, the demos' rate; 1000 follows every 1 kHz sample)")

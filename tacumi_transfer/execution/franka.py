@@ -37,7 +37,7 @@ from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name
 from ..episode.model import Episode, EpisodeMetadata, Stream
 from ..episode.stages import Executed, Retimed, TrackingStats, require_stage
-from ..errors import InputError
+from ..errors import InputError, describe
 from ..retiming.api import check_limits
 from ..robots import RobotModel, load_robot
 
@@ -165,8 +165,7 @@ class PylibfrankaClient(FrankaClient):
         try:
             self.robot = self.pf.Robot(host, cfg)
         except Exception as exc:  # pylibfranka raises NetworkException, IncompatibleVersionException, ...
-            raise InputError(f"cannot connect to a Franka at {host}: {type(exc).__name__}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
+            raise InputError(f"cannot connect to a Franka at {host}: {describe(exc)}") from None
         self.control = None
 
     def info(self) -> RobotInfo:
@@ -175,8 +174,7 @@ class PylibfrankaClient(FrankaClient):
         try:
             state = self.robot.read_once()
         except self.errors() as exc:
-            raise InputError(f"cannot read the robot's state: {type(exc).__name__}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
+            raise InputError(f"cannot read the robot's state: {describe(exc)}") from None
         return RobotInfo("fr3", version("pylibfranka"), np.asarray(state.q, dtype=float))
 
     def start(self) -> None:
@@ -269,7 +267,7 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
         except BaseException:  # the robot may already have stopped; the recording matters more
             pass
     except errors as exc:
-        stopped = f"libfranka: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        stopped = f"libfranka: {describe(exc)}"
     finally:
         if bar is not None:
             bar.close()

@@ -29,7 +29,6 @@ All episodes of one export must have the same streams and image sizes (one featu
 from __future__ import annotations
 
 import io
-import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -273,4 +272,3 @@ def _write_meta(root: Path, features, episodes_rows, task_names, stats_acc, tota
     pq.write_table(pa.Table.from_pylist(episodes_rows), root / EPISODES_PATH)
     (root / "meta" / "tacumi.json").write_text(dumps({"event_classes": list(EVENT_CLASSES), "sources": sources,
                                                       "writer": "tacumi-transfer export lerobot"}, indent=2))
-    json.loads((root / "meta" / "info.json").read_text())  # strict JSON, or fail before the rename

@@ -100,8 +100,7 @@ def export_mcap(source: EpisodeSource, out: str | os.PathLike, *, progress: bool
     out = Path(out)
     with open_source(source) as ep:
         keys = ep.stream_keys()
-        for key in keys:  # every stream checked before anything is written
-            load_stream(ep, key)
+        loaded = {key: load_stream(ep, key) for key in keys}  # every stream checked before anything is written
         with tempfile.TemporaryDirectory(dir=out.parent if out.parent.exists() else None) as tmp, \
                 atomic_path(out) as part:
             bag = Path(tmp) / "bag"
@@ -110,7 +109,7 @@ def export_mcap(source: EpisodeSource, out: str | os.PathLike, *, progress: bool
                 for key in _progress(keys, progress):
                     owner, _, name = key.partition("/")
                     spec = STREAM_SPECS[name]
-                    ts, data = load_stream(ep, key)
+                    ts, data = loaded[key]
                     ns = np.round(np.asarray(ts, dtype=np.float64) * _NS).astype(np.int64)
                     topic, frame = topic_for(key), spec.frame
                     msgtype, make = _builder(build, key, spec, data)

@@ -32,7 +32,7 @@ from ..episode.checks import check_values
 from ..episode.model import Episode, EpisodeMetadata, FrameSource, Stream
 from ..episode.schema import STREAM_SPECS
 from ..episode.stages import Recorded, Scene
-from ..errors import InputError
+from ..errors import InputError, describe
 from . import ros_messages as rm
 from .topic_map import TopicMap, TopicSource, topic_map_from_dict
 
@@ -110,7 +110,7 @@ class _Bag:
             self.reader = AnyReader([self.path], default_typestore=typestore)
             self.reader.open()
         except Exception as exc:  # rosbags raises its own error types, struct/IO/KeyError on foreign files
-            raise InputError(f"not a readable ROS bag: {_short(exc)}", file=self.file) from None
+            raise InputError(f"not a readable ROS bag: {describe(exc)}", file=self.file) from None
 
     def __enter__(self) -> "_Bag":
         return self
@@ -132,7 +132,7 @@ class _Bag:
         except InputError:
             raise
         except Exception as exc:  # cut-off chunk, bad CDR, ...: the bag is damaged here
-            raise InputError(f"bag is truncated or corrupt while reading {what}: {_short(exc)}",
+            raise InputError(f"bag is truncated or corrupt while reading {what}: {describe(exc)}",
                              file=self.file) from None
 
 
@@ -153,7 +153,7 @@ def inspect_bag(path: str | os.PathLike) -> BagInventory:
                     msg = reader.deserialize(raw, con.msgtype)
                     frames.setdefault(con.topic, set()).update(t.child_frame_id.lstrip("/") for t in msg.transforms)
         except Exception as exc:  # see _Bag.messages
-            raise InputError(f"bag is truncated or corrupt: {_short(exc)}", file=bag.file) from None
+            raise InputError(f"bag is truncated or corrupt: {describe(exc)}", file=bag.file) from None
         all_ns = [s for v in stamps.values() for s in v]
         t0 = min(all_ns) if all_ns else None
         topics = []
@@ -340,7 +340,7 @@ def _decode(bag: _Bag, p: _Pending, msg, index: int) -> np.ndarray:
     try:
         return rm.decode_image(msg, p.msgtype)
     except (ValueError, OSError) as exc:  # Pillow raises OSError/UnidentifiedImageError on bad bytes
-        raise InputError(f"topic {p.source.topic}: {_short(exc)}", file=bag.file, stream=p.key, index=index) from None
+        raise InputError(f"topic {p.source.topic}: {describe(exc)}", file=bag.file, stream=p.key, index=index) from None
 
 
 def _assemble(bag: _Bag, pending: list[_Pending], topic_map: TopicMap, episode_id: str, scene: Scene | None):
@@ -409,8 +409,3 @@ def _frames(bag: _Bag, p: _Pending):
             i += 1
 
     return frames
-
-
-def _short(exc: BaseException) -> str:
-    text = str(exc).splitlines()[0] if str(exc) else ""
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -31,7 +31,7 @@ from .._extras import require
 from ..episode.checks import check_values
 from ..episode.model import Episode, EpisodeMetadata, FrameSource, Stream
 from ..episode.stages import Recorded
-from ..errors import InputError
+from ..errors import InputError, describe
 
 DEFAULT_HANDS = {"robot0": "right", "robot1": "left"}
 
@@ -61,8 +61,7 @@ def _open_store(path: Path):
             return zarr.open_group(store, mode="r"), store
         return zarr.open_group(str(path), mode="r"), None
     except Exception as exc:  # zarr raises many types for a foreign folder or a broken zip
-        raise InputError(f"not a readable zarr store: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
-                         file=file) from None
+        raise InputError(f"not a readable zarr store: {describe(exc)}", file=file) from None
 
 
 def _array(root, key: str, file: str):

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .._atomic import write_text_atomic
-from ..errors import InputError
+from ..errors import InputError, describe
 from ..jsonio import dumps
 
 INPUT_FIELD = {"map": "episode", "retime": "mapped", "replay": "retimed"}
@@ -92,9 +92,7 @@ def _run_job(job: tuple) -> EpisodeOutcome:
     except InputError as exc:
         return EpisodeOutcome(name, str(source), str(output), "failed", exc.one_line(), time.perf_counter() - t0)
     except Exception as exc:  # one episode's failure must not lose the others; its reason is reported
-        text = str(exc).splitlines()[0] if str(exc) else ""
-        return EpisodeOutcome(name, str(source), str(output), "failed", f"{type(exc).__name__}: {text}",
-                              time.perf_counter() - t0)
+        return EpisodeOutcome(name, str(source), str(output), "failed", describe(exc), time.perf_counter() - t0)
 
 
 def _ray_results(jobs: list[tuple], address: str, workers: int):
