@@ -35,11 +35,18 @@ class DemoSize:
     teleop: int
     epochs: int
     archs: tuple[str, ...]
+    training_seeds: int = 1
+    val_episodes: int | None = None
+    test_episodes: int | None = None
+
+    def seeds(self, seed: int) -> tuple[int, ...]:
+        return tuple(seed + k for k in range(self.training_seeds))
 
 
-DEFAULT_SIZE = DemoSize(handheld=5, teleop=2, epochs=15, archs=("bilstm", "mstcn"))
-FULL_SIZE = DemoSize(handheld=28, teleop=6, epochs=30, archs=("bilstm", "tcn", "transformer", "mstcn"))
-"""About 30k handheld frames at 16.67 Hz, as the seed paper's dataset."""
+DEFAULT_SIZE = DemoSize(handheld=5, teleop=2, epochs=15, archs=("bilstm", "mstcn_seq"))
+FULL_SIZE = DemoSize(handheld=28, teleop=6, epochs=30, archs=("bilstm", "tcn", "transformer", "mstcn_seq"),
+                     training_seeds=3, val_episodes=3, test_episodes=6)
+"""About 30k handheld frames at 16.67 Hz, as the seed paper's dataset; 6 handheld test episodes, 3 training seeds."""
 
 INJECTED_ERROR = (5.0, 0.01, "z")
 """The calibration error injected for the sensitivity check: 5 deg about the sensor z, 1 cm along x."""
@@ -135,7 +142,8 @@ def _datasets(ws: Workspace, seed: int, size: DemoSize, workers: int, stages: di
     t = time.perf_counter()
     # Teleop episodes run ~4x longer: they go first so the pool finishes together.
     for domain, n in (("teleop", size.teleop), ("handheld", size.handheld)):
-        report = SynthStage(domain, ws.dataset(domain), n, seed, workers=workers).run(progress=False)
+        splits = {"val_episodes": size.val_episodes, "test_episodes": size.test_episodes} if domain == "handheld" else {}
+        report = SynthStage(domain, ws.dataset(domain), n, seed, workers=workers, **splits).run(progress=False)
         commands.append(report.command())
     stages["synthesis"] = {"handheld_episodes": size.handheld, "teleop_episodes": size.teleop,
                            "wall_s": time.perf_counter() - t, "processes": workers}
@@ -213,40 +221,50 @@ def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: li
 
 
 def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: dict, commands: list) -> None:
+    """The ablation's protocol on the demo's datasets: each model trained once per seed, scored from its checkpoint."""
+    from .conventions import EVENT_CLASSES
     from .report.figures import confusion_png, per_class_f1_png, timelines_png
-    from .segmentation.ablation import PAPER
-    from .segmentation.data import load_sequences
-    from .segmentation.features import FeatureConfig, FeatureExtractor
-    from .segmentation.train import TrainConfig, train_segmenter
+    from .segmentation.ablation import MODALITY_SETS, OURS, run_ablation
+    from .segmentation.data import read_label_file
+    from .segmentation.features import FeatureConfig
 
-    config = FeatureConfig(seed=seed)
     hand_ds, robot_ds = ws.dataset("handheld"), ws.dataset("teleop")
-    hand = FeatureExtractor(config, cache_dir=hand_ds / ".features")
-    robot = FeatureExtractor(config, cache_dir=robot_ds / ".features")
-    train = load_sequences(hand_ds, "train", hand, progress=False)
-    val = load_sequences(hand_ds, "val", hand, progress=False)
-    test = load_sequences(hand_ds, "test", hand, progress=False)
-    cross = load_sequences(robot_ds, None, robot, progress=False)
+    out = ws.root / "segmentation"
+    paper_archs = tuple(a for a in size.archs if a != OURS["arch"])
+    result = run_ablation(hand_ds, robot_ds, epochs=size.epochs, seeds=size.seeds(seed), feature_seed=seed,
+                          archs=paper_archs, sets=("all four",), ours=OURS["arch"] in size.archs, out=out,
+                          progress=False, save_pred=True)
     rows, timeline_rows, confusions = [], [], {}
-    for arch in size.archs:
-        seg, info = train_segmenter(train, val, config, TrainConfig(arch=arch, epochs=size.epochs, seed=seed,
-                                                                    class_balanced=(arch == "mstcn")), progress=False)
-        h, r = seg.score(test), seg.score(cross)
-        rows.append({"modalities": "all four", "arch": arch, "hand": h.as_json(), "robot": r.as_json(),
-                     "paper": PAPER["all four"].get(arch), "epochs_run": info["epochs_run"]})
-        confusions[f"{arch}: handheld test"] = np.array(h.confusion)
-        confusions[f"{arch}: teleop (robot)"] = np.array(r.confusion)
-        for name, seqs in (("handheld", test), ("teleop", cross)):
-            timeline_rows.append((f"{arch} on {name} episode {seqs[0].name}", seqs[0].labels,
-                                  seg.predict(seqs[0].features)[0]))
-    stages["segmentation"] = {"train_episodes": len(train), "val_episodes": len(val), "test_episodes": len(test),
-                              "cross_episodes": len(cross), "epochs": size.epochs, "rows": rows}
+    for r in result["rows"]:
+        first = r["per_seed"][0]
+        rows.append({"modalities": r["modalities"], "arch": r["arch"], "features": r["features"],
+                     "ft_mode": r["ft_mode"], "seeds": r["seeds"], "paper": r["paper"],
+                     **{d: {k: (v["mean"] if isinstance(v, dict) else v) for k, v in r[d].items()}
+                        for d in ("hand", "robot")}})
+        label = "ours" if r["modalities"] == OURS["name"] else r["arch"]
+        confusions[f"{label}: handheld test"] = np.array(first["hand"]["confusion"])
+        confusions[f"{label}: teleop (robot)"] = np.array(first["robot"]["confusion"])
+        pred_dir = Path(first["checkpoint"]).parent.parent / "predictions" / Path(first["checkpoint"]).stem
+        for domain, name in (("hand", "handheld"), ("robot", "teleop")):
+            episode = sorted(first[domain]["episode_accuracy"])[0]
+            truth = read_label_file(out / "predictions" / "gt" / domain / f"{episode}.txt")
+            pred = read_label_file(pred_dir / domain / f"{episode}.txt")
+            timeline_rows.append((f"{label} on {name} episode {episode}",
+                                  np.array([EVENT_CLASSES.index(c) for c in truth]),
+                                  np.array([EVENT_CLASSES.index(c) for c in pred])))
+    stages["segmentation"] = {k: result[k] for k in ("train_episodes", "val_episodes", "test_episodes",
+                                                    "cross_episodes", "epochs", "seeds", "majority_baseline")}
+    stages["segmentation"] |= {"rows": rows, "ablation": str(out / "ablation.json"),
+                               "ours": {"arch": OURS["arch"], "features": list(OURS["modalities"]),
+                                        "ft_mode": OURS["ft_mode"]}, "all_four": list(MODALITY_SETS["all four"])}
     images["per_class_f1"] = per_class_f1_png(
         [(f"{r['arch']} / {d}", r[d]["per_class_f1"]) for r in rows for d in ("hand", "robot")])
-    keep = [k for k in confusions if k.startswith(("bilstm", "mstcn"))][:4]
-    images["confusion"] = confusion_png({k: confusions[k] for k in keep})
-    images["timelines"] = timelines_png(timeline_rows, config.rate_hz)
-    commands.append(f"tacumi-transfer ablate {hand_ds} --cross {robot_ds} --epochs {size.epochs}")
+    images["confusion"] = confusion_png(dict(list(confusions.items())[:4]))
+    images["timelines"] = timelines_png(timeline_rows, FeatureConfig().rate_hz)
+    archs = ",".join(paper_archs)
+    commands.append(f"tacumi-transfer ablate {hand_ds} --cross {robot_ds} --sets 'all four' --archs {archs} "
+                    f"--epochs {size.epochs} --seeds {','.join(map(str, size.seeds(seed)))} --feature-seed {seed} "
+                    f"--out {out} --save-pred")
 
 
 def _headline(stages: dict) -> dict:
@@ -258,7 +276,8 @@ def _headline(stages: dict) -> dict:
                                                        f"{c['injected']['overall']['force_nrmse']:.3f} / "
                                                        f"{c['floor']['overall']['force_nrmse']:.3f}"}
     for arch, r in seg.items():
-        out[f"{arch} acc hand / robot"] = f"{r['hand']['accuracy']:.1f} / {r['robot']['accuracy']:.1f} %"
+        label = "ours" if r["modalities"] == "ours" else arch
+        out[f"{label} acc hand / robot"] = f"{r['hand']['accuracy']:.1f} / {r['robot']['accuracy']:.1f} %"
     return out
 
 
@@ -294,8 +313,10 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
         print(f"         frame fit moved by {np.round(ch['rotation_deg'], 1).tolist()} deg, "
               f"{np.round(ch['offset_mm'], 1).tolist()} mm (injected: 5 deg about z, 10 mm along x of the sensor)")
     for row in s["segmentation"]["rows"]:
-        print(f"segment: {row['arch']:12s} hand acc {row['hand']['accuracy']:5.1f} edit {row['hand']['edit']:5.1f} "
-              f"| teleop acc {row['robot']['accuracy']:5.1f} edit {row['robot']['edit']:5.1f}")
+        h, r = row["hand"], row["robot"]
+        print(f"segment: {row['modalities'] + ' / ' + row['arch']:22s} hand acc {h['accuracy']:5.1f} "
+              f"edit {h['edit']:5.1f} | teleop acc {r['accuracy']:5.1f} non-idle {r['non_idle_accuracy'] or 0:5.1f} "
+              f"edit {r['edit']:5.1f} F1@50 {r['f1@50']:5.1f}")
     print("rerun a stage:")
     for cmd in summary["commands"]:
         print(f"  {cmd}")

@@ -17,7 +17,7 @@ from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episo
 
 pytest.importorskip("rosbags", reason="the [ros] extra is not installed")
 
-MODALITIES = ("ft", "pose")
+MODALITIES = ("tactile", "ft", "pose")
 
 
 def _demo(root, seed):
@@ -33,7 +33,11 @@ def _train_segmenter(demos, out):
     config = FeatureConfig(modalities=MODALITIES)
     extractor = FeatureExtractor(config)
     sequences = [Sequence(str(d), *extractor.episode(d)[:2]) for d in demos]
-    seg, _ = train_segmenter(sequences, [], config, TrainConfig(arch="bilstm", epochs=25, seed=0), progress=False)
+    # Ours on tactile, F/T and pose: once the simulated labels stopped flickering, the seed paper's BiLSTM
+    # on F/T and pose from two training demos fell to 66 % against a 64 % majority (83 % before), and
+    # ours without the tactile stream (the left fingertip: the grasp that the labels follow) to 64 %.
+    seg, _ = train_segmenter(sequences, [], config, TrainConfig.recipe("mstcn_seq", epochs=25, seed=0),
+                             progress=False)
     return save_segmenter(out, seg)
 
 

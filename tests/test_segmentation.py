@@ -10,13 +10,29 @@ import torch
 
 from tacumi_transfer.cli.main import main
 from tacumi_transfer.errors import InputError
-from tacumi_transfer.segmentation.features import FeatureConfig, Normaliser, SpatialSoftmax, camera_encoder
-from tacumi_transfer.segmentation.metrics import boundary_f1, edit_score, evaluate, f_counts, segments
+from tacumi_transfer.segmentation.features import (
+    FeatureConfig,
+    Normaliser,
+    SpatialSoftmax,
+    camera_encoder,
+)
+from tacumi_transfer.segmentation.metrics import (
+    boundary_f1,
+    edit_score,
+    evaluate,
+    f_counts,
+    segments,
+)
 from tacumi_transfer.segmentation.models import build_model, smoothing_loss
-from tacumi_transfer.segmentation.train import (Sequence, TrainConfig, load_segmenter, save_segmenter,
-                                                train_segmenter)
-from tacumi_transfer.sync.triggers import filter_trigger_intervals
+from tacumi_transfer.segmentation.train import (
+    Sequence,
+    TrainConfig,
+    load_segmenter,
+    save_segmenter,
+    train_segmenter,
+)
 from tacumi_transfer.segmentation.windows import make_windows, soft_vote
+from tacumi_transfer.sync.triggers import filter_trigger_intervals
 
 
 def test_accuracy_edit_and_f1_on_a_hand_computed_case():
@@ -218,8 +234,12 @@ def _ft_with_triggers(seed, duration=40.0):
 
 
 def test_trigger_model_finds_trigger_events_and_the_filter_removes_them():
-    from tacumi_transfer.segmentation.trigger_model import (filter_with_model, predict_intervals, train_trigger_model,
-                                                             trigger_sequence)
+    from tacumi_transfer.segmentation.trigger_model import (
+        filter_with_model,
+        predict_intervals,
+        train_trigger_model,
+        trigger_sequence,
+    )
 
     train = [trigger_sequence(f"s{i}", *_ft_with_triggers(i)) for i in range(3)]
     model, _ = train_trigger_model(train, [], epochs=12)
@@ -245,3 +265,131 @@ def test_trigger_model_finds_trigger_events_and_the_filter_removes_them():
     ring_after = np.abs(np.diff(filtered, axis=0))[inside[1:]].mean()
     assert ring_before > 1.4 * noise  # the click is there in the raw F/T ...
     assert ring_after < 1.2 * noise  # ... and only sensor-like noise is left after filtering
+
+
+def test_non_idle_accuracy_counts_only_frames_whose_truth_is_not_idle():
+    gt = [0, 0, 0, 0, 1, 1, 2, 2]
+    always_idle = [0] * 8
+    s = evaluate([always_idle], [gt])
+    assert s.accuracy == pytest.approx(50.0)
+    assert s.non_idle_accuracy == pytest.approx(0.0)
+    half = [0, 0, 0, 0, 1, 0, 2, 0]
+    assert evaluate([half], [gt]).non_idle_accuracy == pytest.approx(50.0)
+    by_name = evaluate([["idle", "grasped"]], [["idle", "idle"]])
+    assert by_name.non_idle_accuracy is None  # no frame to count: not a number made up
+
+
+def test_stretch_changes_the_pace_and_keeps_the_label_order():
+    from tacumi_transfer.segmentation.train import stretch
+
+    x = np.arange(10, dtype=np.float32)[:, None]
+    y = np.array([0, 0, 1, 1, 1, 2, 2, 2, 2, 0])
+    same_x, same_y = stretch(x, y, 1.0)
+    assert np.array_equal(same_x, x) and np.array_equal(same_y, y)
+    slow_x, slow_y = stretch(x, y, 3.0)
+    assert len(slow_x) == 30
+    np.testing.assert_allclose(slow_x[:, 0], np.linspace(0, 9, 30), atol=1e-6)  # linear interpolation
+    runs = [int(v) for i, v in enumerate(slow_y) if i == 0 or v != slow_y[i - 1]]
+    assert runs == [0, 1, 2, 0]
+    assert abs(np.mean(slow_y == 2) - np.mean(y == 2)) < 0.05  # each class keeps its share of time
+
+
+def test_whole_sequence_training_is_reproducible_and_predicts_every_frame():
+    train = _toy_sequences(5, n=3)
+    cfg = FeatureConfig(modalities=("ft",))
+    tc = TrainConfig.recipe("mstcn_seq", epochs=2, seed=3)
+    assert tc.full_sequence and tc.pace_range is not None
+    a, _ = train_segmenter(train, [], cfg, tc, progress=False)
+    b, _ = train_segmenter(train, [], cfg, tc, progress=False)
+    for (ka, va), (kb, vb) in zip(a.model.state_dict().items(), b.model.state_dict().items()):
+        assert torch.equal(va, vb), ka
+    labels, probs = a.predict(train[0].features[:137])
+    assert labels.shape == (137,) and probs.shape == (137, 5)
+    np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_pace_augmentation_carries_a_model_to_a_three_times_slower_operator():
+    """Trained at the hand's pace, scored on the same task 3x slower (the teleoperator's pace)."""
+    from tacumi_transfer.segmentation.train import stretch
+
+    train, test = _toy_sequences(6, n=4), _toy_sequences(7, n=2)
+    slow = [Sequence(s.name, *stretch(s.features, s.labels, 3.0)) for s in test]
+    cfg = FeatureConfig(modalities=("ft",))
+    plain = TrainConfig.recipe("mstcn_seq", epochs=12, seed=0, pace_range=None, noise_std=0.0)
+    augmented = TrainConfig.recipe("mstcn_seq", epochs=12, seed=0)
+    scores = {}
+    for name, tc in (("plain", plain), ("augmented", augmented)):
+        seg, _ = train_segmenter(train, [], cfg, tc, progress=False)
+        scores[name] = seg.score(slow)
+    # The toy's events are fixed-length bursts: at 3x their duration only a pace-robust model keeps the edit.
+    assert scores["augmented"].non_idle_accuracy > 80
+    assert scores["augmented"].edit >= scores["plain"].edit
+
+
+def test_cli_architecture_names_are_the_models_registry():
+    from tacumi_transfer.cli.learning import ARCH_CHOICES
+    from tacumi_transfer.segmentation.models import ARCHITECTURES
+
+    assert ARCH_CHOICES == tuple(ARCHITECTURES)
+
+
+def test_viterbi_finds_the_exhaustive_optimum_of_the_penalised_path_score():
+    import itertools
+
+    from tacumi_transfer.segmentation.decode import viterbi
+
+    rng = np.random.default_rng(0)
+    allowed = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1]], dtype=bool)  # a cycle 0 -> 1 -> 2 -> 0
+    for _ in range(20):
+        p = rng.dirichlet(np.ones(3), size=6)
+        penalty = float(rng.uniform(0, 3))
+
+        def score(path):
+            if any(not allowed[a, b] for a, b in zip(path[:-1], path[1:])):
+                return -np.inf
+            changes = sum(a != b for a, b in zip(path[:-1], path[1:]))
+            return np.log(p[np.arange(6), list(path)]).sum() - penalty * changes
+
+        best = max(itertools.product(range(3), repeat=6), key=score)
+        got = viterbi(p, allowed, penalty, eps=1e-12)
+        assert score(tuple(got)) == pytest.approx(score(best))
+
+
+def test_viterbi_without_penalty_or_grammar_is_the_argmax():
+    from tacumi_transfer.segmentation.decode import viterbi
+
+    p = np.random.default_rng(1).dirichlet(np.ones(5), size=200)
+    assert np.array_equal(viterbi(p, np.ones((5, 5), dtype=bool), 0.0), p.argmax(axis=1))
+
+
+def test_viterbi_removes_flicker_and_never_takes_an_unseen_transition():
+    from tacumi_transfer.segmentation.decode import allowed_transitions, viterbi
+
+    allowed = allowed_transitions([np.array([0, 0, 1, 1, 2, 2, 0])], 3)
+    assert allowed[0, 1] and allowed[1, 2] and allowed[2, 0] and not allowed[1, 0] and not allowed[0, 2]
+    p = np.full((60, 3), 0.05)
+    p[:20, 0] = p[20:40, 1] = p[40:, 2] = 0.9
+    p[10, :] = [0.2, 0.1, 0.7]  # a one-frame flicker into class 2 (0 -> 2 was never seen)
+    p[30, :] = [0.7, 0.2, 0.1]  # and back to 0 inside class 1 (1 -> 0 was never seen)
+    y = viterbi(p / p.sum(axis=1, keepdims=True), allowed, 2.0)
+    assert np.array_equal(y, np.repeat([0, 1, 2], 20))
+
+
+def test_viterbi_checkpoint_keeps_its_transitions_and_refuses_without_them(tmp_path):
+    from safetensors import safe_open
+    from safetensors.torch import load_file, save_file
+
+    train = _toy_sequences(8, n=2)
+    cfg = FeatureConfig(modalities=("ft",))
+    seg, _ = train_segmenter(train, [], cfg, TrainConfig(arch="tcn", epochs=1, decode="viterbi"), progress=False)
+    path = save_segmenter(tmp_path / "v.safetensors", seg)
+    back = load_segmenter(path)
+    assert np.array_equal(back.allowed, seg.allowed)
+    assert np.array_equal(back.predict(train[0].features)[0], seg.predict(train[0].features)[0])
+    tensors = load_file(str(path))
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata()
+    del tensors["decoder.allowed"]
+    save_file(tensors, str(tmp_path / "bad.safetensors"), metadata=meta)
+    with pytest.raises(InputError, match="decoder.allowed"):
+        load_segmenter(tmp_path / "bad.safetensors")

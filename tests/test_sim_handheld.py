@@ -58,16 +58,42 @@ def test_grasp_labels_only_while_the_finger_constraint_holds(ep):
         assert (held >= 0.5) == (label in GRASPING), (label, held)
 
 
-def test_linear_force_only_while_tension_exceeds_the_threshold(ep):
+def test_linear_force_mostly_while_tension_exceeds_the_threshold(ep):
+    """The threshold rule decides each frame; the annotator's dwell merges its sub-0.3-s flickers only."""
     gt = ep.ground_truth["physics"]
     release = ep.ground_truth["thresholds"]["tension_release_n"]
     tension = np.linalg.norm(gt["left_wrench_world"][:, :3], axis=1)
     bins = _bins(gt["time"], ep.labels.frame_timestamps, 1000 / 60)
     frames = np.flatnonzero(ep.labels.frame_class_ids == LINEAR)
     assert len(frames) > 20
-    for i in frames:
-        held = bins[i] & gt["left_grasped"]
-        assert np.median(tension[held]) > release
+    above = [np.median(tension[bins[i] & gt["left_grasped"]]) > release for i in frames]
+    assert np.mean(above) > 0.85
+
+
+def test_no_class_run_inside_a_grasp_is_shorter_than_the_annotators_dwell(ep):
+    """Regression: the threshold rule alone gave 47 segments per handheld demo (90 per teleop one),
+    most one frame long, so a perfect-looking segmentation of the true labels scored edit 34."""
+    from tacumi_transfer.segmentation.metrics import segments
+
+    ids = np.asarray(ep.labels.frame_class_ids)
+    labels, starts, ends = segments(list(ids))
+    for k, (c, a, b) in enumerate(zip(labels, starts, ends)):
+        inside = 0 < k < len(labels) - 1 and labels[k - 1] in GRASPING and labels[k + 1] in GRASPING
+        if c in GRASPING and inside:
+            assert b - a >= 5, (EVENT_CLASSES[c], a, b)
+    assert len(labels) < 30
+
+
+def test_debounce_merges_short_runs_and_keeps_every_grasp_edge():
+    from tacumi_transfer.sim.labels import debounce_held
+
+    ids = np.array([0, 0, 1, 2, 1, 1, 1, 1, 1, 2, 2, 1, 1, 1, 1, 1, 1, 0, 0, 2, 2, 0])
+    out = debounce_held(ids, 5)
+    # a short first run joins the first long run; later short runs join the run before them;
+    # a stretch with no long run keeps its first label; idle frames never change.
+    assert out.tolist() == [0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 2, 2, 0]
+    assert np.array_equal(out == 0, ids == 0)
+    assert np.array_equal(debounce_held(ids, 1), ids)
 
 
 def test_released_lasts_two_to_five_frames(ep):

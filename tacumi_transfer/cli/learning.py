@@ -5,7 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from .common import EXIT_OK, number, out_file, print_json
+from .common import EXIT_OK, number, out_file, out_folder, print_json
+
+ARCH_CHOICES = ("bilstm", "tcn", "transformer", "mstcn", "mstcn_seq")
+"""``segmentation.models.ARCHITECTURES``' names, spelled out so ``--help`` does not import torch (a test pins them)."""
 
 
 def cmd_metrics(args) -> int:
@@ -25,7 +28,8 @@ def cmd_metrics(args) -> int:
         print_json(result)
     else:
         print(f"{scores.episodes} episodes, {scores.frames} frames; background: {', '.join(args.background or []) or 'none'}")
-        print(f"accuracy {scores.accuracy:.2f}  edit {scores.edit:.2f}  F1@10 {scores.f1[0.1]:.2f}  "
+        busy = "n/a" if scores.non_idle_accuracy is None else f"{scores.non_idle_accuracy:.2f}"
+        print(f"accuracy {scores.accuracy:.2f} (non-idle {busy})  edit {scores.edit:.2f}  F1@10 {scores.f1[0.1]:.2f}  "
               f"F1@25 {scores.f1[0.25]:.2f}  F1@50 {scores.f1[0.5]:.2f}  boundary F1 {scores.boundary_f1:.2f}")
     return EXIT_OK
 
@@ -84,8 +88,9 @@ def cmd_train(args) -> int:
     if not train:
         raise InputError("dataset has no 'train' episodes", file=str(args.dataset))
     arch = args.arch or "bilstm"
-    seg, info = train_segmenter(train, val, config, TrainConfig(arch=arch, epochs=args.epochs, seed=args.seed,
-                                                                class_balanced=args.class_balanced))
+    overrides = {"class_balanced": True} if args.class_balanced else {}
+    seg, info = train_segmenter(train, val, config, TrainConfig.recipe(arch, epochs=args.epochs, seed=args.seed,
+                                                                       **overrides))
     save_segmenter(args.out, seg)
     result = {"out": str(args.out), "arch": arch, "modalities": list(config.modalities),
               "epochs_run": info["epochs_run"], "best_val_accuracy": info["best_val_accuracy"],
@@ -93,7 +98,8 @@ def cmd_train(args) -> int:
     if args.json:
         print_json(result)
     else:
-        print(f"trained {arch} on {len(train)} episodes ({info['train_windows']} windows), "
+        unit = "whole" if seg.train_config.full_sequence else f"{info['train_windows']} windows"
+        print(f"trained {arch} on {len(train)} episodes ({unit}), "
               f"{info['epochs_run']} epochs, {_best(info)}; wrote {args.out}")
     return EXIT_OK
 
@@ -111,26 +117,63 @@ def cmd_evaluate(args) -> int:
         sequences = load_sequences(args.dataset, args.split, _extractor(args, seg.feature_config))
     if not sequences:
         raise InputError(f"dataset has no {args.split!r} episodes", file=str(args.dataset))
-    scores = seg.score(sequences, background=tuple(args.background or ()))
+    predictions = seg.predict_all(sequences)
+    scores = seg.score(sequences, background=tuple(args.background or ()), predictions=predictions)
     result = scores.as_json() | {"checkpoint": str(args.checkpoint), "split": args.split}
+    if args.save_pred:
+        from ..segmentation.data import write_label_files
+
+        names = [s.name for s in sequences]
+        write_label_files(Path(args.save_pred) / "gt", names, [s.labels for s in sequences], seg.classes)
+        write_label_files(Path(args.save_pred) / "pred", names, predictions[0], seg.classes)
+        result["saved"] = {"gt": str(Path(args.save_pred) / "gt"), "pred": str(Path(args.save_pred) / "pred")}
     if args.json:
         print_json(result)
     else:
-        print(f"{len(sequences)} episodes: accuracy {scores.accuracy:.2f}  edit {scores.edit:.2f}  "
+        busy = "n/a" if scores.non_idle_accuracy is None else f"{scores.non_idle_accuracy:.2f}"
+        print(f"{len(sequences)} episodes: accuracy {scores.accuracy:.2f} (non-idle {busy})  edit {scores.edit:.2f}  "
               f"F1@10/25/50 {scores.f1[0.1]:.1f}/{scores.f1[0.25]:.1f}/{scores.f1[0.5]:.1f}  ECE {scores.ece:.3f}")
     return EXIT_OK
 
 
 def cmd_ablate(args) -> int:
+    import sys
+
     from ..segmentation.ablation import run_ablation
 
     sets = tuple(x.strip() for x in args.sets.split(",")) if args.sets else None
+    # Under --json stdout carries the JSON alone; the per-row lines go to stderr.
+    stream = sys.stderr if args.json else sys.stdout
     table = run_ablation(Path(args.dataset), Path(args.cross) if args.cross else None, epochs=args.epochs,
-                         image_size=args.image_size, seed=args.seed, archs=tuple(args.archs.split(",")),
-                         ft_mode=args.ft_mode, sets=sets)
+                         image_size=args.image_size, seeds=args.seeds, feature_seed=args.feature_seed,
+                         archs=tuple(a.strip() for a in args.archs.split(",") if a.strip()), ft_mode=args.ft_mode,
+                         sets=sets, out=args.out, ours=not args.no_ours, save_pred=args.save_pred,
+                         log=lambda line: print(line, file=stream, flush=True))
     if args.json:
         print_json(table)
     return EXIT_OK
+
+
+def _seed_list(text: str) -> tuple[int, ...]:
+    """An argparse type: comma-separated non-negative integer seeds, no repeats."""
+    import argparse
+
+    try:
+        seeds = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got {text!r}") from None
+    if not seeds or min(seeds) < 0 or max(seeds) >= 2**32 or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"give distinct seeds in 0..2^32-1, got {text!r}")
+    return seeds
+
+
+def _arch_list(text: str) -> str:
+    import argparse
+
+    bad = [a for a in text.split(",") if a.strip() and a.strip() not in ARCH_CHOICES]
+    if bad or not text.strip():
+        raise argparse.ArgumentTypeError(f"unknown architecture(s) {bad}; choose from {', '.join(ARCH_CHOICES)}")
+    return text
 
 
 def register(sub) -> None:
@@ -153,7 +196,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("train", help="train a segmenter on a dataset's train split (early stopping on val)")
     p.add_argument("dataset", help="dataset folder with manifest.yaml")
-    p.add_argument("--arch", choices=("bilstm", "tcn", "transformer", "mstcn"),
+    p.add_argument("--arch", choices=ARCH_CHOICES,
                    help="architecture (default: bilstm for events, tcn for the trigger model)")
     p.add_argument("--out", required=True, type=out_file, help="checkpoint (.safetensors)")
     p.add_argument("--epochs", type=number(1, 100000, integer=True), default=30)
@@ -171,18 +214,30 @@ def register(sub) -> None:
     p.add_argument("--split", default="test")
     p.add_argument("--background", action="append", metavar="LABEL", help="class id or name excluded from segments")
     p.add_argument("--cache", help="feature cache folder (default DATASET/.features)")
+    p.add_argument("--save-pred", type=out_folder, metavar="DIR",
+                   help="write DIR/pred/<episode>.txt and DIR/gt/<episode>.txt (one class name per frame), "
+                        "which `metrics --gt DIR/gt --pred DIR/pred` reads")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("ablate", help="the seed paper's modality x architecture grid, plus ours")
+    p = sub.add_parser("ablate", help="the seed paper's modality x architecture grid, plus ours, over training seeds")
     p.add_argument("dataset", help="handheld dataset folder (train/val/test splits)")
     p.add_argument("--cross", help="robot/teleop dataset folder scored cross-domain")
+    p.add_argument("--out", type=out_folder, help="folder for ablation.json, checkpoints/ and predictions/ "
+                                                   "(default DATASET/ablation); checkpoints there are reused")
     p.add_argument("--epochs", type=number(1, 100000, integer=True), default=20)
     p.add_argument("--image-size", type=number(16, 1024, integer=True), default=64)
-    p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0)
-    p.add_argument("--archs", default="bilstm,tcn,transformer,mstcn")
+    p.add_argument("--seeds", type=_seed_list, default=(0,), help="training seeds, comma-separated (default 0); "
+                                                                  "figures are mean and sd over them")
+    p.add_argument("--feature-seed", type=number(0, 2**32 - 1, integer=True), default=0,
+                   help="seed of the image encoders' random projections (default 0)")
+    p.add_argument("--archs", type=_arch_list, default="bilstm,tcn,transformer",
+                   help="the grid's architectures (default: the paper's three)")
+    p.add_argument("--no-ours", action="store_true", help="leave out our model's row")
     p.add_argument("--ft-mode", choices=("raw", "contact"), default="raw",
-                   help="F/T feature: raw sensor reading (the paper) or the platform-independent contact wrench in {R}")
+                   help="the grid's F/T feature: raw sensor reading (the paper) or the contact wrench in {R}")
     p.add_argument("--sets", help="comma-separated modality-set names to run (default: all six)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--save-pred", action="store_true",
+                   help="write per-episode predicted labels under OUT/predictions/ (for `metrics`)")
+    p.add_argument("--json", action="store_true", help="print the result as strict JSON (rows go to stderr)")
     p.set_defaults(func=cmd_ablate)

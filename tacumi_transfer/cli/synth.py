@@ -11,7 +11,7 @@ def cmd_synth(args) -> int:
     from ..pipeline import SynthStage
 
     report = SynthStage(args.domain, Path(args.out), args.episodes, args.seed, not args.no_camera,
-                        args.workers, args.pairs).run(progress=not args.json)
+                        args.workers, args.pairs, args.val_episodes, args.test_episodes).run(progress=not args.json)
     result = report.summary()
     if args.json:
         print_json(result)
@@ -24,7 +24,14 @@ def cmd_synth(args) -> int:
 def cmd_demo(args) -> int:
     from ..demo import run_demo
 
-    summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers)
+    if args.json:  # stdout carries the JSON alone; the demo's human-readable summary goes to stderr
+        import contextlib
+        import sys
+
+        with contextlib.redirect_stdout(sys.stderr):
+            summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers)
+    else:
+        summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers)
     if args.json:
         print_json(summary)
     return EXIT_OK
@@ -42,6 +49,10 @@ def register(sub) -> None:
                    help="dataset seed; identical seeds give identical files")
     p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
                    help="processes generating episodes (default 1); files are the same for any number")
+    p.add_argument("--val-episodes", type=number(0, 10000, integer=True), default=None,
+                   help="handheld: validation episodes (default ~10 %%), taken before the test episodes")
+    p.add_argument("--test-episodes", type=number(0, 10000, integer=True), default=None,
+                   help="handheld: test episodes, the last ones (default ~10 %%; the paper-scale evaluation uses 6)")
     p.add_argument("--no-camera", action="store_true", help="skip the third-person camera stream (faster)")
     p.add_argument("--pairs", type=number(3, 10000, integer=True), default=30,
                    help="calibration: hand-eye pose pairs (default 30)")

@@ -143,6 +143,8 @@ class SynthStage:
     camera: bool = True
     workers: int = 1
     pairs: int = 30
+    val_episodes: int | None = None
+    test_episodes: int | None = None
 
     def command(self) -> str:
         cmd = f"{PROG} synth --domain {self.domain} --out {_q(self.out)} --seed {self.seed}"
@@ -150,6 +152,8 @@ class SynthStage:
             return cmd + (f" --pairs {self.pairs}" if self.pairs != 30 else "")
         cmd += f" --episodes {self.episodes}"
         cmd += "" if self.camera else " --no-camera"
+        cmd += f" --val-episodes {self.val_episodes}" if self.val_episodes is not None else ""
+        cmd += f" --test-episodes {self.test_episodes}" if self.test_episodes is not None else ""
         return cmd + (f" --workers {self.workers}" if self.workers > 1 else "")
 
     def run(self, progress: bool = True) -> "SynthReport":
@@ -174,7 +178,8 @@ class SynthStage:
         from ..sim.dataset import write_dataset
 
         manifest = write_dataset(Path(self.out), self.domain, episodes=self.episodes, seed=self.seed,
-                                 camera=self.camera, workers=self.workers, progress=progress)
+                                 camera=self.camera, workers=self.workers, progress=progress,
+                                 val_episodes=self.val_episodes, test_episodes=self.test_episodes)
         files = {"out": str(self.out), "episodes": [e.file for e in manifest.episodes],
                  "splits": {s: sum(e.split == s for e in manifest.episodes) for s in ("train", "val", "test")}}
         return SynthReport(self, files, time.perf_counter() - t0)

@@ -153,24 +153,34 @@ def _wrench(s: dict, images: dict) -> str:
     return out
 
 
+def _num(x) -> str:
+    return "-" if x is None else f"{x:.1f}"
+
+
 def _segmentation(s: dict, images: dict) -> str:
     g = s.get("segmentation")
     if not g:
         return ""
     out = "<h2>4. Event segmentation: trained on handheld, scored on handheld and robot (teleop)</h2>"
+    seeds = g.get("seeds", [])
+    majority = g.get("majority_baseline", {})
     out += f'<p class="note">{g["train_episodes"]} handheld training episodes, {g["test_episodes"]} handheld test, ' \
-           f'{g["cross_episodes"]} teleop episodes; {g["epochs"]} epochs; background: none. Paper numbers: ' \
+           f'{g["cross_episodes"]} teleop episodes; {g["epochs"]} epochs; training seeds {seeds} (figures are ' \
+           f'means over them); background: none. Always predicting idle scores ' \
+           f'{_num(majority.get("hand"))} % hand / {_num(majority.get("robot"))} % robot. Paper numbers: ' \
            'frame-wise accuracy hand / robot from the seed paper\'s Tables I and II.</p>'
     rows = []
     for r in g["rows"]:
         h, rb = r["hand"], r.get("robot", {})
         paper = r.get("paper") or [None, None]
-        rows.append([r["modalities"], r["arch"], h["accuracy"], h["edit"], h["f1@10"], h["f1@25"], h["f1@50"],
-                     rb.get("accuracy", float("nan")), rb.get("edit", float("nan")), rb.get("f1@25", float("nan")),
+        rows.append([r["modalities"], r["arch"], h["accuracy"], _num(h.get("non_idle_accuracy")), h["edit"],
+                     h["f1@50"], rb.get("accuracy", float("nan")), _num(rb.get("non_idle_accuracy")),
+                     rb.get("edit", float("nan")), rb.get("f1@25", float("nan")), rb.get("f1@50", float("nan")),
                      "-" if paper[0] is None else f"{paper[0] * 100:.1f}",
                      "-" if paper[1] is None else f"{paper[1] * 100:.1f}"])
-    out += _table(["modalities", "model", "hand acc", "hand edit", "F1@10", "F1@25", "F1@50", "robot acc",
-                   "robot edit", "robot F1@25", "paper hand", "paper robot"], rows, left=2)
+    out += _table(["modalities", "model", "hand acc", "hand non-idle", "hand edit", "hand F1@50", "robot acc",
+                   "robot non-idle", "robot edit", "robot F1@25", "robot F1@50", "paper hand", "paper robot"],
+                  rows, left=2)
     for key, alt in (("per_class_f1", "per-class F1"), ("confusion", "confusion matrices"),
                      ("timelines", "timelines")):
         out += _img(images.get(key), alt)

@@ -47,6 +47,23 @@ def read_label_file(path: Path) -> list[str]:
     return [line.strip() for line in lines if line.strip()]
 
 
+def write_label_files(folder: str | Path, names: list[str], labels: list[np.ndarray], classes: tuple[str, ...]) -> list[Path]:
+    """``folder/<name>.txt`` per sequence, one class name per frame per line (what :func:`read_label_file` reads).
+
+    Each file is written atomically; names must be unique (two episodes of one name would overwrite).
+    """
+    from .._atomic import write_text_atomic
+
+    if len(set(names)) != len(names):
+        raise InputError("episode names repeat; their label files would overwrite each other", file=str(folder))
+    out = []
+    for name, y in zip(names, labels):
+        path = Path(folder) / f"{name}.txt"
+        write_text_atomic(path, "".join(f"{classes[int(c)]}\n" for c in y))
+        out.append(path)
+    return out
+
+
 def paired_label_files(gt: str | Path, pred: str | Path) -> list[tuple[Path, Path]]:
     gt, pred = Path(gt), Path(pred)
     for p in (gt, pred):

@@ -40,6 +40,8 @@ from ..transforms import matrix_from_xyzquat, xyzquat_from_matrix
 from .state import state_mismatch
 
 MODALITIES = ("camera", "tactile", "ft", "pose")
+FEATURE_VERSION = 2
+"""Bumped when the same configuration gives other features (2: each encoder seeded on its own)."""
 DIMS = {"camera": 256, "tactile": 256, "ft": 6, "pose": 14}
 
 
@@ -78,7 +80,9 @@ class FeatureConfig:
         return sum(DIMS[m] for m in self.modalities)
 
     def key(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+        """Cache key: the configuration and :data:`FEATURE_VERSION` (features cached by older code are not reused)."""
+        text = json.dumps(asdict(self) | {"version": FEATURE_VERSION}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class SpatialSoftmax(nn.Module):
@@ -158,9 +162,15 @@ class FeatureExtractor:
     def __init__(self, config: FeatureConfig = FeatureConfig(), cache_dir: str | Path | None = None) -> None:
         self.config = config
         self.cache_dir = Path(cache_dir) if cache_dir else None
-        torch.manual_seed(config.seed)
-        self.tactile = tactile_encoder(config.tactile_weights).eval() if "tactile" in config.modalities else None
-        self.camera = camera_encoder(config.camera_weights).eval() if "camera" in config.modalities else None
+        # Each encoder draws its random weights from its own seed, so a modality's features are the same
+        # whichever other modalities are extracted beside it (the ablation slices one extraction per set).
+        self.tactile = self.camera = None
+        if "tactile" in config.modalities:
+            torch.manual_seed(config.seed)
+            self.tactile = tactile_encoder(config.tactile_weights).eval()
+        if "camera" in config.modalities:
+            torch.manual_seed(config.seed + 1)
+            self.camera = camera_encoder(config.camera_weights).eval()
 
     def _rig(self):
         """The rig calibration named in the config (default: ``calibration/tacumi_default_*.yaml``), loaded once."""
@@ -184,9 +194,11 @@ class FeatureExtractor:
         return demo.time, demo.wrench_R
 
     def _images(self, encoder: nn.Module, images: np.ndarray, batch: int = 64) -> np.ndarray:
+        # Speed levers weighed in benchmarks/bench_features.py (batch 256, channels-last): within noise
+        # on 2 quiet cores, so the batch stays 64.
         size = self.config.image_size
         out = []
-        with torch.no_grad():
+        with torch.inference_mode():
             for i in range(0, len(images), batch):
                 x = torch.as_tensor(images[i:i + batch]).permute(0, 3, 1, 2).float() / 255.0
                 x = nn.functional.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)

@@ -3,7 +3,8 @@
 Segments are runs of equal labels with exclusive ends; runs of background
 classes are dropped (the last segment ends at ``len(frames)``, the fixed form of
 the old ``i`` bug). Accuracy counts every frame (background included), pooled
-over episodes; edit score is the mean over episodes of
+over episodes; non-idle accuracy counts only frames whose true label is not idle
+(always predicting idle scores about 60 % accuracy and 0 here); edit score is the mean over episodes of
 ``(1 - Levenshtein(P, Y) / max(|P|, |Y|)) * 100``; F1@tau sums tp/fp/fn over
 episodes: predicted segments in order each take the same-label ground-truth
 segment with the highest IoU (first on ties), a hit if IoU >= tau and that
@@ -22,6 +23,8 @@ from torchmetrics.classification import (
     MulticlassConfusionMatrix,
     MulticlassF1Score,
 )
+
+from ..conventions import EVENT_CLASSES, IDLE
 
 OVERLAPS = (0.10, 0.25, 0.50)
 
@@ -114,10 +117,12 @@ class SegmentationScores:
     ece: float | None = None
     frames: int = 0
     episodes: int = 0
+    non_idle_accuracy: float | None = None
+    """Accuracy over frames whose true label is not idle (None when every frame is idle)."""
 
     def as_json(self) -> dict:
-        out = {"accuracy": self.accuracy, "edit": self.edit, "boundary_f1": self.boundary_f1,
-               "frames": self.frames, "episodes": self.episodes}
+        out = {"accuracy": self.accuracy, "non_idle_accuracy": self.non_idle_accuracy, "edit": self.edit,
+               "boundary_f1": self.boundary_f1, "frames": self.frames, "episodes": self.episodes}
         out.update({f"f1@{int(round(k * 100))}": v for k, v in self.f1.items()})
         if self.per_class_f1:
             out["per_class_f1"] = self.per_class_f1
@@ -127,12 +132,17 @@ class SegmentationScores:
         return out
 
 
+IDLE_LABELS = (IDLE, EVENT_CLASSES[IDLE])
+"""The idle class as an id (:data:`~tacumi_transfer.conventions.IDLE`) or by name in label files."""
+
+
 def evaluate(preds: list, gts: list, *, background: tuple = (), num_classes: int | None = None,
-             probabilities: list | None = None) -> SegmentationScores:
+             probabilities: list | None = None, idle: tuple = IDLE_LABELS) -> SegmentationScores:
     """Pool episodes the way MS-TCN does (accuracy over frames, edit mean, F1 from summed counts)."""
     if len(preds) != len(gts):
         raise ValueError("need as many predictions as ground-truth sequences")
     correct = total = 0
+    busy_correct = busy_total = 0
     edits = []
     counts = {o: np.zeros(3) for o in OVERLAPS}
     bf1 = []
@@ -140,8 +150,12 @@ def evaluate(preds: list, gts: list, *, background: tuple = (), num_classes: int
         p, y = list(p), list(y)
         if len(p) != len(y):
             raise ValueError(f"prediction has {len(p)} frames, ground truth {len(y)}")
-        correct += sum(a == b for a, b in zip(p, y))
+        hits = [a == b for a, b in zip(p, y)]
+        busy = [b not in idle for b in y]
+        correct += sum(hits)
         total += len(y)
+        busy_correct += sum(h for h, b in zip(hits, busy) if b)
+        busy_total += sum(busy)
         edits.append(edit_score(p, y, background))
         for o in OVERLAPS:
             counts[o] += f_counts(p, y, o, background)
@@ -152,7 +166,8 @@ def evaluate(preds: list, gts: list, *, background: tuple = (), num_classes: int
         recall = tp / (tp + fn) if tp + fn else 0.0
         f1[o] = 0.0 if precision + recall == 0 else 200 * precision * recall / (precision + recall)
     scores = SegmentationScores(100.0 * correct / max(total, 1), float(np.mean(edits)), f1, float(np.mean(bf1)),
-                                frames=total, episodes=len(gts))
+                                frames=total, episodes=len(gts),
+                                non_idle_accuracy=100.0 * busy_correct / busy_total if busy_total else None)
     if num_classes is not None:
         p_all = torch.as_tensor(np.concatenate([np.asarray(p, dtype=np.int64) for p in preds]))
         y_all = torch.as_tensor(np.concatenate([np.asarray(y, dtype=np.int64) for y in gts]))

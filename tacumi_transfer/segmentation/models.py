@@ -3,9 +3,14 @@
 - :class:`BiLSTM`: the seed paper's model, three layers of 128 per direction, dropout, linear.
 - :class:`TCN`: stacked residual blocks of dilated 1-D convolutions (GELU, LayerNorm).
 - :class:`TransformerSeg`: linear input projection, sinusoidal positional encoding, L encoder layers.
-- :class:`MultiStageTCN` (ours, beyond the paper): a TCN stage followed by refinement
+- :class:`MultiStageTCN` (beyond the paper): a TCN stage followed by refinement
   stages on the previous stage's probabilities, trained with the MS-TCN smoothing
-  loss (truncated MSE of log-probabilities between neighbouring frames).
+  loss (truncated MSE of log-probabilities between neighbouring frames). ``mstcn``
+  is a 3-stage, 6-block variant trained on 50-frame windows.
+- :class:`SequenceMSTCN` (``mstcn_seq``, ours): MS-TCN as published, 3 stages of 10
+  dilated residual layers (a receptive field of 2047 frames, two minutes at 16.67 Hz),
+  trained on whole episodes with pace and jitter augmentation
+  (:meth:`~tacumi_transfer.segmentation.train.TrainConfig.recipe`).
 """
 
 from __future__ import annotations
@@ -103,7 +108,63 @@ def smoothing_loss(logits: torch.Tensor, tau: float = 4.0) -> torch.Tensor:
     return torch.clamp(diff, max=tau ** 2).mean()
 
 
-ARCHITECTURES = {"bilstm": BiLSTM, "tcn": TCN, "transformer": TransformerSeg, "mstcn": MultiStageTCN}
+class _DilatedResidual(nn.Module):
+    """MS-TCN's layer: ``x + 1x1(dropout(relu(dilated 3-tap conv(x))))``, channels first, no normalisation."""
+
+    def __init__(self, channels: int, dilation: int, dropout: float):
+        super().__init__()
+        self.conv = nn.Conv1d(channels, channels, 3, padding=dilation, dilation=dilation)
+        self.out = nn.Conv1d(channels, channels, 1)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, C, L)
+        return x + self.out(self.drop(torch.relu(self.conv(x))))
+
+
+class _Stage(nn.Module):
+    def __init__(self, in_dim: int, n_classes: int, channels: int, layers: int, dropout: float):
+        super().__init__()
+        self.inp = nn.Conv1d(in_dim, channels, 1)
+        self.layers = nn.Sequential(*[_DilatedResidual(channels, 2 ** i, dropout) for i in range(layers)])
+        self.head = nn.Conv1d(channels, n_classes, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, D, L) -> (B, n_classes, L)
+        return self.head(self.layers(self.inp(x)))
+
+
+class SequenceMSTCN(nn.Module):
+    """Ours: MS-TCN as published (Farha and Gall, 2019) at 32 channels: 3 stages of 10 dilated residual layers.
+
+    Dilations 1..512 give each frame 2047 frames of context (two minutes at 16.67 Hz). Channels
+    stay first from input to output (no LayerNorm and its transposes: 2x faster on CPU than the
+    windowed ``mstcn``'s blocks), so whole episodes are predicted in one pass.
+    """
+
+    def __init__(self, in_dim: int, n_classes: int, stages: int = 3, channels: int = 32, layers: int = 10,
+                 dropout: float = 0.2):
+        super().__init__()
+        self.stages = nn.ModuleList([_Stage(in_dim, n_classes, channels, layers, dropout)] +
+                                    [_Stage(n_classes, n_classes, channels, layers, dropout)
+                                     for _ in range(stages - 1)])
+
+    def forward_stages(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Every stage's ``(B, L, n_classes)`` logits for ``(B, L, D)`` features."""
+        h = self.stages[0](x.transpose(1, 2))
+        outs = [h]
+        for stage in self.stages[1:]:
+            h = stage(torch.softmax(h, dim=1))
+            outs.append(h)
+        return [o.transpose(1, 2) for o in outs]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.stages[0](x.transpose(1, 2))
+        for stage in self.stages[1:]:
+            h = stage(torch.softmax(h, dim=1))
+        return h.transpose(1, 2)
+
+
+ARCHITECTURES = {"bilstm": BiLSTM, "tcn": TCN, "transformer": TransformerSeg, "mstcn": MultiStageTCN,
+                 "mstcn_seq": SequenceMSTCN}
 
 
 def build_model(name: str, in_dim: int, n_classes: int) -> nn.Module:

@@ -1,13 +1,22 @@
 """Train and evaluate a segmenter on episode features (windows, soft voting, checkpoints).
 
-Training: windows of 50 frames every 10, windows over 80 % idle dropped; Adam with
-a cosine learning-rate schedule; early stopping on validation frame accuracy
-(soft-voted over whole episodes); optional class-balanced cross-entropy (inverse
-square-root frequency, for the 2-5-frame ``released`` class); the multi-stage TCN
-adds the MS-TCN smoothing loss. Seeds fix every random choice (CPU training is
-reproducible). Checkpoints are safetensors with the architecture, feature
-configuration and normaliser in their metadata; a checkpoint from another
-feature configuration is refused.
+Windowed training (the seed paper's recipe): windows of 50 frames every 10,
+windows over 80 % idle dropped; prediction soft-votes the windows back to frames.
+
+Whole-sequence training (``full_sequence``, MS-TCN's recipe): one episode per step,
+predicted whole, so a convolutional model sees minutes of context and inference is
+one pass per episode. Two augmentations address what changes between a hand and a
+robot: *pace* (``pace_range``: each episode is time-stretched by a factor drawn
+log-uniformly, features linearly interpolated onto ``round(f * N)`` frames, labels
+taken from the nearest source frame; the teleoperator moves about 3x slower than
+the hand) and *jitter* (``noise_std``: Gaussian noise on the normalised features).
+
+Both: Adam with a cosine learning-rate schedule; early stopping on validation frame
+accuracy; optional class-balanced cross-entropy (inverse square-root frequency, for
+the 2-5-frame ``released`` class); multi-stage models add the MS-TCN smoothing loss.
+Seeds fix every random choice (CPU training is reproducible). Checkpoints are
+safetensors with the architecture, feature configuration and normaliser in their
+metadata; a checkpoint from another feature configuration is refused.
 """
 
 from __future__ import annotations
@@ -26,9 +35,10 @@ from tqdm import tqdm
 from .._atomic import atomic_path
 from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..errors import InputError
+from .decode import DEFAULT_SWITCH_PENALTY, allowed_transitions, viterbi
 from .features import FeatureConfig, Normaliser, config_from_json, config_to_json
 from .metrics import SegmentationScores, evaluate
-from .models import ARCHITECTURES, MultiStageTCN, build_model, smoothing_loss
+from .models import ARCHITECTURES, build_model, smoothing_loss
 from .state import state_mismatch
 from .windows import make_windows, soft_vote
 
@@ -52,6 +62,47 @@ class TrainConfig:
     """5 event classes; 4 for the trigger-artefact model (none, pull, lock, release)."""
     task: str = "events"
     """``events`` (the event segmenter) or ``trigger`` (the trigger-artefact model)."""
+    full_sequence: bool = False
+    """Train on whole episodes (one per step) and predict them whole, instead of windows."""
+    pace_range: tuple[float, float] | None = None
+    """Time-stretch factors (min, max), drawn log-uniformly per episode and pass; > 1 is slower."""
+    noise_std: float = 0.0
+    """Gaussian noise added to the normalised training features (in standard deviations)."""
+    passes: int = 1
+    """Passes over the training episodes per epoch (whole-sequence training: each pass draws new augmentations)."""
+    decode: str = "argmax"
+    """``argmax`` per frame, or ``viterbi``: the penalised path over the training labels' transitions (:mod:`.decode`)."""
+    switch_penalty: float = DEFAULT_SWITCH_PENALTY
+    """Viterbi decoding: nats per class change."""
+
+    def __post_init__(self) -> None:
+        if self.decode not in ("argmax", "viterbi"):
+            raise InputError(f"decode must be argmax or viterbi, got {self.decode!r}")
+        if not (isinstance(self.switch_penalty, (int, float)) and 0 <= self.switch_penalty < 1e6):
+            raise InputError(f"switch_penalty must be a number in [0, 1e6), got {self.switch_penalty!r}")
+        if not (isinstance(self.noise_std, (int, float)) and self.noise_std >= 0):
+            raise InputError(f"noise_std must be a number >= 0, got {self.noise_std!r}")
+        if not (isinstance(self.passes, int) and self.passes >= 1):
+            raise InputError(f"passes must be an integer >= 1, got {self.passes!r}")
+        if self.pace_range is not None:
+            lo, hi = (float(v) for v in self.pace_range)
+            if not 0 < lo <= hi:
+                raise InputError(f"pace_range must be 0 < min <= max, got {self.pace_range}")
+            object.__setattr__(self, "pace_range", (lo, hi))
+
+    @classmethod
+    def recipe(cls, arch: str, **overrides) -> "TrainConfig":
+        """The tested training recipe of ``arch`` (``mstcn_seq``: whole episodes, pace and jitter
+        augmentation, class-balanced loss; the paper's models: windows), with ``overrides``.
+
+        Argmax decoding: on the development sets (validation split of the seed-1900 handheld data,
+        teleop seed 0) Viterbi decoding raised the handheld edit score from 68.5 to 74.4 but lowered
+        the teleop one from 53.5 to 48.7, so it stays an option (``decode="viterbi"``)."""
+        base: dict = {"arch": arch, "class_balanced": arch in ("mstcn", "mstcn_seq")}
+        if arch == "mstcn_seq":
+            base |= {"full_sequence": True, "pace_range": (0.7, 4.5), "noise_std": 0.1, "passes": 4,
+                     "lr": 5e-4}
+        return cls(**(base | overrides))
 
 
 @dataclass
@@ -68,19 +119,42 @@ class Segmenter:
     feature_config: FeatureConfig
     normaliser: Normaliser
     train_config: TrainConfig
+    allowed: np.ndarray | None = None
+    """``(C, C)`` class changes seen in training (Viterbi decoding); None for argmax decoding."""
 
     def predict(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-frame ``(labels, probabilities)`` by soft voting over windows."""
-        X, _, starts = make_windows(self.normaliser(features), None, self.train_config.window, self.train_config.stride)
+        """Per-frame ``(labels, probabilities)``: one pass over the whole sequence, or soft voting over windows;
+        labels by argmax or by Viterbi decoding of the probabilities."""
+        x = self.normaliser(features)
         self.model.eval()
-        with torch.no_grad():
-            probs = torch.softmax(self.model(torch.as_tensor(X)), dim=-1).numpy()
-        return soft_vote(probs, starts, len(features))
+        with torch.inference_mode():
+            if self.train_config.full_sequence:
+                probs = torch.softmax(self.model(torch.as_tensor(x)[None]), dim=-1)[0].numpy()
+                labels = probs.argmax(axis=1)
+            else:
+                X, _, starts = make_windows(x, None, self.train_config.window, self.train_config.stride)
+                labels, probs = soft_vote(torch.softmax(self.model(torch.as_tensor(X)), dim=-1).numpy(), starts,
+                                          len(features))
+        if self.train_config.decode == "viterbi":
+            labels = viterbi(probs, self.allowed, self.train_config.switch_penalty)
+        return labels, probs
 
-    def score(self, sequences: list[Sequence], background: tuple = ()) -> SegmentationScores:
-        preds, probs = zip(*(self.predict(s.features) for s in sequences))
-        return evaluate(list(preds), [s.labels for s in sequences], background=background,
-                        num_classes=self.train_config.n_classes, probabilities=list(probs))
+    def predict_all(self, sequences: list[Sequence]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Per-sequence ``(labels, probabilities)`` lists."""
+        preds, probs = zip(*(self.predict(s.features) for s in sequences)) if sequences else ((), ())
+        return list(preds), list(probs)
+
+    def score(self, sequences: list[Sequence], background: tuple = (),
+              predictions: tuple[list, list] | None = None) -> SegmentationScores:
+        """Scores on ``sequences``; ``predictions`` from :meth:`predict_all` spares predicting again."""
+        preds, probs = predictions if predictions is not None else self.predict_all(sequences)
+        return evaluate(preds, [s.labels for s in sequences], background=background,
+                        num_classes=self.train_config.n_classes, probabilities=probs)
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """Class names, index by index."""
+        return _classes(self.train_config)
 
 
 def _class_weights(labels: np.ndarray, n_classes: int) -> torch.Tensor:
@@ -89,11 +163,42 @@ def _class_weights(labels: np.ndarray, n_classes: int) -> torch.Tensor:
     return torch.as_tensor(w / w.mean() * (counts > 0), dtype=torch.float32)
 
 
-def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: FeatureConfig,
-                    config: TrainConfig = TrainConfig(), progress: bool = True) -> tuple[Segmenter, dict]:
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    normaliser = Normaliser.fit([s.features for s in train])
+def stretch(features: np.ndarray, labels: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(features, labels)`` time-stretched onto ``round(factor * N)`` frames (linear / nearest)."""
+    n = len(features)
+    m = max(2, int(round(factor * n)))
+    src = np.linspace(0.0, n - 1, m)
+    i0 = np.floor(src).astype(int)
+    i1 = np.minimum(i0 + 1, n - 1)
+    w = (src - i0)[:, None].astype(np.float32)
+    return (1 - w) * features[i0] + w * features[i1], labels[np.rint(src).astype(int)]
+
+
+def _augmented(x: np.ndarray, y: np.ndarray, config: TrainConfig, rng: np.random.Generator) -> tuple:
+    if config.pace_range is not None:
+        lo, hi = np.log(config.pace_range)
+        x, y = stretch(x, y, float(np.exp(rng.uniform(lo, hi))))
+    if config.noise_std > 0:
+        x = x + rng.normal(0.0, config.noise_std, x.shape).astype(np.float32)
+    return torch.as_tensor(x, dtype=torch.float32)[None], torch.as_tensor(y)[None]
+
+
+def _loss(model: nn.Module, ce: nn.Module, xb: torch.Tensor, yb: torch.Tensor, config: TrainConfig) -> torch.Tensor:
+    n = config.n_classes
+    if hasattr(model, "forward_stages"):  # multi-stage models: every stage's loss, each with MS-TCN smoothing
+        return sum(ce(o.reshape(-1, n), yb.reshape(-1)) + config.smoothing_weight * smoothing_loss(o)
+                   for o in model.forward_stages(xb))
+    return ce(model(xb).reshape(-1, n), yb.reshape(-1))
+
+
+def _batches(train: list[Sequence], normaliser: Normaliser, config: TrainConfig, rng: np.random.Generator):
+    """Yields ``(x, y)`` batches of one epoch, and the frame count trained on (a generator's return value)."""
+    if config.full_sequence:
+        data = [(normaliser(s.features), np.asarray(s.labels, dtype=np.int64)) for s in train]
+        for _ in range(config.passes):
+            for i in rng.permutation(len(data)):
+                yield _augmented(*data[i], config, rng)
+        return
     Xs, Ys = [], []
     for s in train:
         X, Y, _ = make_windows(normaliser(s.features), s.labels, config.window, config.stride, config.max_idle_fraction)
@@ -101,39 +206,57 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
         Ys.append(Y)
     X = torch.as_tensor(np.concatenate(Xs))
     Y = torch.as_tensor(np.concatenate(Ys))
-    if len(X) == 0:
+    order = rng.permutation(len(X))
+    for i in range(0, len(X), config.batch_size):
+        idx = torch.as_tensor(order[i:i + config.batch_size])
+        yield X[idx], Y[idx]
+
+
+def _training_labels(train: list[Sequence], config: TrainConfig) -> np.ndarray:
+    """The labels the loss sees (windows kept after the idle filter, or whole episodes)."""
+    if config.full_sequence:
+        return np.concatenate([np.asarray(s.labels) for s in train])
+    ys = [make_windows(s.features[:, :1], s.labels, config.window, config.stride, config.max_idle_fraction)[1]
+          for s in train]
+    return np.concatenate([y.ravel() for y in ys])
+
+
+def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: FeatureConfig,
+                    config: TrainConfig = TrainConfig(), progress: bool = True) -> tuple[Segmenter, dict]:
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    if not train:
+        raise InputError("no training episodes")
+    normaliser = Normaliser.fit([s.features for s in train])
+    labels = _training_labels(train, config)
+    if len(labels) == 0:
         raise InputError("no training windows left after dropping idle windows")
     n_classes = config.n_classes
-    model = build_model(config.arch, X.shape[-1], n_classes)
+    model = build_model(config.arch, train[0].features.shape[-1], n_classes)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
-    ce = nn.CrossEntropyLoss(weight=_class_weights(Y.numpy(), n_classes) if config.class_balanced else None)
-    seg = Segmenter(model, config.arch, feature_config, normaliser, config)
+    ce = nn.CrossEntropyLoss(weight=_class_weights(labels, n_classes) if config.class_balanced else None)
+    allowed = allowed_transitions([s.labels for s in train], n_classes) if config.decode == "viterbi" else None
+    seg = Segmenter(model, config.arch, feature_config, normaliser, config, allowed)
     best_acc, best_state, since, history = -np.inf, None, 0, []
     for epoch in tqdm(range(config.epochs), desc=f"train {config.arch}", unit="epoch", disable=not progress):
         model.train()
-        order = rng.permutation(len(X))
-        total = 0.0
-        for i in range(0, len(X), config.batch_size):
-            idx = torch.as_tensor(order[i:i + config.batch_size])
-            xb, yb = X[idx], Y[idx]
-            if isinstance(model, MultiStageTCN):
-                outs = model.forward_stages(xb)
-                loss = sum(ce(o.reshape(-1, n_classes), yb.reshape(-1)) + config.smoothing_weight * smoothing_loss(o)
-                           for o in outs)
-            else:
-                loss = ce(model(xb).reshape(-1, n_classes), yb.reshape(-1))
+        total, frames = 0.0, 0
+        for xb, yb in _batches(train, normaliser, config, rng):
+            loss = _loss(model, ce, xb, yb, config)
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += loss.item() * len(idx)
+            total += loss.item() * yb.numel()
+            frames += yb.numel()
         sched.step()
         if not np.isfinite(total):
             raise InputError(f"training diverged at epoch {epoch + 1} (loss is not finite): check the features' scales")
         # Without a validation split, keep the epoch of lowest training loss (and say so: no val accuracy).
         acc = seg.score(val).accuracy if val else None
-        history.append({"epoch": epoch, "loss": total / len(X), "val_accuracy": acc})
-        score = acc if val else -total
+        history.append({"epoch": epoch, "loss": total / frames, "val_accuracy": acc})
+        # Per frame: pace augmentation changes how many frames an epoch holds (a sum would pick the shortest).
+        score = acc if val else -total / frames
         if score > best_acc:
             best_acc, since = score, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
@@ -142,9 +265,11 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
             if since >= config.patience:
                 break
     model.load_state_dict(best_state)
+    # Windows per epoch; whole-sequence training has none (it trains on whole episodes).
+    train_windows = 0 if config.full_sequence else int(len(labels) // config.window)
     return seg, {"epochs_run": len(history), "best_val_accuracy": best_acc if val else None,
                  "selected_by": "val_accuracy" if val else "train_loss", "history": history,
-                 "train_windows": int(len(X))}
+                 "train_windows": train_windows, "train_frames": int(len(labels))}
 
 
 def _classes(config: TrainConfig) -> tuple[str, ...]:
@@ -160,6 +285,8 @@ def save_segmenter(path: str | os.PathLike, seg: Segmenter) -> Path:
     tensors = {f"model.{k}": v.contiguous() for k, v in seg.model.state_dict().items()}
     tensors["normaliser.mean"] = torch.as_tensor(seg.normaliser.mean, dtype=torch.float64)
     tensors["normaliser.std"] = torch.as_tensor(seg.normaliser.std, dtype=torch.float64)
+    if seg.allowed is not None:
+        tensors["decoder.allowed"] = torch.as_tensor(seg.allowed, dtype=torch.bool)
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
     return path
@@ -208,6 +335,13 @@ def load_segmenter(path: str | os.PathLike, expect_features: FeatureConfig | Non
         if key not in tensors:
             raise InputError(f"checkpoint lacks the tensor {key!r}", file=str(path))
     normaliser = Normaliser(tensors.pop("normaliser.mean").numpy(), tensors.pop("normaliser.std").numpy())
+    allowed = tensors.pop("decoder.allowed", None)
+    n = train_config.n_classes
+    if train_config.decode == "viterbi" and (allowed is None or tuple(allowed.shape) != (n, n)
+                                             or allowed.dtype != torch.bool):
+        raise InputError(f"a Viterbi-decoded checkpoint needs a ({n}, {n}) bool tensor 'decoder.allowed'",
+                         file=str(path))
+    allowed = allowed.numpy() | np.eye(n, dtype=bool) if train_config.decode == "viterbi" else None
     if normaliser.mean.shape != (in_dim,) or normaliser.std.shape != (in_dim,):
         raise InputError(f"the normaliser has {normaliser.mean.shape} values for {in_dim} features", file=str(path))
     if not (np.isfinite(normaliser.mean).all() and np.isfinite(normaliser.std).all() and (normaliser.std > 0).all()):
@@ -223,4 +357,4 @@ def load_segmenter(path: str | os.PathLike, expect_features: FeatureConfig | Non
     if bad:
         raise InputError(f"the checkpoint's tensor {bad[0]!r} holds NaN or inf", file=str(path))
     model.load_state_dict(state)
-    return Segmenter(model, meta["arch"], features, normaliser, train_config)
+    return Segmenter(model, meta["arch"], features, normaliser, train_config, allowed)

@@ -21,10 +21,13 @@ from .handheld import HandheldConfig, generate_handheld_episode
 DOMAINS = ("handheld", "teleop")
 
 
-def split_for(index: int, n: int) -> str:
-    """Deterministic split: the last ~10 % test, the ~10 % before it validation, the rest train."""
-    n_test = max(1, round(0.1 * n)) if n >= 3 else 0
-    n_val = max(1, round(0.1 * n)) if n >= 3 else 0
+def split_for(index: int, n: int, n_val: int | None = None, n_test: int | None = None) -> str:
+    """Deterministic split: the last ``n_test`` test, the ``n_val`` before them validation, the rest train.
+
+    By default ~10 % each (none below 3 episodes); the paper-scale evaluation asks for more test episodes.
+    """
+    n_test = (max(1, round(0.1 * n)) if n >= 3 else 0) if n_test is None else n_test
+    n_val = (max(1, round(0.1 * n)) if n >= 3 else 0) if n_val is None else n_val
     if index >= n - n_test:
         return "test"
     if index >= n - n_test - n_val:
@@ -58,10 +61,11 @@ def generate_dataset_episode(domain: str, index: int, seed: int, config=None):
     return generate_teleop_episode(episode_seed(seed + TELEOP_SEED_OFFSET, index), config or TeleopConfig())
 
 
-def dataset_manifest(domain: str, episodes: int) -> DatasetManifest:
+def dataset_manifest(domain: str, episodes: int, n_val: int | None = None, n_test: int | None = None) -> DatasetManifest:
     """Handheld episodes split train/val/test (:func:`split_for`); teleop episodes are all test episodes."""
     return DatasetManifest(task="cable_mounting", domain=domain, episodes=[
-        ManifestEntry(file=episode_name(domain, i), split="test" if domain == "teleop" else split_for(i, episodes))
+        ManifestEntry(file=episode_name(domain, i),
+                      split="test" if domain == "teleop" else split_for(i, episodes, n_val, n_test))
         for i in range(episodes)])
 
 
@@ -74,11 +78,20 @@ def _generate_job(job: tuple[str, str, int, int, object]) -> str:
 
 
 def write_dataset(out: str | Path, domain: str, *, episodes: int, seed: int = 0, camera: bool = True, config=None,
-                  workers: int = 1, progress: bool = True, indices=None) -> DatasetManifest:
+                  workers: int = 1, progress: bool = True, indices=None, val_episodes: int | None = None,
+                  test_episodes: int | None = None) -> DatasetManifest:
     """Generate ``episodes`` demonstrations of ``domain`` into ``out`` with a manifest, on ``workers`` processes.
 
     ``indices`` limits the work to some episodes (resuming); the manifest always lists all of them.
+    ``val_episodes``/``test_episodes`` size the handheld splits (default ~10 % each).
     """
+    manifest = dataset_manifest(domain, episodes, val_episodes, test_episodes)
+    custom = val_episodes is not None or test_episodes is not None
+    if domain == "handheld" and custom and not any(e.split == "train" for e in manifest.episodes):
+        from ..errors import InputError
+
+        raise InputError(f"{val_episodes} validation + {test_episodes} test episodes leave none of {episodes} "
+                         f"to train on")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     config = config if config is not None else default_config(domain, camera)
@@ -95,7 +108,6 @@ def write_dataset(out: str | Path, domain: str, *, episodes: int, seed: int = 0,
             for job in jobs:
                 _generate_job(job)
                 bar.update()
-    manifest = dataset_manifest(domain, episodes)
     write_manifest(out, manifest)
     return manifest
 

@@ -6,6 +6,14 @@ cable tension at that grasp exceeds ``tension_threshold_n`` (with hysteresis: it
 ``tension_release_ratio`` x the threshold); ``under_torque`` while the bending moment exceeds
 ``torque_threshold_nm`` during the twist; ``released`` for 2-5 frames after the jaw opens;
 ``idle`` otherwise.
+
+Annotated as a person annotates: a threshold rule on a chaotic cable's tension flickers
+between ``grasped`` and ``under_linear_force`` frame by frame (on the seed-1900 datasets
+47 segments per handheld episode and 90 per teleop one, most of them one frame long),
+which no annotator marks and no model can be asked to reproduce. So within each stretch
+of a held grasp, a class run shorter than ``min_dwell_s`` is merged into the run before
+it (the first run of a stretch into the one after it): the grasp itself, its start and
+end, and ``released`` are unchanged.
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ class LabelConfig:
     tension_threshold_n: float = 1.0
     tension_release_ratio: float = 0.7
     torque_threshold_nm: float = 0.006
+    min_dwell_s: float = 0.3
+    """Shortest run of one class inside a held grasp (0.3 s: 5 frames at 16.67 Hz); 0 keeps every flicker."""
 
     def as_truth(self) -> dict:
         return {"tension_n": self.tension_threshold_n,
@@ -56,11 +66,40 @@ def frame_labels(config: LabelConfig, rate_hz: float, t_phys: np.ndarray, phase:
             ids[i] = linear
         else:
             ids[i] = grasped
+    ids = debounce_held(ids, max(1, int(round(config.min_dwell_s * rate_hz))))
     released = EVENT_CLASSES.index("released")
     for t_rel in left_releases:
         n = int(rng.integers(2, 6))
         after = np.flatnonzero((t_lab >= t_rel) & (ids == 0))[:n]
         ids[after] = released
+    return ids
+
+
+def debounce_held(ids: np.ndarray, min_frames: int) -> np.ndarray:
+    """Merge runs shorter than ``min_frames`` inside each stretch of non-idle frames into a neighbouring run.
+
+    Left to right within a stretch: a short run takes the label of the run before it; a short first
+    run takes the label of the first run after it that is long enough (the whole stretch keeps its
+    first label when none is). Idle frames, and so every stretch's start and end, are not touched.
+    """
+    ids = np.asarray(ids).copy()
+    if min_frames <= 1 or len(ids) == 0:
+        return ids
+    held = ids != EVENT_CLASSES.index("idle")
+    edges = np.flatnonzero(np.diff(np.r_[0, held.astype(np.int8), 0]))
+    for start, end in zip(edges[::2], edges[1::2]):
+        run = ids[start:end]
+        cuts = np.r_[0, np.flatnonzero(run[1:] != run[:-1]) + 1, len(run)]
+        spans = [(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
+        long_enough = [b - a >= min_frames for a, b in spans]
+        if not any(long_enough):
+            run[:] = run[0]
+            continue
+        current = run[spans[long_enough.index(True)][0]]  # a short first run joins the first long run
+        for (a, b), ok in zip(spans, long_enough):
+            if ok:
+                current = run[a]
+            run[a:b] = current
     return ids
 
 
