@@ -244,9 +244,9 @@ def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: d
         label = "ours" if r["modalities"] == OURS["name"] else r["arch"]
         confusions[f"{label}: handheld test"] = np.array(first["hand"]["confusion"])
         confusions[f"{label}: teleop (robot)"] = np.array(first["robot"]["confusion"])
-        pred_dir = Path(first["checkpoint"]).parent.parent / "predictions" / Path(first["checkpoint"]).stem
+        pred_dir = Path(first["predictions"])
         for domain, name in (("hand", "handheld"), ("robot", "teleop")):
-            episode = sorted(first[domain]["episode_accuracy"])[0]
+            episode = min(first[domain]["episode_accuracy"])
             truth = read_label_file(out / "predictions" / "gt" / domain / f"{episode}.txt")
             pred = read_label_file(pred_dir / domain / f"{episode}.txt")
             timeline_rows.append((f"{label} on {name} episode {episode}",

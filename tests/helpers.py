@@ -77,3 +77,13 @@ def calibration_files(rig, tmp_path) -> list[str]:
         files += ["--calibration", str(tmp_path / f"{kind}.yaml")]
         (tmp_path / f"{kind}.yaml").write_text(yaml.safe_dump(doc))
     return files
+
+
+def one_clip_demo(path: Path, seed: int) -> Path:
+    """A simulated handheld demo of one clip (its board and episode from ``seed``, no camera), written to ``path``."""
+    from tacumi_transfer.episode import write_episode
+    from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
+    from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
+
+    layout = sample_board_layout(np.random.default_rng(seed), LayoutRanges(clips=1))
+    return write_episode(path, generate_handheld_episode(seed, HandheldConfig(render_camera=False), layout))

@@ -14,13 +14,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from helpers import calibration_files, true_rig
+from helpers import calibration_files, one_clip_demo, true_rig
 
 from tacumi_transfer.cli.main import main
-from tacumi_transfer.episode import read_episode, write_episode
+from tacumi_transfer.episode import read_episode
 from tacumi_transfer.robots import load_robot
-from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
-from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
 
 pytest.importorskip("pylibfranka", reason="the [franka] extra is not installed")
 pytest.importorskip("franky_sim", reason="the [franka] extra is not installed")
@@ -77,8 +75,7 @@ class SimServer:
 def fr3_retimed(tmp_path_factory):
     """A one-clip handheld demo mapped onto two FR3s and retimed (true calibration)."""
     root = tmp_path_factory.mktemp("fr3")
-    layout = sample_board_layout(np.random.default_rng(31), LayoutRanges(clips=1))
-    demo = write_episode(root / "demo.h5", generate_handheld_episode(31, HandheldConfig(render_camera=False), layout))
+    demo = one_clip_demo(root / "demo.h5", 31)
     rig = true_rig(demo)
     cal = calibration_files(rig, root)
     latency = ",".join(f"{h}={rig.latency_s[h] * 1e3:.3f}" for h in ("left", "right"))

@@ -8,12 +8,10 @@ import json
 import numpy as np
 import pytest
 import yaml
-from helpers import calibration_files, true_rig
+from helpers import calibration_files, one_clip_demo, true_rig
 
 from tacumi_transfer.cli.main import main
-from tacumi_transfer.episode import read_episode, write_episode
-from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
-from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
+from tacumi_transfer.episode import read_episode
 
 pytest.importorskip("rosbags", reason="the [ros] extra is not installed")
 
@@ -21,9 +19,7 @@ MODALITIES = ("tactile", "ft", "pose")
 
 
 def _demo(root, seed):
-    layout = sample_board_layout(np.random.default_rng(seed), LayoutRanges(clips=1))
-    return write_episode(root / f"demo{seed}.h5", generate_handheld_episode(seed, HandheldConfig(render_camera=False),
-                                                                              layout))
+    return one_clip_demo(root / f"demo{seed}.h5", seed)
 
 
 def _train_segmenter(demos, out):

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 from helpers import calibration_files as _calibration_files
+from helpers import one_clip_demo
 from helpers import true_rig as _true_rig
 
 from tacumi_transfer.cli.main import main
@@ -15,15 +16,12 @@ from tacumi_transfer.episode import write_episode
 from tacumi_transfer.mapping import map_episode
 from tacumi_transfer.replay import ReplayConfig, replay_retimed
 from tacumi_transfer.retiming import retime_mapped
-from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
-from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
 
 
 @pytest.fixture(scope="module")
 def demo_and_replays(tmp_path_factory):
     root = tmp_path_factory.mktemp("verdict")
-    layout = sample_board_layout(np.random.default_rng(7), LayoutRanges(clips=1))
-    demo = write_episode(root / "demo.h5", generate_handheld_episode(7, HandheldConfig(render_camera=False), layout))
+    demo = one_clip_demo(root / "demo.h5", 7)
     rig = _true_rig(demo)
     _, retimed = retime_mapped(map_episode(demo, rig).episode())
     retimed_path = write_episode(root / "retimed.h5", retimed)

@@ -16,7 +16,6 @@ hand's (see :mod:`.features`).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -100,9 +99,8 @@ def _trained(path: Path, train: list[Sequence], val: list[Sequence], cfg: Featur
     return seg, {"epochs_run": info["epochs_run"], "resumed": False}
 
 
-def _score(path: Path, cfg: FeatureConfig, seqs: list[Sequence], pred_dir: Path | None) -> dict:
-    """Scores of the checkpoint as saved (reloaded, not the in-memory model), per episode too."""
-    seg = load_segmenter(path, expect_features=cfg)
+def _score(seg: Segmenter, seqs: list[Sequence], pred_dir: Path | None) -> dict:
+    """Scores of ``seg`` on ``seqs``, per episode too; the predicted labels written to ``pred_dir``."""
     preds, probs = seg.predict_all(seqs)
     scores = seg.score(seqs, predictions=(preds, probs)).as_json()
     scores["episode_accuracy"] = {s.name: float(np.mean(p == s.labels) * 100) for s, p in zip(seqs, preds)}
@@ -145,11 +143,10 @@ def run_ablation(dataset: Path, cross: Path | None = None, *, epochs: int = 20, 
     jobs = [(name, subset, arch, full, (train, val, test, cross_seqs))
             for name, subset in MODALITY_SETS.items() if sets is None or name in sets for arch in archs]
     if ours:
-        ours_cfg = FeatureConfig(modalities=OURS["modalities"], image_size=image_size, seed=feature_seed,
-                                 ft_mode=OURS["ft_mode"])
         t0 = time.perf_counter()
         # Only the columns ours changes are extracted again; images come from the cache above.
-        ft_only = features(dataclasses.replace(ours_cfg, modalities=("ft",)))
+        ft_only = features(FeatureConfig(modalities=("ft",), image_size=image_size, seed=feature_seed,
+                                         ft_mode=OURS["ft_mode"]))
         feature_s += time.perf_counter() - t0
         swapped = tuple(None if base is None else
                         [_with_ft(s, f, full) for s, f in zip(base, ft)] for base, ft in
@@ -172,10 +169,11 @@ def run_ablation(dataset: Path, cross: Path | None = None, *, epochs: int = 20, 
             pred_root = out / "predictions" / f"{_slug(name)}__{arch}__seed{seed}" if save_pred else None
             if save_pred and not (out / "predictions" / "gt").is_dir():
                 _write_truth(out / "predictions" / "gt", te, cr)
-            hand = _score(path, cfg, te, pred_root / "hand" if pred_root else None)
-            robot = _score(path, cfg, cr, pred_root / "robot" if pred_root else None) if cr is not None else None
+            saved = load_segmenter(path, expect_features=cfg)  # scored as saved, not the in-memory model
+            hand = _score(saved, te, pred_root / "hand" if pred_root else None)
+            robot = _score(saved, cr, pred_root / "robot" if pred_root else None) if cr is not None else None
             per_seed.append({"seed": seed, "checkpoint": str(path), "hand": hand, "robot": robot,
-                             "train_s": train_s} | info)
+                             "predictions": str(pred_root) if pred_root else None, "train_s": train_s} | info)
             bar.update()
         row = {"modalities": name, "features": list(subset), "ft_mode": cfg.ft_mode, "arch": arch,
                "seeds": list(seeds), "hand": aggregate([p["hand"] for p in per_seed]),

@@ -191,34 +191,38 @@ def _loss(model: nn.Module, ce: nn.Module, xb: torch.Tensor, yb: torch.Tensor, c
     return ce(model(xb).reshape(-1, n), yb.reshape(-1))
 
 
-def _batches(train: list[Sequence], normaliser: Normaliser, config: TrainConfig, rng: np.random.Generator):
-    """Yields ``(x, y)`` batches of one epoch, and the frame count trained on (a generator's return value)."""
+def _training_data(train: list[Sequence], normaliser: Normaliser, config: TrainConfig):
+    """What every epoch draws from, built once: normalised whole episodes ``[(x, y)]``, or the windows
+    ``(X (W, L, D), Y (W, L))`` kept after the idle filter."""
     if config.full_sequence:
-        data = [(normaliser(s.features), np.asarray(s.labels, dtype=np.int64)) for s in train]
-        for _ in range(config.passes):
-            for i in rng.permutation(len(data)):
-                yield _augmented(*data[i], config, rng)
-        return
+        return [(normaliser(s.features), np.asarray(s.labels, dtype=np.int64)) for s in train]
     Xs, Ys = [], []
     for s in train:
         X, Y, _ = make_windows(normaliser(s.features), s.labels, config.window, config.stride, config.max_idle_fraction)
         Xs.append(X)
         Ys.append(Y)
-    X = torch.as_tensor(np.concatenate(Xs))
-    Y = torch.as_tensor(np.concatenate(Ys))
+    return torch.as_tensor(np.concatenate(Xs)), torch.as_tensor(np.concatenate(Ys))
+
+
+def _training_labels(data, config: TrainConfig) -> np.ndarray:
+    """The labels the loss sees, flat (for the class weights)."""
+    if config.full_sequence:
+        return np.concatenate([y for _, y in data])
+    return data[1].numpy().ravel()
+
+
+def _batches(data, config: TrainConfig, rng: np.random.Generator):
+    """Yields the ``(x, y)`` batches of one epoch: augmented whole episodes, or shuffled windows."""
+    if config.full_sequence:
+        for _ in range(config.passes):
+            for i in rng.permutation(len(data)):
+                yield _augmented(*data[i], config, rng)
+        return
+    X, Y = data
     order = rng.permutation(len(X))
     for i in range(0, len(X), config.batch_size):
         idx = torch.as_tensor(order[i:i + config.batch_size])
         yield X[idx], Y[idx]
-
-
-def _training_labels(train: list[Sequence], config: TrainConfig) -> np.ndarray:
-    """The labels the loss sees (windows kept after the idle filter, or whole episodes)."""
-    if config.full_sequence:
-        return np.concatenate([np.asarray(s.labels) for s in train])
-    ys = [make_windows(s.features[:, :1], s.labels, config.window, config.stride, config.max_idle_fraction)[1]
-          for s in train]
-    return np.concatenate([y.ravel() for y in ys])
 
 
 def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: FeatureConfig,
@@ -228,7 +232,8 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
     if not train:
         raise InputError("no training episodes")
     normaliser = Normaliser.fit([s.features for s in train])
-    labels = _training_labels(train, config)
+    data = _training_data(train, normaliser, config)
+    labels = _training_labels(data, config)
     if len(labels) == 0:
         raise InputError("no training windows left after dropping idle windows")
     n_classes = config.n_classes
@@ -242,7 +247,7 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
     for epoch in tqdm(range(config.epochs), desc=f"train {config.arch}", unit="epoch", disable=not progress):
         model.train()
         total, frames = 0.0, 0
-        for xb, yb in _batches(train, normaliser, config, rng):
+        for xb, yb in _batches(data, config, rng):
             loss = _loss(model, ce, xb, yb, config)
             opt.zero_grad()
             loss.backward()
