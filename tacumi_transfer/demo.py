@@ -4,7 +4,9 @@ Stages (each is also a command of its own; the demo prints them, from the stages
 themselves): calibration sessions and calibrations -> handheld demos and teleop robot
 demos (generated in parallel processes) -> sync, map, retime and replay of a demo on two
 simulated robots -> per-skill wrench comparison, with the true calibration and with an
-injected sensor-frame error -> segmenter trained on handheld episodes, scored on handheld
+injected sensor-frame error -> every other handheld demo mapped, retimed, replayed and
+compared as a dataset (the batch stages; the first demo's outputs seed them, so it is not
+redone), with the mount estimate pooled over all demos -> segmenter trained on handheld episodes, scored on handheld
 and teleop episodes -> the HTML report, ``summary.json`` and a static 3-D replay page.
 
 The demo alone knows the simulator's ground truth; it scores the stages against it for
@@ -17,7 +19,7 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,33 +67,38 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
     summary: dict = {"seed": seed, "size": size.__dict__, "stages": {}, "commands": []}
     stages, commands = summary["stages"], summary["commands"]
     images: dict[str, bytes] = {}
-    with tqdm(total=7, desc="demo", unit="stage") as bar:
-        bar.set_postfix_str("calibration")
+    with tqdm(total=8, desc="demo", unit="stage") as bar:
+        clock = _StageClock(bar, summary.setdefault("stage_wall_s", {}))
+        clock.start("calibration", "calibration")
         _calibrate(ws, seed, stages, commands)
-        bar.update()
+        clock.done()
 
-        bar.set_postfix_str(f"synthesising {size.handheld} handheld + {size.teleop} teleop demos ({workers} processes)")
+        clock.start("synthesis", f"synthesising {size.handheld} handheld + {size.teleop} teleop demos ({workers} processes)")
         _datasets(ws, seed, size, workers, stages, commands)
-        bar.update()
+        clock.done()
 
-        bar.set_postfix_str("sync, map, retime")
+        clock.start("sync_map_retime", "sync, map, retime")
         demo = ws.episode("handheld", 0)
         _sync_map_retime(ws, demo, stages, commands)
-        bar.update()
+        clock.done()
 
-        bar.set_postfix_str("replay on the simulated robot pair")
+        clock.start("replay", "replay on the simulated robot pair")
         _replay(ws, demo, stages, commands, workers)
-        bar.update()
+        clock.done()
 
-        bar.set_postfix_str("wrench comparison")
+        clock.start("compare", "wrench comparison")
         _compare(ws, demo, stages, images, commands)
-        bar.update()
+        clock.done()
 
-        bar.set_postfix_str("segmenter: train on handheld, score on handheld and teleop")
+        clock.start("dataset_transfer", f"every handheld demo as a dataset: map, retime, replay, compare ({workers} processes)")
+        _dataset_transfer(ws, demo, workers, stages, commands)
+        clock.done()
+
+        clock.start("segmentation", "segmenter: train on handheld, score on handheld and teleop")
         _segmenter(ws, size, seed, stages, images, commands)
-        bar.update()
+        clock.done()
 
-        bar.set_postfix_str("report and viewer")
+        clock.start("report", "report and viewer")
         report = ExportViewStage(ws.derived(demo, "replayed"), ws.viewer).run()
         stages["viewer"] = {"path": str(report.path), "bytes": report.summary()["bytes"]}
         commands.append(f"tacumi-transfer view {ws.derived(demo, 'replayed')}            # live, meshcat on 127.0.0.1")
@@ -101,9 +108,24 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
         from .report import write_report
 
         path = write_report(ws.root, to_jsonable(summary), images)
-        bar.update()
+        clock.done()
     _print_summary(ws, summary, path)
     return summary
+
+
+class _StageClock:
+    """The demo's progress bar, and each stage's wall time (s) into ``summary["stage_wall_s"]``."""
+
+    def __init__(self, bar, wall: dict) -> None:
+        self.bar, self.wall, self.key, self.t0 = bar, wall, None, 0.0
+
+    def start(self, key: str, text: str) -> None:
+        self.key, self.t0 = key, time.perf_counter()
+        self.bar.set_postfix_str(text)
+
+    def done(self) -> None:
+        self.wall[self.key] = time.perf_counter() - self.t0
+        self.bar.update()
 
 
 # --- stages -----------------------------------------------------------------------------------
@@ -220,6 +242,59 @@ def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: li
     commands.append(report.command())
 
 
+def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, commands: list) -> None:
+    """Every handheld demo through map, retime, replay and compare as a dataset (the batch stages).
+
+    The first demo already went through each stage above: its outputs are linked into the batch
+    folders, which the batch resumes past. Without nudged replays (they would double the replay
+    time): the first demo's comparison carries the repeatability floor.
+    """
+    from .episode.manifest import read_manifest
+    from .pipeline.batch import run_batch, run_compare_batch
+
+    hand = ws.dataset("handheld")
+    demos = read_manifest(hand).files(hand)
+    folders = {s: ws.batch("handheld", s) for s in ("mapped", "retimed", "replayed", "compared")}
+    for stage in ("mapped", "retimed", "replayed"):
+        folders[stage].mkdir(parents=True, exist_ok=True)
+        _link(ws.derived(demo, stage), folders[stage] / demo.name)
+    out: dict = {"demos": len(demos), "processes": workers}
+    stage_templates = (("map", MapStage(None, ws.calibrations("tracker", "board"), None, LATENCY), "mapped"),
+                       ("retime", RetimeStage(None), "retimed"), ("replay", ReplayStage(None), "replayed"))
+    inputs, source = demos, hand
+    for stage, template, folder in stage_templates:
+        report = run_batch(stage, template, inputs, folders[folder], workers=workers, progress=False)
+        out[stage] = {k: report.summary()[k] for k in ("done", "skipped", "failed", "wall_s")}
+        out[stage]["failures"] = [f"{e.name}: {e.error}" for e in report.failed]
+        field = {"map": "episode", "retime": "mapped", "replay": "retimed"}[stage]
+        commands.append(replace(template, **{field: source, "out": folders[folder]}).command() + f" --workers {workers}")
+        inputs, source = [folders[folder] / d.name for d in demos], folders[folder]
+    replays = [e.summary for e in report.episodes if e.summary]
+    out["replay"]["rtf_median"] = float(np.median([r["real_time_factor"] for r in replays])) if replays else None
+    template = CompareStage(None, None, ws.calibrations("tracker", "board", "ft"), LATENCY, INJECTED_ERROR)
+    compared = run_compare_batch(template, demos, folders["replayed"], folders["compared"], workers=workers,
+                                 progress=False)
+    out["compare"] = {k: compared.summary()[k] for k in ("done", "skipped", "failed", "wall_s")}
+    out["compare"]["failures"] = [f"{e.name}: {e.error}" for e in compared.failed]
+    out["dataset"] = compared.dataset
+    out["paths"] = {k: str(v) for k, v in folders.items()}
+    stages["dataset_transfer"] = out
+    commands.append(replace(template, demo=hand, replayed=folders["replayed"], out=folders["compared"]).command()
+                    + f" --workers {workers}")
+
+
+def _link(src: Path, dst: Path) -> None:
+    """``dst`` as a hard link to ``src`` (a copy where links are not possible); an existing ``dst`` is kept."""
+    import shutil
+
+    if dst.exists():
+        return
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
 def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: dict, commands: list) -> None:
     """The ablation's protocol on the demo's datasets: each model trained once per seed, scored from its checkpoint."""
     from .conventions import EVENT_CLASSES
@@ -275,6 +350,11 @@ def _headline(stages: dict) -> dict:
            "wrench F-NRMSE (true / injected / floor)": f"{c['calibrated']['overall']['force_nrmse']:.3f} / "
                                                        f"{c['injected']['overall']['force_nrmse']:.3f} / "
                                                        f"{c['floor']['overall']['force_nrmse']:.3f}"}
+    block = (stages.get("dataset_transfer", {}).get("dataset") or {}).get("calibrated")
+    if block:
+        v = block["verdicts"]
+        out[f"all {stages['dataset_transfer']['demos']} demos: transfers / marginal / not"] = \
+            f"{v['transfers']} / {v['marginal']} / {v['does_not_transfer']}"
     for arch, r in seg.items():
         label = "ours" if r["modalities"] == "ours" else arch
         out[f"{label} acc hand / robot"] = f"{r['hand']['accuracy']:.1f} / {r['robot']['accuracy']:.1f} %"
@@ -312,6 +392,13 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
         ch = rise["frame_fit_change"]
         print(f"         frame fit moved by {np.round(ch['rotation_deg'], 1).tolist()} deg, "
               f"{np.round(ch['offset_mm'], 1).tolist()} mm (injected: 5 deg about z, 10 mm along x of the sensor)")
+    d = s["dataset_transfer"]
+    block = (d.get("dataset") or {}).get("calibrated")
+    if block:
+        f = block["force_nrmse"]
+        print(f"dataset: {d['demos']} handheld demos mapped, retimed, replayed and compared: verdicts {block['verdicts']}; "
+              f"force NRMSE {f['mean']:.3f} +- {f['sd'] or 0:.3f}; task events re-enacted "
+              f"{block['events']['re_enacted']}/{block['events']['total']}")
     for row in s["segmentation"]["rows"]:
         h, r = row["hand"], row["robot"]
         print(f"segment: {row['modalities'] + ' / ' + row['arch']:22s} hand acc {h['accuracy']:5.1f} "
@@ -322,4 +409,4 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
         print(f"  {cmd}")
     print(f"report:  {report}   summary: {ws.summary}   3-D replay: {s['viewer']['path']} "
           f"({s['viewer']['bytes'] / 1e6:.1f} MB)")
-    print(f"wall time {summary['wall_time_s']:.0f} s")
+    print(f"wall time {summary['wall_time_s']:.0f} s: " + ", ".join(f"{k} {v:.0f} s" for k, v in summary["stage_wall_s"].items()))

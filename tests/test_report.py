@@ -47,6 +47,22 @@ def _summary() -> dict:
                                            "robot": scores, "paper": [0.94, 0.91]}]}}}
 
 
+def _dataset_transfer() -> dict:
+    """The demo's dataset block, made by the library from two demos' reports (identical wrenches: no mount error)."""
+    from tacumi_transfer.compare.dataset import dataset_summary
+    from tacumi_transfer.compare.mount import MountSamples
+
+    rng = np.random.default_rng(0)
+    samples = {}
+    for name in ("a", "b"):
+        w = np.concatenate([rng.normal(0, 3, (400, 3)), rng.normal(0, 0.1, (400, 3))], axis=1)
+        samples[name] = {"calibrated": MountSamples(w, w.copy(), np.arange(400) * 0.05)}
+    report = {"calibrated": {"verdict": {"overall": "transfers", "reasons": []}, "overall": {"force_nrmse": 0.1},
+                             "skill_force_nrmse": {"median": 0.08}, "events": [{"ok": True}]}}
+    return {"demos": 2, "replay": {"rtf_median": 2.2},
+            "dataset": dataset_summary({"a": report, "b": report}, samples)}
+
+
 def _images() -> dict:
     labels = np.repeat(np.arange(5), 20)
     return {"confusion": confusion_png({"hand": np.eye(5) * 10, "robot": np.ones((5, 5))}),
@@ -54,8 +70,12 @@ def _images() -> dict:
 
 
 def test_report_is_self_contained_and_summary_is_json(tmp_path):
-    path = write_report(tmp_path, _summary(), _images())
+    summary = _summary()
+    summary["stages"]["dataset_transfer"] = _dataset_transfer()
+    path = write_report(tmp_path, summary, _images())
     text = path.read_text()
+    # every demo of the dataset: verdicts, and the mount correction pooled over both (zero: no error)
+    assert "Every handheld demo (2)" in text and "pooled over every demo" in text and "+0.00" in text
     assert "http://" not in text and "https://" not in text  # nothing to fetch
     assert text.count("data:image/png;base64,") == 2
     # The wrench section carries the repeatability floor per skill and the injected error's rise.

@@ -93,3 +93,54 @@ def test_regression_one_nan_among_the_replayed_wrenches_is_refused_naming_stream
     err = captured.err.strip().splitlines()
     assert captured.out == "" and len(err) == 1
     assert str(bad) in err[0] and "right/ft_wrench, index 2905" in err[0] and "NaN" in err[0]
+
+
+def test_compare_of_a_dataset_folder_pools_the_demos_resumes_and_reports_a_demo_without_a_replay(demo_and_replays,
+                                                                                                tmp_path, capsys):
+    import shutil
+
+    from tacumi_transfer.compare.mount import pooled_mount_estimate
+
+    _, demo, rig, _, replayed, dropped = demo_and_replays
+    files = _calibration_files(rig, tmp_path)
+    latency = ["--tracker-latency-ms", ",".join(f"{h}=auto" for h in ("left", "right"))]
+    demos, replays, out = tmp_path / "demos", tmp_path / "replays", tmp_path / "out"
+    demos.mkdir()
+    replays.mkdir()
+    for name in ("a", "b", "c"):
+        shutil.copy(demo, demos / f"{name}.h5")
+    shutil.copy(replayed, replays / "a.h5")
+    shutil.copy(dropped, replays / "b.h5")  # c has no replay
+    args = ["compare", str(demos), str(replays), *files, *latency, "--out", str(out), "--json"]
+    capsys.readouterr()
+    assert main(args) == 2  # in this process: the pool path is the map test's (a fork of this torch-loaded
+    # test process was seen to spin in compare's workers)
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out, parse_constant=lambda c: pytest.fail(f"bare {c} in the JSON"))
+    assert {e["name"]: e["status"] for e in summary["per_episode"]} == {"a": "done", "b": "done", "c": "failed"}
+    assert "c: " in captured.err and "no replay of this demo" in captured.err
+    # each demo's report is what `compare --json` prints for that pair alone
+    assert main(["compare", str(demo), str(dropped), *files, *latency, "--json"]) == 0
+    assert json.loads((out / "b.json").read_text()) == json.loads(capsys.readouterr().out)
+    data = summary["dataset"]["calibrated"]
+    assert data["per_demo"]["b"]["overall"] == "does_not_transfer" and data["verdicts"]["does_not_transfer"] >= 1
+    assert data["events"]["demos_with_a_failed_event"] == ["b"]
+    assert data["force_nrmse"]["values"] == [data["per_demo"][n]["force_nrmse"] for n in ("a", "b")]
+    # the pooled mount estimate is the library's over both demos' comparisons
+    latencies = {h: "auto" for h in ("left", "right")}
+    from tacumi_transfer.mapping import apply_latencies, resolve_latencies
+
+    true = apply_latencies(rig, resolve_latencies(latencies, demo, rig))
+    parts = [compare_episodes(demo, r, true)["calibrated"].mount_samples for r in (replayed, dropped)]
+    expected = pooled_mount_estimate(parts)
+    got = data["calibration_estimate"]
+    assert got["demos_pooled"] == 2 and got["samples"] == expected.samples
+    np.testing.assert_allclose(np.array(got["rotation_deg"], dtype=float),
+                               np.array(expected.rotation_deg, dtype=float), atol=1e-9)
+    # resumed: the compared demos are skipped and pool to the same answer
+    shutil.copy(replayed, replays / "c.h5")
+    assert main(args) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert {e["name"]: e["status"] for e in again["per_episode"]} == {"a": "skipped", "b": "skipped", "c": "done"}
+    assert again["dataset"]["calibrated"]["per_demo"]["b"] == data["per_demo"]["b"]
+    assert again["dataset"]["calibrated"]["calibration_estimate"]["demos_pooled"] == 3

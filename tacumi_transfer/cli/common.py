@@ -60,8 +60,13 @@ def out_folder(text: str) -> Path:
 
 
 def episode_paths(path: str) -> list[Path]:
-    """A file, or every ``.h5`` file of a folder."""
+    """A file; the episodes a folder's ``manifest.yaml`` lists (a dataset from ``synth``, whose folder may
+    also hold files derived from its episodes); else every ``.h5`` file of the folder."""
+    from ..episode.manifest import MANIFEST_NAME, read_manifest
+
     p = Path(path)
+    if p.is_dir() and (p / MANIFEST_NAME).is_file():
+        return read_manifest(p).files(p)
     if p.is_dir():
         files = sorted(f for f in p.glob("*.h5") if not f.name.startswith("."))
         if not files:
@@ -97,17 +102,26 @@ def run_dataset(stage: str, template, source: str, args) -> int:
         raise InputError(f"--out {str(out)!r} is a file; a dataset's outputs go to a folder", file=source)
     report = run_batch(stage, template, episode_paths(source), out, workers=getattr(args, "workers", 1), progress=not args.json,
                        ray=getattr(args, "ray", None))
+    return finish_batch(report, args, out)
+
+
+def finish_batch(report, args, out: Path, lines: list[str] | None = None) -> int:
+    """A batch's outcome: each failure in one line, then its summary (``--json``) or a line and ``lines``;
+    exit 2 when an episode failed (the others are written)."""
     summary = report.summary()
     for e in report.failed:
         note(f"{e.name}: {e.error}")
+    summary_file = out / f"batch_{report.stage}.json"
     if args.json:
         print_json(summary)
     else:
-        print(f"{stage}: {summary['done']} done, {summary['skipped']} already done, {summary['failed']} failed of "
-              f"{summary['episodes']} episodes in {summary['wall_s']:.1f} s; summary in {out / f'batch_{stage}.json'}")
+        print(f"{report.stage}: {summary['done']} done, {summary['skipped']} already done, {summary['failed']} failed "
+              f"of {summary['episodes']} episodes in {summary['wall_s']:.1f} s; summary in {summary_file}")
+        for line in lines or []:
+            print(line)
     if report.failed:
         raise InputError(f"{len(report.failed)} of {len(report.episodes)} episodes failed (reasons above and in "
-                         f"{out / f'batch_{stage}.json'}); the others are written; rerun to retry only the failed")
+                         f"{summary_file}); the others are written; rerun to retry only the failed")
     return EXIT_OK
 
 

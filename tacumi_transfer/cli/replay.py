@@ -72,8 +72,11 @@ def _inject(text: str | None):
 
 
 def cmd_compare(args) -> int:
+    if is_dataset(args.demo):
+        return _compare_dataset(args)
+    check_single_out(args.out)
     stage = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
-                         _inject(args.inject_error), args.floor, args.plots, args.bandwidth)
+                         _inject(args.inject_error), args.floor, args.plots, args.bandwidth, args.out)
     report = stage.run()
     report_latencies(report.latencies)
     if args.json:
@@ -123,6 +126,43 @@ def cmd_compare(args) -> int:
     return EXIT_OK
 
 
+def _components(values) -> str:
+    return ", ".join("n/a" if v is None else f"{v:+.2f}" for v in values)
+
+
+def _compare_dataset(args) -> int:
+    """``compare DEMOS/ REPLAYS/ --out OUT/``: every demo against the replay of its name, pooled."""
+    from ..pipeline.batch import run_compare_batch
+    from .common import episode_paths, finish_batch
+
+    for flag, value in (("replayed", args.replayed), ("--floor", args.floor)):
+        if value is not None and not Path(value).is_dir():
+            raise InputError(f"with a folder of demos, {flag} is a folder of their replays (named like the demos)",
+                             file=value)
+    if args.out is None or (Path(args.out).exists() and not Path(args.out).is_dir()):
+        raise InputError("a folder of demos needs --out FOLDER for the per-demo reports", file=args.demo)
+    if args.plots:
+        raise InputError("--plots draws one demo's comparison; give one demo and its replay", file=args.demo)
+    template = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
+                            _inject(args.inject_error), None, None, args.bandwidth)
+    report = run_compare_batch(template, episode_paths(args.demo), Path(args.replayed), Path(args.out),
+                               floor_dir=None if args.floor is None else Path(args.floor), workers=args.workers,
+                               progress=not args.json, ray=args.ray)
+    lines = []
+    for name, block in (report.dataset or {}).items():
+        if not isinstance(block, dict):
+            continue
+        f, ev, est = block["force_nrmse"], block["events"], block.get("calibration_estimate")
+        sd = "n/a" if f["sd"] is None else f"{f['sd']:.3f}"
+        lines.append(f"{name}: verdicts {block['verdicts']}; force NRMSE {f['mean']:.3f} +- {sd} (median "
+                     f"{f['median']:.3f}); task events re-enacted {ev['re_enacted']}/{ev['total']}")
+        if est is not None:
+            lines.append(f"  pooled mount correction ({est['demos_pooled']} demos): rotation "
+                         f"[{_components(est['rotation_deg'])}] deg, offset [{_components(est['offset_mm'])}] mm "
+                         f"({est['note']})")
+    return finish_batch(report, args, Path(args.out), lines)
+
+
 def cmd_view(args) -> int:
     if args.export:
         report = ExportViewStage(args.episode, args.export, args.fps, args.frames).run()
@@ -158,8 +198,12 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("compare", help="per-skill wrench comparison: replayed robot vs mapped demo, in {R}")
-    p.add_argument("demo", help="the handheld demo episode")
-    p.add_argument("replayed", help="its replay from `tacumi-transfer replay`")
+    p.add_argument("demo", help="the handheld demo episode, or a folder of demos")
+    p.add_argument("replayed", help="its replay from `tacumi-transfer replay`; with a folder of demos, the folder of "
+                                    "their replays (paired by name)")
+    p.add_argument("--out", type=Path, help="write the report (strict JSON) here; with a folder of demos, the folder "
+                                            "for the per-demo reports and batch_compare.json (required)")
+    add_dataset_args(p)
     p.add_argument("--calibration", action="append", metavar="YAML",
                    help="tracker, board and ft calibration files (repeat)")
     p.add_argument("--inject-error", metavar="DEG,MM[,AXIS]",
@@ -169,7 +213,8 @@ def register(sub) -> None:
                    help="common low-pass in Hz (default 4: below the hand tremor band, 8-12 Hz)")
     p.add_argument("--floor", metavar="NUDGED",
                    help="a second replay of the same retimed file with `replay --nudge-um`: the simulator's own "
-                        "repeatability, reported per skill beside the mismatch")
+                        "repeatability, reported per skill beside the mismatch (a folder of them, named like the "
+                        "demos, with a folder of demos)")
     p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto|left=..,right=..",
                    help="the trackers' latencies, as given to `map` (default 0)")
     p.add_argument("--plots", metavar="DIR", type=out_folder, help="write overlay and per-skill plots (PNG) here")

@@ -29,6 +29,7 @@ from ..errors import InputError
 from ..replay.wrench import robot_contact_wrench
 from ..sync.resample import zero_phase_lowpass
 from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
+from .embodiment import LimitCheck, embodiment_limits, limits_reason, mark_limited_skills, outside_limits
 from .events import EventCheck, check_events, demo_events, first_failure
 from .frame_fit import FrameFit, fit_frame_error
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
@@ -66,6 +67,10 @@ class WrenchComparison:
     demo_G: np.ndarray | None = None
     """(M, 6) the demo's contact wrench in its own sensor frame {G} at the compared samples."""
     calibration_estimate: MountEstimate | None = None
+    mount_samples: MountSamples | None = None
+    """The paired samples ``calibration_estimate`` was fitted to (a dataset pools them)."""
+    limits: list[LimitCheck] = field(default_factory=list)
+    """Where the robot cell cannot re-enact the demo (:mod:`.embodiment`)."""
 
     def table(self) -> list[dict]:
         return [s.as_dict() for s in self.skills]
@@ -83,6 +88,7 @@ class WrenchComparison:
         """The machine-readable result: overall metrics, verdict counts, skill statistics, frame fit, skills."""
         return {"verdict": None if self.verdict is None else self.verdict.as_dict(),
                 "events": [e.as_dict() for e in self.events],
+                "embodiment_limits": [c.as_dict() for c in self.limits],
                 "calibration_estimate": None if self.calibration_estimate is None else
                 self.calibration_estimate.as_dict(),
                 "overall": self.overall.as_dict(), "verdicts": self.verdict_counts(),
@@ -208,23 +214,54 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                                          "per_skill": per_skill,
                                          "skills_above_floor": skills_above_floor(comparison, per_skill, thresholds)}
         out["floor"] = floor
+    limits = embodiment_limits(replay.record, replay.time, replay.demo_time)
     for name in ("calibrated", "injected"):
         if name in out:
             comparison = out[name]
             comparison.events = checks
+            comparison.limits = limits
             mark_dependent_skills(comparison.skills, checks)
+            limited = mark_limited_skills(comparison.skills, limits)
             comparison.verdict = transfer_verdict(comparison.skills, checks, transfer,
-                                                  comparison.extra.get("floor", {}).get("per_skill"))
-            comparison.calibration_estimate = estimate_mount(comparison_mount_samples(comparison, rigs[name], checks),
-                                                             mount)
+                                                  comparison.extra.get("floor", {}).get("per_skill"),
+                                                  limits_reason(limits, len(limited)))
+            comparison.extra["re_enactable"] = re_enactable(comparison, checks, limits, thresholds)
+            comparison.mount_samples = comparison_mount_samples(comparison, rigs[name], checks, limits)
+            comparison.calibration_estimate = estimate_mount(comparison.mount_samples, mount)
     return out
 
 
-def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration,
-                             checks: list[EventCheck]) -> MountSamples:
-    """The comparison's paired samples for the mount estimate, up to the first failed task event."""
+def _re_enacted_mask(comparison: WrenchComparison, checks: list[EventCheck], limits: list[LimitCheck]) -> np.ndarray:
+    """(M,) the compared samples the robot re-enacts: before the first failed task event, outside every cell limit."""
     failure = first_failure(checks)
-    keep = np.ones(len(comparison.demo_time), dtype=bool) if failure is None else comparison.demo_time < failure.demo_t
+    keep = outside_limits(comparison.demo_time, limits)
+    return keep if failure is None else keep & (comparison.demo_time < failure.demo_t)
+
+
+def re_enactable(comparison: WrenchComparison, checks: list[EventCheck], limits: list[LimitCheck],
+                 thresholds: VerdictThresholds | None = None) -> dict:
+    """The force NRMSE where the robot re-enacts the demo (no failed event, no cell limit): the replay's
+    fidelity, beside the whole recording's. Normalised by the whole demo's ranges, as the overall figure."""
+    thresholds = thresholds or VerdictThresholds()
+    keep = _re_enacted_mask(comparison, checks, limits)
+    skills = [s for s in comparison.skills if not s.note]
+    out = {"samples": int(keep.sum()), "of_samples": len(keep), "skills": len(skills),
+           "of_skills": len(comparison.skills), "force_nrmse": None, "skill_median": None}
+    if keep.sum() >= 3:
+        part = compare_skill(-1, "re-enactable", float(comparison.demo_time[keep].min()),
+                             float(comparison.demo_time[keep].max()), comparison.demo[keep], comparison.replay[keep],
+                             signal_ranges(comparison.demo, thresholds), thresholds)
+        out["force_nrmse"] = part.force_nrmse
+    if skills:
+        out["skill_median"] = float(np.median([s.force_nrmse for s in skills]))
+    return out
+
+
+def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, checks: list[EventCheck],
+                             limits: list[LimitCheck] = ()) -> MountSamples:
+    """The comparison's paired samples for the mount estimate: up to the first failed task event, outside the
+    robot cell's limits (:mod:`.embodiment`)."""
+    keep = _re_enacted_mask(comparison, checks, list(limits))
     from ..replay.wrench import ROBOT_SENSOR_FRAME
     from ..robots import default_gripper
 

@@ -4,7 +4,10 @@
    held, an insert cycle whose clip did not capture the cable) means the robot did not do
    the task the demo did: the verdict is ``does_not_transfer`` and the first reason names
    the event. Every skill from that event's demo time on depends on it and is a mismatch.
-2. **Forces.** With every event re-enacted, the share of the demo's duration in each
+2. **The robot cell's limits** (:mod:`.embodiment`): where the mapping could not follow the hand
+   (out of reach, a reconfiguration) or the arms touched in the replay, the skills are mismatches
+   for that reason, named next: a difference of the cell, not of the calibration.
+3. **Forces.** With every event re-enacted, the share of the demo's duration in each
    per-skill verdict decides: ``transfers`` when mismatched skills cover at most
    ``max_mismatch_share`` of the time and matched ones at least ``min_match_share``;
    ``does_not_transfer`` when mismatches cover more than ``fail_mismatch_share``;
@@ -53,12 +56,16 @@ def mark_dependent_skills(skills: list[SkillComparison], checks: list[EventCheck
 
 def transfer_verdict(skills: list[SkillComparison], checks: list[EventCheck],
                      thresholds: TransferThresholds = TransferThresholds(),
-                     floor_per_skill: dict[int, float] | None = None) -> TransferVerdict:
-    """The overall verdict and its reasons, most important first (module docstring)."""
+                     floor_per_skill: dict[int, float] | None = None,
+                     limits_reason: str | None = None) -> TransferVerdict:
+    """The overall verdict and its reasons, most important first (module docstring); ``limits_reason``: the
+    robot cell's limits (:func:`.embodiment.limits_reason`), named right after the failed task events."""
     reasons = []
     failed = [c for c in checks if c.failed]
     for c in sorted(failed, key=lambda c: c.demo_t):
         reasons.append(f"{c.hand} {c.kind} at demo {c.demo_t:.2f} s: {c.status.replace('_', ' ')} ({c.note})")
+    if limits_reason:
+        reasons.append(limits_reason)
     durations = {s.index: max(s.demo_end - s.demo_start, 1e-3) for s in skills}
     total = sum(durations.values()) or 1.0
     share = {v: sum(durations[s.index] for s in skills if s.verdict == v) / total

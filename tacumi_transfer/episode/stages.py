@@ -162,6 +162,17 @@ class EventRecord(_Record):
     """grasp: how far the nearest cable point was from the TCP."""
 
 
+class ContactRecord(_Record):
+    """An interval in the replay where the two arms touch (robot time): the arms' volume, absent in the demo."""
+
+    start: Finite
+    end: Finite
+    max_force_n: Finite
+    """Peak total normal force between the arms (N)."""
+    links: list[str] = []
+    """The touching links (``left/<link name>``)."""
+
+
 class Replayed(Retimed):
     stage: Literal["replayed"] = "replayed"
     retimed: str
@@ -172,6 +183,7 @@ class Replayed(Retimed):
     clips_captured: list[int] = []
     grasps: list[GraspRecord] = []
     events: list[EventRecord] = []
+    arm_contacts: list[ContactRecord] = []
     real_time_factor: Finite = 0.0
     faults: list[str] = []
     """Fault injections applied to this replay (tests), e.g. ``drop-grasp:left:2``."""
@@ -263,6 +275,6 @@ def base_poses(record) -> dict[str, np.ndarray]:
     return {arm: np.asarray(T, dtype=float) for arm, T in record.T_world_base.items()}
 
 
-__all__ = ["ClipDoc", "EventRecord", "Executed", "TrackingStats", "GraspRecord", "HANDS", "Mapped", "Matrix4", "Recorded", "Replayed",
+__all__ = ["ClipDoc", "ContactRecord", "EventRecord", "Executed", "TrackingStats", "GraspRecord", "HANDS", "Mapped", "Matrix4", "Recorded", "Replayed",
            "Retimed", "Scene", "SkillRecord", "StageRecord", "Synchronised", "Teleop", "base_poses",
            "parse_stage", "read_scene_file", "require_stage"]

@@ -59,10 +59,37 @@ class ArmMapping:
             "min_manipulability": float(self.manipulability.min()),
             "min_joint_margin_rad": margin.tolist(),
             "joint_jumps": [int(i) for i in ik.jumps],
+            "limited_intervals_s": self.limited_intervals(),
             "self_collision_frames": len(self.self_collision_frames),
             "base_xyz": self.T_world_base[:3, 3].tolist(),
             "base_yaw_rad": float(np.arctan2(self.T_world_base[1, 0], self.T_world_base[0, 0])),
         }
+
+
+    def limited_intervals(self, merge_s: float = 0.25) -> list[dict]:
+        """Where this arm cannot follow the hand as the hand moved (demo time, s): frames out of reach, joint
+        jumps (reconfigurations) and frames with a joint held at its limit (the other joints then swing
+        through the null space to keep the pose, a motion the hand never made), merged across gaps up to
+        ``merge_s``; each run with its kind (the worst of its frames) and the joints at their limits."""
+        ik = self.ik
+        rank = np.zeros(len(ik.q), dtype=int)
+        rank[ik.at_limit.any(axis=1)] = 1
+        rank[~ik.reached] = 2
+        rank[ik.jumps] = 3
+        kinds = {1: "joint_limit", 2: "unreachable", 3: "reconfiguration"}
+        out: list[dict] = []
+        worst = 0
+        for i in np.flatnonzero(rank):
+            t = float(self.time[i])
+            if not out or t - out[-1]["end_s"] > merge_s:
+                out.append({"start_s": t, "end_s": t, "kind": "", "joints_at_limit": []})
+                worst = 0
+            run = out[-1]
+            run["end_s"] = t
+            worst = max(worst, int(rank[i]))
+            run["kind"] = kinds[worst]
+            run["joints_at_limit"] = sorted(set(run["joints_at_limit"]) | {int(j) + 1 for j in np.flatnonzero(ik.at_limit[i])})
+        return out
 
 
 @dataclass
@@ -79,9 +106,11 @@ class MappingResult:
 
     def report(self) -> dict:
         arm = load_robot(self.robot)
+        t = self.arms["left"].time
         return {"source": self.source, "robot": self.robot, "rate_hz": self.rate_hz,
                 "arms": {h: m.report(arm.q_min, arm.q_max) for h, m in self.arms.items()},
                 "arm_arm_collision_frames": len(self.arm_arm_collision_frames),
+                "arm_arm_collision_times_s": [float(t[i]) for i in self.arm_arm_collision_frames if i < len(t)],
                 "tracker_latency_ms": {h: v * 1e3 for h, v in self.latency_s.items()}, "smooth_hz": self.smooth_hz}
 
     def episode(self) -> Episode:
@@ -136,7 +165,7 @@ def map_episode(source: EpisodeSource, rig: RigCalibration, *, placement: dict[s
             if search:
                 R = T_world_base[:3, :3]
                 T_world_base = search_placement(arm, traj.T_world_tcp, center_xy=T_world_base[:2, 3],
-                                                yaw0=float(np.arctan2(R[1, 0], R[0, 0]))).T_world_base
+                                                yaw0=float(np.arctan2(R[1, 0], R[0, 0])), rate_hz=rate_hz).T_world_base
             targets = np.linalg.inv(T_world_base) @ traj.T_world_tcp
             ik = solver.solve_trajectory(targets, arm.q_home)
             manip = np.array([arm.manipulability(q) for q in ik.q])

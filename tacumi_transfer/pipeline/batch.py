@@ -1,8 +1,12 @@
 """One stage over a dataset folder: per-episode results, one summary, resumable, failures kept apart.
 
 ``map``, ``retime`` and ``replay`` accept a folder of episodes with ``--out`` a folder: each input
-``<name>.h5`` gives ``OUT/<name>.h5``. :func:`run_batch` runs a template stage (the command's own
-stage object, its input and output replaced per episode) on an executor:
+``<name>.h5`` gives ``OUT/<name>.h5``. ``compare`` accepts a folder of demos and a folder of their
+replays (paired by name; optionally a folder of nudged replays): each pair gives ``OUT/<name>.json``
+and ``OUT/<name>.mount.npz``, and the summary adds the dataset's answer
+(:func:`tacumi_transfer.compare.dataset.dataset_summary`). :func:`run_batch` and
+:func:`run_compare_batch` run a template stage (the command's own stage object, its inputs and
+outputs replaced per episode) on an executor:
 
 - a local process pool (``--workers N``, default 1: in this process);
 - Ray (``[ray]`` extra) when one machine is not enough: ``--ray auto`` starts a local Ray,
@@ -15,7 +19,8 @@ Ray's object store would otherwise copy to every worker, and a killed run leaves
 files (outputs are atomic).
 
 - **Resumable**: an output that exists and carries the stage's record (``mapped``, ``retimed``,
-  ``replayed``) is skipped, so rerunning the command after an interruption finishes the rest.
+  ``replayed``; a compare report and its samples) is skipped, so rerunning the command after an
+  interruption finishes the rest.
 - **Failures**: an episode that fails (bad input, or any error inside the stage) is reported with its
   one-line reason; the others run on. The command then exits 2, after writing the summary.
 - **Summary**: ``OUT/batch_<stage>.json`` (strict JSON, atomic): each episode's status, reason, wall
@@ -36,6 +41,8 @@ from ..jsonio import dumps
 
 INPUT_FIELD = {"map": "episode", "retime": "mapped", "replay": "retimed"}
 OUTPUT_RECORD = {"map": "mapped", "retime": "retimed", "replay": "replayed"}
+COMPARE_SAMPLES = ".mount.npz"
+"""Suffix of a compared demo's mount samples beside its ``<name>.json`` report."""
 
 
 @dataclass
@@ -56,6 +63,8 @@ class BatchReport:
     out: str
     episodes: list[EpisodeOutcome] = field(default_factory=list)
     wall_s: float = 0.0
+    dataset: dict | None = None
+    """The dataset's pooled answer (``compare`` only)."""
 
     @property
     def failed(self) -> list[EpisodeOutcome]:
@@ -63,13 +72,22 @@ class BatchReport:
 
     def summary(self) -> dict:
         counts = {s: sum(e.status == s for e in self.episodes) for s in ("done", "skipped", "failed")}
-        return {"stage": self.stage, "out": self.out, "episodes": len(self.episodes), **counts,
-                "wall_s": self.wall_s, "per_episode": [dataclasses.asdict(e) for e in self.episodes]}
+        out = {"stage": self.stage, "out": self.out, "episodes": len(self.episodes), **counts,
+               "wall_s": self.wall_s, "per_episode": [dataclasses.asdict(e) for e in self.episodes]}
+        return out | ({"dataset": self.dataset} if self.dataset is not None else {})
 
 
 def _already_done(output: Path, stage: str) -> bool:
     if not output.is_file():
         return False
+    if stage == "compare":
+        import json
+
+        try:
+            report = json.loads(output.read_text())
+        except (OSError, ValueError):
+            return False
+        return isinstance(report, dict) and "calibrated" in report and _samples_path(output).is_file()
     from ..episode.io import EpisodeFile
 
     try:
@@ -80,14 +98,20 @@ def _already_done(output: Path, stage: str) -> bool:
     return record is not None and record.stage == OUTPUT_RECORD[stage]
 
 
+def _samples_path(report: Path) -> Path:
+    return report.with_name(report.stem + COMPARE_SAMPLES)
+
+
 def _run_job(job: tuple) -> EpisodeOutcome:
-    """One episode (top level so it pickles into a worker)."""
-    stage, template, name, source, output = job
+    """One episode (top level so it pickles into a worker): ``(stage, template, name, fields, output)``,
+    ``fields`` the template's inputs and outputs for this episode."""
+    stage, template, name, fields, output = job
+    source = fields.get(INPUT_FIELD.get(stage, "demo"))
     t0 = time.perf_counter()
     try:
-        obj = dataclasses.replace(template, **{INPUT_FIELD[stage]: source, "out": output})
+        obj = dataclasses.replace(template, **fields)
         report = obj.run(progress=False) if stage == "replay" else obj.run()
-        summary = report.summary()
+        summary = None if stage == "compare" else report.summary()  # compare's report is its own file
         return EpisodeOutcome(name, str(source), str(output), "done", None, time.perf_counter() - t0, summary)
     except InputError as exc:
         return EpisodeOutcome(name, str(source), str(output), "failed", exc.one_line(), time.perf_counter() - t0)
@@ -129,26 +153,79 @@ def run_batch(stage: str, template, inputs: list[Path], out_dir: Path, *, worker
     ``ray``: None (process pool of ``workers``), ``"auto"`` (a local Ray with ``workers`` CPUs) or a
     cluster address.
     """
-    from tqdm import tqdm
-
     if stage not in INPUT_FIELD:
-        raise InputError(f"no batch mode for {stage!r} (have: {', '.join(INPUT_FIELD)})")
-    if workers < 1:
-        raise InputError(f"--workers must be at least 1, got {workers}")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+        raise InputError(f"no batch mode for {stage!r} (have: {', '.join(INPUT_FIELD)}, compare)")
+    out_dir = _out_folder(out_dir, inputs)
     report = BatchReport(stage, str(out_dir))
-    t0 = time.perf_counter()
     jobs = []
     for src in inputs:
         output = out_dir / src.name
-        if output.resolve() == src.resolve():
-            raise InputError("--out is the input folder; give another folder (inputs are never modified)",
-                             file=str(out_dir))
         if _already_done(output, stage):
             report.episodes.append(EpisodeOutcome(src.stem, str(src), str(output), "skipped"))
         else:
-            jobs.append((stage, template, src.stem, src, output))
+            jobs.append((stage, template, src.stem, {INPUT_FIELD[stage]: src, "out": output}, output))
+    return _execute(report, jobs, workers, progress, ray)
+
+
+def run_compare_batch(template, demos: list[Path], replayed_dir: Path, out_dir: Path, *,
+                      floor_dir: Path | None = None, workers: int = 1, progress: bool = True,
+                      ray: str | None = None) -> BatchReport:
+    """``compare`` (``template``, a ``CompareStage``) of every demo with the replay of its name in
+    ``replayed_dir`` (and the nudged replay of its name in ``floor_dir``); the summary's ``dataset``
+    pools them (module docstring). A demo without a replay is reported as failed."""
+    from ..compare.dataset import dataset_summary, load_mount_samples
+
+    out_dir = _out_folder(out_dir, [*demos, Path(replayed_dir)])
+    report = BatchReport("compare", str(out_dir))
+    jobs, missing = [], []
+    for demo in demos:
+        output = out_dir / f"{demo.stem}.json"
+        replayed = Path(replayed_dir) / demo.name
+        floor = None if floor_dir is None else Path(floor_dir) / demo.name
+        absent = next((p for p in (replayed, floor) if p is not None and not p.is_file()), None)
+        if absent is not None:
+            what = "replay" if absent == replayed else "nudged replay (--floor)"
+            missing.append(EpisodeOutcome(demo.stem, str(demo), str(output), "failed",
+                                          f"{absent}: no {what} of this demo (named like it)"))
+        elif _already_done(output, "compare"):
+            report.episodes.append(EpisodeOutcome(demo.stem, str(demo), str(output), "skipped"))
+        else:
+            fields = {"demo": demo, "replayed": replayed, "floor": floor, "out": output,
+                      "samples_out": _samples_path(output), "plots": None}
+            jobs.append(("compare", template, demo.stem, fields, output))
+    report.episodes += missing
+    report = _execute(report, jobs, workers, progress, ray, write=False)
+    import json
+
+    reports, samples = {}, {}
+    for e in report.episodes:
+        if e.status != "failed":
+            reports[e.name] = json.loads(Path(e.output).read_text())
+            samples[e.name] = load_mount_samples(_samples_path(Path(e.output)))
+    report.dataset = dataset_summary(reports, samples) if reports else None
+    write_text_atomic(out_dir / "batch_compare.json", dumps(report.summary()))
+    return report
+
+
+def _out_folder(out_dir: Path, inputs: list[Path]) -> Path:
+    out_dir = Path(out_dir)
+    for src in inputs:
+        if (src if src.is_dir() else src.parent).resolve() == out_dir.resolve():
+            raise InputError("--out is an input folder; give another folder (inputs are never modified)",
+                             file=str(out_dir))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return out_dir
+
+
+def _execute(report: BatchReport, jobs: list[tuple], workers: int, progress: bool, ray: str | None,
+             write: bool = True) -> BatchReport:
+    """Run ``jobs`` on the chosen executor into ``report`` (sorted by name); write its summary file."""
+    from tqdm import tqdm
+
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    t0 = time.perf_counter()
+    stage = report.stage
     with tqdm(total=len(jobs), desc=f"{stage} dataset", unit="episode", disable=None if progress else True) as bar:
         if ray is not None and jobs:
             for outcome in _ray_results(jobs, ray, workers):
@@ -165,5 +242,6 @@ def run_batch(stage: str, template, inputs: list[Path], out_dir: Path, *, worker
                 bar.update()
     report.episodes.sort(key=lambda e: e.name)
     report.wall_s = time.perf_counter() - t0
-    write_text_atomic(out_dir / f"batch_{stage}.json", dumps(report.summary()))
+    if write:
+        write_text_atomic(Path(report.out) / f"batch_{stage}.json", dumps(report.summary()))
     return report

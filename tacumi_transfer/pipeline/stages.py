@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from .._atomic import output_problem
+from .._atomic import output_problem, write_text_atomic
 from ..conventions import DEFAULT_SMOOTH_HZ, HANDS
 from ..episode.io import EpisodeSource, source_name
 from ..errors import InputError
+from ..jsonio import dumps
 
 PROG = "tacumi-transfer"
 
@@ -416,6 +417,10 @@ class CompareStage:
     floor: EpisodeSource | None = None
     plots: Path | None = None
     bandwidth_hz: float = 4.0
+    out: Path | None = None
+    """Where the report (strict JSON, what ``--json`` prints) is written; None: nowhere."""
+    samples_out: Path | None = None
+    """Where the mount estimate's paired samples are written (``.npz``; a dataset pools them)."""
 
     def command(self) -> str:
         cmd = f"{PROG} compare {_q(source_name(self.demo))} {_q(source_name(self.replayed))}"
@@ -427,6 +432,7 @@ class CompareStage:
             cmd += f" --inject-error {deg:g},{m * 1e3:g},{axis}"
         cmd += f" --floor {_q(source_name(self.floor))}" if self.floor is not None else ""
         cmd += f" --bandwidth {self.bandwidth_hz:g}" if self.bandwidth_hz != 4.0 else ""
+        cmd += f" --out {_q(self.out)}" if self.out is not None else ""
         return cmd + (f" --plots {_q(self.plots)}" if self.plots else "")
 
     def run(self) -> "CompareReport":
@@ -441,7 +447,15 @@ class CompareStage:
         results = compare_episodes(self.demo, self.replayed, rig, inject_error=self.inject_error,
                                    bandwidth_hz=self.bandwidth_hz, floor_replayed=self.floor)
         plots = [str(p) for p in plot_comparison(results, Path(self.plots))] if self.plots else []
-        return CompareReport(self, results, latencies, plots)
+        report = CompareReport(self, results, latencies, plots)
+        if self.samples_out is not None:
+            from ..compare.dataset import save_mount_samples
+
+            save_mount_samples(self.samples_out, {n: r.mount_samples for n, r in results.items()
+                                                  if getattr(r, "mount_samples", None) is not None})
+        if self.out is not None:
+            write_text_atomic(self.out, dumps(report.summary()))
+        return report
 
 
 @dataclass

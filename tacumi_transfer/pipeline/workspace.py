@@ -8,6 +8,8 @@ are::
     sessions/                         synthetic calibration sessions
     <domain>/<domain>_NNNN.h5         demonstrations (handheld, teleop) and manifest.yaml
     <domain>/<stem>_<stage>.h5        per demo: sync, mapped, retimed, replayed, replayed_nudged
+    <domain>_<stage>/<stem>.h5        a whole dataset through a batch stage: mapped, retimed, replayed;
+    <domain>_compared/<stem>.json     and compared (with batch_<stage>.json summaries)
     plots/  report.html  summary.json  replay_3d.html
 """
 
@@ -19,6 +21,7 @@ from pathlib import Path
 from ..episode.manifest import episode_name
 
 DERIVED_STAGES = ("sync", "mapped", "retimed", "replayed", "replayed_nudged")
+BATCH_STAGES = ("mapped", "retimed", "replayed", "compared")
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,12 @@ class Workspace:
             raise ValueError(f"unknown derived stage {stage!r}")
         episode = Path(episode)
         return episode.with_name(f"{episode.stem}_{stage}.h5")
+
+    def batch(self, domain: str, stage: str) -> Path:
+        """The folder a batch stage writes a whole dataset of ``domain`` to (``stage`` in :data:`BATCH_STAGES`)."""
+        if stage not in BATCH_STAGES:
+            raise ValueError(f"unknown batch stage {stage!r}")
+        return self.root / f"{domain}_{stage}"
 
     @property
     def plots(self) -> Path:

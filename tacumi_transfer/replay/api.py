@@ -13,8 +13,10 @@ The robot episode (platform ``sim``, stage record :class:`~tacumi_transfer.episo
 holds per arm the joint states and torques, the raw wrist F/T in {R} (sensor sign: the
 tool on the flange), ``flange_pose`` and ``tcp_pose`` (``T_base_*``, Pinocchio forward
 kinematics of the measured joints), the time map ``demo_time``, the left fingertip's
-tactile images, optionally the third-person camera, the labels on robot time, and every
-task event (grasp caught or missed, release, clip capture) with its robot time.
+tactile images, optionally the third-person camera, the labels on robot time, every
+task event (grasp caught or missed, release, clip capture) with its robot time, and every
+interval where the two arms touch (``arm_contacts``: peak normal force, the links), which
+the handheld demo, having no arm volume, cannot show.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
-from ..episode.stages import EventRecord, GraspRecord, Replayed, Retimed, SkillRecord, base_poses, require_stage
+from ..episode.stages import (ContactRecord, EventRecord, GraspRecord, Replayed, Retimed, SkillRecord, base_poses,
+                              require_stage)
 from ..errors import InputError
 from ..robots import load_robot
 from ..sim.board import BoardLayout, layout_from_dict
@@ -93,6 +96,7 @@ class ReplayResult:
     wall_s: float
     robot_s: float
     task_events: list[EventRecord] = field(default_factory=list)
+    arm_contacts: list[ContactRecord] = field(default_factory=list)
 
     @property
     def real_time_factor(self) -> float:
@@ -102,7 +106,8 @@ class ReplayResult:
         return {"robot_s": self.robot_s, "wall_s": self.wall_s, "real_time_factor": self.real_time_factor,
                 "clips_captured": self.clips,
                 "grasps": [{"time_s": t, "arm": a, "caught": c} for t, a, c in self.caught],
-                "events": [e.model_dump() for e in self.task_events]}
+                "events": [e.model_dump() for e in self.task_events],
+                "arm_contacts": [c.model_dump() for c in self.arm_contacts]}
 
 
 def gripper_events(skills: list[SkillRecord], triggers: dict) -> list[GripperEvent]:
@@ -117,6 +122,24 @@ def gripper_events(skills: list[SkillRecord], triggers: dict) -> list[GripperEve
         if iv.trigger_id in (LOCK, RELEASE):
             events.append(GripperEvent(float(iv.start), "right", iv.trigger_id == LOCK))
     return sorted(events, key=lambda e: e.time)
+
+
+class ContactLog:
+    """The arms' contact per physics step, kept as intervals (gaps up to ``merge_s`` joined)."""
+
+    def __init__(self, merge_s: float = 0.05) -> None:
+        self.merge_s = merge_s
+        self.intervals: list[ContactRecord] = []
+
+    def add(self, t: float, force_n: float, links: list[str]) -> None:
+        if not links:
+            return
+        last = self.intervals[-1] if self.intervals else None
+        if last is not None and t - last.end <= self.merge_s:
+            self.intervals[-1] = ContactRecord(start=last.start, end=t, max_force_n=max(last.max_force_n, force_n),
+                                               links=sorted(set(last.links) | set(links)))
+        else:
+            self.intervals.append(ContactRecord(start=t, end=t, max_force_n=force_n, links=links))
 
 
 def scene_layout(record, path: str, scene: BoardLayout | None) -> BoardLayout:
@@ -197,6 +220,7 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
                    solver_iterations=config.solver_iterations) as world:
         recorder = SensorRecorder(world, RecorderConfig(tactile=config.tactile, camera=config.camera,
                                                         camera_phase_s=0.0), rng)
+        contacts = ContactLog()
         pending = list(events)
         for i in tqdm(range(n_steps), desc="replay", unit="step", disable=not progress, mininterval=1.0):
             t_next = (i + 1) * world.dt
@@ -212,18 +236,20 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
                     world.open_jaw(event.arm)
             k = min(int(round(t_next * 1000.0)), n_traj - 1)
             world.step({a: (traj[a][0][k], traj[a][1][k]) for a in ARMS})
+            contacts.add(world.t, *body.arm_contact())
             recorder.record()
         clips = sorted(world.clipped)
         world_events = list(world.events)
         task_events = [EventRecord(kind=e.kind, hand=e.hand, time=e.time, ok=e.ok, clip=e.clip,
                                    distance_m=e.distance_m) for e in world_events]
     wall = time.perf_counter() - wall0
-    result = ReplayResult(events, caught, clips, wall, n_steps / config.physics_rate_hz, task_events)
+    result = ReplayResult(events, caught, clips, wall, n_steps / config.physics_rate_hz, task_events,
+                          contacts.intervals)
     stage = Replayed(**(record.model_dump() | dict(
         stage="replayed", retimed=path, T_world_base={a: T.tolist() for a, T in T_world_base.items()},
         physics_rate_hz=config.physics_rate_hz, solver_iterations=config.solver_iterations, nudge_m=config.nudge_m,
         clips_captured=clips, grasps=[GraspRecord(time=c[0], arm=c[1], caught=c[2]) for c in caught],
-        events=task_events, real_time_factor=result.real_time_factor,
+        events=task_events, arm_contacts=contacts.intervals, real_time_factor=result.real_time_factor,
         faults=[f"drop-grasp:{a}:{k}" for a, k in config.drop_grasps])))
     episode = Episode(EpisodeMetadata(
         platform="sim", task=meta.task, operator=meta.operator, calibration_ref=meta.calibration_ref,

@@ -157,6 +157,40 @@ def _num(x) -> str:
     return "-" if x is None else f"{x:.1f}"
 
 
+def _components(values) -> str:
+    return ", ".join("n/a" if v is None else f"{v:+.2f}" for v in values)
+
+
+def _dataset(s: dict) -> str:
+    d = s.get("dataset_transfer")
+    if not d or not d.get("dataset"):
+        return ""
+    out = f"<h3>Every handheld demo ({d['demos']}), as a dataset</h3>"
+    cal, inj = d["dataset"].get("calibrated"), d["dataset"].get("injected")
+    if cal is None:
+        return out
+    f, ev = cal["force_nrmse"], cal["events"]
+    out += _kpis([("verdicts (true calibration)", json.dumps(cal["verdicts"])),
+                  ("force NRMSE over demos", f"{_fmt(f['mean'])} +- {'-' if f['sd'] is None else _fmt(f['sd'])}"),
+                  ("task events re-enacted", f"{ev['re_enacted']}/{ev['total']}"),
+                  ("replay real-time factor (median)", f"{_fmt(d['replay'].get('rtf_median'), 2)}x")])
+    rows = []
+    for name, block in (("true calibration", cal), ("injected error", inj)):
+        est = (block or {}).get("calibration_estimate")
+        if est:
+            rows.append([name, est["demos_pooled"], est["samples"], _components(est["rotation_deg"]),
+                         _components(est["offset_mm"]), est["note"]])
+    if rows:
+        out += "<p class=\"note\">The F/T-mount correction pooled over every demo's usable samples " \
+               "(one rig, one mount).</p>" + _table(["comparison", "demos", "samples", "rotation (deg)",
+                                                   "offset (mm)", "note"], rows)
+    per = [[n, v["overall"], v["force_nrmse"], v["skill_median"], v["first_reason"] or ""]
+           for n, v in cal["per_demo"].items()]
+    out += _table(["demo", "verdict", "F NRMSE", "per-skill median", "first reason"], per,
+                  [r[1] or "" for r in per])
+    return out
+
+
 def _segmentation(s: dict, images: dict) -> str:
     g = s.get("segmentation")
     if not g:
@@ -193,7 +227,7 @@ def render_report(summary: dict, images: dict[str, bytes]) -> str:
     body = (f"<h1>tacumi-transfer: will these handheld demos transfer to a robot?</h1>"
             f'<p class="note">Built-in simulated cable-mounting task, seed {summary.get("seed")}; '
             f'wall time {summary.get("wall_time_s", 0):.0f} s on this machine.</p>{head}'
-            + _calibration(s) + _mapping(s) + _wrench(s, images) + _segmentation(s, images)
+            + _calibration(s) + _mapping(s) + _wrench(s, images) + _dataset(s) + _segmentation(s, images)
             + "<h2>Rerun a stage</h2><pre>" + html.escape("\n".join(summary.get("commands", []))) + "</pre>")
     return (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>tacumi-transfer report</title>"
             f"<style>{_STYLE}</style></head><body>{body}<script>{_SCRIPT}</script></body></html>")

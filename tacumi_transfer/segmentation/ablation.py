@@ -27,6 +27,7 @@ from tqdm import tqdm
 from .._atomic import write_text_atomic
 from ..conventions import EVENT_CLASSES
 from ..errors import InputError
+from ..stats import spread
 from .data import load_sequences, select_modalities, write_label_files
 from .features import DIMS, MODALITIES, FeatureConfig, FeatureExtractor
 from .train import (
@@ -62,13 +63,6 @@ OURS = {"name": "ours", "arch": "mstcn_seq", "modalities": ("tactile", "ft", "po
 """Our model's row: the architecture (its recipe in :meth:`TrainConfig.recipe`) and its inputs."""
 
 METRICS = ("accuracy", "non_idle_accuracy", "edit", "f1@10", "f1@25", "f1@50", "boundary_f1")
-
-
-def spread(values: list[float | None]) -> dict:
-    """``{mean, sd, values}`` over seeds: sample standard deviation (ddof 1), None with one value or none."""
-    v = np.array([x for x in values if x is not None], dtype=float)
-    return {"mean": float(v.mean()) if len(v) else None, "sd": float(v.std(ddof=1)) if len(v) > 1 else None,
-            "values": list(values)}
 
 
 def aggregate(scores: list[dict]) -> dict:

@@ -147,6 +147,18 @@ class FrankaPair(Embodiment):
         for arm, (q, dq) in command.items():
             self.arms[arm].command(q, dq)
 
+    def arm_contact(self) -> tuple[float, list[str]]:
+        """Total normal force (N) the two arms press on each other after the last step, and the touching
+        links (``left/<link name>``): the arms' volume, which the handheld demo does not have."""
+        left, right = self.arms["left"], self.arms["right"]
+        points = self.world.bc.getContactPoints(bodyA=left.body, bodyB=right.body)
+        if not points:
+            return 0.0, []
+        names = {a: {i: n for n, i in arm.link_index.items()} for a, arm in self.arms.items()}
+        links = sorted({f"left/{names['left'].get(c[3], c[3])}" for c in points}
+                       | {f"right/{names['right'].get(c[4], c[4])}" for c in points})
+        return float(sum(c[9] for c in points)), links
+
     def robot_readings(self):
         out = {}
         for name, arm in self.arms.items():
