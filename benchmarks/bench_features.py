@@ -25,19 +25,11 @@ from torch import nn
 from tacumi_transfer.segmentation.features import FeatureConfig, FeatureExtractor, camera_encoder, tactile_encoder
 
 
-def _baseline(encoder: nn.Module, images: np.ndarray, size: int, batch: int = 64) -> np.ndarray:
+def _encode(encoder: nn.Module, images: np.ndarray, size: int, batch: int = 64, channels_last: bool = False,
+            mode=torch.inference_mode) -> np.ndarray:
+    """The extractor's resize-normalise-encode loop, with the levers weighed (``mode``: autograd off how)."""
     out = []
-    with torch.no_grad():
-        for i in range(0, len(images), batch):
-            x = torch.as_tensor(images[i:i + batch]).permute(0, 3, 1, 2).float() / 255.0
-            x = nn.functional.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)
-            out.append(encoder((x - 0.45) / 0.225).numpy())
-    return np.concatenate(out)
-
-
-def _variant(encoder: nn.Module, images: np.ndarray, size: int, batch: int, channels_last: bool) -> np.ndarray:
-    out = []
-    with torch.inference_mode():
+    with mode():
         for i in range(0, len(images), batch):
             x = torch.as_tensor(images[i:i + batch]).permute(0, 3, 1, 2).float() / 255.0
             x = nn.functional.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)
@@ -73,13 +65,13 @@ def main() -> None:
         torch.manual_seed(0 if name == "tactile" else 1)  # as FeatureExtractor seeds each encoder
         enc = build().eval()
         images = inputs[name]
-        base_s, ref = _timed(lambda: _baseline(enc, images, args.size), args.repeats)
+        base_s, ref = _timed(lambda: _encode(enc, images, args.size, mode=torch.no_grad), args.repeats)
         res = {"baseline": {"frames_per_s": args.frames / base_s}}
         for label, batch, cl in (("inference_mode", 64, False), ("batch_256", 256, False),
                                  ("channels_last", 64, True), ("channels_last_batch_256", 256, True)):
             if cl:
                 enc = enc.to(memory_format=torch.channels_last)
-            s, y = _timed(lambda b=batch, c=cl: _variant(enc, images, args.size, b, c), args.repeats)
+            s, y = _timed(lambda b=batch, c=cl: _encode(enc, images, args.size, b, c), args.repeats)
             res[label] = {"frames_per_s": args.frames / s, "max_abs_diff": float(np.abs(y - ref).max())}
             enc = enc.to(memory_format=torch.contiguous_format)
         extractor = FeatureExtractor(FeatureConfig(modalities=(name,), image_size=args.size))

@@ -250,7 +250,7 @@ def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, com
     time): the first demo's comparison carries the repeatability floor.
     """
     from .episode.manifest import read_manifest
-    from .pipeline.batch import run_batch, run_compare_batch
+    from .pipeline.batch import INPUT_FIELD, run_batch, run_compare_batch
 
     hand = ws.dataset("handheld")
     demos = read_manifest(hand).files(hand)
@@ -266,8 +266,8 @@ def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, com
         report = run_batch(stage, template, inputs, folders[folder], workers=workers, progress=False)
         out[stage] = {k: report.summary()[k] for k in ("done", "skipped", "failed", "wall_s")}
         out[stage]["failures"] = [f"{e.name}: {e.error}" for e in report.failed]
-        field = {"map": "episode", "retime": "mapped", "replay": "retimed"}[stage]
-        commands.append(replace(template, **{field: source, "out": folders[folder]}).command() + f" --workers {workers}")
+        commands.append(replace(template, **{INPUT_FIELD[stage]: source, "out": folders[folder]}).command()
+                        + f" --workers {workers}")
         inputs, source = [folders[folder] / d.name for d in demos], folders[folder]
     replays = [e.summary for e in report.episodes if e.summary]
     out["replay"]["rtf_median"] = float(np.median([r["real_time_factor"] for r in replays])) if replays else None

@@ -95,14 +95,20 @@ def run_dataset(stage: str, template, source: str, args) -> int:
     """Batch mode of ``map``/``retime``/``replay``: every episode of the folder ``source`` into the folder ``--out``."""
     from ..pipeline.batch import run_batch
 
+    out = dataset_out(args, stage, source)
+    report = run_batch(stage, template, episode_paths(source), out, workers=getattr(args, "workers", 1), progress=not args.json,
+                       ray=getattr(args, "ray", None))
+    return finish_batch(report, args, out)
+
+
+def dataset_out(args, stage: str, source: str) -> Path:
+    """The ``--out`` folder of a batch run over the dataset folder ``source``, checked before any work."""
     if args.out is None:
         raise InputError(f"a dataset folder needs --out FOLDER for the {stage} outputs", file=source)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {str(out)!r} is a file; a dataset's outputs go to a folder", file=source)
-    report = run_batch(stage, template, episode_paths(source), out, workers=getattr(args, "workers", 1), progress=not args.json,
-                       ray=getattr(args, "ray", None))
-    return finish_batch(report, args, out)
+    return out
 
 
 def finish_batch(report, args, out: Path, lines: list[str] | None = None) -> int:

@@ -72,6 +72,8 @@ def _inject(text: str | None):
 
 
 def cmd_compare(args) -> int:
+    from ..compare.mount import components_text
+
     if is_dataset(args.demo):
         return _compare_dataset(args)
     check_single_out(args.out)
@@ -94,9 +96,8 @@ def cmd_compare(args) -> int:
         robot = "-" if e.robot_t is None else f"{e.robot_t:7.2f}"
         print(f"  demo {e.demo_t:7.2f} s  robot {robot} s  {e.hand:5s} {e.kind:7s} {e.status:12s} {e.note}")
     for name, est in ((n, r.calibration_estimate) for n, r in results.items() if r.calibration_estimate is not None):
-        fmt = lambda v: "n/a" if v is None else f"{v:+.2f}"  # noqa: E731
-        print(f"{name} mount correction: rotation [{', '.join(fmt(v) for v in est.rotation_deg)}] deg, offset "
-              f"[{', '.join(fmt(v) for v in est.offset_mm)}] mm ({est.note})")
+        print(f"{name} mount correction: rotation [{components_text(est.rotation_deg)}] deg, offset "
+              f"[{components_text(est.offset_mm)}] mm ({est.note})")
     for name, r in results.items():
         o, per_skill = r.overall, r.skill_force_nrmse()
         print(f"{name}: force NRMSE {o.force_nrmse:.3f} (per skill: median {per_skill['median']:.3f}, "
@@ -126,26 +127,22 @@ def cmd_compare(args) -> int:
     return EXIT_OK
 
 
-def _components(values) -> str:
-    return ", ".join("n/a" if v is None else f"{v:+.2f}" for v in values)
-
-
 def _compare_dataset(args) -> int:
     """``compare DEMOS/ REPLAYS/ --out OUT/``: every demo against the replay of its name, pooled."""
+    from ..compare.mount import components_text
     from ..pipeline.batch import run_compare_batch
-    from .common import episode_paths, finish_batch
+    from .common import dataset_out, episode_paths, finish_batch
 
     for flag, value in (("replayed", args.replayed), ("--floor", args.floor)):
         if value is not None and not Path(value).is_dir():
             raise InputError(f"with a folder of demos, {flag} is a folder of their replays (named like the demos)",
                              file=value)
-    if args.out is None or (Path(args.out).exists() and not Path(args.out).is_dir()):
-        raise InputError("a folder of demos needs --out FOLDER for the per-demo reports", file=args.demo)
+    out = dataset_out(args, "compare", args.demo)
     if args.plots:
         raise InputError("--plots draws one demo's comparison; give one demo and its replay", file=args.demo)
     template = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
                             _inject(args.inject_error), None, None, args.bandwidth)
-    report = run_compare_batch(template, episode_paths(args.demo), Path(args.replayed), Path(args.out),
+    report = run_compare_batch(template, episode_paths(args.demo), Path(args.replayed), out,
                                floor_dir=None if args.floor is None else Path(args.floor), workers=args.workers,
                                progress=not args.json, ray=args.ray)
     lines = []
@@ -158,9 +155,9 @@ def _compare_dataset(args) -> int:
                      f"{f['median']:.3f}); task events re-enacted {ev['re_enacted']}/{ev['total']}")
         if est is not None:
             lines.append(f"  pooled mount correction ({est['demos_pooled']} demos): rotation "
-                         f"[{_components(est['rotation_deg'])}] deg, offset [{_components(est['offset_mm'])}] mm "
+                         f"[{components_text(est['rotation_deg'])}] deg, offset [{components_text(est['offset_mm'])}] mm "
                          f"({est['note']})")
-    return finish_batch(report, args, Path(args.out), lines)
+    return finish_batch(report, args, out, lines)
 
 
 def cmd_view(args) -> int:

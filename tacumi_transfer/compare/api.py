@@ -225,25 +225,26 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
             comparison.verdict = transfer_verdict(comparison.skills, checks, transfer,
                                                   comparison.extra.get("floor", {}).get("per_skill"),
                                                   limits_reason(limits, len(limited)))
-            comparison.extra["re_enactable"] = re_enactable(comparison, checks, limits, thresholds)
-            comparison.mount_samples = comparison_mount_samples(comparison, rigs[name], checks, limits)
+            keep = re_enacted_samples(comparison, checks, limits)
+            comparison.extra["re_enactable"] = re_enactable(comparison, keep, thresholds)
+            comparison.mount_samples = comparison_mount_samples(comparison, rigs[name], keep)
             comparison.calibration_estimate = estimate_mount(comparison.mount_samples, mount)
     return out
 
 
-def _re_enacted_mask(comparison: WrenchComparison, checks: list[EventCheck], limits: list[LimitCheck]) -> np.ndarray:
+def re_enacted_samples(comparison: WrenchComparison, checks: list[EventCheck],
+                       limits: list[LimitCheck]) -> np.ndarray:
     """(M,) the compared samples the robot re-enacts: before the first failed task event, outside every cell limit."""
     failure = first_failure(checks)
     keep = outside_limits(comparison.demo_time, limits)
     return keep if failure is None else keep & (comparison.demo_time < failure.demo_t)
 
 
-def re_enactable(comparison: WrenchComparison, checks: list[EventCheck], limits: list[LimitCheck],
-                 thresholds: VerdictThresholds | None = None) -> dict:
-    """The force NRMSE where the robot re-enacts the demo (no failed event, no cell limit): the replay's
-    fidelity, beside the whole recording's. Normalised by the whole demo's ranges, as the overall figure."""
+def re_enactable(comparison: WrenchComparison, keep: np.ndarray, thresholds: VerdictThresholds | None = None) -> dict:
+    """The force NRMSE over the samples ``keep`` (:func:`re_enacted_samples`: no failed event, no cell limit),
+    the replay's fidelity beside the whole recording's; normalised by the whole demo's ranges, as the overall
+    figure. The skill median is over the skills no failed event or cell limit marked."""
     thresholds = thresholds or VerdictThresholds()
-    keep = _re_enacted_mask(comparison, checks, limits)
     skills = [s for s in comparison.skills if not s.note]
     out = {"samples": int(keep.sum()), "of_samples": len(keep), "skills": len(skills),
            "of_skills": len(comparison.skills), "force_nrmse": None, "skill_median": None}
@@ -257,11 +258,9 @@ def re_enactable(comparison: WrenchComparison, checks: list[EventCheck], limits:
     return out
 
 
-def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, checks: list[EventCheck],
-                             limits: list[LimitCheck] = ()) -> MountSamples:
-    """The comparison's paired samples for the mount estimate: up to the first failed task event, outside the
-    robot cell's limits (:mod:`.embodiment`)."""
-    keep = _re_enacted_mask(comparison, checks, list(limits))
+def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, keep: np.ndarray) -> MountSamples:
+    """The comparison's paired samples ``keep`` for the mount estimate (:func:`re_enacted_samples`: up to the
+    first failed task event, outside the robot cell's limits, :mod:`.embodiment`)."""
     from ..replay.wrench import ROBOT_SENSOR_FRAME
     from ..robots import default_gripper
 

@@ -111,6 +111,11 @@ class MountEstimate:
         return C
 
 
+def components_text(values: list[float | None]) -> str:
+    """``+0.12, n/a, -3.40``: an estimate's components, ``n/a`` where not identifiable."""
+    return ", ".join("n/a" if v is None else f"{v:+.2f}" for v in values)
+
+
 def mount_samples(demo_G: np.ndarray, replay_R: np.ndarray, T_tcp_G: np.ndarray, T_tcp_R: np.ndarray,
                   time: np.ndarray) -> MountSamples:
     """Pair the demo's wrench in {G} (through the believed ``T_tcp_G``) with the replay's in {R} (through the

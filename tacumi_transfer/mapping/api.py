@@ -72,8 +72,7 @@ class ArmMapping:
         through the null space to keep the pose, a motion the hand never made), merged across gaps up to
         ``merge_s``; each run with its kind (the worst of its frames) and the joints at their limits."""
         ik = self.ik
-        rank = np.zeros(len(ik.q), dtype=int)
-        rank[ik.at_limit.any(axis=1)] = 1
+        rank = ik.strained.astype(int)  # 1: a joint at its limit (jumps are raised to 3 below)
         rank[~ik.reached] = 2
         rank[ik.jumps] = 3
         kinds = {1: "joint_limit", 2: "unreachable", 3: "reconfiguration"}

@@ -45,10 +45,8 @@ def score_placement(arm: RobotModel, T_world_base: np.ndarray, T_world_tcp: np.n
     targets = np.linalg.inv(T_world_base) @ T_world_tcp
     result = solver.solve_trajectory(targets, arm.q_home)
     manip = min(arm.manipulability(q) for q in result.q[:: max(1, len(result.q) // 20)])
-    limited = result.at_limit.any(axis=1)
-    limited[result.jumps] = True
     margin = float(np.minimum(result.q - arm.q_min, arm.q_max - result.q).min())
-    return PlacementScore(T_world_base, result.reached_fraction, manip, int(limited.sum()), margin)
+    return PlacementScore(T_world_base, result.reached_fraction, manip, int(result.strained.sum()), margin)
 
 
 def search_placement(arm: RobotModel, T_world_tcp: np.ndarray, *, center_xy, yaw0: float,

@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 
 from .._atomic import write_text_atomic
+from ..compare.mount import components_text
 from ..jsonio import dumps
 
 _STYLE = """
@@ -157,10 +158,6 @@ def _num(x) -> str:
     return "-" if x is None else f"{x:.1f}"
 
 
-def _components(values) -> str:
-    return ", ".join("n/a" if v is None else f"{v:+.2f}" for v in values)
-
-
 def _dataset(s: dict) -> str:
     d = s.get("dataset_transfer")
     if not d or not d.get("dataset"):
@@ -178,8 +175,8 @@ def _dataset(s: dict) -> str:
     for name, block in (("true calibration", cal), ("injected error", inj)):
         est = (block or {}).get("calibration_estimate")
         if est:
-            rows.append([name, est["demos_pooled"], est["samples"], _components(est["rotation_deg"]),
-                         _components(est["offset_mm"]), est["note"]])
+            rows.append([name, est["demos_pooled"], est["samples"], components_text(est["rotation_deg"]),
+                         components_text(est["offset_mm"]), est["note"]])
     if rows:
         out += "<p class=\"note\">The F/T-mount correction pooled over every demo's usable samples " \
                "(one rig, one mount).</p>" + _table(["comparison", "demos", "samples", "rotation (deg)",

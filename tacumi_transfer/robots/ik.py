@@ -55,6 +55,14 @@ class IkTrajectory:
     """Frame indices where the joint change from the previous frame exceeds ``max_step_rad``."""
 
     @property
+    def strained(self) -> np.ndarray:
+        """(N,) frames with a joint held at its bound or a joint jump into them: where the arm does not move
+        as the target path does, though it may still reach it."""
+        out = self.at_limit.any(axis=1)
+        out[self.jumps] = True
+        return out
+
+    @property
     def reached_fraction(self) -> float:
         return float(self.reached.mean()) if len(self.reached) else 0.0
 
