@@ -42,3 +42,16 @@ def test_tcp_lies_between_the_fingertip_pads_on_the_tool_axis():
     T = default_gripper().T("handle", "tcp")
     np.testing.assert_allclose(T[:3, :3], np.eye(3))
     assert T[0, 3] == pytest.approx(0.0) and T[1, 3] == pytest.approx(0.0) and 0.15 < T[2, 3] < 0.25
+
+
+def test_regression_the_assembled_urdf_folder_is_removed_when_the_process_exits():
+    # every process that built a robot for the simulator used to leave a tacumi-panda-* folder in /tmp
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import os\nfrom tacumi_transfer.robots.urdf import robot_urdf_path\n"
+            "p = robot_urdf_path('panda')\nassert p.is_file()\n"
+            "if os.fork() == 0:\n    raise SystemExit(0)\nos.wait()\nassert p.is_file()\nprint(p)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert not Path(out.stdout.strip()).parent.exists()

@@ -23,7 +23,12 @@ from tacumi_transfer.segmentation.metrics import (
     f_counts,
     segments,
 )
-from tacumi_transfer.segmentation.models import build_model, smoothing_loss
+from tacumi_transfer.segmentation.models import (
+    build_model,
+    dilated_conv,
+    pointwise,
+    smoothing_loss,
+)
 from tacumi_transfer.segmentation.train import (
     Sequence,
     TrainConfig,
@@ -106,10 +111,25 @@ def test_windows_cover_every_frame_including_the_tail():
     assert starts.tolist() == [0, 10, 20, 23]
 
 
-@pytest.mark.parametrize("arch", ["bilstm", "tcn", "transformer", "mstcn"])
+@pytest.mark.parametrize("arch", ["bilstm", "tcn", "transformer", "mstcn", "mstcn_seq"])
 def test_model_output_shapes(arch):
     model = build_model(arch, 532, 5)
     assert model(torch.randn(3, 50, 532)).shape == (3, 50, 5)
+
+
+@pytest.mark.parametrize("length,dilation", [(50, 1), (50, 16), (7, 16), (1153, 512)])
+def test_time_major_convolutions_equal_torch_conv1d(length, dilation):
+    # the layers run as matrix products over shifted copies; torch's conv1d is the reference,
+    # including sequences shorter than the dilation (every tap outside the sequence is zero)
+    torch.manual_seed(length + dilation)
+    conv = torch.nn.Conv1d(8, 6, 3, padding=dilation, dilation=dilation)
+    one = torch.nn.Conv1d(8, 6, 1)
+    x = torch.randn(2, length, 8)
+    with torch.no_grad():
+        expected = conv(x.transpose(1, 2)).transpose(1, 2)
+        np.testing.assert_allclose(dilated_conv(x, conv).numpy(), expected.numpy(), atol=1e-5)
+        np.testing.assert_allclose(pointwise(x, one).numpy(), one(x.transpose(1, 2)).transpose(1, 2).numpy(),
+                                   atol=1e-5)
 
 
 def test_camera_encoder_uses_groupnorm_and_spatial_softmax():

@@ -14,6 +14,9 @@ get a tiny one (PyBullet would give them 1 kg).
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 from functools import lru_cache
@@ -78,8 +81,13 @@ def build_robot_urdf(robot: str = "panda") -> str:
 
 @lru_cache(maxsize=None)
 def robot_urdf_path(robot: str = "panda") -> Path:
-    """The assembled URDF, written once per process to a private temporary folder."""
+    """The assembled URDF, written once per process to a private temporary folder that is removed at exit.
+
+    The simulator and Pinocchio read the file when they load it, so nothing needs it after the
+    process ends; a forked worker inherits the path and leaves the removal to its parent."""
     folder = Path(tempfile.mkdtemp(prefix=f"tacumi-{robot}-"))
+    owner = os.getpid()
+    atexit.register(lambda: os.getpid() == owner and shutil.rmtree(folder, ignore_errors=True))
     path = folder / f"{robot}_tacumi.urdf"
     path.write_text(build_robot_urdf(robot))
     return path

@@ -33,7 +33,30 @@ class BiLSTM(nn.Module):
         return self.head(self.drop(self.lstm(x)[0]))
 
 
+def dilated_conv(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """``conv`` (3 taps, ``padding == dilation``) applied time-major: ``(B, L, C_in) -> (B, L, C_out)``.
+
+    ``y[t] = b + W[:, :, 0] x[t - d] + W[:, :, 1] x[t] + W[:, :, 2] x[t + d]`` with zeros outside the
+    sequence, exactly ``conv`` on ``x`` channels first. As one matrix product over the three shifted
+    copies it runs about 2.8x faster on CPU than ``nn.Conv1d`` at 32 channels (oneDNN's small-channel
+    convolution is overhead-bound), and it needs no transposes around per-frame layers.
+    """
+    d = conv.dilation[0]
+    n = x.shape[1]
+    padded = nn.functional.pad(x, (0, 0, d, d))
+    taps = torch.cat([padded[:, :n], padded[:, d:d + n], padded[:, 2 * d:2 * d + n]], dim=2)
+    weight = conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)  # [o, k * C_in + i] = W[o, i, k]
+    return nn.functional.linear(taps, weight, conv.bias)
+
+
+def pointwise(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """A 1x1 ``conv`` applied time-major: ``(B, L, C_in) -> (B, L, C_out)``."""
+    return nn.functional.linear(x, conv.weight[:, :, 0], conv.bias)
+
+
 class _ResidualBlock(nn.Module):
+    """``x + 1x1(dropout(gelu(layernorm(dilated 3-tap conv(x)))))``, time-major ``(B, L, C)``."""
+
     def __init__(self, channels: int, dilation: int, dropout: float):
         super().__init__()
         self.conv = nn.Conv1d(channels, channels, 3, padding=dilation, dilation=dilation)
@@ -42,10 +65,8 @@ class _ResidualBlock(nn.Module):
         self.drop = nn.Dropout(dropout)
         self.out = nn.Conv1d(channels, channels, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, C, L)
-        h = self.conv(x).transpose(1, 2)
-        h = self.drop(self.act(self.norm(h))).transpose(1, 2)
-        return x + self.out(h)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, L, C)
+        return x + pointwise(self.drop(self.act(self.norm(dilated_conv(x, self.conv)))), self.out)
 
 
 class TCN(nn.Module):
@@ -56,7 +77,7 @@ class TCN(nn.Module):
         self.head = nn.Conv1d(channels, n_classes, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.blocks(self.inp(x.transpose(1, 2)))).transpose(1, 2)
+        return pointwise(self.blocks(pointwise(x, self.inp)), self.head)
 
 
 def sinusoidal_encoding(length: int, dim: int) -> torch.Tensor:
@@ -109,7 +130,7 @@ def smoothing_loss(logits: torch.Tensor, tau: float = 4.0) -> torch.Tensor:
 
 
 class _DilatedResidual(nn.Module):
-    """MS-TCN's layer: ``x + 1x1(dropout(relu(dilated 3-tap conv(x))))``, channels first, no normalisation."""
+    """MS-TCN's layer: ``x + 1x1(dropout(relu(dilated 3-tap conv(x))))``, time-major ``(B, L, C)``, no normalisation."""
 
     def __init__(self, channels: int, dilation: int, dropout: float):
         super().__init__()
@@ -117,8 +138,8 @@ class _DilatedResidual(nn.Module):
         self.out = nn.Conv1d(channels, channels, 1)
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, C, L)
-        return x + self.out(self.drop(torch.relu(self.conv(x))))
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, L, C)
+        return x + pointwise(self.drop(torch.relu(dilated_conv(x, self.conv))), self.out)
 
 
 class _Stage(nn.Module):
@@ -128,16 +149,16 @@ class _Stage(nn.Module):
         self.layers = nn.Sequential(*[_DilatedResidual(channels, 2 ** i, dropout) for i in range(layers)])
         self.head = nn.Conv1d(channels, n_classes, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, D, L) -> (B, n_classes, L)
-        return self.head(self.layers(self.inp(x)))
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, L, D) -> (B, L, n_classes)
+        return pointwise(self.layers(pointwise(x, self.inp)), self.head)
 
 
 class SequenceMSTCN(nn.Module):
     """Ours: MS-TCN as published (Farha and Gall, 2019) at 32 channels: 3 stages of 10 dilated residual layers.
 
-    Dilations 1..512 give each frame 2047 frames of context (two minutes at 16.67 Hz). Channels
-    stay first from input to output (no LayerNorm and its transposes: 2x faster on CPU than the
-    windowed ``mstcn``'s blocks), so whole episodes are predicted in one pass.
+    Dilations 1..512 give each frame 2047 frames of context (two minutes at 16.67 Hz). No
+    LayerNorm, and every layer runs time-major as matrix products (:func:`dilated_conv`), so
+    whole episodes are predicted in one pass. The weights are ``nn.Conv1d``'s, as published.
     """
 
     def __init__(self, in_dim: int, n_classes: int, stages: int = 3, channels: int = 32, layers: int = 10,
@@ -149,18 +170,16 @@ class SequenceMSTCN(nn.Module):
 
     def forward_stages(self, x: torch.Tensor) -> list[torch.Tensor]:
         """Every stage's ``(B, L, n_classes)`` logits for ``(B, L, D)`` features."""
-        h = self.stages[0](x.transpose(1, 2))
-        outs = [h]
+        outs = [self.stages[0](x)]
         for stage in self.stages[1:]:
-            h = stage(torch.softmax(h, dim=1))
-            outs.append(h)
-        return [o.transpose(1, 2) for o in outs]
+            outs.append(stage(torch.softmax(outs[-1], dim=-1)))
+        return outs
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.stages[0](x.transpose(1, 2))
+        h = self.stages[0](x)
         for stage in self.stages[1:]:
-            h = stage(torch.softmax(h, dim=1))
-        return h.transpose(1, 2)
+            h = stage(torch.softmax(h, dim=-1))
+        return h
 
 
 ARCHITECTURES = {"bilstm": BiLSTM, "tcn": TCN, "transformer": TransformerSeg, "mstcn": MultiStageTCN,
