@@ -213,3 +213,21 @@ def test_the_viewer_server_listens_on_loopback_only_and_ends_with_its_parent_on_
     finally:
         if parent.poll() is None:
             parent.kill()
+
+
+def test_regression_json_stdout_carries_no_simulator_banner_while_python_stdout_points_at_stderr():
+    # `demo --json` sends Python's stdout to stderr; the simulator's C-level "argv[0]=" went to
+    # file descriptor 1 all the same, one line per simulated episode, ahead of the JSON
+    code = textwrap.dedent("""
+        import contextlib, sys
+        from tacumi_transfer.sim.scene import CableWorld
+        from tacumi_transfer.sim.board import sample_board_layout
+        import numpy as np
+        with contextlib.redirect_stdout(sys.stderr):
+            CableWorld(sample_board_layout(np.random.default_rng(0)), settle_s=0.0).bc.disconnect()
+            print("progress text")
+        print('{"ok": true}')
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    assert out.stdout == '{"ok": true}\n'
+    assert "progress text" in out.stderr

@@ -186,3 +186,24 @@ def test_jerk_stays_within_the_limit_where_plain_topp_ra_breaks_it(retimed):
     plain, _, _ = reference(path_spline(t, Q), *sample_profile(profile))
     assert check_limits(plain[:, :7], limits=limits).jerk > 1.0
     assert check_limits(traj.q["left"], limits=limits).jerk <= 1.0 + 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_an_interrupted_execution_comes_to_rest_within_the_limits_from_every_sample(seed):
+    # Ctrl-C mid-motion: holding the last command would be a velocity step (libfranka's discontinuity
+    # reflex, and franky-sim's arm carried on at ~4 mrad/s); the stop continues from the command's state
+    from tacumi_transfer.execution.franka import DT, ExecutionPlan, stop_commands
+
+    model = load_robot("panda")
+    q0 = model.q_home
+    q, _, _ = state_to_state(model.limits, q0, q0 + np.random.default_rng(seed).uniform(-0.8, 0.8, 7))
+    plan = ExecutionPlan("plan.h5", "right", "panda", np.arange(len(q)) * DT, q, record=None)
+    moving = 0
+    for sent in range(1, len(q) + 1):
+        path = np.vstack([q[:sent], stop_commands(plan, sent, model.limits)])
+        ratios = check_limits(path, DT, model.limits)
+        assert max(ratios.velocity, ratios.acceleration, ratios.jerk) <= 1 + 1e-6, sent
+        assert np.abs(path[-1] - path[-2]).max() / DT < 0.02, sent  # at rest at the end
+        assert len(path) - sent <= 1000
+        moving += np.abs(q[sent - 1] - q[max(sent - 2, 0)]).max() / DT > 0.5
+    assert moving > len(q) / 2  # most stops began at speed

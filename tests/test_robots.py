@@ -45,13 +45,23 @@ def test_tcp_lies_between_the_fingertip_pads_on_the_tool_axis():
 
 
 def test_regression_the_assembled_urdf_folder_is_removed_when_the_process_exits():
-    # every process that built a robot for the simulator used to leave a tacumi-panda-* folder in /tmp
+    # every process that built a robot for the simulator used to leave a tacumi-panda-* folder in /tmp:
+    # the parent's is removed at its exit (not at a forked child's), a pool worker's at the worker's exit
     import subprocess
     import sys
     from pathlib import Path
 
-    code = ("import os\nfrom tacumi_transfer.robots.urdf import robot_urdf_path\n"
-            "p = robot_urdf_path('panda')\nassert p.is_file()\n"
-            "if os.fork() == 0:\n    raise SystemExit(0)\nos.wait()\nassert p.is_file()\nprint(p)")
+    code = ("import os, multiprocessing as mp\nfrom concurrent.futures import ProcessPoolExecutor\n"
+            "from tacumi_transfer.robots.urdf import robot_urdf_path\n"
+            "def build(_):\n    return str(robot_urdf_path('panda'))\n"
+            "if __name__ == '__main__':\n"  # the toolkit's pools: workers leave at shutdown, not killed
+            "    with ProcessPoolExecutor(1, mp_context=mp.get_context('fork')) as pool:\n"
+            "        worker = list(pool.map(build, [0]))[0]\n"
+            "    p = robot_urdf_path('panda')\n"
+            "    if os.fork() == 0:\n        raise SystemExit(0)\n"
+            "    os.wait()\n    assert p.is_file()\n    print(p)\n    print(worker)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert not Path(out.stdout.strip()).parent.exists()
+    parent, worker = out.stdout.split()
+    assert parent != worker
+    assert not Path(parent).parent.exists()
+    assert not Path(worker).parent.exists()

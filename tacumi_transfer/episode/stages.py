@@ -212,6 +212,8 @@ class Executed(Retimed):
     commands_planned: Annotated[int, Field(ge=0)]
     commands_sent: Annotated[int, Field(ge=0)]
     completed: bool
+    stop_commands: Annotated[int, Field(ge=0)] = 0
+    """Commands of the controlled stop after an interruption (1 kHz, not in the recording's streams)."""
     stopped: str | None = None
     """Why the run ended early: ``interrupted`` (Ctrl-C) or the libfranka error line."""
     tracking: TrackingStats | None = None

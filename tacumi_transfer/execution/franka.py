@@ -17,8 +17,9 @@ The path from ``retime`` to the arm (``execute``):
    1 kHz); the last command carries ``motion_finished``. Recorded each cycle: q, dq, q_d, tau_J,
    both external wrench estimates (``O_F_ext_hat_K``, ``K_F_ext_hat_K``), the command sent, the
    tracking error (command minus q) and the control period libfranka reports (> 1 ms: lost cycles).
-4. **Stop**: Ctrl-C sends a ``motion_finished`` command holding the last commanded posture and
-   keeps the recording; a libfranka error (reflex, network) ends the run with one line, the
+4. **Stop**: Ctrl-C brings the arm to rest from the last command's velocity and acceleration
+   along a jerk-limited ruckig stop (:func:`stop_commands`; holding the last posture while moving
+   is a velocity step), ends the motion with ``motion_finished`` and keeps the recording; a libfranka error (reflex, network) ends the run with one line, the
    recording up to it kept (:class:`ExecutionStopped` carries it).
 
 The robot side talks through :class:`FrankaClient`; :class:`PylibfrankaClient` is libfranka's
@@ -228,20 +229,20 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
             progress: bool = False, on_start=None) -> ExecutionResult:
     """Pre-flight, then stream ``plan`` through ``client``; returns the recorded robot episode.
 
-    A Ctrl-C stops the arm (``motion_finished`` at the last command) and re-raises after the result is
-    attached to the ``KeyboardInterrupt`` (``exc.result``); a libfranka error raises
+    A Ctrl-C brings the arm to rest (:func:`stop_commands`, ``motion_finished`` on the last) and re-raises
+    after the result is attached to the ``KeyboardInterrupt`` (``exc.result``); a libfranka error raises
     :class:`ExecutionStopped` with the partial result. ``on_start()`` is called once the pre-flight
     has passed, just before the first command.
     """
     info = client.info()
-    preflight(plan, info, start_tolerance_rad=start_tolerance_rad)
+    model = preflight(plan, info, start_tolerance_rad=start_tolerance_rad)
     if on_start is not None:
         on_start()
     n = len(plan.q)
     log = {k: [] for k in STATE_KEYS}
     log["command"] = []
     errors = client.errors() if hasattr(client, "errors") else ()
-    stopped, sent = None, 0
+    stopped, sent, stop_sent = None, 0, 0
     bar = None
     if progress:
         from tqdm import tqdm
@@ -262,8 +263,11 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     except KeyboardInterrupt as exc:
         interrupted = exc
         stopped = "interrupted"
-        try:  # hold the last commanded posture and end the motion
-            client.step(plan.q[max(sent - 1, 0)], finished=True)
+        try:  # bring the arm to rest under its limits from the last command, then end the motion
+            ramp = stop_commands(plan, sent, model.limits)
+            for k, q_k in enumerate(ramp):
+                client.step(q_k, finished=k == len(ramp) - 1)
+                stop_sent += 1
         except BaseException:  # the robot may already have stopped; the recording matters more
             pass
     except errors as exc:
@@ -273,7 +277,7 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
             bar.close()
         client.close()
     wall = time.perf_counter() - t0
-    result = _result(plan, info, log, sent, stopped, robot_ip, wall)
+    result = _result(plan, info, log, sent, stopped, robot_ip, wall, stop_sent)
     if interrupted is not None:
         interrupted.result = result
         raise interrupted
@@ -282,8 +286,21 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     return result
 
 
+def stop_commands(plan: ExecutionPlan, sent: int, limits) -> np.ndarray:
+    """Joint positions ``(M, dof)`` at 1 kHz from the ``sent``-th command's state (velocity and acceleration by
+    second-order backward differences of the plan) to rest under ``limits``
+    (:func:`~tacumi_transfer.retiming.guard.stop_from`)."""
+    from ..retiming.guard import stop_from
+
+    k = max(sent - 1, 0)
+    q = plan.q[[max(k - i, 0) for i in range(4)]]  # q_k, q_k-1, q_k-2, q_k-3 (the start repeats: at rest)
+    dq = (3 * q[0] - 4 * q[1] + q[2]) / (2 * DT)
+    ddq = (2 * q[0] - 5 * q[1] + 4 * q[2] - q[3]) / DT ** 2
+    return stop_from(limits, q[0], dq, ddq, DT)
+
+
 def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped: str | None, robot_ip: str,
-            wall: float) -> ExecutionResult:
+            wall: float, stop_sent: int = 0) -> ExecutionResult:
     n = len(plan.q)
     arrays = {k: np.asarray(v, dtype=float) for k, v in log.items()}
     tracking, lost = None, 0
@@ -297,7 +314,7 @@ def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped:
     base = plan.record.model_dump(exclude={"stage"})
     record = Executed(**base, retimed=plan.source, arm=plan.arm, robot_ip=robot_ip,
                       libfranka_version=info.libfranka_version, skill=plan.skill, commands_planned=n,
-                      commands_sent=sent, completed=stopped is None and sent == n, stopped=stopped, tracking=tracking,
+                      commands_sent=sent, stop_commands=stop_sent, completed=stopped is None and sent == n, stopped=stopped, tracking=tracking,
                       lost_cycles=lost, real_time_factor=float(sent * DT / wall) if wall > 0 else 0.0)
     meta = EpisodeMetadata(platform="sim", task="cable_mounting", episode_id=f"{Path(plan.source).stem}_executed",
                            extra={"executed_on": robot_ip}, stage=record)

@@ -65,3 +65,33 @@ def state_to_state(limits: JointLimits, q0, q1, dt: float = 1e-3) -> tuple[np.nd
     samples = [traj.at_time(min(k * dt, traj.duration)) for k in range(n)]
     q, dq, ddq = (np.array([s[i] for s in samples]) for i in range(3))
     return q, dq, ddq
+
+
+def stop_from(limits: JointLimits, q, dq, ddq, dt: float = 1e-3, *, margin: float = 0.6) -> np.ndarray:
+    """Positions ``(M, dof)`` every ``dt`` that bring a moving arm from ``(q, dq, ddq)`` to rest, time-optimal
+    under the velocity limit and ``margin`` x the acceleration and jerk limits (ruckig's velocity
+    interface, target velocity and acceleration zero); the first row is the first step after ``q``.
+
+    This is how an interrupted execution ends: holding the last command while the arm moves would be
+    a velocity step, which libfranka refuses as a discontinuity and a simulated arm carries on from.
+    The margin absorbs the error of a state estimated from sampled positions (libfranka checks
+    the commands' finite differences, and a plan switching its jerk between samples is not a
+    cubic there): with second-order backward differences, stops from every sample of six
+    time-optimal moves reached up to 1.21x the jerk limit at the junction with 0.9, 1.03x with
+    0.7 and stayed within with 0.6.
+    """
+    n = len(q)
+    inp = franka_input(limits, arms=n // limits.dof)
+    inp.max_acceleration = (np.asarray(inp.max_acceleration) * margin).tolist()
+    inp.max_jerk = (np.asarray(inp.max_jerk) * margin).tolist()
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    ddq = np.clip(ddq, -np.asarray(inp.max_acceleration), inp.max_acceleration)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = list(q), list(dq), list(ddq)
+    inp.target_velocity = inp.target_acceleration = [0.0] * n
+    otg = ruckig.Ruckig(n)
+    traj = ruckig.Trajectory(n)
+    result = checked_calculate(otg, inp, traj)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise RuntimeError(f"ruckig could not plan the stop: {result}")
+    steps = max(1, int(np.ceil(traj.duration / dt)))
+    return np.array([traj.at_time(min(k * dt, traj.duration))[0] for k in range(1, steps + 1)])

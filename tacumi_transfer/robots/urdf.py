@@ -14,12 +14,12 @@ get a tiny one (PyBullet would give them 1 kg).
 
 from __future__ import annotations
 
-import atexit
 import os
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 from functools import lru_cache
+from multiprocessing import util as mp_util
 from pathlib import Path
 
 from .gripper import GRIPPER_URDF
@@ -79,15 +79,21 @@ def build_robot_urdf(robot: str = "panda") -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def _remove_if_owner(folder: Path, owner: int) -> None:
+    if os.getpid() == owner:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 @lru_cache(maxsize=None)
 def robot_urdf_path(robot: str = "panda") -> Path:
     """The assembled URDF, written once per process to a private temporary folder that is removed at exit.
 
     The simulator and Pinocchio read the file when they load it, so nothing needs it after the
-    process ends; a forked worker inherits the path and leaves the removal to its parent."""
+    process ends. A multiprocessing finaliser rather than ``atexit``: pool workers leave through
+    ``os._exit``, which skips ``atexit`` but runs their own finalisers; a forked worker that
+    inherits the path leaves the removal to the process that made it."""
     folder = Path(tempfile.mkdtemp(prefix=f"tacumi-{robot}-"))
-    owner = os.getpid()
-    atexit.register(lambda: os.getpid() == owner and shutil.rmtree(folder, ignore_errors=True))
+    mp_util.Finalize(None, _remove_if_owner, args=(folder, os.getpid()), exitpriority=0)
     path = folder / f"{robot}_tacumi.urdf"
     path.write_text(build_robot_urdf(robot))
     return path
