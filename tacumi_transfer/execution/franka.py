@@ -19,8 +19,9 @@ The path from ``retime`` to the arm (``execute``):
    tracking error (command minus q) and the control period libfranka reports (> 1 ms: lost cycles).
 4. **Stop**: Ctrl-C brings the arm to rest from the last command's velocity and acceleration
    along a jerk-limited ruckig stop (:func:`stop_commands`; holding the last posture while moving
-   is a velocity step), ends the motion with ``motion_finished`` and keeps the recording; a libfranka error (reflex, network) ends the run with one line, the
-   recording up to it kept (:class:`ExecutionStopped` carries it).
+   is a velocity step), ends the motion with ``motion_finished`` and keeps the recording; a
+   libfranka error (reflex, network) ends the run with one line, the recording up to it kept
+   (:class:`ExecutionStopped` carries it).
 
 The robot side talks through :class:`FrankaClient`; :class:`PylibfrankaClient` is libfranka's
 official Python binding (``[franka]`` extra). A test can give another client.
@@ -40,7 +41,7 @@ from ..episode.model import Episode, EpisodeMetadata, Stream
 from ..episode.stages import Executed, Retimed, TrackingStats, require_stage
 from ..errors import InputError, describe
 from ..retiming.api import check_limits
-from ..robots import RobotModel, load_robot
+from ..robots import JointLimits, RobotModel, load_robot
 
 DT = 1e-3
 LIMIT_TOLERANCE = 1e-6
@@ -286,7 +287,7 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     return result
 
 
-def stop_commands(plan: ExecutionPlan, sent: int, limits) -> np.ndarray:
+def stop_commands(plan: ExecutionPlan, sent: int, limits: JointLimits) -> np.ndarray:
     """Joint positions ``(M, dof)`` at 1 kHz from the ``sent``-th command's state (velocity and acceleration by
     second-order backward differences of the plan) to rest under ``limits``
     (:func:`~tacumi_transfer.retiming.guard.stop_from`)."""
