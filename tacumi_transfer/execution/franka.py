@@ -315,7 +315,8 @@ def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped:
     base = plan.record.model_dump(exclude={"stage"})
     record = Executed(**base, retimed=plan.source, arm=plan.arm, robot_ip=robot_ip,
                       libfranka_version=info.libfranka_version, skill=plan.skill, commands_planned=n,
-                      commands_sent=sent, stop_commands=stop_sent, completed=stopped is None and sent == n, stopped=stopped, tracking=tracking,
+                      commands_sent=sent, stop_commands=stop_sent, completed=stopped is None and sent == n,
+                      stopped=stopped, tracking=tracking,
                       lost_cycles=lost, real_time_factor=float(sent * DT / wall) if wall > 0 else 0.0)
     meta = EpisodeMetadata(platform="sim", task="cable_mounting", episode_id=f"{Path(plan.source).stem}_executed",
                            extra={"executed_on": robot_ip}, stage=record)

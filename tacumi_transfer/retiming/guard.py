@@ -56,13 +56,18 @@ def state_to_state(limits: JointLimits, q0, q1, dt: float = 1e-3) -> tuple[np.nd
     inp.current_position, inp.target_position = list(q0), list(q1)
     inp.current_velocity = inp.current_acceleration = [0.0] * n
     inp.target_velocity = inp.target_acceleration = [0.0] * n
-    otg = ruckig.Ruckig(n)
+    return _planned_samples(inp, dt, "move")
+
+
+def _planned_samples(inp: ruckig.InputParameter, dt: float, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ruckig's offline trajectory for ``inp`` sampled every ``dt`` from 0 to its end (both included):
+    ``(q, dq, ddq)``; a ``RuntimeError`` naming ``what`` when ruckig cannot plan it."""
+    n = inp.degrees_of_freedom
     traj = ruckig.Trajectory(n)
-    result = checked_calculate(otg, inp, traj)
+    result = checked_calculate(ruckig.Ruckig(n), inp, traj)
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise RuntimeError(f"ruckig could not plan the move: {result}")
-    n = int(np.ceil(traj.duration / dt)) + 1
-    samples = [traj.at_time(min(k * dt, traj.duration)) for k in range(n)]
+        raise RuntimeError(f"ruckig could not plan the {what}: {result}")
+    samples = [traj.at_time(min(k * dt, traj.duration)) for k in range(int(np.ceil(traj.duration / dt)) + 1)]
     q, dq, ddq = (np.array([s[i] for s in samples]) for i in range(3))
     return q, dq, ddq
 
@@ -88,10 +93,5 @@ def stop_from(limits: JointLimits, q, dq, ddq, dt: float = 1e-3, *, margin: floa
     ddq = np.clip(ddq, -np.asarray(inp.max_acceleration), inp.max_acceleration)
     inp.current_position, inp.current_velocity, inp.current_acceleration = list(q), list(dq), list(ddq)
     inp.target_velocity = inp.target_acceleration = [0.0] * n
-    otg = ruckig.Ruckig(n)
-    traj = ruckig.Trajectory(n)
-    result = checked_calculate(otg, inp, traj)
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise RuntimeError(f"ruckig could not plan the stop: {result}")
-    steps = max(1, int(np.ceil(traj.duration / dt)))
-    return np.array([traj.at_time(min(k * dt, traj.duration))[0] for k in range(1, steps + 1)])
+    q_stop = _planned_samples(inp, dt, "stop")[0]
+    return q_stop[1:] if len(q_stop) > 1 else q_stop  # an arm already at rest: its one posture
