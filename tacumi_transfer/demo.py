@@ -58,13 +58,18 @@ LATENCY = {"left": "auto", "right": "auto"}
 """Each tracker's latency from its own hand's F/T sensor where it has one."""
 
 
-def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | None = None) -> dict:
-    """Run every stage into ``out`` and return the summary (also written to ``out/summary.json``)."""
+def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | None = None, grid: bool = False,
+             ) -> dict:
+    """Run every stage into ``out`` and return the summary (also written to ``out/summary.json``).
+
+    ``grid``: the segmentation stage trains the seed paper's six modality sets (not only "all four") for each
+    of the size's paper architectures, so the report carries the whole of Tables I and II.
+    """
     ws = Workspace(Path(out))
     size = FULL_SIZE if full else DEFAULT_SIZE
     workers = workers or min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()
-    summary: dict = {"seed": seed, "size": size.__dict__, "stages": {}, "commands": []}
+    summary: dict = {"seed": seed, "size": size.__dict__, "grid": grid, "stages": {}, "commands": []}
     stages, commands = summary["stages"], summary["commands"]
     images: dict[str, bytes] = {}
     with tqdm(total=8, desc="demo", unit="stage") as bar:
@@ -95,7 +100,7 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
         clock.done()
 
         clock.start("segmentation", "segmenter: train on handheld, score on handheld and teleop")
-        _segmenter(ws, size, seed, stages, images, commands)
+        _segmenter(ws, size, seed, stages, images, commands, grid)
         clock.done()
 
         clock.start("report", "report and viewer")
@@ -295,8 +300,13 @@ def _link(src: Path, dst: Path) -> None:
         shutil.copy2(src, dst)
 
 
-def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: dict, commands: list) -> None:
-    """The ablation's protocol on the demo's datasets: each model trained once per seed, scored from its checkpoint."""
+def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: dict, commands: list,
+               grid: bool = False) -> None:
+    """The ablation's protocol on the demo's datasets: each model trained once per seed, scored from its checkpoint.
+
+    The plots and the headline rows are the "all four" set and ours; with ``grid`` every modality set is trained
+    too and only reaches the report's Tables I/II.
+    """
     from .conventions import EVENT_CLASSES
     from .report.figures import confusion_png, per_class_f1_png, timelines_png
     from .segmentation.ablation import MODALITY_SETS, OURS, run_ablation
@@ -307,10 +317,12 @@ def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: d
     out = ws.root / "segmentation"
     paper_archs = tuple(a for a in size.archs if a != OURS["arch"])
     result = run_ablation(hand_ds, robot_ds, epochs=size.epochs, seeds=size.seeds(seed), feature_seed=seed,
-                          archs=paper_archs, sets=("all four",), ours=OURS["arch"] in size.archs, out=out,
-                          progress=False, save_pred=True)
+                          archs=paper_archs, sets=None if grid else ("all four",), ours=OURS["arch"] in size.archs,
+                          out=out, progress=False, save_pred=True)
     rows, timeline_rows, confusions = [], [], {}
     for r in result["rows"]:
+        if r["modalities"] not in ("all four", OURS["name"]):
+            continue
         first = r["per_seed"][0]
         rows.append({"modalities": r["modalities"], "arch": r["arch"], "features": r["features"],
                      "ft_mode": r["ft_mode"], "seeds": r["seeds"], "paper": r["paper"],
@@ -330,6 +342,8 @@ def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: d
     stages["segmentation"] = {k: result[k] for k in ("train_episodes", "val_episodes", "test_episodes",
                                                     "cross_episodes", "epochs", "seeds", "majority_baseline")}
     stages["segmentation"] |= {"rows": rows, "ablation": str(out / "ablation.json"),
+                               "grid": {k: v for k, v in result.items() if k != "rows"}
+                               | {"rows": [{k: v for k, v in r.items() if k != "per_seed"} for r in result["rows"]]},
                                "ours": {"arch": OURS["arch"], "features": list(OURS["modalities"]),
                                         "ft_mode": OURS["ft_mode"]}, "all_four": list(MODALITY_SETS["all four"])}
     images["per_class_f1"] = per_class_f1_png(
@@ -337,7 +351,8 @@ def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: d
     images["confusion"] = confusion_png(dict(list(confusions.items())[:4]))
     images["timelines"] = timelines_png(timeline_rows, FeatureConfig().rate_hz)
     archs = ",".join(paper_archs)
-    commands.append(f"tacumi-transfer ablate {hand_ds} --cross {robot_ds} --sets 'all four' --archs {archs} "
+    sets = "" if grid else "--sets 'all four' "
+    commands.append(f"tacumi-transfer ablate {hand_ds} --cross {robot_ds} {sets}--archs {archs} "
                     f"--epochs {size.epochs} --seeds {','.join(map(str, size.seeds(seed)))} --feature-seed {seed} "
                     f"--out {out} --save-pred")
 

@@ -44,7 +44,14 @@ def _summary() -> dict:
                             "floor": {"overall": skill}},
                 "segmentation": {"train_episodes": 4, "test_episodes": 1, "cross_episodes": 1, "epochs": 2,
                                  "rows": [{"modalities": "all four", "arch": "bilstm", "hand": scores,
-                                           "robot": scores, "paper": [0.94, 0.91]}]}}}
+                                           "robot": scores, "paper": [0.94, 0.91]}],
+                                 "grid": {"train_episodes": 4, "val_episodes": 1, "test_episodes": 1,
+                                          "cross_episodes": 1, "epochs": 2, "seeds": [0, 1],
+                                          "majority_baseline": {"hand": 60.0, "robot": 62.0},
+                                          "rows": [{"modalities": "all four", "arch": "bilstm", "features": [],
+                                                    "ft_mode": "raw", "paper": [0.9402, 0.9104],
+                                                    "hand": {"accuracy": {"mean": 93.25, "sd": 0.14}},
+                                                    "robot": {"accuracy": {"mean": 91.2, "sd": 2.4}}}]}}}}
 
 
 def _dataset_transfer() -> dict:
@@ -81,6 +88,10 @@ def test_report_is_self_contained_and_summary_is_json(tmp_path):
     # The wrench section carries the repeatability floor per skill and the injected error's rise.
     assert "repeatability floor" in text and "<td class=\"\">0.050</td>" in text and "-5.0 deg" in text
     assert json.loads((tmp_path / "summary.json").read_text())["headline"]["wrench F-NRMSE"] == "0.100"
+    # The segmenter grid beside the paper's Tables I and II: measured mean ± sd, the paper's figure beneath.
+    assert "Table I: handheld" in text and "Table II: robot" in text
+    assert "<b>93.2 ± 0.1</b><br><span class=\"note\">paper 94.0</span>" in text
+    assert "<b>91.2 ± 2.4</b><br><span class=\"note\">paper 91.0</span>" in text
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian chromium not installed (.ci/run installs it)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -413,3 +414,32 @@ def test_viterbi_checkpoint_keeps_its_transitions_and_refuses_without_them(tmp_p
     save_file(tensors, str(tmp_path / "bad.safetensors"), metadata=meta)
     with pytest.raises(InputError, match="decoder.allowed"):
         load_segmenter(tmp_path / "bad.safetensors")
+
+
+def test_stretch_keeps_a_markers_annotated_length_at_any_pace():
+    """Regression: pace augmentation stretched the 2-5-frame ``released`` runs up to 4.5x, so ours predicted
+    8-19-frame releases on teleop data (seed 2300) and every released segment failed IoU 0.5."""
+    from tacumi_transfer.segmentation.train import stretch
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        factor = float(np.exp(rng.uniform(np.log(0.7), np.log(4.5))))
+        y = np.zeros(200, dtype=np.int64)
+        marks = []
+        for start in range(20, 170, 50):
+            n = int(rng.integers(2, 6))
+            y[start:start + 25] = 1
+            y[start + 25:start + 25 + n] = 4
+            marks.append(n)
+        x = rng.normal(size=(200, 3)).astype(np.float32)
+        _, plain = stretch(x, y, factor)
+        sx, sy = stretch(x, y, factor, markers=(4,))
+        np.testing.assert_array_equal(sx, stretch(x, y, factor)[0])  # features untouched
+        kept = [len(list(g)) for v, g in itertools.groupby(sy) if v == 4]
+        stretched = [len(list(g)) for v, g in itertools.groupby(plain) if v == 4]
+        # slower: the annotated length; faster: as compressed (never longer than annotated)
+        assert kept == [min(n, m) for n, m in zip(marks, stretched, strict=True)]
+        # every other class is stretched as before; the frames a marker gives up go to the class after it
+        assert np.array_equal(sy[plain != 4], plain[plain != 4])
+        assert set(np.unique(sy[(plain == 4) & (sy != 4)])) <= {0}
+

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from tacumi_transfer.episode.manifest import (
     ManifestEntry,
     write_manifest,
 )
+from tacumi_transfer.segmentation.ablation import PAPER
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +88,55 @@ def test_ablate_reuses_checkpoints_it_already_trained(grid):
     assert all(p["resumed"] for r in again["rows"] for p in r["per_seed"])
     assert [r["hand"]["accuracy"]["mean"] for r in again["rows"]] == \
         [r["hand"]["accuracy"]["mean"] for r in before["rows"]]
+
+
+class _Tables(HTMLParser):
+    """Every ``<table>`` of a page as rows of cell texts (the reports' tables have no nesting)."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__()
+        self.tables: list[list[list[str]]] = []
+        self._cell: list[str] | None = None
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "table":
+            self.tables.append([])
+        elif tag == "tr":
+            self.tables[-1].append([])
+        elif tag in ("td", "th"):
+            self._cell = []
+        elif tag == "br" and self._cell is not None:
+            self._cell.append(" / ")
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th"):
+            self.tables[-1][-1].append("".join(self._cell).strip())
+            self._cell = None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def test_ablate_page_puts_each_rows_mean_and_sd_beside_the_papers_tables_i_and_ii(grid):
+    _, out, *_ = grid
+    result = json.loads((out / "ablation.json").read_text())
+    table_1, table_2, every = _Tables((out / "ablation.html").read_text()).tables
+    (tcn, ours) = result["rows"]
+    for table, domain, paper in ((table_1, "hand", PAPER["camera"]["tcn"][0]),
+                                 (table_2, "robot", PAPER["camera"]["tcn"][1])):
+        acc = tcn[domain]["accuracy"]
+        assert table[0] == ["modalities", "tcn"]
+        assert table[1] == ["camera", f"{acc['mean']:.1f} ± {acc['sd']:.1f} / paper {paper * 100:.1f}"]
+        assert table[2][0].startswith("ours (mstcn_seq") and \
+            table[2][1] == f"{ours[domain]['accuracy']['mean']:.1f} ± {ours[domain]['accuracy']['sd']:.1f}"
+    header = every[0]
+    for row, cells in zip(result["rows"], every[1:], strict=True):
+        for domain in ("hand", "robot"):
+            for metric, label in (("non_idle_accuracy", "non-idle acc"), ("edit", "edit"), ("f1@50", "F1@50")):
+                stat = row[domain][metric]
+                assert cells[header.index(f"{domain} {label}")] == f"{stat['mean']:.1f} ± {stat['sd']:.1f}"
 
 
 def test_ablate_saved_predictions_score_the_same_through_metrics(grid, dataset, capsys):

@@ -59,7 +59,7 @@ def test_grasp_labels_only_while_the_finger_constraint_holds(ep):
 
 
 def test_linear_force_mostly_while_tension_exceeds_the_threshold(ep):
-    """The threshold rule decides each frame; the annotator's dwell merges its sub-0.3-s flickers only."""
+    """The threshold rule decides each frame; the annotator's dwell merges its sub-0.5-s flickers only."""
     gt = ep.ground_truth["physics"]
     release = ep.ground_truth["thresholds"]["tension_release_n"]
     tension = np.linalg.norm(gt["left_wrench_world"][:, :3], axis=1)
@@ -74,13 +74,16 @@ def test_no_class_run_inside_a_grasp_is_shorter_than_the_annotators_dwell(ep):
     """Regression: the threshold rule alone gave 47 segments per handheld demo (90 per teleop one),
     most one frame long, so a perfect-looking segmentation of the true labels scored edit 34."""
     from tacumi_transfer.segmentation.metrics import segments
+    from tacumi_transfer.sim.labels import LabelConfig
 
+    min_frames = round(LabelConfig().min_dwell_s * 1000 / 60)
+    assert min_frames == 8  # 0.5 s at 16.67 Hz
     ids = np.asarray(ep.labels.frame_class_ids)
     labels, starts, ends = segments(list(ids))
     for k, (c, a, b) in enumerate(zip(labels, starts, ends)):
         inside = 0 < k < len(labels) - 1 and labels[k - 1] in GRASPING and labels[k + 1] in GRASPING
         if c in GRASPING and inside:
-            assert b - a >= 5, (EVENT_CLASSES[c], a, b)
+            assert b - a >= min_frames, (EVENT_CLASSES[c], a, b)
     assert len(labels) < 30
 
 

@@ -139,16 +139,20 @@ def cmd_evaluate(args) -> int:
 def cmd_ablate(args) -> int:
     import sys
 
+    from ..report.grid import write_grid_report
     from ..segmentation.ablation import run_ablation
 
     sets = tuple(x.strip() for x in args.sets.split(",")) if args.sets else None
     # Under --json stdout carries the JSON alone; the per-row lines go to stderr.
     stream = sys.stderr if args.json else sys.stdout
+    out = Path(args.out) if args.out else Path(args.dataset) / "ablation"
     table = run_ablation(Path(args.dataset), Path(args.cross) if args.cross else None, epochs=args.epochs,
                          image_size=args.image_size, seeds=args.seeds, feature_seed=args.feature_seed,
                          archs=tuple(a.strip() for a in args.archs.split(",") if a.strip()), ft_mode=args.ft_mode,
-                         sets=sets, out=args.out, ours=not args.no_ours, save_pred=args.save_pred,
+                         sets=sets, out=out, ours=not args.no_ours, save_pred=args.save_pred,
                          log=lambda line: print(line, file=stream, flush=True))
+    heatmap = out / "per_class_f1.png"  # written by run_ablation; embedded so the page stands alone
+    write_grid_report(out, table, heatmap.read_bytes() if heatmap.is_file() else None)
     if args.json:
         print_json(table)
     return EXIT_OK
@@ -223,8 +227,9 @@ def register(sub) -> None:
     p = sub.add_parser("ablate", help="the seed paper's modality x architecture grid, plus ours, over training seeds")
     p.add_argument("dataset", help="handheld dataset folder (train/val/test splits)")
     p.add_argument("--cross", help="robot/teleop dataset folder scored cross-domain")
-    p.add_argument("--out", type=out_folder, help="folder for ablation.json, checkpoints/ and predictions/ "
-                                                   "(default DATASET/ablation); checkpoints there are reused")
+    p.add_argument("--out", type=out_folder, help="folder for ablation.json, ablation.html (the grid beside the "
+                                                   "paper's Tables I/II), checkpoints/ and predictions/ (default "
+                                                   "DATASET/ablation); checkpoints there are reused")
     p.add_argument("--epochs", type=number(1, 100000, integer=True), default=20)
     p.add_argument("--image-size", type=number(16, 1024, integer=True), default=64)
     p.add_argument("--seeds", type=_seed_list, default=(0,), help="training seeds, comma-separated (default 0); "

@@ -29,9 +29,10 @@ def cmd_demo(args) -> int:
         import sys
 
         with contextlib.redirect_stdout(sys.stderr):
-            summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers)
+            summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers,
+                               grid=args.grid)
     else:
-        summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers)
+        summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers, grid=args.grid)
     if args.json:
         print_json(summary)
     return EXIT_OK
@@ -65,5 +66,8 @@ def register(sub) -> None:
     p.add_argument("--full", action="store_true",
                    help="paper-scale dataset: 28 handheld demos (about 30k frames), 6 teleop demos, 4 models")
     p.add_argument("--workers", type=number(1, 256, integer=True), default=None, help="processes for demo synthesis (default: up to 2)")
+    p.add_argument("--grid", action="store_true",
+                   help="segmentation: train the paper's six modality sets, not only 'all four', so the report "
+                        "carries the whole of Tables I and II (with --full: 73 min in all on 2 cores, 27 more)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_demo)

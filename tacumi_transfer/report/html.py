@@ -18,18 +18,8 @@ from pathlib import Path
 from .._atomic import write_text_atomic
 from ..compare.mount import components_text
 from ..jsonio import dumps
-
-_STYLE = """
-body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1150px;
-color:#222;line-height:1.4}
-h1{font-size:1.6em}h2{border-bottom:2px solid #ddd;padding-bottom:.2em;margin-top:1.8em}
-table{border-collapse:collapse;margin:.6em 0;font-size:.88em}td,th{border:1px solid #ccc;padding:3px 8px;
-text-align:right}th{background:#f3f3f3}td.l,th.l{text-align:left}
-.match{background:#d8f0d8}.marginal{background:#f7ecc8}.mismatch{background:#f5d0d0}
-img{max-width:100%;border:1px solid #eee;margin:.4em 0}.note{color:#555;font-size:.9em}
-.kpi{display:inline-block;border:1px solid #ccc;border-radius:6px;padding:.5em 1em;margin:.3em;background:#fafafa}
-.kpi b{display:block;font-size:1.3em}
-"""
+from .grid import grid_section_html
+from .style import STYLE
 
 _SCRIPT = """
 document.body.dataset.errors = "0";
@@ -212,6 +202,8 @@ def _segmentation(s: dict, images: dict) -> str:
     out += _table(["modalities", "model", "hand acc", "hand non-idle", "hand edit", "hand F1@50", "robot acc",
                    "robot non-idle", "robot edit", "robot F1@25", "robot F1@50", "paper hand", "paper robot"],
                   rows, left=2)
+    if g.get("grid"):
+        out += "<h3>The grid beside the seed paper's Tables I and II</h3>" + grid_section_html(g["grid"])
     for key, alt in (("per_class_f1", "per-class F1"), ("confusion", "confusion matrices"),
                      ("timelines", "timelines")):
         out += _img(images.get(key), alt)
@@ -227,7 +219,7 @@ def render_report(summary: dict, images: dict[str, bytes]) -> str:
             + _calibration(s) + _mapping(s) + _wrench(s, images) + _dataset(s) + _segmentation(s, images)
             + "<h2>Rerun a stage</h2><pre>" + html.escape("\n".join(summary.get("commands", []))) + "</pre>")
     return (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>tacumi-transfer report</title>"
-            f"<style>{_STYLE}</style></head><body>{body}<script>{_SCRIPT}</script></body></html>")
+            f"<style>{STYLE}</style></head><body>{body}<script>{_SCRIPT}</script></body></html>")
 
 
 def write_report(out_dir: str | Path, summary: dict, images: dict[str, bytes]) -> Path:

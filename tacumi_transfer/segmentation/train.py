@@ -10,6 +10,11 @@ robot: *pace* (``pace_range``: each episode is time-stretched by a factor drawn
 log-uniformly, features linearly interpolated onto ``round(f * N)`` frames, labels
 taken from the nearest source frame; the teleoperator moves about 3x slower than
 the hand) and *jitter* (``noise_std``: Gaussian noise on the normalised features).
+``released`` marks the 2-5 frames after a jaw opens, whatever the pace, so with
+``fixed_marker_length`` its runs keep their annotated length in a stretched episode
+(stretched with the rest, the model learned releases as long as the pace: on the
+seed-2300 teleop episodes it predicted 8-19-frame releases against 2-5 true ones, and
+no released segment reached IoU 0.5).
 
 Both: Adam with a cosine learning-rate schedule; early stopping on validation frame
 accuracy; optional class-balanced cross-entropy (inverse square-root frequency, for
@@ -21,6 +26,7 @@ metadata; a checkpoint from another feature configuration is refused.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 from dataclasses import asdict, dataclass
@@ -74,12 +80,17 @@ class TrainConfig:
     """``argmax`` per frame, or ``viterbi``: the penalised path over the training labels' transitions (:mod:`.decode`)."""
     switch_penalty: float = DEFAULT_SWITCH_PENALTY
     """Viterbi decoding: nats per class change."""
+    fixed_marker_length: bool = False
+    """Pace augmentation: a marker class's runs (``released``) keep their annotated length instead of stretching
+    (the annotation gives a release 2-5 frames at any pace)."""
 
     def __post_init__(self) -> None:
         if self.decode not in ("argmax", "viterbi"):
             raise InputError(f"decode must be argmax or viterbi, got {self.decode!r}")
         if not (isinstance(self.switch_penalty, (int, float)) and 0 <= self.switch_penalty < 1e6):
             raise InputError(f"switch_penalty must be a number in [0, 1e6), got {self.switch_penalty!r}")
+        if not isinstance(self.fixed_marker_length, bool):
+            raise InputError(f"fixed_marker_length must be true or false, got {self.fixed_marker_length!r}")
         if not (isinstance(self.noise_std, (int, float)) and self.noise_std >= 0):
             raise InputError(f"noise_std must be a number >= 0, got {self.noise_std!r}")
         if not (isinstance(self.passes, int) and self.passes >= 1):
@@ -101,7 +112,7 @@ class TrainConfig:
         base: dict = {"arch": arch, "class_balanced": arch in ("mstcn", "mstcn_seq")}
         if arch == "mstcn_seq":
             base |= {"full_sequence": True, "pace_range": (0.7, 4.5), "noise_std": 0.1, "passes": 4,
-                     "lr": 5e-4}
+                     "lr": 5e-4, "fixed_marker_length": True}
         return cls(**(base | overrides))
 
 
@@ -163,21 +174,44 @@ def _class_weights(labels: np.ndarray, n_classes: int) -> torch.Tensor:
     return torch.as_tensor(w / w.mean() * (counts > 0), dtype=torch.float32)
 
 
-def stretch(features: np.ndarray, labels: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(features, labels)`` time-stretched onto ``round(factor * N)`` frames (linear / nearest)."""
+def stretch(features: np.ndarray, labels: np.ndarray, factor: float, markers: tuple[int, ...] = (),
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """``(features, labels)`` time-stretched onto ``round(factor * N)`` frames (linear / nearest).
+
+    A run of a class in ``markers`` keeps its annotated length in frames (the number of source frames it
+    covers) instead of stretching with the pace; the frames it gives up take the following run's class.
+    """
     n = len(features)
     m = max(2, int(round(factor * n)))
     src = np.linspace(0.0, n - 1, m)
     i0 = np.floor(src).astype(int)
     i1 = np.minimum(i0 + 1, n - 1)
     w = (src - i0)[:, None].astype(np.float32)
-    return (1 - w) * features[i0] + w * features[i1], labels[np.rint(src).astype(int)]
+    nearest = np.rint(src).astype(int)
+    y = labels[nearest]
+    if markers:
+        cuts = np.r_[0, np.flatnonzero(y[1:] != y[:-1]) + 1, m]
+        for a, b in itertools.pairwise(cuts):
+            keep = len(np.unique(nearest[a:b]))
+            if y[a] in markers and keep < b - a and b < m:
+                y[a + keep:b] = y[b]
+    return (1 - w) * features[i0] + w * features[i1], y
+
+
+MARKER_CLASSES = ("released",)
+"""Classes that mark an instant after an event: a fixed length in frames at any pace (2-5 for ``released``)."""
+
+
+def _marker_ids(config: TrainConfig) -> tuple[int, ...]:
+    classes = _classes(config)
+    return tuple(classes.index(c) for c in MARKER_CLASSES if c in classes)
 
 
 def _augmented(x: np.ndarray, y: np.ndarray, config: TrainConfig, rng: np.random.Generator) -> tuple:
     if config.pace_range is not None:
         lo, hi = np.log(config.pace_range)
-        x, y = stretch(x, y, float(np.exp(rng.uniform(lo, hi))))
+        markers = _marker_ids(config) if config.fixed_marker_length else ()
+        x, y = stretch(x, y, float(np.exp(rng.uniform(lo, hi))), markers)
     if config.noise_std > 0:
         x = x + rng.normal(0.0, config.noise_std, x.shape).astype(np.float32)
     return torch.as_tensor(x, dtype=torch.float32)[None], torch.as_tensor(y)[None]

@@ -14,6 +14,13 @@ which no annotator marks and no model can be asked to reproduce. So within each 
 of a held grasp, a class run shorter than ``min_dwell_s`` is merged into the run before
 it (the first run of a stretch into the one after it): the grasp itself, its start and
 end, and ``released`` are unchanged.
+
+``min_dwell_s`` is 0.5 s. At 0.3 s (5 frames) the teleop labels still alternated between
+``grasped`` and ``under_linear_force`` in runs of 5-8 frames for a second or more while
+the robot's slower pull held the tension near the threshold (seed 2300: 26 segments per
+teleop episode against 19 per handheld one; seed 2400: 26.5 against 18). At 0.5 s the
+teleop episodes of seed 2300 have 19.7 segments, 0.6 % of their frames change label, and
+what remains inside a grasp are phases of 0.6 s and more.
 """
 
 from __future__ import annotations
@@ -31,8 +38,8 @@ class LabelConfig:
     tension_threshold_n: float = 1.0
     tension_release_ratio: float = 0.7
     torque_threshold_nm: float = 0.006
-    min_dwell_s: float = 0.3
-    """Shortest run of one class inside a held grasp (0.3 s: 5 frames at 16.67 Hz); 0 keeps every flicker."""
+    min_dwell_s: float = 0.5
+    """Shortest run of one class inside a held grasp (0.5 s: 8 frames at 16.67 Hz); 0 keeps every flicker."""
 
     def as_truth(self) -> dict:
         return {"tension_n": self.tension_threshold_n,
