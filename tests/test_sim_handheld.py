@@ -59,7 +59,7 @@ def test_grasp_labels_only_while_the_finger_constraint_holds(ep):
 
 
 def test_linear_force_mostly_while_tension_exceeds_the_threshold(ep):
-    """The threshold rule decides each frame; the annotator's dwell merges its sub-0.5-s flickers only."""
+    """The threshold rule decides each frame; the annotator's dwell merges its sub-0.3-s flickers only."""
     gt = ep.ground_truth["physics"]
     release = ep.ground_truth["thresholds"]["tension_release_n"]
     tension = np.linalg.norm(gt["left_wrench_world"][:, :3], axis=1)
@@ -77,7 +77,7 @@ def test_no_class_run_inside_a_grasp_is_shorter_than_the_annotators_dwell(ep):
     from tacumi_transfer.sim.labels import LabelConfig
 
     min_frames = round(LabelConfig().min_dwell_s * 1000 / 60)
-    assert min_frames == 8  # 0.5 s at 16.67 Hz
+    assert min_frames == 5  # 0.3 s at 16.67 Hz
     ids = np.asarray(ep.labels.frame_class_ids)
     labels, starts, ends = segments(list(ids))
     for k, (c, a, b) in enumerate(zip(labels, starts, ends)):

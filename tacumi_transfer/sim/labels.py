@@ -15,12 +15,14 @@ of a held grasp, a class run shorter than ``min_dwell_s`` is merged into the run
 it (the first run of a stretch into the one after it): the grasp itself, its start and
 end, and ``released`` are unchanged.
 
-``min_dwell_s`` is 0.5 s. At 0.3 s (5 frames) the teleop labels still alternated between
-``grasped`` and ``under_linear_force`` in runs of 5-8 frames for a second or more while
-the robot's slower pull held the tension near the threshold (seed 2300: 26 segments per
-teleop episode against 19 per handheld one; seed 2400: 26.5 against 18). At 0.5 s the
-teleop episodes of seed 2300 have 19.7 segments, 0.6 % of their frames change label, and
-what remains inside a grasp are phases of 0.6 s and more.
+``min_dwell_s`` stays 0.3 s. At 0.3 s the teleop labels still alternate between
+``grasped`` and ``under_linear_force`` in 5-8-frame runs while the robot's slower pull holds
+the tension near the threshold (26 segments per teleop episode against 19 handheld, seed
+2300). 0.5 s was tried and measured on fresh seed 2600: it removes those runs (20 segments,
+2.2 % of teleop frames relabelled), but the alternation is in the signal: trained on 0.5-s
+labels, a BiLSTM on the raw F/T still tracks it (teleop edit 63.3 against the 0.3-s labels,
+48.1 against the 0.5-s ones; ours 61.8 and 70.9), so the ranking of the models flips with
+the rule, and the rule was not changed to suit one.
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ class LabelConfig:
     tension_threshold_n: float = 1.0
     tension_release_ratio: float = 0.7
     torque_threshold_nm: float = 0.006
-    min_dwell_s: float = 0.5
-    """Shortest run of one class inside a held grasp (0.5 s: 8 frames at 16.67 Hz); 0 keeps every flicker."""
+    min_dwell_s: float = 0.3
+    """Shortest run of one class inside a held grasp (0.3 s: 5 frames at 16.67 Hz); 0 keeps every flicker."""
 
     def as_truth(self) -> dict:
         return {"tension_n": self.tension_threshold_n,
