@@ -42,6 +42,11 @@ def _cell(text: str) -> str:
     return f"<td>{text}</td>"
 
 
+def _scored_domains(ablation: dict) -> list[tuple[str, str, int]]:
+    """``_DOMAINS`` less the robot one when no row was scored cross-domain."""
+    return [d for d in _DOMAINS if d[0] == "hand" or any(r.get(d[0]) for r in ablation["rows"])]
+
+
 def paper_tables_html(ablation: dict) -> str:
     """Tables I and II in the paper's layout, measured (mean ± sd over seeds) above the paper's accuracy."""
     rows = [r for r in ablation["rows"] if r["modalities"] != OURS["name"]]
@@ -50,9 +55,7 @@ def paper_tables_html(ablation: dict) -> str:
     by_key = {(r["modalities"], r["arch"]): r for r in rows}
     ours = [r for r in ablation["rows"] if r["modalities"] == OURS["name"]]
     out = []
-    for domain, title, paper_index in _DOMAINS:
-        if domain == "robot" and not any(r.get("robot") for r in ablation["rows"]):
-            continue
+    for domain, title, paper_index in _scored_domains(ablation):
         head = '<th class="l">modalities</th>' + "".join(f"<th>{html.escape(a)}</th>" for a in archs)
         body = []
         for s in sets:
@@ -79,7 +82,7 @@ def paper_tables_html(ablation: dict) -> str:
 
 def metrics_table_html(ablation: dict) -> str:
     """Every metric of every row, handheld and robot, as mean ± sd over the training seeds."""
-    domains = [d for d, _, _ in _DOMAINS if d == "hand" or any(r.get(d) for r in ablation["rows"])]
+    domains = [d for d, _, _ in _scored_domains(ablation)]
     head = '<th class="l">modalities</th><th class="l">model</th>' + "".join(
         f"<th>{d} {html.escape(label)}</th>" for d in domains for _, label in _METRICS)
     body = []

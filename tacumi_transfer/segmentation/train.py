@@ -26,7 +26,6 @@ metadata; a checkpoint from another feature configuration is refused.
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 from dataclasses import asdict, dataclass
@@ -43,7 +42,7 @@ from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..errors import InputError
 from .decode import DEFAULT_SWITCH_PENALTY, allowed_transitions, viterbi
 from .features import FeatureConfig, Normaliser, config_from_json, config_to_json
-from .metrics import SegmentationScores, evaluate
+from .metrics import SegmentationScores, evaluate, segments
 from .models import ARCHITECTURES, build_model, smoothing_loss
 from .state import state_mismatch
 from .windows import make_windows, soft_vote
@@ -190,11 +189,9 @@ def stretch(features: np.ndarray, labels: np.ndarray, factor: float, markers: tu
     nearest = np.rint(src).astype(int)
     y = labels[nearest]
     if markers:
-        cuts = np.r_[0, np.flatnonzero(y[1:] != y[:-1]) + 1, m]
-        for a, b in itertools.pairwise(cuts):
-            keep = len(np.unique(nearest[a:b]))
-            if y[a] in markers and keep < b - a and b < m:
-                y[a + keep:b] = y[b]
+        for c, a, b in zip(*segments(y)):
+            if c in markers and b < m:
+                y[a + len(np.unique(nearest[a:b])):b] = y[b]
     return (1 - w) * features[i0] + w * features[i1], y
 
 
