@@ -219,6 +219,25 @@ def _moving_execution(retimed, out):
     return server, proc
 
 
+def _settled_joint_positions(server, still_rad=1e-3, window_s=0.3, limit_s=5.0):
+    """The arm's joint positions once two readings `window_s` apart differ by less than `still_rad`.
+
+    franky-sim holds the last commanded position with its joint PD once a motion ends; how long the light
+    wrist joint takes to settle in wall time depends on the machine's load (the simulator slows under it),
+    so the test waits for rest rather than sampling a fixed delay (CI once read joint 7 still creeping
+    1.2 mrad per 0.3 s at 0.3 s). Returns (q, seconds waited) or (q, None) if it never settled.
+    """
+    start = time.time()
+    q_prev = server.joint_positions()
+    while time.time() - start < limit_s:
+        time.sleep(window_s)
+        q = server.joint_positions()
+        if np.abs(q - q_prev).max() < still_rad:
+            return q, time.time() - start
+        q_prev = q
+    return q_prev, None
+
+
 def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_retimed, tmp_path):
     import signal
 
@@ -227,10 +246,7 @@ def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_reti
     try:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
-        time.sleep(0.3)
-        q1 = server.joint_positions()
-        time.sleep(0.3)
-        q2 = server.joint_positions()
+        q_rest, settle_s = _settled_joint_positions(server)
     finally:
         server.close()
     assert proc.returncode == 130, err
@@ -238,7 +254,17 @@ def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_reti
     ep = read_episode(out)
     assert ep.metadata.stage.stopped == "interrupted" and not ep.metadata.stage.completed
     assert 0 < ep.metadata.stage.commands_sent < ep.metadata.stage.commands_planned
-    assert np.abs(q2 - q1).max() < 1e-3  # the arm stands still after the stop
+    # the arm comes to rest where the recorded controlled stop left it, rather than running on along the skill
+    assert settle_s is not None, "the arm was still moving 5 s after execute exited"
+    stop = ep.metadata.stage.stop_commands
+    commands = ep.streams["right/joint_position_command"]
+    assert stop > 0 and len(commands.timestamps) == ep.metadata.stage.commands_sent + stop  # the stop is recorded
+    assert np.allclose(np.diff(commands.timestamps[-stop - 1:]), 1e-3)
+    assert np.abs(commands.data[-1] - commands.data[-2]).max() < 1e-6  # the stop's last command is at rest
+    q = ep.streams["right/joint_position"].data
+    assert np.abs(q[-1] - q[-11]).max() < 1e-4  # the recording ends with the arm still (< 0.01 rad/s) ...
+    # ... and it rests where the recording last measured and commanded it (within the impedance's steady error)
+    assert np.abs(q_rest - q[-1]).max() < 5e-3 and np.abs(q_rest - commands.data[-1]).max() < 5e-3
     assert not list(tmp_path.glob(".*part"))
 
 

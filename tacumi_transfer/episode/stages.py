@@ -213,7 +213,8 @@ class Executed(Retimed):
     commands_sent: Annotated[int, Field(ge=0)]
     completed: bool
     stop_commands: Annotated[int, Field(ge=0)] = 0
-    """Commands of the controlled stop after an interruption (1 kHz, not in the recording's streams)."""
+    """Commands of the controlled stop after an interruption: the last ``stop_commands`` samples of the
+    recording's streams, at 1 kHz after the ``commands_sent`` plan commands."""
     stopped: str | None = None
     """Why the run ended early: ``interrupted`` (Ctrl-C) or the libfranka error line."""
     tracking: TrackingStats | None = None

@@ -19,7 +19,8 @@ The path from ``retime`` to the arm (``execute``):
    tracking error (command minus q) and the control period libfranka reports (> 1 ms: lost cycles).
 4. **Stop**: Ctrl-C brings the arm to rest from the last command's velocity and acceleration
    along a jerk-limited ruckig stop (:func:`stop_commands`; holding the last posture while moving
-   is a velocity step), ends the motion with ``motion_finished`` and keeps the recording; a
+   is a velocity step), ends the motion with ``motion_finished`` and keeps the recording, the stop's
+   cycles included (its last ``stop_commands`` samples: that is where the arm really comes to rest); a
    libfranka error (reflex, network) ends the run with one line, the recording up to it kept
    (:class:`ExecutionStopped` carries it).
 
@@ -266,9 +267,17 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
         stopped = "interrupted"
         try:  # bring the arm to rest under its limits from the last command, then end the motion
             ramp = stop_commands(plan, sent, model.limits)
-            for k, q_k in enumerate(ramp):
-                client.step(q_k, finished=k == len(ramp) - 1)
+            for k in range(len(ramp) + SETTLE_CYCLES):
+                q_k = ramp[min(k, len(ramp) - 1)]
+                at_rest = k >= len(ramp) - 1 and _at_rest(log["q"])
+                last = at_rest or k == len(ramp) + SETTLE_CYCLES - 1
+                state = client.step(q_k, finished=last)
                 stop_sent += 1
+                for key in STATE_KEYS:  # the stop is recorded too: it is where the arm really ends
+                    log[key].append(state[key])
+                log["command"].append(q_k)
+                if last:
+                    break
         except BaseException:  # the robot may already have stopped; the recording matters more
             pass
     except errors as exc:
@@ -285,6 +294,24 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     if stopped is not None:
         raise ExecutionStopped(f"execution stopped after {sent} of {n} commands: {stopped}", result)
     return result
+
+
+SETTLE_CYCLES = 1000
+"""After the stop's ramp, its last posture is held (a command at rest: no velocity step) for at most
+this many 1 ms cycles, until the measured joint speeds fall below :data:`REST_RAD_S`: the arm lags the
+command under joint impedance (franky-sim's FR3 was still turning its wrist at 0.6 rad/s when the
+73 ms ramp ended) and ``motion_finished`` should find it at rest."""
+REST_RAD_S = 0.01
+REST_WINDOW = 10
+"""Cycles over which the speed is taken from measured positions: franky-sim reports a joint-7 ``dq`` of
+0.08 rad/s on an arm whose ``q`` stands still, so libfranka's ``dq`` is not trusted for this."""
+
+
+def _at_rest(q_log: list) -> bool:
+    if len(q_log) <= REST_WINDOW:
+        return False
+    moved = np.abs(np.asarray(q_log[-1]) - np.asarray(q_log[-1 - REST_WINDOW])).max()
+    return moved < REST_RAD_S * REST_WINDOW * DT
 
 
 def stop_commands(plan: ExecutionPlan, sent: int, limits: JointLimits) -> np.ndarray:
@@ -305,7 +332,9 @@ def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped:
     n = len(plan.q)
     arrays = {k: np.asarray(v, dtype=float) for k, v in log.items()}
     tracking, lost = None, 0
-    ep_t = np.asarray(plan.t[:sent], dtype=float)
+    # the stop's commands follow the plan's last sent one at the control period
+    ep_t = np.concatenate([np.asarray(plan.t[:sent], dtype=float),
+                           (plan.t[sent - 1] if sent else 0.0) + DT * np.arange(1, stop_sent + 1)])
     if sent:
         err = arrays["command"] - arrays["q"]
         tracking = TrackingStats(max_rad=float(np.abs(err).max()), rms_rad=float(np.sqrt(np.mean(err ** 2))),
