@@ -62,7 +62,7 @@ def stale_parts(target: str | os.PathLike) -> list[Path]:
 
 
 @contextlib.contextmanager
-def _deferred_sigint() -> Iterator[list[bool]]:
+def deferred_sigint() -> Iterator[list[bool]]:
     """Hold SIGINT while the block runs; yields a one-element flag that records whether it came."""
     got = [False]
     if threading.current_thread() is not threading.main_thread():
@@ -102,7 +102,7 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give outputs the usual mode
     try:
-        with _deferred_sigint() as interrupted:
+        with deferred_sigint() as interrupted:
             yield tmp
             if interrupted[0]:
                 raise KeyboardInterrupt

@@ -268,6 +268,66 @@ def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_reti
     assert not list(tmp_path.glob(".*part"))
 
 
+class LaggingArm:
+    """A FrankaClient whose joints follow the command through a first-order lag (time constant 5 ms);
+    on cycle ``press_at`` it sends this process a SIGINT, as a Ctrl-C on the terminal does."""
+
+    def __init__(self, q0: np.ndarray, press_at: int) -> None:
+        self.q, self.dq, self.press_at, self.cycle, self.finished = q0.copy(), np.zeros(7), press_at, 0, []
+
+    def info(self):
+        from tacumi_transfer.execution.franka import RobotInfo
+
+        return RobotInfo("fr3", "0.15.0", self.q.copy())
+
+    def start(self) -> None:
+        pass
+
+    def step(self, q_command, finished):
+        import os
+        import signal
+
+        state = {"q": self.q.copy(), "dq": self.dq.copy(), "q_d": np.asarray(q_command, float), "tau_J": np.zeros(7),
+                 "O_F_ext_hat_K": np.zeros(6), "K_F_ext_hat_K": np.zeros(6), "period_s": 1e-3, "time_s": self.cycle * 1e-3}
+        q_next = self.q + (np.asarray(q_command) - self.q) * 0.2  # 1 ms steps, tau = 5 ms
+        self.dq, self.q = (q_next - self.q) / 1e-3, q_next
+        self.finished.append(bool(finished))
+        self.cycle += 1
+        if self.cycle == self.press_at:
+            os.kill(os.getpid(), signal.SIGINT)
+        return state
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_ctrl_c_during_streaming_is_read_as_a_flag_and_the_recorded_stop_ends_at_rest(fr3_retimed):
+    """The SIGINT comes inside the client's step, as it does inside libfranka's blocking readOnce (where a suite
+    run once lost one: the run went on to its end and exited 0); the loop holds it as a flag read every cycle,
+    then ramps down, holds until the arm is still and ends the motion."""
+    from tacumi_transfer.execution import execute, plan_from_retimed
+
+    record = read_episode(fr3_retimed).metadata.stage
+    skill = int(np.argmax([s.robot_end - s.robot_start for s in record.skills]))
+    plan = plan_from_retimed(fr3_retimed, "right", skill=skill)
+    arm = LaggingArm(plan.q[0], press_at=700)
+    with pytest.raises(KeyboardInterrupt) as caught:
+        execute(plan, arm)
+    result = caught.value.result
+    stage = result.record
+    assert stage.stopped == "interrupted" and not stage.completed
+    assert stage.commands_sent == 700  # the flag is read at the next cycle
+    assert arm.finished.count(True) == 1 and arm.finished[-1]  # motion_finished once, on the very last command
+    assert len(arm.finished) == stage.commands_sent + stage.stop_commands
+    commands = result.episode.streams["right/joint_position_command"].data
+    q = result.episode.streams["right/joint_position"].data
+    assert len(commands) == len(arm.finished) and len(q) == len(commands)
+    np.testing.assert_array_equal(commands[:700], plan.q[:700])
+    assert np.abs(np.diff(plan.q[690:700], axis=0)).max() > 1e-5  # it was interrupted while moving
+    assert np.abs(commands[-1] - commands[-2]).max() < 1e-9  # the stop's command ends at rest ...
+    assert np.abs(q[-1] - q[-11]).max() < 1e-4 and np.abs(arm.q - commands[-1]).max() < 1e-3  # ... and so does the arm
+
+
 def test_a_libfranka_error_mid_run_is_one_line_and_keeps_the_partial_recording(fr3_retimed, tmp_path):
     """The robot end goes away mid-motion (as after a reflex or a cable pull): libfranka raises, the run ends."""
     out = tmp_path / "executed.h5"

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import deferred_sigint
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name
 from ..episode.model import Episode, EpisodeMetadata, Stream
@@ -232,7 +233,10 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     """Pre-flight, then stream ``plan`` through ``client``; returns the recorded robot episode.
 
     A Ctrl-C brings the arm to rest (:func:`stop_commands`, ``motion_finished`` on the last) and re-raises
-    after the result is attached to the ``KeyboardInterrupt`` (``exc.result``); a libfranka error raises
+    after the result is attached to the ``KeyboardInterrupt`` (``exc.result``). While streaming, SIGINT
+    only sets a flag that the loop reads each cycle: raised as an exception it can land inside
+    libfranka's blocking call, and a suite run once saw a Ctrl-C lost there (the run went on to its
+    end and exited 0). A libfranka error raises
     :class:`ExecutionStopped` with the partial result. ``on_start()`` is called once the pre-flight
     has passed, just before the first command.
     """
@@ -244,7 +248,6 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     log = {k: [] for k in STATE_KEYS}
     log["command"] = []
     errors = client.errors() if hasattr(client, "errors") else ()
-    stopped, sent, stop_sent = None, 0, 0
     bar = None
     if progress:
         from tqdm import tqdm
@@ -252,40 +255,10 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
         bar = tqdm(total=n, desc=f"execute {plan.arm}", unit="cycle", leave=False, mininterval=0.5, disable=None)
     t0 = time.perf_counter()
     interrupted = None
-    try:
-        client.start()
-        for k in range(n):
-            state = client.step(plan.q[k], finished=k == n - 1)
-            sent += 1
-            for key in STATE_KEYS:
-                log[key].append(state[key])
-            log["command"].append(plan.q[k])
-            if bar is not None:
-                bar.update(1)
-    except KeyboardInterrupt as exc:
-        interrupted = exc
-        stopped = "interrupted"
-        try:  # bring the arm to rest under its limits from the last command, then end the motion
-            ramp = stop_commands(plan, sent, model.limits)
-            for k in range(len(ramp) + SETTLE_CYCLES):
-                q_k = ramp[min(k, len(ramp) - 1)]
-                at_rest = k >= len(ramp) - 1 and _at_rest(log["q"])
-                last = at_rest or k == len(ramp) + SETTLE_CYCLES - 1
-                state = client.step(q_k, finished=last)
-                stop_sent += 1
-                for key in STATE_KEYS:  # the stop is recorded too: it is where the arm really ends
-                    log[key].append(state[key])
-                log["command"].append(q_k)
-                if last:
-                    break
-        except BaseException:  # the robot may already have stopped; the recording matters more
-            pass
-    except errors as exc:
-        stopped = f"libfranka: {describe(exc)}"
-    finally:
-        if bar is not None:
-            bar.close()
-        client.close()
+    with deferred_sigint() as pressed:  # Ctrl-C sets a flag the loop reads each cycle (see the docstring)
+        stopped, sent, stop_sent = _stream(plan, client, model, log, errors, pressed, bar)
+    if isinstance(stopped, KeyboardInterrupt):
+        interrupted, stopped = stopped, "interrupted"
     wall = time.perf_counter() - t0
     result = _result(plan, info, log, sent, stopped, robot_ip, wall, stop_sent)
     if interrupted is not None:
@@ -312,6 +285,53 @@ def _at_rest(q_log: list) -> bool:
         return False
     moved = np.abs(np.asarray(q_log[-1]) - np.asarray(q_log[-1 - REST_WINDOW])).max()
     return moved < REST_RAD_S * REST_WINDOW * DT
+
+
+def _stream(plan: ExecutionPlan, client: FrankaClient, model: RobotModel, log: dict, errors: tuple,
+            pressed: list[bool], bar) -> tuple[str | KeyboardInterrupt | None, int, int]:
+    """The control loop: ``(why it stopped, plan commands sent, stop commands sent)``, ``log`` filled.
+
+    ``pressed[0]`` is the held Ctrl-C, read every cycle; a ``KeyboardInterrupt`` raised anyway (SIGINT
+    not held: not the main thread, a user's own handler) takes the same path.
+    """
+    n = len(plan.q)
+    sent, stop_sent = 0, 0
+
+    def record(state: dict, q_command: np.ndarray) -> None:
+        for key in STATE_KEYS:
+            log[key].append(state[key])
+        log["command"].append(q_command)
+
+    try:
+        try:
+            client.start()
+            for k in range(n):
+                if pressed[0]:
+                    raise KeyboardInterrupt
+                record(client.step(plan.q[k], finished=k == n - 1), plan.q[k])
+                sent += 1
+                if bar is not None:
+                    bar.update(1)
+            return None, sent, 0
+        except KeyboardInterrupt as exc:
+            try:  # bring the arm to rest under its limits from the last command, then end the motion
+                ramp = stop_commands(plan, sent, model.limits)
+                for k in range(len(ramp) + SETTLE_CYCLES):
+                    q_k = ramp[min(k, len(ramp) - 1)]
+                    last = (k >= len(ramp) - 1 and _at_rest(log["q"])) or k == len(ramp) + SETTLE_CYCLES - 1
+                    record(client.step(q_k, finished=last), q_k)  # the stop is recorded: the arm really ends there
+                    stop_sent += 1
+                    if last:
+                        break
+            except BaseException:  # the robot may already have stopped; the recording matters more
+                pass
+            return exc, sent, stop_sent
+        except errors as exc:
+            return f"libfranka: {describe(exc)}", sent, 0
+    finally:
+        if bar is not None:
+            bar.close()
+        client.close()
 
 
 def stop_commands(plan: ExecutionPlan, sent: int, limits: JointLimits) -> np.ndarray:
