@@ -302,9 +302,10 @@ class LaggingArm:
 
 
 def test_a_ctrl_c_during_streaming_is_read_as_a_flag_and_the_recorded_stop_ends_at_rest(fr3_retimed):
-    """The SIGINT comes inside the client's step, as it does inside libfranka's blocking readOnce (where a suite
-    run once lost one: the run went on to its end and exited 0); the loop holds it as a flag read every cycle,
-    then ramps down, holds until the arm is still and ends the motion."""
+    """The SIGINT comes inside the client's step after the command went out (as it can after libfranka's
+    writeOnce): raised there, the loop would not have counted that command and the stop would start one cycle
+    back. Held as a flag read between cycles, the stop continues from the command really sent, ramps down,
+    holds until the arm is still and ends the motion."""
     from tacumi_transfer.execution import execute, plan_from_retimed
 
     record = read_episode(fr3_retimed).metadata.stage
@@ -324,6 +325,9 @@ def test_a_ctrl_c_during_streaming_is_read_as_a_flag_and_the_recorded_stop_ends_
     assert len(commands) == len(arm.finished) and len(q) == len(commands)
     np.testing.assert_array_equal(commands[:700], plan.q[:700])
     assert np.abs(np.diff(plan.q[690:700], axis=0)).max() > 1e-5  # it was interrupted while moving
+    # the stop continues from the last sent command within the FR3's acceleration limits (no step back)
+    ddq = (commands[700] - 2 * commands[699] + commands[698]) / 1e-3 ** 2
+    assert np.all(np.abs(ddq) <= load_robot("fr3").limits.ddq_max * 1.01)
     assert np.abs(commands[-1] - commands[-2]).max() < 1e-9  # the stop's command ends at rest ...
     assert np.abs(q[-1] - q[-11]).max() < 1e-4 and np.abs(arm.q - commands[-1]).max() < 1e-3  # ... and so does the arm
 

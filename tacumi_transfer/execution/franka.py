@@ -234,9 +234,9 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
 
     A Ctrl-C brings the arm to rest (:func:`stop_commands`, ``motion_finished`` on the last) and re-raises
     after the result is attached to the ``KeyboardInterrupt`` (``exc.result``). While streaming, SIGINT
-    only sets a flag that the loop reads each cycle: raised as an exception it can land inside
-    libfranka's blocking call, and a suite run once saw a Ctrl-C lost there (the run went on to its
-    end and exited 0). A libfranka error raises
+    only sets a flag that the loop reads between cycles: raised as an exception it could land after
+    ``writeOnce`` sent a command and before the loop counted it, and the stop would then start one
+    cycle back from where the arm was sent (a velocity reversal in 1 ms). A libfranka error raises
     :class:`ExecutionStopped` with the partial result. ``on_start()`` is called once the pre-flight
     has passed, just before the first command.
     """
@@ -255,7 +255,7 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
         bar = tqdm(total=n, desc=f"execute {plan.arm}", unit="cycle", leave=False, mininterval=0.5, disable=None)
     t0 = time.perf_counter()
     interrupted = None
-    with deferred_sigint() as pressed:  # Ctrl-C sets a flag the loop reads each cycle (see the docstring)
+    with deferred_sigint() as pressed:  # Ctrl-C sets a flag the loop reads between cycles (see the docstring)
         stopped, sent, stop_sent = _stream(plan, client, model, log, errors, pressed, bar)
     if isinstance(stopped, KeyboardInterrupt):
         interrupted, stopped = stopped, "interrupted"
