@@ -70,6 +70,22 @@ def test_linear_force_mostly_while_tension_exceeds_the_threshold(ep):
     assert np.mean(above) > 0.85
 
 
+def test_under_torque_marks_the_whole_held_twist_and_nothing_else(ep):
+    """Regression: a 6 mNm threshold on the grasp's moment, sensed by nothing the segmenter reads, left
+    65-73 % of each twist labelled grasped or linear force; the twist is now marked as an annotator sees it."""
+    from tacumi_transfer.sim.script import PHASES
+
+    gt = ep.ground_truth["physics"]
+    phase = np.asarray(PHASES)[gt["phase"]]
+    bins = _bins(gt["time"], ep.labels.frame_timestamps, 1000 / 60)
+    held_twist = np.array([sel.any() and gt["left_grasped"][sel].mean() >= 0.5
+                           and (phase[sel & gt["left_grasped"]] == "twist").mean() >= 0.5 for sel in bins])
+    torque = ep.labels.frame_class_ids == EVENT_CLASSES.index("under_torque")
+    assert held_twist.sum() > 20 and torque.sum() > 20
+    # the annotator's 0.3-s dwell may move a run edge by a few frames, nothing more
+    assert np.mean(torque[held_twist]) > 0.9 and np.mean(held_twist[torque]) > 0.9
+
+
 def test_no_class_run_inside_a_grasp_is_shorter_than_the_annotators_dwell(ep):
     """Regression: the threshold rule alone gave 47 segments per handheld demo (90 per teleop one),
     most one frame long, so a perfect-looking segmentation of the true labels scored edit 34."""

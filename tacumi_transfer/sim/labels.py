@@ -1,11 +1,21 @@
 """Per-frame event labels from the simulated contact state (the same rule on every platform).
 
 ``grasped`` and the ``under_*`` classes only while the left hand's grasp constraint holds
-the cable (at least half of the frame's physics steps); ``under_linear_force`` while the
-cable tension at that grasp exceeds ``tension_threshold_n`` (with hysteresis: it ends below
-``tension_release_ratio`` x the threshold); ``under_torque`` while the bending moment exceeds
-``torque_threshold_nm`` during the twist; ``released`` for 2-5 frames after the jaw opens;
-``idle`` otherwise.
+the cable (at least half of the frame's physics steps); ``under_torque`` while that held
+jaw twists the cable into its clip (the script's twist phase, half of the held steps);
+otherwise ``under_linear_force`` while the cable tension at the grasp exceeds
+``tension_threshold_n`` (with hysteresis: it ends below ``tension_release_ratio`` x the
+threshold); ``released`` for 2-5 frames after the jaw opens; ``idle`` otherwise.
+
+The twist is marked whole, as an annotator watching the demo marks it. The previous rule
+also asked the moment at the grasp to exceed 6 mNm (``torque_threshold_nm``, still there as
+an option), which cut each twist into pieces by a quantity no sensor the segmenter reads
+carries: within the twist on fresh seed 2600 (6 teleop / 6 handheld episodes), the rank AUC of
+"above 6 mNm" is 0.92 / 0.86 for the simulator's true moment about the vertical, but 0.42-0.58
+for the right F/T's force and torque norms, 0.53 for the left gel's marker-field rotation
+(its torque about the gel normal; 3 + 3 episodes) and at most 0.65 for the left jaw's yaw
+against the hand-to-hand line or its angular speed (teleop). Only 27-34 % of twist frames
+passed it.
 
 Annotated as a person annotates: a threshold rule on a chaotic cable's tension flickers
 between ``grasped`` and ``under_linear_force`` frame by frame (on the seed-1900 datasets
@@ -39,7 +49,8 @@ from .script import PHASES
 class LabelConfig:
     tension_threshold_n: float = 1.0
     tension_release_ratio: float = 0.7
-    torque_threshold_nm: float = 0.006
+    torque_threshold_nm: float = 0.0
+    """Moment at the grasp (Nm) a twist frame must exceed to be ``under_torque``; 0: the whole held twist."""
     min_dwell_s: float = 0.3
     """Shortest run of one class inside a held grasp (0.3 s: 5 frames at 16.67 Hz); 0 keeps every flicker."""
 
@@ -69,7 +80,8 @@ def frame_labels(config: LabelConfig, rate_hz: float, t_phys: np.ndarray, phase:
         f = np.median(tension[held])
         limit = config.tension_threshold_n * (config.tension_release_ratio if under_force else 1.0)
         under_force = f > limit
-        if np.median(torque[held]) > config.torque_threshold_nm and (phase[held] == "twist").mean() >= 0.5:
+        twisting = (phase[held] == "twist").mean() >= 0.5
+        if twisting and (config.torque_threshold_nm <= 0 or np.median(torque[held]) > config.torque_threshold_nm):
             ids[i] = twisted
         elif under_force:
             ids[i] = linear
