@@ -85,7 +85,7 @@ def fr3_retimed(tmp_path_factory):
     return root / "retimed.h5"
 
 
-def _short_skill(retimed, lo=0.3, hi=1.5) -> int:
+def _short_skill(retimed, lo=0.3, hi=2.0) -> int:
     record = read_episode(retimed).metadata.stage
     spans = [s.robot_end - s.robot_start for s in record.skills]
     return next(i for i, d in enumerate(spans) if lo <= d <= hi)
