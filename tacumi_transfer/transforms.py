@@ -83,6 +83,17 @@ def xyzquat_from_matrix(T: np.ndarray) -> np.ndarray:
     return np.concatenate([T[..., :3, 3], quat], axis=-1)
 
 
+def quat_xyzw_from_rotation(R: np.ndarray) -> list[float]:
+    """One 3x3 rotation -> ``[qx, qy, qz, qw]`` (PyBullet's order), for per-step calls.
+
+    Pinocchio's conversion takes about 1-3 us where scipy's ``Rotation.from_matrix`` takes
+    50-150 us per single matrix (its input checks); at four calls per physics step that was
+    a sixth of a handheld episode's generation time. The sign is whatever Pinocchio gives
+    (``q`` and ``-q`` are one rotation).
+    """
+    return pin.Quaternion(np.asarray(R, dtype=np.float64)).coeffs().tolist()
+
+
 def rotation_angle_deg(R: np.ndarray) -> float:
     """Angle of a rotation matrix in degrees."""
     return float(np.degrees(np.linalg.norm(pin.log3(project_to_so3(R)))))

@@ -61,3 +61,18 @@ def test_a_jaw_closing_far_from_the_cable_catches_nothing_and_logs_a_missed_gras
         assert (event.kind, event.hand, event.ok) == ("grasp", "left", False)
         assert event.distance_m > TaskRules().grasp_capture_m
         assert not world.is_grasped("left")
+
+
+def test_the_per_step_quaternion_is_scipys_rotation_including_half_turns():
+    # The hands set each body's orientation through this every physics step (scipy's per-matrix
+    # conversion was a sixth of the generation time); it must be the same rotation everywhere.
+    from scipy.spatial.transform import Rotation
+
+    from tacumi_transfer.transforms import quat_xyzw_from_rotation
+
+    rotations = Rotation.random(200, random_state=7)
+    half_turns = Rotation.from_rotvec(np.pi * Rotation.random(20, random_state=8).apply([1.0, 0.0, 0.0]))
+    for R in np.concatenate([rotations.as_matrix(), half_turns.as_matrix(), np.eye(3)[None]]):
+        q = np.array(quat_xyzw_from_rotation(R))
+        assert abs(np.linalg.norm(q) - 1.0) < 1e-12
+        assert np.abs(Rotation.from_quat(q).as_matrix() - R).max() < 1e-12

@@ -162,7 +162,10 @@ def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> 
         J = np.concatenate([J_f, J_t], axis=1).reshape(-1, 6)
         res = np.concatenate([res_f, res_t], axis=1).reshape(-1)
         sw = np.repeat(np.sqrt(weights), 6)
-        dx, *_ = np.linalg.lstsq(J * sw[:, None], res * sw, rcond=None)
+        A = J * sw[:, None]
+        # The 6x6 normal equations: the same least-squares step as lstsq on the (6N, 6) system (the
+        # bootstrap solves thousands of them; the tall SVD was half of a compare), min-norm where singular.
+        dx, *_ = np.linalg.lstsq(A.T @ A, A.T @ (res * sw), rcond=None)
         theta = (Rotation.from_rotvec(dx[:3]) * Rotation.from_rotvec(theta)).as_rotvec()
         p = p + dx[3:]
         if it >= 2:  # Tukey biweight on the per-sample residual norm, scale from its median

@@ -22,10 +22,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
 from ..robots import IkSolver, load_robot
 from ..robots.urdf import MOUNT_JOINT, robot_urdf_path
+from ..transforms import se3
 from ..wrench import map_wrench
 from .embodiment import Embodiment
 from .quiet import quiet_stdout
@@ -47,7 +49,7 @@ class SimFranka:
     ft_joint: int
     link_index: dict[str, int]
     tau_max: np.ndarray
-    _T_handle_inertial: np.ndarray = None
+    _T_handle_inertial: pin.SE3 = None
 
     @classmethod
     def load(cls, bc, T_world_base: np.ndarray, q0: np.ndarray, robot: str = "panda") -> "SimFranka":
@@ -64,9 +66,11 @@ class SimFranka:
                   model.limits.tau_max)
         bc.enableJointForceTorqueSensor(body, sim.ft_joint, True)
         position, quat = bc.getDynamicsInfo(body, sim.ft_joint)[3:5]
-        sim._T_handle_inertial = np.eye(4)
-        sim._T_handle_inertial[:3, :3] = np.array(bc.getMatrixFromQuaternion(quat)).reshape(3, 3)
-        sim._T_handle_inertial[:3, 3] = position
+        T_handle_inertial = np.eye(4)
+        T_handle_inertial[:3, :3] = np.array(bc.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        T_handle_inertial[:3, 3] = position
+        # Held as an SE3: building one (an SVD re-orthonormalisation) at every step cost 5 % of a replay.
+        sim._T_handle_inertial = se3(T_handle_inertial)
         for j in range(-1, bc.getNumJoints(body)):
             bc.changeDynamics(body, j, linearDamping=0.0, angularDamping=0.0)
         sim.reset(q0)

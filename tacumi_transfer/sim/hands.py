@@ -14,8 +14,9 @@ Command: ``{hand: T_world_tcp (4x4)}``, the pose each hand reaches at the end of
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+import pinocchio as pin
 
+from ..transforms import quat_xyzw_from_rotation
 from .embodiment import Embodiment
 from .scene import CableWorld, pybullet
 
@@ -38,7 +39,7 @@ class HumanHands(Embodiment):
         if hand not in self.bodies:
             self.bodies[hand] = self.world.bc.createMultiBody(
                 self.HAND_MASS_KG, -1, -1, T_world_tcp[:3, 3].tolist(),
-                Rotation.from_matrix(T_world_tcp[:3, :3]).as_quat().tolist())
+                quat_xyzw_from_rotation(T_world_tcp[:3, :3]))
             self.poses[hand] = np.array(T_world_tcp, dtype=float)
         return self.bodies[hand]
 
@@ -55,7 +56,7 @@ class HumanHands(Embodiment):
             body = self._body(hand, T1)
             T0 = self.poses[hand]
             v = (T1[:3, 3] - T0[:3, 3]) / dt
-            w = T0[:3, :3] @ Rotation.from_matrix(T0[:3, :3].T @ T1[:3, :3]).as_rotvec() / dt
+            w = T0[:3, :3] @ pin.log3(T0[:3, :3].T @ T1[:3, :3]) / dt
             bc.resetBaseVelocity(body, v.tolist(), w.tolist())
             bc.applyExternalForce(body, -1, [0.0, 0.0, 9.81 * self.HAND_MASS_KG], T0[:3, 3].tolist(),
                                   pybullet.WORLD_FRAME)
@@ -66,5 +67,5 @@ class HumanHands(Embodiment):
         for hand in self.hands:
             T = self._next[hand]
             bc.resetBasePositionAndOrientation(self.bodies[hand], T[:3, 3].tolist(),
-                                               Rotation.from_matrix(T[:3, :3]).as_quat().tolist())
+                                               quat_xyzw_from_rotation(T[:3, :3]))
             self.poses[hand] = np.array(T, dtype=float)

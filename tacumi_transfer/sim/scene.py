@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..transforms import quat_xyzw_from_rotation
 from .board import BoardLayout
 from .quiet import quiet_stdout
 
@@ -45,12 +46,6 @@ class Grasp:
     """(2, 3) where the closing jaw brings the held points (TCP frame); None: they stay where they were caught."""
     steps_left: int = 0
     """Physics steps until the points reach ``target_tcp``."""
-
-
-def _quat_from_matrix(R: np.ndarray) -> list[float]:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_quat().tolist()
 
 
 class CableWorld:
@@ -288,7 +283,7 @@ class CableWorld:
         body = self._hand_visuals.get(name)
         if body is not None:
             self.bc.resetBasePositionAndOrientation(body, T_world_tcp[:3, 3].tolist(),
-                                                    _quat_from_matrix(T_world_tcp[:3, :3]))
+                                                    quat_xyzw_from_rotation(T_world_tcp[:3, :3]))
 
     def step(self) -> None:
         self.bc.stepSimulation()
