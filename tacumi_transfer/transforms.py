@@ -88,7 +88,7 @@ def quat_xyzw_from_rotation(R: np.ndarray) -> list[float]:
 
     Pinocchio's conversion takes about 1-3 us where scipy's ``Rotation.from_matrix`` takes
     50-150 us per single matrix (its input checks); at four calls per physics step that was
-    a sixth of a handheld episode's generation time. The sign is whatever Pinocchio gives
+    a quarter of a handheld episode's generation time. The sign is whatever Pinocchio gives
     (``q`` and ``-q`` are one rotation).
     """
     return pin.Quaternion(np.asarray(R, dtype=np.float64)).coeffs().tolist()

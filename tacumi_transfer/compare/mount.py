@@ -163,8 +163,9 @@ def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> 
         res = np.concatenate([res_f, res_t], axis=1).reshape(-1)
         sw = np.repeat(np.sqrt(weights), 6)
         A = J * sw[:, None]
-        # The 6x6 normal equations: the same least-squares step as lstsq on the (6N, 6) system (the
-        # bootstrap solves thousands of them; the tall SVD was half of a compare), min-norm where singular.
+        # The 6x6 normal equations: the same least-squares step as lstsq on the (6N, 6) system, min-norm
+        # where singular. The bootstrap solves thousands; the tall SVD was 18 % of a compare alone, 66 % with
+        # two compares sharing the cores (the demo's dataset stage).
         dx, *_ = np.linalg.lstsq(A.T @ A, A.T @ (res * sw), rcond=None)
         theta = (Rotation.from_rotvec(dx[:3]) * Rotation.from_rotvec(theta)).as_rotvec()
         p = p + dx[3:]
