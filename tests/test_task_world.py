@@ -65,7 +65,7 @@ def test_a_jaw_closing_far_from_the_cable_catches_nothing_and_logs_a_missed_gras
 
 def test_the_per_step_quaternion_is_scipys_rotation_including_half_turns():
     # The hands set each body's orientation through this every physics step (scipy's per-matrix
-    # conversion was a sixth of the generation time); it must be the same rotation everywhere.
+    # conversion was a quarter of the generation time); it must be the same rotation everywhere.
     from scipy.spatial.transform import Rotation
 
     from tacumi_transfer.transforms import quat_xyzw_from_rotation

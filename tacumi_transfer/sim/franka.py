@@ -23,11 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 from ..robots import IkSolver, load_robot
 from ..robots.urdf import MOUNT_JOINT, robot_urdf_path
-from ..transforms import se3
+from ..transforms import homogeneous, quat_xyzw_from_rotation, se3
 from ..wrench import map_wrench
 from .embodiment import Embodiment
 from .quiet import quiet_stdout
@@ -54,7 +53,7 @@ class SimFranka:
     @classmethod
     def load(cls, bc, T_world_base: np.ndarray, q0: np.ndarray, robot: str = "panda") -> "SimFranka":
         model = load_robot(robot)
-        quat = Rotation.from_matrix(T_world_base[:3, :3]).as_quat().tolist()
+        quat = quat_xyzw_from_rotation(T_world_base[:3, :3])
         body = bc.loadURDF(str(robot_urdf_path(robot)), T_world_base[:3, 3].tolist(), quat, useFixedBase=True,
                            flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
         names, links = {}, {}
@@ -66,11 +65,8 @@ class SimFranka:
                   model.limits.tau_max)
         bc.enableJointForceTorqueSensor(body, sim.ft_joint, True)
         position, quat = bc.getDynamicsInfo(body, sim.ft_joint)[3:5]
-        T_handle_inertial = np.eye(4)
-        T_handle_inertial[:3, :3] = np.array(bc.getMatrixFromQuaternion(quat)).reshape(3, 3)
-        T_handle_inertial[:3, 3] = position
         # Held as an SE3: building one (an SVD re-orthonormalisation) at every step cost 5 % of a replay.
-        sim._T_handle_inertial = se3(T_handle_inertial)
+        sim._T_handle_inertial = se3(homogeneous(np.array(bc.getMatrixFromQuaternion(quat)).reshape(3, 3), position))
         for j in range(-1, bc.getNumJoints(body)):
             bc.changeDynamics(body, j, linearDamping=0.0, angularDamping=0.0)
         sim.reset(q0)
