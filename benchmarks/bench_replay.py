@@ -5,13 +5,15 @@
 Per configuration (physics = control rate, solver iterations) the right arm
 holds the cable end and both arms follow smooth joint motions, as in a replay;
 reports the median wall time per simulated second, the real-time factor, and
-beside it the same loop for a bare Panda (no cable, one arm) and for the cable
-scene without arms, so the cost splits into its parts.
+beside it the same loop for a bare Panda (no cable, one arm), for the cell's two
+Pandas without the cable, and for the cable scene without arms, so the cost splits
+into its parts. ``bench_cable_models.py`` weighs the cable models PyBullet offers.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import statistics
@@ -54,16 +56,17 @@ def cell_rtf(rate: float, iterations: int, seconds: float) -> float:
         return seconds / (time.perf_counter() - t0)
 
 
-def bare_panda_rtf(rate: float, iterations: int, seconds: float) -> float:
+def bare_panda_rtf(rate: float, iterations: int, seconds: float, arms: int = 1) -> float:
     bc = bullet_client.BulletClient(pybullet.DIRECT)
     bc.setGravity(0, 0, -9.81)
     bc.setTimeStep(1 / rate)
     bc.setPhysicsEngineParameter(numSolverIterations=iterations)
-    robot = SimFranka.load(bc, np.eye(4), Q_HOME)
+    robots = [SimFranka.load(bc, T, Q_HOME) for T in list(load_placement().values())[:arms]]
     n = int(seconds * rate)
     t0 = time.perf_counter()
     for i in range(n):
-        robot.command(*_targets(i / rate))
+        for robot in robots:
+            robot.command(*_targets(i / rate))
         bc.stepSimulation()
     wall = time.perf_counter() - t0
     bc.disconnect()
@@ -88,7 +91,9 @@ def main() -> None:
     rows = []
     for rate, iterations in ((240.0, 30), (240.0, 10), (1000.0, 30), (1000.0, 10)):
         row = {"physics_rate_hz": rate, "solver_iterations": iterations}
-        for name, fn in (("cell", cell_rtf), ("bare_panda", bare_panda_rtf), ("cable_only", cable_only_rtf)):
+        two_pandas = functools.partial(bare_panda_rtf, arms=2)  # the cell's arms without the cable
+        for name, fn in (("cell", cell_rtf), ("bare_panda", bare_panda_rtf), ("two_bare_pandas", two_pandas),
+                         ("cable_only", cable_only_rtf)):
             rtf = statistics.median(fn(rate, iterations, args.seconds) for _ in range(args.runs))
             row[f"{name}_rtf"] = rtf
             row[f"{name}_us_per_step"] = 1e6 / (rtf * rate)

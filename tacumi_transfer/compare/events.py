@@ -13,7 +13,7 @@ The replay records its own events (:class:`tacumi_transfer.episode.stages.EventR
 robot time); the time map turns them into demo time. Each demo event is matched with the
 replay event of the same kind and hand nearest in demo time (within ``window_s``):
 
-- grasp: ``caught`` (the jaw found the cable within the capture radius) or ``missed``;
+- grasp: ``caught`` (the cable lay between the open pads) or ``missed``;
 - release: ``released`` (the jaw held the cable until then) or ``not_held``;
 - clip: ``captured`` (a clip caught the cable between the cycle's grasp and release) or
   ``not_captured``.

@@ -6,7 +6,7 @@ the sensor) comes from the URDFs, not from constants in code.
 """
 
 from ..wrench import Payload
-from .gripper import GripperModel, default_gripper
+from .gripper import GripperModel, JawGeometry, default_gripper, default_jaw
 from .ik import IkOptions, IkSolver, IkTrajectory
 from .model import TCP, JointLimits, RobotModel, RobotSpec, load_robot, robot_names
 from .paths import robots_dir
@@ -14,4 +14,4 @@ from .paths import robots_dir
 DEFAULT_ROBOT = "panda"
 
 __all__ = ["DEFAULT_ROBOT", "GripperModel", "IkOptions", "IkSolver", "IkTrajectory", "JointLimits", "Payload",
-           "RobotModel", "RobotSpec", "TCP", "default_gripper", "load_robot", "robot_names", "robots_dir"]
+           "RobotModel", "RobotSpec", "TCP", "JawGeometry", "default_gripper", "default_jaw", "load_robot", "robot_names", "robots_dir"]

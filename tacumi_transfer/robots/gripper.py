@@ -6,8 +6,10 @@ distal of the sensor) comes from ``robots/tacumi_gripper.urdf``, never from cons
 
 from __future__ import annotations
 
+import itertools
 import os
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -18,6 +20,30 @@ from ..wrench import Payload
 from .paths import robots_dir
 
 GRIPPER_URDF = "tacumi_gripper.urdf"
+
+
+@dataclass(frozen=True)
+class JawGeometry:
+    """The fully open jaw's catching volume, in the TCP frame (m).
+
+    The two finger pads close along the TCP's x. A cable whose centreline passes between
+    the pads' inner faces (``|x| <= open_width_m / 2 - r`` for a cable of radius ``r``),
+    within the pads' width along y and their length along z, ends up between them when they
+    close; anywhere else the pads close on nothing (they pass beside or beyond the cable).
+    """
+
+    open_width_m: float
+    """Distance between the pads' inner faces, fully open."""
+    pad_y_m: tuple[float, float]
+    """The pads' extent along the TCP's y (both pads cover it)."""
+    pad_z_m: tuple[float, float]
+    """The pads' extent along the TCP's z (towards the fingertips: +z)."""
+
+    def catches(self, point_tcp: np.ndarray, cable_radius: float) -> bool:
+        """True when a cable through ``point_tcp`` (3,) lies between the open pads (see class docstring)."""
+        x, y, z = np.asarray(point_tcp, dtype=float)
+        return bool(abs(x) <= self.open_width_m / 2 - cable_radius and self.pad_y_m[0] <= y <= self.pad_y_m[1]
+                    and self.pad_z_m[0] <= z <= self.pad_z_m[1])
 
 
 class GripperModel:
@@ -54,6 +80,33 @@ class GripperModel:
                 T_sensor_link = T_world_sensor.actInv(self._oMf(link))
                 total += T_sensor_link.act(inertial)
         return Payload(float(total.mass), np.array(total.lever), np.array(total.inertia))
+
+    def jaw(self, fingers: tuple[str, str] = ("finger_left", "finger_right"), tcp: str = "tcp") -> JawGeometry:
+        """The fully open jaw (finger joints at their upper limits) from the fingers' collision boxes.
+
+        Pinocchio places the URDF's collision geometry (``buildGeomFromUrdf``, coal boxes); each
+        box's eight corners, in the TCP frame, bound that finger's pad. ``fingers``: the finger
+        moving towards +x first.
+        """
+        geometry = pin.buildGeomFromUrdf(self.model, str(self.urdf_path), pin.COLLISION)
+        data, geometry_data = self.model.createData(), geometry.createData()
+        pin.framesForwardKinematics(self.model, data, self.model.upperPositionLimit)
+        pin.updateGeometryPlacements(self.model, data, geometry, geometry_data)
+        T_world_tcp = data.oMf[self.model.getFrameId(tcp)]
+        bounds = []
+        for finger in fingers:
+            boxes = [i for i, g in enumerate(geometry.geometryObjects)
+                     if self.model.frames[g.parentFrame].name == finger and hasattr(g.geometry, "halfSide")]
+            if len(boxes) != 1:
+                raise ValueError(f"{self.urdf_path}: finger {finger!r} needs exactly one collision box, has {len(boxes)}")
+            half = np.asarray(geometry.geometryObjects[boxes[0]].geometry.halfSide)
+            T_tcp_box = T_world_tcp.actInv(geometry_data.oMg[boxes[0]])
+            corners = np.array([T_tcp_box.act(np.array(c) * half) for c in itertools.product((-1.0, 1.0), repeat=3)])
+            bounds.append((corners.min(axis=0), corners.max(axis=0)))
+        (lo_a, hi_a), (lo_b, hi_b) = bounds
+        return JawGeometry(open_width_m=float(lo_a[0] - hi_b[0]),
+                           pad_y_m=(float(max(lo_a[1], lo_b[1])), float(min(hi_a[1], hi_b[1]))),
+                           pad_z_m=(float(max(lo_a[2], lo_b[2])), float(min(hi_a[2], hi_b[2]))))
 
 
 def _urdf_children(path: Path) -> dict[str, list[str]]:
@@ -97,3 +150,9 @@ def _descendants(children: dict[str, list[str]], root: str) -> list[str]:
 @lru_cache(maxsize=1)
 def default_gripper() -> GripperModel:
     return GripperModel()
+
+
+@lru_cache(maxsize=1)
+def default_jaw() -> JawGeometry:
+    """The TacUMI gripper's open jaw (the robot carries the same gripper as the hand)."""
+    return default_gripper().jaw()

@@ -4,26 +4,30 @@ One world serves the handheld demo, the teleoperated robot and the replaying rob
 the :class:`~tacumi_transfer.sim.embodiment.Embodiment` changes. The rules are the
 world's (:class:`TaskRules`), so a demo and its replay obey the same rules by construction:
 
-- **grasp**: a closing jaw catches the cable point nearest its TCP if it lies within
-  ``grasp_capture_m`` (two point constraints tie it to the embodiment's holder body, whose
-  link frame is the TCP; the held points keep their place relative to the TCP, or, with
-  ``jaw_centering_s``, are drawn onto the jaw's centre plane as parallel pads would), else it
-  closes on nothing;
+- **grasp**: a closing jaw catches the cable point nearest its TCP if that point lies between
+  the open finger pads (:class:`~tacumi_transfer.robots.gripper.JawGeometry`, from the gripper's
+  URDF: up to 37 mm off-centre along the closing axis x, within the pads' 25 mm width along y and
+  from 45 mm behind to 15 mm beyond the TCP along z). Two point constraints then tie it to the
+  embodiment's holder body, whose link frame is the TCP; the held points keep their place
+  relative to the TCP, or, with ``jaw_centering_s``, are drawn onto the jaw's centre plane as
+  parallel pads would. Anywhere else the jaw closes on nothing. (A sphere around the TCP, the
+  rule before, missed a cable 16 mm off along x that real pads push to the centre, and caught
+  one 14 mm beyond the fingertips that they never touch.);
 - **clip**: clip ``k`` captures the cable held by the ``clip_hand`` jaw when that jaw's TCP
   comes within ``clip_capture_m`` of the clip's slot (the held point is pinned at the
   slot). A radius on the held point itself would fire millimetres early, since a jaw may
-  hold the cable up to ``grasp_capture_m`` from its TCP, and the clip and the pressing jaw
-  then fight.
+  hold the cable off its TCP (along y and z), and the clip and the pressing jaw then fight.
 
 Every grasp, release and clip capture is logged as a :class:`TaskEvent` with its time.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..robots.gripper import JawGeometry, default_jaw
 from .board import BoardLayout
 from .embodiment import Embodiment
 from .scene import CableWorld
@@ -31,7 +35,8 @@ from .scene import CableWorld
 
 @dataclass(frozen=True)
 class TaskRules:
-    grasp_capture_m: float = 0.015
+    jaw: JawGeometry = field(default_factory=default_jaw)
+    """Where a closing jaw catches the cable (TCP frame); every embodiment carries the TacUMI gripper."""
     clip_capture_m: float = 0.002
     clip_hand: str = "left"
     jaw_centering_s: float = 0.15
@@ -83,7 +88,8 @@ class TaskWorld:
         """Close ``hand``'s jaw; True when it caught the cable (grasp rule)."""
         T = self.body.T_world_tcp(hand)
         link, fraction, distance = self.cable.nearest_cable_point(T[:3, 3])
-        ok = distance <= self.rules.grasp_capture_m
+        point_tcp = T[:3, :3].T @ (self.cable.link_point(link, fraction) - T[:3, 3])
+        ok = self.rules.jaw.catches(point_tcp, self.layout.cable_radius)
         if ok:
             self.cable.grasp(hand, link, fraction, T, holder=self.body.holder(hand),
                              center_steps=int(round(self.rules.jaw_centering_s / self.dt)))
