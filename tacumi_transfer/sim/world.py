@@ -12,7 +12,7 @@ world's (:class:`TaskRules`), so a demo and its replay obey the same rules by co
   relative to the TCP, or, with ``jaw_centering_s``, are drawn onto the jaw's centre plane as
   parallel pads would. Anywhere else the jaw closes on nothing. (A sphere around the TCP, the
   rule before, missed a cable 16 mm off along x that real pads push to the centre, and caught
-  one 14 mm beyond the fingertips that they never touch.);
+  one running along x 14 mm beside the pads, which close past it.);
 - **clip**: clip ``k`` captures the cable held by the ``clip_hand`` jaw when that jaw's TCP
   comes within ``clip_capture_m`` of the clip's slot (the held point is pinned at the
   slot). A radius on the held point itself would fire millimetres early, since a jaw may
