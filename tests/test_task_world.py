@@ -131,12 +131,37 @@ def test_a_jaw_catches_a_cable_25_mm_off_centre_along_its_closing_axis_and_centr
         assert abs(held[0]) < 0.002
 
 
+def test_a_jaw_catches_a_slanted_cable_where_it_crosses_between_the_pads_though_its_nearest_point_is_beside(layout):
+    # Regression (seed 3000, demo 21): the cable crossed the jaw at 50 deg, its point nearest the TCP lay
+    # 13 mm along y, just beside the 25-mm pads, and the nearest-point rule called the grasp missed.
+    world = TaskWorld(layout, HumanHands())
+    with world:
+        link = layout.n_links // 2
+        p, d = world.cable.link_point(link, 0.5), world.cable.link_direction(link)
+        T = look_down_pose(p, float(np.arctan2(d[1], d[0])) + np.radians(50.0))
+        u = T[:3, :3].T @ d
+        n = np.cross([0.0, 0.0, 1.0], u)
+        n = n / np.linalg.norm(n) * np.sign(n[1])
+        T[:3, 3] = p - T[:3, :3] @ (0.02 * n)  # the nearest cable point: 20 mm off, perpendicular to the cable
+        away = look_down_pose(p + [0.0, 0.3, 0.3], 0.0)
+        for _ in range(2):
+            world.step({"left": T, "right": away})
+        _, _, distance = world.cable.nearest_cable_point(T[:3, 3])
+        assert world.close_jaw("left")
+        event = world.events[-1]
+        assert event.point_tcp_m[1] > TaskRules().jaw.pad_y_m[1] and distance == pytest.approx(0.02, abs=0.002)
+        grasp = world.cable.grasps["left"]
+        held = T[:3, :3].T @ (world.cable.link_point(grasp.link, grasp.fraction) - T[:3, 3])
+        assert TaskRules().jaw.catches(held, layout.cable_radius)
+
+
 def test_a_jaw_closing_beside_the_cable_catches_nothing_though_it_is_14_mm_away(layout):
     # The cable runs along the closing axis, 14 mm beside the 25-mm-wide pads: they close past it.
     world, caught = _close_left_jaw_at(layout, [0.0, 0.014, 0.0], yaw_turn=np.pi / 2)
     with world:
         assert not caught
         assert world.events[-1].distance_m == pytest.approx(0.014, abs=0.001)
+        assert world.events[-1].point_tcp_m == pytest.approx((0.0, 0.014, 0.0), abs=0.001)
 
 
 def test_a_jaw_catches_a_cable_inside_its_fingers_but_not_beyond_their_tips(layout):

@@ -54,6 +54,18 @@ def test_a_dropped_grasp_is_reported_its_dependent_skills_mismatch_and_the_demo_
     assert "left grasp" in result.verdict.reasons[0] and "missed" in result.verdict.reasons[0]
 
 
+def test_a_missed_grasp_says_where_the_cable_lay_in_the_tcp_frame():
+    from tacumi_transfer.compare.events import ExpectedEvent, check_events
+    from tacumi_transfer.episode.stages import EventRecord
+
+    replay = [EventRecord(kind="grasp", hand="right", time=5.2, ok=False, distance_m=0.0168,
+                          point_tcp_m=(-0.0144, 0.0081, 0.0029))]
+    (check,) = check_events([ExpectedEvent("grasp", "right", 5.0)], replay, np.array([0.0, 10.0]),
+                            np.array([0.0, 10.0]))
+    assert check.status == "missed" and "16.8 mm" in check.note
+    assert "x -14.4 (closing axis), y +8.1 (along the pads), z +2.9" in check.note
+
+
 def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_json(demo_and_replays, tmp_path,
                                                                                    capsys):
     root, demo, rig, _, replayed, dropped = demo_and_replays

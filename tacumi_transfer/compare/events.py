@@ -127,9 +127,12 @@ def check_events(expected: list[ExpectedEvent], replay_events: list, robot_t: np
         e, _ = replay[i]
         if ev.kind == "grasp":
             distance = "" if e.distance_m is None else f" {e.distance_m * 1e3:.1f} mm from the jaw"
+            where = "" if e.point_tcp_m is None else (
+                ", at x {:+.1f} (closing axis), y {:+.1f} (along the pads), z {:+.1f} (towards the fingertips) mm in "
+                "the TCP frame".format(*(1e3 * np.asarray(e.point_tcp_m))))
             status = "caught" if e.ok else "missed"
             note = (f"the jaw caught the cable (nearest point{distance})" if e.ok else
-                    f"the jaw closed on nothing (nearest cable point{distance})")
+                    f"the jaw closed on nothing (nearest cable point{distance}{where})")
         else:
             status = "released" if e.ok else "not_held"
             note = "the jaw held the cable until the release" if e.ok else "the jaw opened holding nothing"

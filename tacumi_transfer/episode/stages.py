@@ -160,6 +160,9 @@ class EventRecord(_Record):
     clip: int | None = None
     distance_m: Finite | None = None
     """grasp: how far the nearest cable point was from the TCP."""
+    point_tcp_m: tuple[Finite, Finite, Finite] | None = None
+    """grasp: where that point lay in the TCP frame (m; x: the closing axis, y: along the pads, z: towards
+    the fingertips), so a miss says which way the jaw was off."""
 
 
 class ContactRecord(_Record):

@@ -241,7 +241,7 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
         clips = sorted(world.clipped)
         world_events = list(world.events)
         task_events = [EventRecord(kind=e.kind, hand=e.hand, time=e.time, ok=e.ok, clip=e.clip,
-                                   distance_m=e.distance_m) for e in world_events]
+                                   distance_m=e.distance_m, point_tcp_m=e.point_tcp_m) for e in world_events]
     wall = time.perf_counter() - wall0
     result = ReplayResult(events, caught, clips, wall, n_steps / config.physics_rate_hz, task_events,
                           contacts.intervals)

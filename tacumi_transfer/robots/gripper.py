@@ -39,11 +39,49 @@ class JawGeometry:
     pad_z_m: tuple[float, float]
     """The pads' extent along the TCP's z (towards the fingertips: +z)."""
 
+    def bounds(self, cable_radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` (3,) each: the box the cable's centreline must enter to be caught (TCP frame, m)."""
+        half = self.open_width_m / 2 - cable_radius
+        return (np.array([-half, self.pad_y_m[0], self.pad_z_m[0]]),
+                np.array([half, self.pad_y_m[1], self.pad_z_m[1]]))
+
     def catches(self, point_tcp: np.ndarray, cable_radius: float) -> bool:
         """True when a cable through ``point_tcp`` (3,) lies between the open pads (see class docstring)."""
-        x, y, z = np.asarray(point_tcp, dtype=float)
-        return bool(abs(x) <= self.open_width_m / 2 - cable_radius and self.pad_y_m[0] <= y <= self.pad_y_m[1]
-                    and self.pad_z_m[0] <= z <= self.pad_z_m[1])
+        lo, hi = self.bounds(cable_radius)
+        p = np.asarray(point_tcp, dtype=float)
+        return bool(np.all(p >= lo) and np.all(p <= hi))
+
+    def catch_point(self, polyline_tcp: np.ndarray, cable_radius: float) -> tuple[int, float] | None:
+        """Where the pads catch a cable ``polyline_tcp`` (n+1, 3) (TCP frame): ``(segment, fraction along it)``
+        of the point nearest the TCP among the cable's points inside :meth:`bounds`; None when no part of
+        the cable enters it (the pads close on nothing).
+
+        Each segment ``a + t (b - a)``, t in [0, 1], is clipped against the box's three slabs
+        (Liang-Barsky); on the part inside, the point nearest the TCP is the unconstrained minimiser
+        ``t = -a.d / d.d`` clamped to that part. A cable crossing the jaw at a slant is caught where it
+        passes between the pads, although its point nearest the TCP may lie beside them.
+        """
+        lo, hi = self.bounds(cable_radius)
+        pts = np.asarray(polyline_tcp, dtype=float)
+        best, best_d = None, np.inf
+        for j, (a, b) in enumerate(itertools.pairwise(pts)):
+            d = b - a
+            t0, t1 = 0.0, 1.0
+            for k in range(3):
+                if abs(d[k]) < 1e-12:
+                    if not lo[k] <= a[k] <= hi[k]:
+                        t0, t1 = 1.0, 0.0
+                        break
+                    continue
+                ta, tb = sorted(((lo[k] - a[k]) / d[k], (hi[k] - a[k]) / d[k]))
+                t0, t1 = max(t0, ta), min(t1, tb)
+            if t0 > t1:
+                continue
+            t = float(np.clip(-a @ d / max(d @ d, 1e-18), t0, t1))
+            dist = float(np.linalg.norm(a + t * d))
+            if dist < best_d:
+                best, best_d = (j, t), dist
+        return best
 
 
 class GripperModel:

@@ -4,10 +4,10 @@ One world serves the handheld demo, the teleoperated robot and the replaying rob
 the :class:`~tacumi_transfer.sim.embodiment.Embodiment` changes. The rules are the
 world's (:class:`TaskRules`), so a demo and its replay obey the same rules by construction:
 
-- **grasp**: a closing jaw catches the cable point nearest its TCP if that point lies between
-  the open finger pads (:class:`~tacumi_transfer.robots.gripper.JawGeometry`, from the gripper's
-  URDF: up to 37 mm off-centre along the closing axis x, within the pads' 25 mm width along y and
-  from 45 mm behind to 15 mm beyond the TCP along z). Two point constraints then tie it to the
+- **grasp**: a closing jaw catches the cable where it passes between the open finger pads
+  (:class:`~tacumi_transfer.robots.gripper.JawGeometry`, from the gripper's URDF: up to 37 mm
+  off-centre along the closing axis x, within the pads' 25 mm width along y and from 45 mm behind
+  to 15 mm beyond the TCP along z), at its point there nearest the TCP. Two point constraints then tie it to the
   embodiment's holder body, whose link frame is the TCP; the held points keep their place
   relative to the TCP, or, with ``jaw_centering_s``, are drawn onto the jaw's centre plane as
   parallel pads would. Anywhere else the jaw closes on nothing. (A sphere around the TCP, the
@@ -59,6 +59,8 @@ class TaskEvent:
     fraction: float | None = None
     distance_m: float | None = None
     """grasp: distance from the TCP to the nearest cable point."""
+    point_tcp_m: tuple[float, float, float] | None = None
+    """grasp: that point in the TCP frame (x: the closing axis, y: along the pads, z: towards the fingertips)."""
 
 
 class TaskWorld:
@@ -89,11 +91,17 @@ class TaskWorld:
         T = self.body.T_world_tcp(hand)
         link, fraction, distance = self.cable.nearest_cable_point(T[:3, 3])
         point_tcp = T[:3, :3].T @ (self.cable.link_point(link, fraction) - T[:3, 3])
-        ok = self.rules.jaw.catches(point_tcp, self.layout.cable_radius)
+        # The nearest point first: where it lies between the pads it is the catch point (the same numbers as
+        # the nearest-point rule gave); only a cable whose nearest point is beside them needs the clipping.
+        caught = (link, fraction) if self.rules.jaw.catches(point_tcp, self.layout.cable_radius) else (
+            self.rules.jaw.catch_point((self.cable.cable_points() - T[:3, 3]) @ T[:3, :3], self.layout.cable_radius))
+        ok = caught is not None
         if ok:
+            link, fraction = caught  # the polyline's segment j is link j
             self.cable.grasp(hand, link, fraction, T, holder=self.body.holder(hand),
                              center_steps=int(round(self.rules.jaw_centering_s / self.dt)))
-        self.events.append(TaskEvent("grasp", hand, self.t, ok, link=link, fraction=fraction, distance_m=distance))
+        self.events.append(TaskEvent("grasp", hand, self.t, ok, link=link, fraction=fraction, distance_m=distance,
+                                     point_tcp_m=tuple(float(v) for v in point_tcp)))
         return ok
 
     def open_jaw(self, hand: str) -> None:
