@@ -6,8 +6,9 @@ The replay's cost is the cable's (see ``bench_replay.py``). Each variant is the
 shipped cable's geometry and mass (0.8 m, 20 capsules of 3 mm radius, 60 g, on the
 board) built one way, with everything else equal:
 
-- ``articulated``: the shipped model, one Featherstone multibody of spherical joints
-  (bending damping by weak joint motors, rolling friction against creep);
+- ``articulated``: the shipped model (``sim.scene.CableWorld`` itself, as are the next two),
+  one Featherstone multibody of spherical joints (bending damping by weak joint motors,
+  rolling friction against creep);
 - ``articulated_no_rolling``: the same without rolling friction;
 - ``articulated_10``: 10 links of 8 cm;
 - ``maximal``: 20 rigid capsules joined by point constraints (maximal coordinates),
@@ -25,6 +26,7 @@ needs about 0.42 ms per step for everything.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import os
@@ -37,45 +39,35 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-LENGTH, RADIUS, MASS, Z0 = 0.8, 0.003, 0.06, 0.025
+from tacumi_transfer.sim.board import sample_board_layout
+from tacumi_transfer.sim.scene import CableWorld
+
+LAYOUT = sample_board_layout(np.random.default_rng(0))
+LENGTH, RADIUS, MASS, Z0 = LAYOUT.cable_length, LAYOUT.cable_radius, LAYOUT.cable_mass, LAYOUT.anchor[2]
+
+
+def articulated(iterations: int, n: int = 20, rolling: float | None = None):
+    """The shipped cable (:class:`CableWorld`) with ``n`` links and, if given, another rolling friction.
+
+    Returns (client, end body, end link, end point in that link's inertial frame, polyline fn).
+    """
+    world = CableWorld(dataclasses.replace(LAYOUT, n_links=n), solver_iterations=iterations)
+    if rolling is not None:
+        for j in range(n):
+            world.bc.changeDynamics(world.cable, j, rollingFriction=rolling)
+    return world.bc, world.cable, n - 1, world._com_offset(n - 1, 1.0), world.cable_points
 
 
 def _client(iterations: int):
+    """A client with the shipped board (``CableWorld``'s) and nothing else."""
     bc = bullet_client.BulletClient(pybullet.DIRECT)
     bc.setGravity(0, 0, -9.81)
     bc.setTimeStep(1 / 240)
     bc.setPhysicsEngineParameter(numSolverIterations=iterations, deterministicOverlappingPairs=1)
-    board = bc.createMultiBody(0, bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.6, 0.25, 0.01]), -1,
+    board = bc.createMultiBody(0, bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.5, 0.25, 0.01]), -1,
                                basePosition=[0.4, 0, -0.01])
     bc.changeDynamics(board, -1, lateralFriction=0.4)
     return bc
-
-
-def articulated(iterations: int, n: int = 20, rolling: float = 0.01):
-    """Returns (client, end body, end link, end point in that link's inertial frame, polyline fn)."""
-    bc, L = _client(iterations), LENGTH / n
-    q_x = bc.getQuaternionFromEuler([0, np.pi / 2, 0])
-    col = bc.createCollisionShape(pybullet.GEOM_CAPSULE, radius=RADIUS, height=L - 2 * RADIUS,
-                                  collisionFramePosition=[L / 2, 0, 0], collisionFrameOrientation=q_x)
-    cable = bc.createMultiBody(
-        0, -1, -1, basePosition=[0, 0, Z0], linkMasses=[MASS / n] * n, linkCollisionShapeIndices=[col] * n,
-        linkVisualShapeIndices=[-1] * n, linkPositions=[[0, 0, 0]] + [[L, 0, 0]] * (n - 1),
-        linkOrientations=[[0, 0, 0, 1]] * n, linkInertialFramePositions=[[L / 2, 0, 0]] * n,
-        linkInertialFrameOrientations=[q_x] * n, linkParentIndices=list(range(n)),
-        linkJointTypes=[pybullet.JOINT_SPHERICAL] * n, linkJointAxis=[[0, 0, 1]] * n)
-    for j in range(n):
-        bc.setJointMotorControlMultiDof(cable, j, pybullet.POSITION_CONTROL, targetPosition=[0, 0, 0, 1],
-                                        targetVelocity=[0, 0, 0], positionGain=0, velocityGain=1, force=[0.004] * 3)
-        bc.changeDynamics(cable, j, lateralFriction=0.5, linearDamping=0.2, angularDamping=0.2)
-        bc.changeDynamics(cable, j, rollingFriction=rolling)
-
-    def polyline():
-        pts = [np.array(bc.getLinkState(cable, j, computeForwardKinematics=1)[4]) for j in range(n)]
-        state = bc.getLinkState(cable, n - 1, computeForwardKinematics=1)
-        R = np.array(bc.getMatrixFromQuaternion(state[5])).reshape(3, 3)
-        return np.array([[0, 0, Z0]] + pts[1:] + [np.array(state[4]) + R[:, 0] * L])
-
-    return bc, cable, n - 1, [0, 0, L / 2], polyline
 
 
 def maximal(iterations: int, n: int = 20):

@@ -87,7 +87,7 @@ def test_the_jaw_volume_is_the_gap_between_the_open_finger_pads_as_pybullet_plac
         for finger in ("finger_left", "finger_right"):
             (shape,) = bc.getCollisionShapeData(body, links[finger])
             state = bc.getLinkState(body, links[finger], computeForwardKinematics=1)
-            R_com, p_com = np.array(bc.getMatrixFromQuaternion(state[0 + 1])).reshape(3, 3), np.array(state[0])
+            R_com, p_com = np.array(bc.getMatrixFromQuaternion(state[1])).reshape(3, 3), np.array(state[0])
             R_loc = np.array(bc.getMatrixFromQuaternion(shape[6])).reshape(3, 3)
             half = np.array(shape[3]) / 2
             corners = [p_com + R_com @ (np.array(shape[5]) + R_loc @ (half * s))
@@ -105,12 +105,14 @@ def test_the_jaw_volume_is_the_gap_between_the_open_finger_pads_as_pybullet_plac
 
 def _close_left_jaw_at(layout, offset_tcp, yaw_turn=0.0):
     """A kinematic left hand looking down at the cable's mid-link, its TCP placed so the cable's
-    point lies at ``offset_tcp`` (m, TCP frame); returns the world after the close, and whether it caught."""
+    point lies at ``offset_tcp`` (m, TCP frame; or a function of the cable's direction in that frame);
+    returns the world after the close, and whether it caught."""
     world = TaskWorld(layout, HumanHands())
     link = layout.n_links // 2
     p, d = world.cable.link_point(link, 0.5), world.cable.link_direction(link)
     T = look_down_pose(p, float(np.arctan2(d[1], d[0])) + yaw_turn)
-    T[:3, 3] = p - T[:3, :3] @ np.asarray(offset_tcp)
+    offset = offset_tcp(T[:3, :3].T @ d) if callable(offset_tcp) else np.asarray(offset_tcp)
+    T[:3, 3] = p - T[:3, :3] @ offset
     away = look_down_pose(p + [0.0, 0.3, 0.3], 0.0)
     for _ in range(2):
         world.step({"left": T, "right": away})
@@ -134,22 +136,16 @@ def test_a_jaw_catches_a_cable_25_mm_off_centre_along_its_closing_axis_and_centr
 def test_a_jaw_catches_a_slanted_cable_where_it_crosses_between_the_pads_though_its_nearest_point_is_beside(layout):
     # Regression (seed 3000, demo 21): the cable crossed the jaw at 50 deg, its point nearest the TCP lay
     # 13 mm along y, just beside the 25-mm pads, and the nearest-point rule called the grasp missed.
-    world = TaskWorld(layout, HumanHands())
-    with world:
-        link = layout.n_links // 2
-        p, d = world.cable.link_point(link, 0.5), world.cable.link_direction(link)
-        T = look_down_pose(p, float(np.arctan2(d[1], d[0])) + np.radians(50.0))
-        u = T[:3, :3].T @ d
+    def across(u):  # 20 mm off, perpendicular to the cable, on the side of +y
         n = np.cross([0.0, 0.0, 1.0], u)
-        n = n / np.linalg.norm(n) * np.sign(n[1])
-        T[:3, 3] = p - T[:3, :3] @ (0.02 * n)  # the nearest cable point: 20 mm off, perpendicular to the cable
-        away = look_down_pose(p + [0.0, 0.3, 0.3], 0.0)
-        for _ in range(2):
-            world.step({"left": T, "right": away})
-        _, _, distance = world.cable.nearest_cable_point(T[:3, 3])
-        assert world.close_jaw("left")
+        return 0.02 * n / np.linalg.norm(n) * np.sign(n[1])
+
+    world, caught = _close_left_jaw_at(layout, across, yaw_turn=np.radians(50.0))
+    with world:
+        T = world.T_world_tcp("left")
+        assert caught
         event = world.events[-1]
-        assert event.point_tcp_m[1] > TaskRules().jaw.pad_y_m[1] and distance == pytest.approx(0.02, abs=0.002)
+        assert event.point_tcp_m[1] > TaskRules().jaw.pad_y_m[1] and event.distance_m == pytest.approx(0.02, abs=0.002)
         grasp = world.cable.grasps["left"]
         held = T[:3, :3].T @ (world.cable.link_point(grasp.link, grasp.fraction) - T[:3, 3])
         assert TaskRules().jaw.catches(held, layout.cable_radius)

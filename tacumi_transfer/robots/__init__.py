@@ -13,5 +13,6 @@ from .paths import robots_dir
 
 DEFAULT_ROBOT = "panda"
 
-__all__ = ["DEFAULT_ROBOT", "GripperModel", "IkOptions", "IkSolver", "IkTrajectory", "JointLimits", "Payload",
-           "RobotModel", "RobotSpec", "TCP", "JawGeometry", "default_gripper", "default_jaw", "load_robot", "robot_names", "robots_dir"]
+__all__ = ["DEFAULT_ROBOT", "GripperModel", "IkOptions", "IkSolver", "IkTrajectory", "JawGeometry", "JointLimits",
+           "Payload", "RobotModel", "RobotSpec", "TCP", "default_gripper", "default_jaw", "load_robot", "robot_names",
+           "robots_dir"]
