@@ -92,3 +92,24 @@ def test_pooling_demos_narrows_the_interval():
     pooled = pooled_mount_estimate(parts, FAST)
     width = lambda e: max(hi - lo for lo, hi in e.rotation_ci_deg)  # noqa: E731
     assert pooled.samples > 3 * one.samples and width(pooled) < width(one)
+
+
+def test_an_offset_across_a_pull_through_the_tcp_reads_as_a_tilt_of_the_sensor_and_is_not_identifiable():
+    """The cable task's limit: with the pull along y through the TCP, 10 mm along the sensor's x reads
+    like a 3.7-deg tilt about its y (its origin sits 153 mm behind the TCP), which that pull cannot see."""
+    rng = np.random.default_rng(8)
+    w, t = _contact(rng, n=3000, spread=0.0, along=(0.0, -1.5, 0.0))
+    w[:, :3] *= rng.uniform(0.5, 1.5, (len(w), 1))  # magnitude varies, direction never does
+    demo_G, replay_R = _readings(w, rng)
+    lever = -T_TCP_G[2, 3]
+    offset = sensor_mounting_error(0.0, 0.010, "z")
+    tilt = np.eye(4)
+    tilt[:3, :3] = Rotation.from_rotvec([0.0, 0.010 / lever, 0.0]).as_matrix()
+    believed = {name: map_wrench(T_TCP_G @ E, demo_G) for name, E in (("offset", offset), ("tilt", tilt))}
+    effect = np.abs(believed["offset"] - map_wrench(T_TCP_G, demo_G)).max(axis=0)
+    apart = np.abs(believed["offset"] - believed["tilt"]).max(axis=0)
+    assert lever == pytest.approx(0.153, abs=0.002)
+    assert effect[5] > 0.01 and apart[5] < 0.1 * effect[5]  # the offset's torque about z is the tilt's
+    assert apart[:3].max() < 0.01  # of a 0.75-2.25 N pull: neither moves a force along y
+    est = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G @ offset, T_TCP_R, t), FAST)
+    assert est.offset_mm[0] is None and est.rotation_deg[1] is None and "offset along x" in est.note

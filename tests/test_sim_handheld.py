@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
@@ -314,3 +316,30 @@ def test_tracker_latency_is_recovered_from_the_ft_tremor_signal(episode_file, ep
     estimate = estimate_tracker_latency(episode_file, _true_rig(ep))
     assert estimate.correlation > MIN_CORRELATION
     assert estimate.offset_s == pytest.approx(truth, abs=0.003)
+
+
+def test_a_tracker_without_jitter_records_the_true_tcp_and_leaves_every_other_stream_as_it_was():
+    """The measurement-chain probe (benchmarks/bench_replay_fidelity.py) relies on both halves."""
+    config = HandheldConfig(render_camera=False)
+    layout = sample_board_layout(np.random.default_rng(7), LayoutRanges(clips=1))
+    real = generate_handheld_episode(7, config, layout)
+    exact = generate_handheld_episode(7, replace(config, tracker=config.tracker.without_jitter()), layout)
+    assert set(exact.streams) == set(real.streams)
+    for key, stream in real.streams.items():
+        if not key.endswith("tracker_pose"):
+            assert np.array_equal(exact.streams[key].data, stream.data), key
+            assert np.array_equal(exact.streams[key].timestamps, stream.timestamps), key
+    assert np.array_equal(exact.labels.frame_class_ids, real.labels.frame_class_ids)
+    assert np.array_equal(exact.ground_truth["physics"]["tcp_left"], real.ground_truth["physics"]["tcp_left"])
+    for hand in ("left", "right"):
+        latency = real.ground_truth["clock_offsets"][f"tracker_latency_{hand}_s"]
+        assert exact.ground_truth["clock_offsets"][f"tracker_latency_{hand}_s"] == latency
+        assert np.array_equal(exact.streams[f"{hand}/tracker_pose"].timestamps,
+                              real.streams[f"{hand}/tracker_pose"].timestamps)
+        want, got = _expected_tracker(exact, hand, latency)
+        pos_err = np.linalg.norm(got[:, :3, 3] - want[:, :3, 3], axis=1) * 1e3
+        rot_err = np.degrees(Rotation.from_matrix(want[:, :3, :3].transpose(0, 2, 1) @ got[:, :3, :3]).magnitude())
+        assert pos_err.max() < 0.02 and rot_err.max() < 0.01  # the 240-Hz truth's interpolation, nothing more
+        # the real tracker of the same demo is off by its 0.5-mm jitter
+        want_r, got_r = _expected_tracker(real, hand, latency)
+        assert np.sqrt(np.mean(np.sum((got_r[:, :3, 3] - want_r[:, :3, 3]) ** 2, axis=1))) * 1e3 > 0.3

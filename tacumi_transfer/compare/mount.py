@@ -26,6 +26,12 @@ correlation of neighbouring samples) gives a 95 % interval per component. A comp
 forces never leave one direction, say: then the rotation about it and the offset along it
 are unobservable); the estimate then says so instead of giving a number.
 
+In the cable task the pull runs along the pads (y) through the TCP, so besides the rotation
+about y and the offset along y, the sensor's offset along x cannot be told either: {G} sits
+153 mm behind the TCP along z, so a rotation of the sensor about its y axis moves its origin
+along x relative to the TCP by 153 mm per radian (10 mm for 3.7 deg). The wrenches fix the
+TCP's x offset, the sum of the two, and barely see the rotation, so they cannot split it.
+
 Several demos pool their usable samples (:func:`pooled_mount_estimate`): the same mount
 serves every demo of a rig.
 """

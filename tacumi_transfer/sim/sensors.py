@@ -6,7 +6,7 @@ the sensor would record, with its documented imperfections.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -81,6 +81,15 @@ class TrackerNoiseModel:
     dropout_probability: float = 0.002
     """Chance per frame that a dropout starts."""
     dropout_frames: tuple[int, int] = (2, 6)
+
+    def without_jitter(self) -> TrackerNoiseModel:
+        """This tracker with exact poses: no pose jitter. Its latency, timestamp jitter and dropouts
+        stay, so it draws the same random numbers, and a demo generated with it from the same seed
+        is the same demo (physics, F/T, labels) with only the tracker poses exact. Given the true
+        latency, the mapping then sees the true TCP path but for the timestamps' 0.3 ms jitter: the
+        measurement chain's share of a replay's difference is what the two demos' replays differ
+        by (``benchmarks/bench_replay_fidelity.py``)."""
+        return replace(self, jitter_m=0.0, jitter_rad=0.0)
 
 
 def tracker_sample_times(duration: float, model: TrackerNoiseModel, rng: np.random.Generator) -> np.ndarray:
