@@ -49,7 +49,7 @@ import numpy as np
 
 from tacumi_transfer.calibration import api as calibration
 from tacumi_transfer.calibration.rig import RigCalibration
-from tacumi_transfer.compare import compare_episodes
+from tacumi_transfer.compare import compare_episodes, repeatability_floor
 from tacumi_transfer.conventions import HANDS
 from tacumi_transfer.errors import InputError
 from tacumi_transfer.mapping import apply_latencies, map_episode, resolve_latencies
@@ -81,11 +81,21 @@ def true_rig(rig: RigCalibration, demo) -> RigCalibration:
                    T_vive_world=np.asarray(gt["T_vive_world"], float))
 
 
+def demo_time_at(replayed, robot_t: np.ndarray) -> np.ndarray:
+    """The demo time at robot times ``robot_t`` (s) of a replay (its ``demo_time`` stream)."""
+    clock = replayed.streams["left/demo_time"]
+    return np.interp(robot_t, clock.timestamps, clock.data.ravel())
+
+
+def demo_time_of(replayed) -> np.ndarray:
+    """The demo time at each of the replay's physics steps."""
+    return demo_time_at(replayed, replayed.ground_truth["physics"]["time"])
+
+
 def path_gap_mm(demo, replayed) -> dict[str, list[float]]:
     """Per hand ``[median, p95]`` of the replayed TCP's distance (mm) from the demo's true TCP at the same demo time."""
     pd, pr = demo.ground_truth["physics"], replayed.ground_truth["physics"]
-    clock = replayed.streams["left/demo_time"]
-    tau = np.interp(pr["time"], clock.timestamps, clock.data.ravel())
+    tau = demo_time_of(replayed)
     inside = (tau > pd["time"][0]) & (tau < pd["time"][-1])
     out = {}
     for h in HANDS:
@@ -95,14 +105,9 @@ def path_gap_mm(demo, replayed) -> dict[str, list[float]]:
     return out
 
 
-def demo_time_of(replayed) -> np.ndarray:
-    """The demo time at each of the replay's physics steps."""
-    clock = replayed.streams["left/demo_time"]
-    return np.interp(replayed.ground_truth["physics"]["time"], clock.timestamps, clock.data.ravel())
-
-
-def grasp_forces(physics: dict, rate_hz: float = 240.0) -> dict[str, np.ndarray]:
+def grasp_forces(physics: dict) -> dict[str, np.ndarray]:
     """Per hand the true grasp force (N, world axes) low-passed like the comparison."""
+    rate_hz = float(round(1.0 / np.median(np.diff(physics["time"]))))  # the run's physics rate
     return {h: zero_phase_lowpass(np.asarray(physics[f"{h}_wrench_world"])[:, :3], rate_hz, BANDWIDTH_HZ)
             for h in HANDS}
 
@@ -135,8 +140,7 @@ def kinematic_hands(demo, replayed=None) -> tuple[np.ndarray, dict, int]:
         events, t_end, demo_time = _events(demo.ground_truth["events"]), float(pd["time"][-1]), None
     else:
         events, t_end = _events(replayed.ground_truth["events"]), float(replayed.ground_truth["physics"]["time"][-1])
-        clock = replayed.streams["left/demo_time"]
-        demo_time = lambda t: np.interp(t, clock.timestamps, clock.data.ravel())
+        demo_time = lambda t: demo_time_at(replayed, t)
     with TaskWorld(layout_from_dict(demo.metadata.stage.scene), HumanHands()) as world:
         # As the operator script steps: each step's command is where the hands are at its end.
         ends = (np.arange(int(np.floor(t_end / world.dt))) + 1) * world.dt
@@ -204,8 +208,7 @@ def _variants(seed: int, index: int, rig: RigCalibration, rows: list[dict]) -> N
                          path_gap_mm(exact, replays[variant]), force_gap_n(demo, truth_demo, truth_of(replays[variant]))))
     for variant, nudge_m in (("floor", 10e-6), ("floor_1nm", 1e-9)):
         _, _, nudged = _replay(demo, rig_m, {}, nudge_m=nudge_m, retimed=retimed_m)
-        floor = compare_episodes(demo, replayed_m, rig_m, floor_replayed=nudged)["floor"]
-        rows.append(_row(variant, index, floor, path_gap_mm(demo, nudged),
+        rows.append(_row(variant, index, repeatability_floor(replayed_m, nudged), path_gap_mm(demo, nudged),
                          force_gap_n(demo, truth_of(replayed_m), truth_of(nudged))))
     for variant, paced_by in (("hands_demo_pace", None), ("hands_robot_pace", replays["true_path"])):
         t, f, failed = kinematic_hands(demo, paced_by)
