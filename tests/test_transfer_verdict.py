@@ -156,3 +156,30 @@ def test_compare_of_a_dataset_folder_pools_the_demos_resumes_and_reports_a_demo_
     assert {e["name"]: e["status"] for e in again["per_episode"]} == {"a": "skipped", "b": "skipped", "c": "done"}
     assert again["dataset"]["calibrated"]["per_demo"]["b"] == data["per_demo"]["b"]
     assert again["dataset"]["calibrated"]["calibration_estimate"]["demos_pooled"] == 3
+
+
+def test_compare_tests_the_robot_ensemble_against_the_hands_and_reuses_the_stored_runs(demo_and_replays, tmp_path,
+                                                                                      capsys):
+    import os
+
+    from tacumi_transfer.replay.ensemble import EnsembleSpec, ensemble_dir, replay_ensemble
+
+    root, demo, rig, retimed, replayed, _ = demo_and_replays
+    members = replay_ensemble(retimed, replayed, EnsembleSpec(members=2), workers=2)
+    assert [p.name for p in members] == ["robot_01.h5", "robot_02.h5"]
+    cal = _calibration_files(rig, tmp_path)
+    argv = ["compare", str(demo), str(replayed), *sum((["--calibration", c] for c in cal), []),
+            "--ensemble", "2", "--workers", "2", "--inject-ft-gain", "1.3", "--json"]
+    assert main(argv) == 0
+    data = json.loads(capsys.readouterr().out)
+    verdict = data["calibrated"]["verdict"]
+    assert verdict["test"]["reference"] == "hand_ensemble" and verdict["test"]["robot_runs"] == 3
+    assert verdict["test"]["reference_runs"] == 2 and verdict["test"]["alpha"] == 0.05
+    assert verdict["overall"] in ("transfers", "marginal", "does_not_transfer") and verdict["reasons"]
+    for skill in data["calibrated"]["skills"]:
+        assert 0.0 < skill["p_value"] <= 1.0 and len(skill["effect"]["ci"] or [0, 0]) == 2
+    assert data["injected"]["faults"] == {"ft_gain": 1.3} and data["injected"]["verdict"]["overall"] != "transfers"
+    hands = sorted(ensemble_dir(replayed).glob("hands_*.h5"))
+    stamps = [os.stat(p).st_mtime_ns for p in hands]
+    assert len(hands) == 2 and main(argv[:-1] + ["--reference", "hands"]) == 0  # reuses the stored runs
+    assert [os.stat(p).st_mtime_ns for p in hands] == stamps

@@ -90,6 +90,12 @@ class RigCalibration:
         """The rig as believed with the F/T sensor frame off by ``T_G_Gwrong`` (an injected error)."""
         return replace(self, T_R_G=self.T_R_G @ T_G_Gwrong, T_tcp_G=self.T_tcp_G @ T_G_Gwrong)
 
+    def with_payload_mass_scale(self, scale: float) -> "RigCalibration":
+        """The rig as believed with the F/T payload's mass ``scale`` times the calibrated one (an injected error;
+        the centre of mass kept)."""
+        payload = self.require_payload()
+        return replace(self, payload=replace(payload, mass=float(payload.mass) * scale))
+
     def with_mount_correction(self, T_Gbelieved_Gtrue: np.ndarray) -> "RigCalibration":
         """Apply an estimated correction of the sensor mount (:mod:`tacumi_transfer.compare.mount`)."""
         return self.with_mount_error(T_Gbelieved_Gtrue)

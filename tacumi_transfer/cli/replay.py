@@ -39,9 +39,18 @@ def cmd_replay(args) -> int:
                           nudge_m=args.nudge_um * 1e-6,
                           drop_grasps=tuple(_drop_grasp(d) for d in args.drop_grasp or ()))
     if is_dataset(args.retimed):
+        if args.ensemble:
+            raise InputError("--ensemble replays one retimed file; give one", file=args.retimed)
         return run_dataset("replay", ReplayStage(args.retimed, None, config, args.scene), args.retimed, args)
     check_single_out(args.out)
-    report = ReplayStage(args.retimed, args.out, config, args.scene).run(progress=not args.json)
+    ensemble = None
+    if args.ensemble:
+        from ..replay.ensemble import EnsembleSpec
+
+        ensemble = EnsembleSpec(members=args.ensemble, base_sd_m=args.ensemble_base_um * 1e-6,
+                                jitter_s=args.ensemble_jitter_ms * 1e-3)
+    report = ReplayStage(args.retimed, args.out, config, args.scene, ensemble, args.workers).run(
+        progress=not args.json)
     summary = report.summary()
     if args.json:
         print_json(summary)
@@ -52,6 +61,8 @@ def cmd_replay(args) -> int:
     for t, arm, caught in r.caught:
         print(f"  {t:8.2f} s  {arm:5s} jaw closed {'on the cable' if caught else 'on nothing'}")
     print(f"wrote {args.out}")
+    for m in report.members:
+        print(f"wrote {m}")
     return EXIT_OK
 
 
@@ -71,6 +82,12 @@ def _inject(text: str | None):
     return deg, mm * 1e-3, axis
 
 
+def _faults(args):
+    from ..compare.api import Faults
+
+    return Faults(ft_gain=args.inject_ft_gain, mass_scale=args.inject_mass_scale)
+
+
 def cmd_compare(args) -> int:
     from ..compare.mount import components_text
 
@@ -78,7 +95,9 @@ def cmd_compare(args) -> int:
         return _compare_dataset(args)
     check_single_out(args.out)
     stage = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
-                         _inject(args.inject_error), args.floor, args.plots, args.bandwidth, args.out)
+                         _inject(args.inject_error), args.floor, args.plots, args.bandwidth, args.out,
+                         faults=_faults(args), ensemble=args.ensemble, reference=args.reference, alpha=args.alpha,
+                         workers=args.workers)
     report = stage.run()
     report_latencies(report.latencies)
     if args.json:
@@ -86,10 +105,22 @@ def cmd_compare(args) -> int:
         return EXIT_OK
     results = report.results
     cal = results["calibrated"]
-    if cal.verdict is not None:
-        print(f"verdict: {cal.verdict.overall.replace('_', ' ')}")
-        for reason in cal.verdict.reasons:
+    for name in ("calibrated", "injected"):
+        r = results.get(name)
+        if r is None or r.verdict is None:
+            continue
+        what = "" if name == "calibrated" else " with the injected faults (" + ", ".join(
+            f"{k} {v}" for k, v in r.faults.items()) + ")"
+        print(f"verdict{what}: {r.verdict.overall.replace('_', ' ')}")
+        for reason in r.verdict.reasons:
             print(f"  - {reason}")
+    if cal.test is not None:
+        print(f"force test: {cal.test.robot_runs} robot runs against {cal.test.reference_runs} "
+              f"{cal.test.reference.replace('_', ' ')} runs, {cal.test.permutations} splits (smallest p "
+              f"{cal.test.min_p:.4f}), alpha {cal.test.alpha:g} family-wise")
+        for t in cal.test.skills:
+            print(f"  #{t.index:<3d} {t.class_name:20s} demo {t.demo_start:6.1f}-{t.demo_end:6.1f} s  "
+                  f"p {t.p_value:.3f}  {'FLAGGED ' if t.flagged else ''}{t.effect.sentence()}")
     failed = [e for e in cal.events if e.failed]
     print(f"task events: {len(cal.events) - len(failed)}/{len(cal.events)} re-enacted")
     for e in cal.events:
@@ -191,6 +222,13 @@ def register(sub) -> None:
                         "`compare --floor` (e.g. 10)")
     p.add_argument("--drop-grasp", action="append", metavar="ARM:K",
                    help="fault injection for tests: skip ARM's K-th jaw closing (0-based; repeatable)")
+    p.add_argument("--ensemble", type=number(1, 64, integer=True), default=0, metavar="K",
+                   help="also write K perturbed replays (bases shifted, command timing jittered) into OUT's "
+                        "ensemble folder (OUT.ensemble/), where `compare` finds them; run on --workers")
+    p.add_argument("--ensemble-base-um", type=number(0.0, 1000.0), default=5.0,
+                   help="sd of each ensemble member's base shift per axis, micrometres (default 5)")
+    p.add_argument("--ensemble-jitter-ms", type=number(0.0, 1.0), default=1.0,
+                   help="command timing jitter of each member within one cycle, ms (default 1)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_replay)
 
@@ -206,6 +244,18 @@ def register(sub) -> None:
     p.add_argument("--inject-error", metavar="DEG,MM[,AXIS]",
                    help="also compare with a sensor-frame calibration error: DEG about the sensor AXIS (default z), "
                         "MM along its x")
+    p.add_argument("--inject-ft-gain", type=number(0.1, 10.0), metavar="G",
+                   help="also compare with the robot's wrist F/T reading G times the true contact wrench")
+    p.add_argument("--inject-mass-scale", type=number(0.1, 10.0), metavar="S",
+                   help="also compare with the demo's payload compensation using S times the calibrated mass")
+    p.add_argument("--ensemble", type=number(1, 64, integer=True), metavar="K",
+                   help="re-enact a simulated demo K times by its own hands as the force test's reference (stored "
+                        "beside REPLAYED in REPLAYED.ensemble/ and reused); robot runs: `replay --ensemble`")
+    p.add_argument("--reference", choices=("auto", "hands", "demo"), default="auto",
+                   help="the force test's reference: the hands' re-enactments (stored or --ensemble), or the demo "
+                        "itself against the robot's runs (auto: hands where there are any)")
+    p.add_argument("--alpha", type=number(0.001, 0.49), default=0.05,
+                   help="family-wise error rate of the force test over a demo's skills (default 0.05)")
     p.add_argument("--bandwidth", type=number(0.1, 100.0), default=4.0,
                    help="common low-pass in Hz (default 4: below the hand tremor band, 8-12 Hz)")
     p.add_argument("--floor", metavar="NUDGED",

@@ -28,13 +28,17 @@ from ..episode.stages import Replayed, SkillRecord, require_stage
 from ..errors import InputError
 from ..replay.wrench import robot_contact_wrench
 from ..sync.resample import zero_phase_lowpass
+from ..wrench import map_wrench
 from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
 from .embodiment import LimitCheck, embodiment_limits, limits_reason, mark_limited_skills, outside_limits
 from .events import EventCheck, check_events, demo_events, first_failure
 from .frame_fit import FrameFit, fit_frame_error
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
 from .mount import MountEstimate, MountOptions, MountSamples, estimate_mount, mount_samples
-from .verdict import TransferThresholds, TransferVerdict, mark_dependent_skills, transfer_verdict
+from .ensemble import GRID_HZ, EnsembleTest, SkillTrace, ensemble_test
+from .events import stopped_at
+from .verdict import (EnsembleVerdictOptions, TransferThresholds, TransferVerdict, ensemble_verdict,
+                      mark_dependent_skills)
 
 
 @dataclass
@@ -71,9 +75,21 @@ class WrenchComparison:
     """The paired samples ``calibration_estimate`` was fitted to (a dataset pools them)."""
     limits: list[LimitCheck] = field(default_factory=list)
     """Where the robot cell cannot re-enact the demo (:mod:`.embodiment`)."""
+    test: EnsembleTest | None = None
+    """The ensemble test of the forces (:mod:`.ensemble`); None without an ensemble."""
+    faults: dict = field(default_factory=dict)
+    """The faults injected into this comparison (``mount_error``, ``ft_gain``, ``mass_scale``)."""
 
     def table(self) -> list[dict]:
-        return [s.as_dict() for s in self.skills]
+        tests = {} if self.test is None else {t.index: t for t in self.test.skills}
+        rows = []
+        for s in self.skills:
+            t = tests.get(s.index)
+            rows.append(s.as_dict() | {"p_value": None if t is None else t.p_value,
+                                       "effect": None if t is None else t.effect.as_dict(),
+                                       "flagged": None if t is None else t.flagged,
+                                       "bands": None if t is None else t.bands})
+        return rows
 
     def skill_force_nrmse(self) -> dict[str, float]:
         """Median and duration-weighted mean of the per-skill force-vector NRMSE (short label
@@ -87,6 +103,8 @@ class WrenchComparison:
     def summary(self) -> dict:
         """The machine-readable result: overall metrics, verdict counts, skill statistics, frame fit, skills."""
         return {"verdict": None if self.verdict is None else self.verdict.as_dict(),
+                "test": None if self.test is None else self.test.as_dict(),
+                "faults": self.faults or None,
                 "events": [e.as_dict() for e in self.events],
                 "embodiment_limits": [c.as_dict() for c in self.limits],
                 "calibration_estimate": None if self.calibration_estimate is None else
@@ -173,36 +191,128 @@ def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: st
     return E
 
 
+@dataclass(frozen=True)
+class Faults:
+    """Faults injected into a comparison (``compare --inject-*``): each a wrong belief or a wrong sensor.
+
+    ``mount_error``: the demo's F/T mount believed off by ``(deg, m, axis)`` (:func:`sensor_mounting_error`);
+    ``ft_gain``: the robot's wrist F/T reads ``G`` times the true contact wrench (a gain error of a sensor tared
+    in place); ``mass_scale``: the demo's payload compensation uses ``S`` times the calibrated mass."""
+
+    mount_error: tuple[float, float, str] | None = None
+    ft_gain: float | None = None
+    mass_scale: float | None = None
+
+    def __post_init__(self) -> None:
+        for name, v, lo, hi in (("F/T gain", self.ft_gain, 0.1, 10.0), ("mass scale", self.mass_scale, 0.1, 10.0)):
+            if v is not None and not (np.isfinite(v) and lo <= v <= hi):
+                raise InputError(f"the injected {name} must lie within {lo:g}-{hi:g}, got {v:g}")
+
+    def __bool__(self) -> bool:
+        return any(v is not None for v in (self.mount_error, self.ft_gain, self.mass_scale))
+
+    def rig(self, rig: RigCalibration) -> RigCalibration:
+        if self.mount_error is not None:
+            rig = rig.with_mount_error(sensor_mounting_error(*self.mount_error))
+        if self.mass_scale is not None:
+            rig = rig.with_payload_mass_scale(self.mass_scale)
+        return rig
+
+    def robot(self, replay: ReplayWrench) -> ReplayWrench:
+        if self.ft_gain is None:
+            return replay
+        from dataclasses import replace
+
+        return replace(replay, wrench_R=replay.wrench_R * self.ft_gain)
+
+    def as_dict(self) -> dict:
+        out = {}
+        if self.mount_error is not None:
+            out["mount_error"] = {"deg": self.mount_error[0], "offset_m": self.mount_error[1],
+                                  "axis": self.mount_error[2]}
+        if self.ft_gain is not None:
+            out["ft_gain"] = self.ft_gain
+        if self.mass_scale is not None:
+            out["mass_scale"] = self.mass_scale
+        return out
+
+
+@dataclass
+class Ensembles:
+    """The runs a comparison tests against each other (:mod:`.ensemble`).
+
+    ``robot``: perturbed replays of the same retimed file beside the replay (``replay --ensemble``) or repeated
+    executions; ``reference``: re-enactments of the demo by its own hands (simulated demos), or None (then the
+    demo alone is the reference)."""
+
+    robot: list[EpisodeSource] = field(default_factory=list)
+    reference: list[EpisodeSource] | None = None
+    reference_kind: str = "hand_ensemble"
+    alpha: float = 0.05
+    seed: int = 0
+
+
 def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalibration, *,
                      inject_error: tuple[float, float, str] | None = None, bandwidth_hz: float = 4.0,
                      floor_replayed: EpisodeSource | None = None,
                      thresholds: VerdictThresholds = VerdictThresholds(),
                      options: DemoWrenchOptions = DemoWrenchOptions(),
                      transfer: TransferThresholds = TransferThresholds(),
-                     mount: MountOptions = MountOptions()) -> dict[str, WrenchComparison]:
-    """``{"calibrated": ...}`` and, with ``inject_error=(deg, m, axis)``, ``{"injected": ...}``.
+                     mount: MountOptions = MountOptions(), faults: Faults | None = None,
+                     ensembles: Ensembles | None = None,
+                     verdict_options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> dict[str, WrenchComparison]:
+    """``{"calibrated": ...}`` and, with faults (``inject_error=(deg, m, axis)`` or ``faults``), ``{"injected": ...}``.
 
-    The injected error is a wrong belief about the demo sensor's frame {G}
+    The injected mount error is a wrong belief about the demo sensor's frame {G}
     (:func:`sensor_mounting_error`), used consistently wherever the pipeline
     uses that frame: the {G}->{R} mapping and the sensor orientation that the
     gravity/inertia compensation needs. The rig's tracker latencies are removed
     (as in ``map``). With ``floor_replayed`` (a nudged replay of the same retimed
     file), ``{"floor": ...}`` holds :func:`repeatability_floor` and each
-    comparison's ``extra["floor"]`` its summary.
+    comparison's ``extra["floor"]`` its summary. With ``ensembles`` the verdict tests the forces of the
+    robot's runs against the reference's (:mod:`.ensemble`, :func:`.verdict.ensemble_verdict`).
     """
     if not (np.isfinite(bandwidth_hz) and 0.1 <= bandwidth_hz <= 100.0):
         raise InputError(f"comparison bandwidth must lie within 0.1-100 Hz, got {bandwidth_hz:g}")
+    faults = faults or Faults()
+    if inject_error is not None:
+        from dataclasses import replace
+
+        faults = replace(faults, mount_error=inject_error)
+    ensembles = ensembles or Ensembles()
     replay = replay_wrench(replayed)
     checks = replay_event_checks(demo, replay)
-    rigs = {"calibrated": rig}
-    out = {"calibrated": compare_wrenches(mapped_demo_wrench(demo, rig, options), replay,
-                                          bandwidth_hz=bandwidth_hz, thresholds=thresholds)}
-    if inject_error is not None:
-        E = sensor_mounting_error(*inject_error)
-        rigs["injected"] = rig.with_mount_error(E)
-        wrong = mapped_demo_wrench(demo, rigs["injected"], options)
-        out["injected"] = compare_wrenches(wrong, replay, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
-        out["injected"].extra["error"] = {"deg": inject_error[0], "offset_m": inject_error[1], "axis": inject_error[2]}
+    reflexes = list(getattr(replay.record, "reflexes", []) or [])
+    reflex_t = [float(np.interp(r.time, replay.time, replay.demo_time)) for r in reflexes]
+    if reflex_t:
+        checks = stopped_at(checks, min(reflex_t))
+    robot_runs = [replay] + [replay_wrench(p) for p in ensembles.robot]
+    member_failures = _member_failures(demo, robot_runs[1:], checks)
+    variants = {"calibrated": Faults()} | ({"injected": faults} if faults else {})
+    out: dict[str, WrenchComparison] = {}
+    rigs = {}
+    for name, fault in variants.items():
+        rigs[name] = fault.rig(rig)
+        demo_w = mapped_demo_wrench(demo, rigs[name], options)
+        robot = [fault.robot(r) for r in robot_runs]
+        out[name] = compare_wrenches(demo_w, robot[0], bandwidth_hz=bandwidth_hz, thresholds=thresholds)
+        out[name].faults = fault.as_dict()
+        refs = None
+        if ensembles.reference:
+            refs = [mapped_demo_wrench(m, rigs[name], options) for m in ensembles.reference]
+        elif len(robot) >= 2:
+            refs = [demo_w]
+        if refs is not None:
+            traces = ensemble_traces(robot, refs, replay, replayed, bandwidth_hz)
+            if traces:
+                kind = ensembles.reference_kind if ensembles.reference else "robot_ensemble"
+                out[name].test = ensemble_test(traces, len(robot), reference=kind, alpha=ensembles.alpha,
+                                               seed=ensembles.seed)
+                if ensembles.reference:
+                    out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(traces, len(robot), rigs[name])
+    if "injected" in out and faults.mount_error is not None:
+        out["injected"].extra["error"] = {"deg": faults.mount_error[0], "offset_m": faults.mount_error[1],
+                                          "axis": faults.mount_error[2]}
         out["injected"].extra["rise"] = sensitivity(out["calibrated"], out["injected"])
     if floor_replayed is not None:
         floor = repeatability_floor(replayed, floor_replayed, bandwidth_hz=bandwidth_hz, thresholds=thresholds)
@@ -215,21 +325,106 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                                          "skills_above_floor": skills_above_floor(comparison, per_skill, thresholds)}
         out["floor"] = floor
     limits = embodiment_limits(replay.record, replay.time, replay.demo_time)
-    for name in ("calibrated", "injected"):
-        if name in out:
-            comparison = out[name]
-            comparison.events = checks
-            comparison.limits = limits
-            mark_dependent_skills(comparison.skills, checks)
-            limited = mark_limited_skills(comparison.skills, limits)
-            comparison.verdict = transfer_verdict(comparison.skills, checks, transfer,
-                                                  comparison.extra.get("floor", {}).get("per_skill"),
-                                                  limits_reason(limits, len(limited)))
-            keep = re_enacted_samples(comparison, checks, limits)
-            comparison.extra["re_enactable"] = re_enactable(comparison, keep, thresholds)
-            comparison.mount_samples = comparison_mount_samples(comparison, rigs[name], keep)
-            comparison.calibration_estimate = estimate_mount(comparison.mount_samples, mount)
+    for name in variants:
+        comparison = out[name]
+        comparison.events = checks
+        comparison.limits = limits
+        mark_dependent_skills(comparison.skills, checks)
+        limited = mark_limited_skills(comparison.skills, limits)
+        keep = re_enacted_samples(comparison, checks, limits)
+        comparison.extra["re_enactable"] = re_enactable(comparison, keep, thresholds)
+        ensemble_samples = comparison.extra.pop("ensemble_mount_samples", None)
+        comparison.mount_samples = (ensemble_samples if ensemble_samples is not None else
+                                    comparison_mount_samples(comparison, rigs[name], keep))
+        comparison.calibration_estimate = estimate_mount(comparison.mount_samples, mount)
+        comparison.verdict = ensemble_verdict(
+            comparison.skills, checks, reflexes=reflexes, reflex_demo_t=reflex_t,
+            limits_reason=limits_reason(limits, len(limited)), member_failures=member_failures,
+            mount_estimate=comparison.calibration_estimate, test=comparison.test, options=verdict_options)
     return out
+
+
+def _member_failures(demo: EpisodeSource, members: list[ReplayWrench], checks: list[EventCheck]) -> list[str]:
+    """Events the plain replay re-enacted that a perturbed robot run failed, or its reflex (one line each)."""
+    ok = {(c.kind, c.hand, round(c.demo_t, 2)) for c in checks if not c.failed}
+    out = []
+    for j, member in enumerate(members, 1):
+        reflexes = list(getattr(member.record, "reflexes", []) or [])
+        if reflexes:
+            r = reflexes[0]
+            out.append(f"run {j}: Franka's reflex ({r.arm} {r.quantity} {r.value:+.1f}) at robot {r.time:.2f} s")
+            continue
+        for c in replay_event_checks(demo, member):
+            if c.failed and (c.kind, c.hand, round(c.demo_t, 2)) in ok:
+                out.append(f"run {j}: {c.hand} {c.kind} at demo {c.demo_t:.2f} s {c.status.replace('_', ' ')}")
+                break
+    return out
+
+
+def _gravity_tcp(replayed: EpisodeSource, hand: str = "right") -> tuple[np.ndarray, np.ndarray]:
+    """``(t, (N, 3))``: gravity (m/s^2) in the replayed arm's TCP frame at its samples."""
+    from ..episode.stages import base_poses
+    from ..transforms import matrix_from_xyzquat
+    from ..wrench import GRAVITY_WORLD
+
+    with open_source(replayed) as ep:
+        t, tcp = load_stream(ep, f"{hand}/tcp_pose")
+        R_world_base = base_poses(ep.metadata.stage)[hand][:3, :3]
+    R = R_world_base @ matrix_from_xyzquat(tcp)[:, :3, :3]
+    return t, np.einsum("nji,j->ni", R, np.asarray(GRAVITY_WORLD, float))
+
+
+def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base: ReplayWrench,
+                    base_source: EpisodeSource, bandwidth_hz: float = 4.0, hand: str = "right") -> list[SkillTrace]:
+    """Every run's contact wrench in the TCP frame on one demo-time grid per skill (``GRID_HZ``), robot runs
+    first; a grid point is kept only where every run has a comparable sample (no trigger interval, no move
+    without a demo counterpart, before any run's end)."""
+    from ..replay.wrench import ROBOT_SENSOR_FRAME
+    from ..robots import default_gripper
+
+    T_tcp_R = default_gripper().T("tcp", ROBOT_SENSOR_FRAME)
+    t_g, g = _gravity_tcp(base_source, hand)
+    robot_f = [zero_phase_lowpass(r.wrench_R, r.rate_hz, bandwidth_hz) for r in robot]
+    ref_f = [zero_phase_lowpass(d.wrench_R, d.rate_hz, bandwidth_hz) for d in reference]
+    out = []
+    for i, skill in enumerate(base.skills):
+        grid = np.arange(skill.demo_start, skill.demo_end, 1.0 / GRID_HZ)
+        if len(grid) < 10:
+            continue
+        keep = np.ones(len(grid), dtype=bool)
+        rows = []
+        for r, w in zip(robot, robot_f):
+            k = np.searchsorted(r.demo_time, grid)
+            keep &= k < len(r.demo_time)
+            k = np.minimum(k, len(r.demo_time) - 1)
+            if r.unmapped is not None:
+                keep &= ~r.unmapped[k]
+            rows.append(w[k])
+        for d, w in zip(reference, ref_f):
+            k = np.clip(np.searchsorted(d.time, grid), 0, len(d.time) - 1)
+            keep &= ~d.excluded[k] & (grid >= d.time[0]) & (grid <= d.time[-1])
+            rows.append(np.stack([np.interp(grid, d.time, w[:, a]) for a in range(6)], axis=1))
+        if keep.sum() < 10:
+            continue
+        k_base = np.minimum(np.searchsorted(base.demo_time, grid[keep]), len(base.demo_time) - 1)
+        gravity = np.stack([np.interp(base.time[k_base], t_g, g[:, a]) for a in range(3)], axis=1)
+        W = map_wrench(T_tcp_R, np.stack([r[keep] for r in rows]).reshape(-1, 6)).reshape(len(rows), -1, 6)
+        out.append(SkillTrace(i, skill.class_name, skill.demo_start, skill.demo_end, grid[keep], W, gravity))
+    return out
+
+
+def ensemble_mount_samples(traces: list[SkillTrace], n_robot: int, rig: RigCalibration) -> MountSamples:
+    """The mount estimate's pairs from the two ensembles' mean wrenches (chaos averaged out by each ensemble):
+    the reference's in {G} through the believed mount, the robot's in the TCP frame."""
+    from ..replay.wrench import ROBOT_SENSOR_FRAME
+    from ..robots import default_gripper
+
+    T_R_tcp = np.linalg.inv(default_gripper().T("tcp", ROBOT_SENSOR_FRAME))
+    robot_R = map_wrench(T_R_tcp, np.concatenate([s.wrench_tcp[:n_robot].mean(0) for s in traces]))
+    reference_G = map_wrench(np.linalg.inv(rig.T_R_G) @ T_R_tcp,
+                             np.concatenate([s.wrench_tcp[n_robot:].mean(0) for s in traces]))
+    return mount_samples(reference_G, robot_R, rig.T_tcp_G, np.linalg.inv(T_R_tcp),
+                         np.concatenate([s.demo_time for s in traces]))
 
 
 def re_enacted_samples(comparison: WrenchComparison, checks: list[EventCheck],

@@ -32,7 +32,7 @@ from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 
 GRASPING = frozenset(EVENT_CLASSES.index(n) for n in ("grasped", "under_linear_force", "under_torque"))
 LOCK, RELEASE = TRIGGER_EVENTS.index("lock"), TRIGGER_EVENTS.index("release")
-FAILED = frozenset(("missed", "not_held", "not_captured"))
+FAILED = frozenset(("missed", "not_held", "not_captured", "not_reached"))
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,15 @@ def check_events(expected: list[ExpectedEvent], replay_events: list, robot_t: np
             note = "the jaw held the cable until the release" if e.ok else "the jaw opened holding nothing"
         out.append(EventCheck(ev.kind, ev.hand, ev.demo_t, e.time, e.ok, status, note))
     return out
+
+
+def stopped_at(checks: list[EventCheck], stop_demo_t: float) -> list[EventCheck]:
+    """``checks`` with the failed events after a run's stop (Franka's reflex at demo time ``stop_demo_t``)
+    marked ``not_reached``: the robot stopped before them, it did not fail them."""
+    from dataclasses import replace
+
+    return [replace(c, status="not_reached", note=f"the run stopped at Franka's reflex at demo {stop_demo_t:.2f} s")
+            if c.failed and c.demo_t >= stop_demo_t - 0.05 else c for c in checks]
 
 
 def first_failure(checks: list[EventCheck]) -> EventCheck | None:

@@ -1,4 +1,27 @@
-"""The transfer verdict: does the robot re-enact the demo, events first, forces second?
+"""The transfer verdict: does the robot re-enact the demo, events first, forces last?
+
+:func:`ensemble_verdict` is the verdict (below); :func:`transfer_verdict` the share-of-skill-time
+rule over fixed NRMSE thresholds that it replaces, kept for its per-skill classes.
+
+**The verdict** (:func:`ensemble_verdict`), reasons in this order:
+
+1. **Events and Franka's reflex.** A failed task event, or a collision reflex that would have
+   stopped a real arm (:mod:`tacumi_transfer.replay.reflex`): ``does_not_transfer``, named first
+   in demo-time order (a reflex before the events it left undone).
+2. **The robot cell's limits** (:mod:`.embodiment`) and perturbed robot runs whose events failed:
+   at best ``marginal``.
+3. **Calibration faults**: the F/T-mount estimate's interval lying beyond its tolerance
+   (``mount_rotation_tol_deg``, ``mount_offset_tol_mm``), the whole demo's force scale or load
+   along gravity flagged by the ensemble test (:mod:`.ensemble`): at best ``marginal``, the
+   reason naming the estimated correction.
+4. **Forces by the ensemble test** (:mod:`.ensemble`): flagged skills make it ``marginal``, or
+   ``does_not_transfer`` when they cover more than ``fail_share`` of the skill time. Without an
+   ensemble the forces are untested and the verdict is at best ``marginal``.
+
+Otherwise ``transfers``. Under the test's null (robot and reference runs exchangeable) a
+correct transfer is flagged on forces with probability at most alpha (family-wise, per demo).
+
+The old rule:
 
 1. **Events.** A failed task event (a grasp that caught nothing, a release with nothing
    held, an insert cycle whose clip did not capture the cable) means the robot did not do
@@ -19,11 +42,28 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from enum import StrEnum
+
+import numpy as np
 
 from .events import EventCheck, first_failure
 from .metrics import SkillComparison
 
 OVERALL = ("transfers", "marginal", "does_not_transfer")
+
+
+class Overall(StrEnum):
+    TRANSFERS = "transfers"
+    MARGINAL = "marginal"
+    DOES_NOT_TRANSFER = "does_not_transfer"
+
+
+@dataclass(frozen=True)
+class EnsembleVerdictOptions:
+    fail_share: float = 0.25
+    """Flagged skills covering more of the skill time than this: ``does_not_transfer``."""
+    mount_rotation_tol_deg: float = 1.0
+    mount_offset_tol_mm: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -37,9 +77,108 @@ class TransferThresholds:
 class TransferVerdict:
     overall: str
     reasons: list[str] = field(default_factory=list)
+    test: dict | None = None
+    """The force test's design: ``{reference, size, alpha}`` (None: forces untested)."""
+    faults: list[str] = field(default_factory=list)
+    """What the reasons name, in order, as kinds: ``event``, ``reflex``, ``cell_limit``, ``ensemble_events``,
+    ``mount``, ``force_scale``, ``gravity_load``, ``forces``, ``untested``."""
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+def mount_fault(estimate, options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> str | None:
+    """The reason naming the mount correction when an identifiable component's 95 % interval lies beyond its
+    tolerance (None otherwise)."""
+    if estimate is None:
+        return None
+    parts = []
+    for what, values, cis, tol, unit in (("rotation", estimate.rotation_deg, estimate.rotation_ci_deg,
+                                          options.mount_rotation_tol_deg, "deg"),
+                                         ("offset", estimate.offset_mm, estimate.offset_ci_mm,
+                                          options.mount_offset_tol_mm, "mm")):
+        for axis, v, ci in zip("xyz", values, cis):
+            if v is not None and ci[0] is not None and (ci[0] > tol or ci[1] < -tol):
+                parts.append(f"{what} {'about' if what == 'rotation' else 'along'} {axis} {v:+.2f} {unit} "
+                             f"(95 % interval {ci[0]:+.2f} to {ci[1]:+.2f})")
+    if not parts:
+        return None
+    return ("the F/T mount calibration looks off: the wrenches ask for a correction of " + ", ".join(parts) +
+            " in the sensor frame {G} (T_R_G_true = T_R_G C); recalibrate the mount before trusting the forces")
+
+
+def ensemble_verdict(skills: list[SkillComparison], checks: list[EventCheck], *, reflexes: list | None = None,
+                     reflex_demo_t: list[float] | None = None, limits_reason: str | None = None,
+                     member_failures: list[str] | None = None, mount_estimate=None, test=None,
+                     options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> TransferVerdict:
+    """The verdict of the module docstring. ``reflexes`` with their demo times ``reflex_demo_t``; ``test``: an
+    :class:`~.ensemble.EnsembleTest` (None: forces untested)."""
+    first: list[tuple[float, str, str]] = []
+    for c in (c for c in checks if c.failed):
+        first.append((c.demo_t, "event", f"{c.hand} {c.kind} at demo {c.demo_t:.2f} s: "
+                                         f"{c.status.replace('_', ' ')} ({c.note})"))
+    for r, t in zip(reflexes or [], reflex_demo_t or []):
+        first.append((t - 1e-6, "reflex", f"Franka's collision reflex: the {r.arm} arm's external {r.quantity} "
+                                          f"reached {r.value:+.1f} (threshold {r.threshold:g}) at robot "
+                                          f"{r.time:.2f} s, demo {t:.2f} s; a real arm stops there, the replay did"))
+    first.sort(key=lambda x: x[0])
+    reasons = [x[2] for x in first]
+    kinds = [x[1] for x in first]
+    overall = Overall.DOES_NOT_TRANSFER if first else Overall.TRANSFERS
+
+    def cap(level: Overall) -> None:
+        nonlocal overall
+        order = list(Overall)
+        overall = max(overall, level, key=order.index)
+
+    if limits_reason:
+        reasons.append(limits_reason)
+        kinds.append("cell_limit")
+        cap(Overall.MARGINAL)
+    if member_failures:
+        reasons.append("perturbed robot runs failed where this one did not: " + "; ".join(member_failures[:3]))
+        kinds.append("ensemble_events")
+        cap(Overall.MARGINAL)
+    cal: list[tuple[float, str, str]] = []
+    mount = mount_fault(mount_estimate, options)
+    if mount:
+        cal.append((np.inf, "mount", mount))
+    if test is not None:
+        for e in test.flagged_calibration:
+            what = ("an F/T gain or scale fault" if e.feature == "force_scale" else
+                    "a payload-mass fault (the demo's gravity compensation or the robot's tool model)")
+            cal.append((abs(e.value - (1.0 if e.unit == "x" else 0.0)) / e.tolerance, e.feature,
+                        f"over the whole demo the robot's {e.sentence()}: {what}"))
+    for _, kind, text in sorted(cal, key=lambda x: -x[0]):
+        reasons.append(text)
+        kinds.append(kind)
+        cap(Overall.MARGINAL)
+    if test is None:
+        reasons.append("forces untested: no ensemble (replay --ensemble K, and a reference: the demo's hands for a "
+                       "simulated demo); every event re-enacted is all this verdict can say")
+        kinds.append("untested")
+        cap(Overall.MARGINAL)
+    else:
+        flagged = test.flagged
+        total = sum(max(s.demo_end - s.demo_start, 1e-3) for s in test.skills) or 1.0
+        share = sum(max(s.demo_end - s.demo_start, 1e-3) for s in flagged) / total
+        design = (f"{test.robot_runs} robot runs against {test.reference_runs} {test.reference.replace('_', ' ')} "
+                  f"runs, {len(test.skills)} skills, family-wise alpha {test.alpha:g}")
+        if flagged:
+            worst = sorted(flagged, key=lambda s: s.p_value)[:3]
+            reasons.append(f"{len(flagged)} of {len(test.skills)} skills differ from the reference beyond tolerance "
+                           f"({share:.0%} of the skill time; {design}): " + "; ".join(
+                               f"#{s.index} {s.class_name} at demo {s.demo_start:.1f} s: {s.effect.sentence()}"
+                               for s in worst))
+            kinds.append("forces")
+            cap(Overall.DOES_NOT_TRANSFER if share > options.fail_share else Overall.MARGINAL)
+        else:
+            reasons.append(f"no skill's forces differ from the reference beyond tolerance ({design})")
+    if overall == Overall.TRANSFERS:
+        reasons.insert(0, "every task event re-enacted, no cell limit, no calibration fault")
+    return TransferVerdict(overall.value, reasons, None if test is None else {
+        "reference": test.reference, "size": test.robot_runs + test.reference_runs,
+        "robot_runs": test.robot_runs, "reference_runs": test.reference_runs, "alpha": test.alpha}, kinds)
 
 
 def mark_dependent_skills(skills: list[SkillComparison], checks: list[EventCheck]) -> EventCheck | None:

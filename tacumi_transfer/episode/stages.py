@@ -176,6 +176,19 @@ class ContactRecord(_Record):
     """The touching links (``left/<link name>``)."""
 
 
+class ReflexRecord(_Record):
+    """Where a real Franka's collision reflex would have stopped the replay (robot time): the external
+    wrench on the arm's end effector beyond libfranka's collision thresholds (:mod:`tacumi_transfer.replay.reflex`)."""
+
+    time: Finite
+    arm: Hand
+    quantity: str
+    """Which component crossed, e.g. ``force z`` or ``torque x`` (base-frame axes)."""
+    value: Finite
+    """Its low-passed value (N or Nm)."""
+    threshold: Finite
+
+
 class Replayed(Retimed):
     stage: Literal["replayed"] = "replayed"
     retimed: str
@@ -190,6 +203,10 @@ class Replayed(Retimed):
     real_time_factor: Finite = 0.0
     faults: list[str] = []
     """Fault injections applied to this replay (tests), e.g. ``drop-grasp:left:2``."""
+    reflexes: list[ReflexRecord] = []
+    """Franka's collision reflex: the replay stopped at the first (a real arm would have)."""
+    perturbation: dict[str, Finite | list[Finite]] = {}
+    """An ensemble member's perturbation (``replay --ensemble``): base offsets (m), command jitter (s), seed."""
 
 
 class TrackingStats(_Record):

@@ -362,6 +362,9 @@ class ReplayStage:
     out: Path | None = None
     config: Any = None
     scene: Path | None = None
+    ensemble: Any = None
+    """An :class:`~tacumi_transfer.replay.ensemble.EnsembleSpec`: also write K perturbed replays beside ``out``."""
+    workers: int = 1
 
     def command(self) -> str:
         from ..replay import ReplayConfig
@@ -373,6 +376,8 @@ class ReplayStage:
         cmd += f" --camera-rate {c.camera.rate_hz:g}" if c.camera is not None else ""
         cmd += f" --nudge-um {c.nudge_m * 1e6:g}" if c.nudge_m else ""
         cmd += "".join(f" --drop-grasp {a}:{k}" for a, k in c.drop_grasps)
+        if self.ensemble is not None:
+            cmd += f" --ensemble {self.ensemble.members}" + (f" --workers {self.workers}" if self.workers > 1 else "")
         return cmd + (f" --scene {_q(self.scene)}" if self.scene else "")
 
     def run(self, progress: bool = False) -> "ReplayReport":
@@ -382,10 +387,18 @@ class ReplayStage:
         layout = None
         if self.scene:
             layout = load_scene_file(self.scene)
+        if self.ensemble is not None and (self.out is None or layout is not None):
+            raise InputError("--ensemble needs --out (its members are stored beside it) and the episode's own scene")
         result, episode = replay_retimed(self.retimed, self.config or ReplayConfig(), scene=layout, progress=progress)
         if self.out:
             write_replayed(self.out, episode)
-        return ReplayReport(self, result, episode)
+        members = []
+        if self.ensemble is not None:
+            from ..replay.ensemble import replay_ensemble
+
+            members = replay_ensemble(self.retimed, self.out, self.ensemble, self.config or ReplayConfig(),
+                                      workers=self.workers, progress=progress)
+        return ReplayReport(self, result, episode, [str(m) for m in members])
 
 
 def load_scene_file(path: Path):
@@ -400,9 +413,11 @@ def load_scene_file(path: Path):
 class ReplayReport(StageReport):
     result: Any
     episode: Any
+    members: list = field(default_factory=list)
 
     def summary(self) -> dict:
-        return self.result.summary() | {"out": None if self.stage.out is None else str(self.stage.out)}
+        return self.result.summary() | {"out": None if self.stage.out is None else str(self.stage.out),
+                                        "ensemble": self.members}
 
 
 # --- compare -------------------------------------------------------------------------------------
@@ -421,6 +436,15 @@ class CompareStage:
     """Where the report (strict JSON, what ``--json`` prints) is written; None: nowhere."""
     samples_out: Path | None = None
     """Where the mount estimate's paired samples are written (``.npz``; a dataset pools them)."""
+    faults: Any = None
+    """:class:`~tacumi_transfer.compare.api.Faults` beside ``inject_error`` (F/T gain, payload-mass scale)."""
+    ensemble: int | None = None
+    """Re-enact a simulated demo this many times by its hands as the reference (stored and reused beside the
+    replay); None: use the members already stored there."""
+    reference: str = "auto"
+    """``auto`` (the hands' re-enactments where stored or asked for, else the demo itself), ``hands`` or ``demo``."""
+    alpha: float = 0.05
+    workers: int = 1
 
     def command(self) -> str:
         cmd = f"{PROG} compare {_q(source_name(self.demo))} {_q(source_name(self.replayed))}"
@@ -430,10 +454,20 @@ class CompareStage:
         if self.inject_error is not None:
             deg, m, axis = self.inject_error
             cmd += f" --inject-error {deg:g},{m * 1e3:g},{axis}"
+        f = self.faults
+        cmd += f" --inject-ft-gain {f.ft_gain:g}" if f is not None and f.ft_gain is not None else ""
+        cmd += f" --inject-mass-scale {f.mass_scale:g}" if f is not None and f.mass_scale is not None else ""
+        cmd += f" --ensemble {self.ensemble}" if self.ensemble else ""
+        cmd += f" --reference {self.reference}" if self.reference != "auto" else ""
+        cmd += f" --alpha {self.alpha:g}" if self.alpha != 0.05 else ""
+        cmd += f" --workers {self.workers}" if self.workers > 1 and self.ensemble else ""
         cmd += f" --floor {_q(source_name(self.floor))}" if self.floor is not None else ""
         cmd += f" --bandwidth {self.bandwidth_hz:g}" if self.bandwidth_hz != 4.0 else ""
         cmd += f" --out {_q(self.out)}" if self.out is not None else ""
         return cmd + (f" --plots {_q(self.plots)}" if self.plots else "")
+
+    def ensembles(self):
+        return _compare_ensembles(self)
 
     def run(self) -> "CompareReport":
         from ..calibration.rig import RigCalibration
@@ -445,7 +479,8 @@ class CompareStage:
         latencies = resolve_latencies(self.latency, self.demo, rig)
         rig = apply_latencies(rig, latencies)
         results = compare_episodes(self.demo, self.replayed, rig, inject_error=self.inject_error,
-                                   bandwidth_hz=self.bandwidth_hz, floor_replayed=self.floor)
+                                   bandwidth_hz=self.bandwidth_hz, floor_replayed=self.floor, faults=self.faults,
+                                   ensembles=self.ensembles())
         plots = [str(p) for p in plot_comparison(results, Path(self.plots))] if self.plots else []
         report = CompareReport(self, results, latencies, plots)
         if self.samples_out is not None:
@@ -456,6 +491,45 @@ class CompareStage:
         if self.out is not None:
             write_text_atomic(self.out, dumps(report.summary()))
         return report
+
+
+def _compare_ensembles(stage: "CompareStage"):
+    """The runs a comparison tests (:class:`~tacumi_transfer.compare.api.Ensembles`): the robot members stored
+    beside the replay; the hands' re-enactments stored there (made first when ``ensemble`` asks for them)."""
+    from ..compare.api import Ensembles
+    from ..replay.ensemble import ensemble_dir, robot_members
+
+    if stage.reference not in ("auto", "hands", "demo"):
+        raise InputError(f"--reference wants auto, hands or demo, got {stage.reference!r}")
+    if not (np.isfinite(stage.alpha) and 0.0 < stage.alpha < 0.5):
+        raise InputError(f"--alpha must lie within (0, 0.5), got {stage.alpha:g}")
+    if isinstance(stage.replayed, (str, Path)):
+        robot = robot_members(stage.replayed)
+        folder = ensemble_dir(stage.replayed)
+    else:
+        robot, folder = [], None
+    reference = None
+    if stage.reference != "demo" and folder is not None:
+        if stage.ensemble:
+            from ..sim.reenact import hand_ensemble
+
+            if not isinstance(stage.demo, (str, Path)):
+                raise InputError("the hands' re-enactments are made from a demo file")
+            reference = hand_ensemble(stage.demo, folder, stage.ensemble, workers=stage.workers)
+        else:
+            reference = sorted(folder.glob("hands_[0-9][0-9].h5")) or None
+        if reference is not None:
+            from ..sim.reenact import stored_member_matches, demo_digest
+            from ..episode.io import read_episode
+
+            digest = demo_digest(read_episode(stage.demo))
+            stale = [p for p in reference if not stored_member_matches(p, digest)]
+            if stale:
+                raise InputError("a stored re-enactment is of another demo; rerun with --ensemble K to make them "
+                                 "anew", file=str(stale[0]))
+    if stage.reference == "hands" and not reference:
+        raise InputError("--reference hands needs the demo's re-enactments: give --ensemble K")
+    return Ensembles(robot=list(robot), reference=reference, alpha=stage.alpha)
 
 
 @dataclass

@@ -33,8 +33,8 @@ from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
-from ..episode.stages import (ContactRecord, EventRecord, GraspRecord, Replayed, Retimed, SkillRecord, base_poses,
-                              require_stage)
+from ..episode.stages import (ContactRecord, EventRecord, GraspRecord, ReflexRecord, Replayed, Retimed, SkillRecord,
+                              base_poses, require_stage)
 from ..errors import InputError
 from ..robots import load_robot
 from ..sim.board import BoardLayout, layout_from_dict
@@ -42,6 +42,7 @@ from ..sim.franka import ARMS, FrankaPair
 from ..sim.recorder import RecorderConfig, SensorRecorder
 from ..sim.sensors import CameraModel, TactileModel
 from ..sim.world import TaskRules, TaskWorld
+from .reflex import ReflexMonitor, ReflexThresholds
 
 GRASPING = frozenset(EVENT_CLASSES.index(n) for n in ("grasped", "under_linear_force", "under_torque"))
 LOCK, RELEASE = TRIGGER_EVENTS.index("lock"), TRIGGER_EVENTS.index("release")
@@ -65,6 +66,14 @@ class ReplayConfig:
     cable is to its path (see :func:`tacumi_transfer.compare.api.repeatability_floor`)."""
     drop_grasps: tuple[tuple[str, int], ...] = ()
     """Fault injection (tests): ``(arm, k)`` skips that arm's k-th jaw closing (0-based)."""
+    base_offsets_m: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    """Per arm (left, right) a shift of the base (m, world axes): an ensemble member's placement
+    (:mod:`.ensemble`), micrometres, as a real cell's bases differ from their calibration."""
+    command_jitter_s: float = 0.0
+    """Each physics step reads the 1 kHz command this much earlier, drawn uniformly in [0, jitter) per
+    step (the robot's control cycle does not start on the command's clock): at most one 1-ms cycle."""
+    reflex: ReflexThresholds | None = field(default_factory=ReflexThresholds)
+    """Franka's collision reflex (:mod:`.reflex`): the replay stops where a real arm would. None: off."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.physics_rate_hz) and 30.0 <= self.physics_rate_hz <= 10000.0):
@@ -73,6 +82,11 @@ class ReplayConfig:
             raise InputError(f"solver iterations must lie within 1-1000, got {self.solver_iterations}")
         if not (np.isfinite(self.nudge_m) and abs(self.nudge_m) <= 0.01):
             raise InputError(f"nudge must be a finite shift within 10 mm, got {self.nudge_m * 1e6:g} um")
+        if not (np.isfinite(self.command_jitter_s) and 0.0 <= self.command_jitter_s <= 1e-3):
+            raise InputError(f"command jitter must lie within 0-1 ms, got {self.command_jitter_s * 1e3:g} ms")
+        if self.base_offsets_m is not None and not (np.all(np.isfinite(self.base_offsets_m))
+                                                    and np.max(np.abs(self.base_offsets_m)) <= 0.01):
+            raise InputError("base offsets must be finite shifts within 10 mm")
         for arm, k in self.drop_grasps:
             if arm not in ARMS or k < 0:
                 raise InputError(f"drop-grasp wants ARM:K with ARM left or right and K >= 0, got {arm}:{k}")
@@ -97,6 +111,7 @@ class ReplayResult:
     robot_s: float
     task_events: list[EventRecord] = field(default_factory=list)
     arm_contacts: list[ContactRecord] = field(default_factory=list)
+    reflexes: list[ReflexRecord] = field(default_factory=list)
 
     @property
     def real_time_factor(self) -> float:
@@ -107,7 +122,8 @@ class ReplayResult:
                 "clips_captured": self.clips,
                 "grasps": [{"time_s": t, "arm": a, "caught": c} for t, a, c in self.caught],
                 "events": [e.model_dump() for e in self.task_events],
-                "arm_contacts": [c.model_dump() for c in self.arm_contacts]}
+                "arm_contacts": [c.model_dump() for c in self.arm_contacts],
+                "reflexes": [r.model_dump() for r in self.reflexes]}
 
 
 def gripper_events(skills: list[SkillRecord], triggers: dict) -> list[GripperEvent]:
@@ -203,8 +219,10 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
     meta, record, traj, demo_time, labels = _load_retimed(source)
     layout = scene_layout(record, path, scene)
     T_world_base = base_poses(record)
-    for a in ARMS:
+    for i, a in enumerate(ARMS):
         T_world_base[a][0, 3] += config.nudge_m
+        if config.base_offsets_m is not None:
+            T_world_base[a][:3, 3] += np.asarray(config.base_offsets_m[i], float)
     n_traj = len(demo_time)
     events = gripper_events(record.skills, labels.triggers if labels else {})
     rng = np.random.default_rng(config.seed)
@@ -221,6 +239,10 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
         recorder = SensorRecorder(world, RecorderConfig(tactile=config.tactile, camera=config.camera,
                                                         camera_phase_s=0.0), rng)
         contacts = ContactLog()
+        reflex = None if config.reflex is None else ReflexMonitor(
+            config.reflex, world.dt, {a: T_world_base[a][:3, :3].T for a in ARMS})
+        reflexes: list[ReflexRecord] = []
+        jitter = np.random.default_rng([config.seed, 1]) if config.command_jitter_s > 0 else None
         pending = list(events)
         for i in tqdm(range(n_steps), desc="replay", unit="step", disable=not progress, mininterval=1.0):
             t_next = (i + 1) * world.dt
@@ -234,23 +256,36 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
                     caught.append((world.t, event.arm, world.close_jaw(event.arm)))
                 else:
                     world.open_jaw(event.arm)
-            k = min(int(round(t_next * 1000.0)), n_traj - 1)
-            world.step({a: (traj[a][0][k], traj[a][1][k]) for a in ARMS})
+            if jitter is None:
+                k = min(int(round(t_next * 1000.0)), n_traj - 1)
+                world.step({a: (traj[a][0][k], traj[a][1][k]) for a in ARMS})
+            else:  # the command as read u seconds early, between its 1-ms samples
+                x = min(max((t_next - jitter.uniform(0.0, config.command_jitter_s)) * 1000.0, 0.0), n_traj - 1.0)
+                k0 = int(np.floor(x))
+                k1, w = min(k0 + 1, n_traj - 1), x - k0
+                world.step({a: ((1 - w) * traj[a][0][k0] + w * traj[a][0][k1],
+                                (1 - w) * traj[a][1][k0] + w * traj[a][1][k1]) for a in ARMS})
             contacts.add(world.t, *body.arm_contact())
             recorder.record()
+            if reflex is not None:
+                reflexes = [r for a in ARMS if (r := reflex.check(world.t, a, world.grasp_wrench_world(a)))]
+                if reflexes:
+                    break  # a real arm stops here (cartesian reflex)
         clips = sorted(world.clipped)
         world_events = list(world.events)
         task_events = [EventRecord(kind=e.kind, hand=e.hand, time=e.time, ok=e.ok, clip=e.clip,
                                    distance_m=e.distance_m, point_tcp_m=e.point_tcp_m) for e in world_events]
     wall = time.perf_counter() - wall0
-    result = ReplayResult(events, caught, clips, wall, n_steps / config.physics_rate_hz, task_events,
-                          contacts.intervals)
+    steps_run = len(recorder.robot.time)
+    result = ReplayResult(events, caught, clips, wall, steps_run / config.physics_rate_hz, task_events,
+                          contacts.intervals, reflexes)
     stage = Replayed(**(record.model_dump() | dict(
         stage="replayed", retimed=path, T_world_base={a: T.tolist() for a, T in T_world_base.items()},
         physics_rate_hz=config.physics_rate_hz, solver_iterations=config.solver_iterations, nudge_m=config.nudge_m,
         clips_captured=clips, grasps=[GraspRecord(time=c[0], arm=c[1], caught=c[2]) for c in caught],
         events=task_events, arm_contacts=contacts.intervals, real_time_factor=result.real_time_factor,
-        faults=[f"drop-grasp:{a}:{k}" for a, k in config.drop_grasps])))
+        faults=[f"drop-grasp:{a}:{k}" for a, k in config.drop_grasps], reflexes=reflexes,
+        perturbation=perturbation_record(config))))
     episode = Episode(EpisodeMetadata(
         platform="sim", task=meta.task, operator=meta.operator, calibration_ref=meta.calibration_ref,
         episode_id=meta.episode_id.replace("_retimed", "") + "_replayed", extra=dict(meta.extra), stage=stage))
@@ -271,6 +306,14 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
         episode.labels = Labels(ts, ids, Labels.segments_from_frames(ts, ids), labels.triggers)
     episode.ground_truth = physics_truth(recorder, world_events)
     return result, episode
+
+
+def perturbation_record(config: ReplayConfig) -> dict:
+    """An ensemble member's perturbation as the stage record keeps it (empty for a plain replay)."""
+    if config.base_offsets_m is None and not config.command_jitter_s:
+        return {}
+    offsets = [] if config.base_offsets_m is None else [float(v) for arm in config.base_offsets_m for v in arm]
+    return {"base_offsets_m": offsets, "command_jitter_s": float(config.command_jitter_s), "seed": float(config.seed)}
 
 
 def physics_truth(recorder: SensorRecorder, events) -> dict:

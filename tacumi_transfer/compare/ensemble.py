@@ -1,0 +1,360 @@
+"""Do the robot's runs and the reference's come from the same distribution? A per-skill ensemble test.
+
+The simulated cable task is chaotic: one replay against one demo measures the simulator's
+sensitivity as much as the transfer. So the verdict compares two *ensembles* of runs of the
+same demonstration, each run's contact wrench read on the demo's clock in the TCP frame
+(x: the jaw's closing axis, y: along the pads, the cable's pull; z: towards the fingertips):
+
+- **A**, the robot: the replay and its perturbed twins (:mod:`tacumi_transfer.replay.ensemble`),
+  or repeated executions;
+- **B**, the reference: the demo re-enacted by its own hands (:mod:`tacumi_transfer.sim.reenact`),
+  or, where nothing re-enacts it, the demo alone (then the question is whether the demo is a
+  plausible draw from the robot's runs; with one reference run the smallest p-value is 1/(K+1)).
+
+**Statistics per skill and run** (:data:`FEATURES`), chosen because chaos scrambles *when* the
+cable tugs but much less *how hard on average*: the mean force along each TCP axis, the peak
+force, the force impulse (integral of |f| over the skill's demo time), the mean moment about each
+axis, the peak moment, the moment impulse, the contact onset (first |f| above 0.5 N after the
+skill starts); and per skill the RMS distance between the two ensembles' mean force traces.
+Over the **whole demo**, two calibration statistics per run: its force scale ``a`` and load along
+gravity ``b`` (kg) from the least-squares fit ``f_run(t) = a f_mean(t) + b g(t)`` against the
+mean of all runs (``g``: gravity in the TCP frame, m/s^2): a gain fault moves ``a``, a payload-mass
+fault ``b``.
+
+**The test.** For every statistic a Welch-type t statistic ``(mean_A - mean_B) / (s sqrt(1/n_A +
+1/n_B))`` with the pooled within-group sd ``s`` (floored at the statistic's resolution, so a
+statistic that no run varies in cannot blow up). The null hypothesis is that the runs are
+exchangeable (robot and reference runs come from one distribution); its distribution is the
+permutation distribution over every split of the runs into groups of n_A and n_B (all of them
+when there are at most ``max_permutations``, else a random sample with the observed split
+first). Multiplicity over all skills and statistics of a demo is controlled by the single-step
+maxT adjustment (Westfall and Young 1993): the adjusted p-value of a statistic is the share of
+splits whose *largest* |t| over the whole demo reaches its |t|. The family-wise error rate is
+then at most alpha whatever the dependence between skills. The smallest possible p-value is
+1 / C(n_A + n_B, n_A) (1/126 for 5 against 4 runs).
+
+**Practical significance.** With the runs from two embodiments the null is never exactly true,
+so a statistic is *flagged* only when its adjusted p-value is below alpha **and** its effect
+(mean_A - mean_B, with a Welch 95 % interval) exceeds the statistic's tolerance: the larger of an
+absolute resolution (0.3 N, 0.02 N m, 0.25 s) and 15 % of the reference's level. A skill is
+flagged when any of its statistics is; its effect is the flagged statistic furthest beyond its
+tolerance (else the one with the smallest p-value).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from itertools import combinations
+
+import numpy as np
+from scipy import stats as sps
+
+GRID_HZ = 50.0
+"""Rate of the common demo-time grid the runs are read on (the wrenches are low-passed at 4 Hz)."""
+ONSET_N = 0.5
+"""Contact onset: the first |f| above this after the skill starts; only in skills whose runs all peak above
+``2 ONSET_N`` (near the threshold the crossing time is noise)."""
+MOMENT_TOL_NM = 0.05
+"""Moment resolution about the TCP: the handheld F/T sits 153 mm behind the TCP, so a payload-compensation
+residual of 0.1-0.3 N there is 0.015-0.05 N m about the TCP (measured: a simulated demo's chain leaves
+0.01 N m mean and 0.04 N m peak against the robot's exact wrist sensor, seed 4100)."""
+
+
+@dataclass(frozen=True)
+class Feature:
+    name: str
+    text: str
+    """How a person reads it: ``pull along the pads``."""
+    unit: str
+    floor: float
+    """Resolution: the smallest within-group sd the t statistic divides by."""
+    tolerance: float
+    """Absolute part of the practical margin."""
+    relative: float = 0.15
+    """Relative part of the margin, times the reference's |level|."""
+    per_second: bool = False
+    """An integral over the skill: the absolute tolerance is per second of the skill's duration."""
+
+
+FEATURES = (
+    Feature("fx_mean", "force along the closing axis", "N", 0.05, 0.3),
+    Feature("fy_mean", "pull along the pads", "N", 0.05, 0.3),
+    Feature("fz_mean", "force towards the fingertips", "N", 0.05, 0.3),
+    Feature("f_peak", "peak force", "N", 0.05, 0.3),
+    Feature("f_impulse", "force impulse", "N s", 0.05, 0.3, per_second=True),
+    Feature("tx_mean", "moment about the closing axis", "N m", 0.003, MOMENT_TOL_NM),
+    Feature("ty_mean", "moment about the pads' axis", "N m", 0.003, MOMENT_TOL_NM),
+    Feature("tz_mean", "twist moment", "N m", 0.003, MOMENT_TOL_NM),
+    Feature("t_peak", "peak moment", "N m", 0.003, MOMENT_TOL_NM),
+    Feature("t_impulse", "moment impulse", "N m s", 0.003, MOMENT_TOL_NM, per_second=True),
+    Feature("onset", "contact onset", "s", 0.02, 0.5, 0.0),
+    Feature("trace", "force trace distance", "N", 0.05, 0.3),
+)
+TRACE = len(FEATURES) - 1
+GLOBAL_FEATURES = (
+    Feature("force_scale", "force scale", "x", 0.01, 0.1, 0.0),
+    Feature("gravity_load", "load along gravity", "kg", 0.003, 0.03, 0.0),
+)
+
+
+@dataclass
+class SkillTrace:
+    """One skill's runs on the common grid: ``demo_time`` (T,), ``wrench_tcp`` (n_runs, T, 6), ``gravity_tcp``
+    (T, 3)."""
+
+    index: int
+    class_name: str
+    demo_start: float
+    demo_end: float
+    demo_time: np.ndarray
+    wrench_tcp: np.ndarray
+    gravity_tcp: np.ndarray
+
+
+@dataclass
+class Effect:
+    feature: str
+    text: str
+    unit: str
+    value: float
+    """Robot minus reference (a ratio for the force scale)."""
+    ci: list[float] | None
+    """95 % interval of ``value`` (Welch); None where the statistic has none (the trace distance)."""
+    robot_mean: float
+    reference_mean: float
+    tolerance: float
+    p_value: float
+
+    def as_dict(self) -> dict:
+        return {"feature": self.feature, "text": self.text, "unit": self.unit, "value": self.value, "ci": self.ci,
+                "robot_mean": self.robot_mean, "reference_mean": self.reference_mean, "tolerance": self.tolerance,
+                "p_value": self.p_value}
+
+    def sentence(self) -> str:
+        if self.unit == "x":
+            return (f"{self.text} {self.value:.2f}x the reference's (p = {self.p_value:.3f}, 95 % interval "
+                    f"{self.ci[0]:.2f}-{self.ci[1]:.2f})" if self.ci else f"{self.text} {self.value:.2f}x")
+        word = "above" if self.value > 0 else "below"
+        ci = "" if self.ci is None else f", 95 % interval {self.ci[0]:+.3g} to {self.ci[1]:+.3g}"
+        if self.feature == "trace":
+            return f"{self.text} {abs(self.value):.3g} {self.unit} beyond chance (p = {self.p_value:.3f})"
+        return f"{self.text} {abs(self.value):.3g} {self.unit} {word} the reference's (p = {self.p_value:.3f}{ci})"
+
+
+@dataclass
+class SkillTest:
+    index: int
+    class_name: str
+    demo_start: float
+    demo_end: float
+    samples: int
+    p_value: float
+    effect: Effect
+    flagged: bool
+    effects: list[Effect] = field(default_factory=list)
+    bands: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    """Per group (``robot``, ``reference``) the min-max over runs of the skill's mean and peak |f| (N)."""
+
+    def as_dict(self) -> dict:
+        return {"index": self.index, "class_name": self.class_name, "demo_start": self.demo_start,
+                "demo_end": self.demo_end, "samples": self.samples, "p_value": self.p_value,
+                "effect": self.effect.as_dict(), "flagged": self.flagged, "bands": self.bands}
+
+
+@dataclass
+class EnsembleTest:
+    reference: str
+    """``hand_ensemble``, ``robot_ensemble`` (the demo alone against the robot's runs), ``population`` or
+    ``executions``."""
+    robot_runs: int
+    reference_runs: int
+    alpha: float
+    permutations: int
+    min_p: float
+    """The smallest p-value this design can give (1 / number of splits)."""
+    skills: list[SkillTest]
+    calibration: list[Effect]
+    """The whole demo's force scale and load along gravity."""
+    flagged_calibration: list[Effect]
+    band_time: np.ndarray | None = None
+    """(M,) demo time of the force-magnitude bands (every tested skill's grid, concatenated)."""
+    bands: dict[str, np.ndarray] = field(default_factory=dict)
+    """Per group ``(M, 3)``: min, median, max over its runs of |f| (N) at ``band_time``."""
+
+    @property
+    def flagged(self) -> list[SkillTest]:
+        return [s for s in self.skills if s.flagged]
+
+    def as_dict(self) -> dict:
+        return {"reference": self.reference, "size": {"robot": self.robot_runs, "reference": self.reference_runs},
+                "alpha": self.alpha, "permutations": self.permutations, "min_p": self.min_p,
+                "calibration": [e.as_dict() for e in self.calibration],
+                "flagged_calibration": [e.feature for e in self.flagged_calibration],
+                "flagged_skills": [s.index for s in self.flagged]}
+
+
+def skill_features(W: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The statistics of :data:`FEATURES` but the trace distance, for runs ``W`` (n, T, 6) on grid ``t`` (T,)."""
+    dt = np.gradient(t) if len(t) > 1 else np.ones(len(t))
+    f, tau = W[..., :3], W[..., 3:]
+    fn, tn = np.linalg.norm(f, axis=-1), np.linalg.norm(tau, axis=-1)
+    if np.all(fn.max(1) > 2 * ONSET_N):
+        onset = np.array([t[np.argmax(r > ONSET_N)] - t[0] for r in fn])
+    else:  # no clear contact in some run: the onset says nothing
+        onset = np.zeros(len(fn))
+    return np.concatenate([f.mean(1), fn.max(1)[:, None], (fn * dt).sum(1)[:, None], tau.mean(1),
+                           tn.max(1)[:, None], (tn * dt).sum(1)[:, None], onset[:, None]], axis=1)
+
+
+def calibration_features(skills: list[SkillTrace], min_force_n: float = 0.3) -> np.ndarray:
+    """(n, 2) each run's force scale ``a`` and load along gravity ``b`` (kg) against the mean of all runs."""
+    f = np.concatenate([s.wrench_tcp[..., :3] for s in skills], axis=1)  # (n, M, 3)
+    g = np.concatenate([s.gravity_tcp for s in skills], axis=0)  # (M, 3)
+    mean = f.mean(0)
+    use = np.linalg.norm(mean, axis=1) > min_force_n
+    if use.sum() < 10:
+        return np.full((len(f), 2), np.nan)
+    X = np.stack([mean[use].ravel(), g[use].ravel()], axis=1)
+    coef, *_ = np.linalg.lstsq(X, f[:, use].reshape(len(f), -1).T, rcond=None)
+    return coef.T
+
+
+def _splits(n: int, n_a: int, max_permutations: int, rng: np.random.Generator) -> np.ndarray:
+    """(P, n) boolean group-A masks; row 0 is the observed split (the first ``n_a`` runs)."""
+    total = math.comb(n, n_a)
+    observed = np.arange(n) < n_a
+    if total <= max_permutations:
+        rows = [np.isin(np.arange(n), c) for c in combinations(range(n), n_a)]
+        rows.sort(key=lambda r: not np.array_equal(r, observed))
+        return np.array(rows)
+    rows = [observed] + [np.isin(np.arange(n), rng.choice(n, n_a, replace=False)) for _ in range(max_permutations - 1)]
+    return np.array(rows)
+
+
+def _t_stats(X: np.ndarray, L: np.ndarray, floors: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For splits ``L`` (P, n) of runs ``X`` (n, ...): (t, mean_A - mean_B, pooled sd), each (P, ...)."""
+    n = X.shape[0]
+    a = L.astype(float)
+    n_a, n_b = a.sum(1), (1 - a).sum(1)
+    flat = X.reshape(n, -1)
+    mean_a = (a @ flat) / n_a[:, None]
+    mean_b = ((1 - a) @ flat) / n_b[:, None]
+    ss = (a @ flat ** 2) - n_a[:, None] * mean_a ** 2 + ((1 - a) @ flat ** 2) - n_b[:, None] * mean_b ** 2
+    s = np.sqrt(np.clip(ss, 0, None) / max(n - 2, 1))
+    s = np.maximum(s, np.broadcast_to(floors, X.shape[1:]).reshape(1, -1))
+    delta = mean_a - mean_b
+    t = delta / (s * np.sqrt(1 / n_a + 1 / n_b)[:, None])
+    out_shape = (len(L),) + X.shape[1:]
+    return t.reshape(out_shape), delta.reshape(out_shape), s.reshape(out_shape)
+
+
+def _welch(xa: np.ndarray, xb: np.ndarray, floor: float) -> list[float]:
+    """95 % interval of mean(xa) - mean(xb) (Welch; with one run on a side, that side's spread is the other's)."""
+    na, nb = len(xa), len(xb)
+    va = np.var(xa, ddof=1) if na > 1 else np.nan
+    vb = np.var(xb, ddof=1) if nb > 1 else np.nan
+    if na == 1:
+        va = vb
+    if nb == 1:
+        vb = va
+    va, vb = max(float(va), floor ** 2), max(float(vb), floor ** 2)
+    se2 = va / na + vb / nb
+    df = se2 ** 2 / ((va / na) ** 2 / max(na - 1, 1) + (vb / nb) ** 2 / max(nb - 1, 1))
+    q = float(sps.t.ppf(0.975, max(df, 1.0)))
+    d = float(np.mean(xa) - np.mean(xb))
+    return [d - q * math.sqrt(se2), d + q * math.sqrt(se2)]
+
+
+def _effect(feature: Feature, xa: np.ndarray, xb: np.ndarray, p: float, duration_s: float = 1.0) -> Effect:
+    ref = float(np.mean(xb))
+    tol = max(feature.tolerance * (duration_s if feature.per_second else 1.0), feature.relative * abs(ref))
+    return Effect(feature.name, feature.text, feature.unit, float(np.mean(xa) - ref), _welch(xa, xb, feature.floor),
+                  float(np.mean(xa)), ref, tol, p)
+
+
+def _beyond(e: Effect) -> float:
+    """How far an effect lies beyond its tolerance, in tolerances (negative: within)."""
+    value = abs(e.value - 1.0) if e.unit == "x" else abs(e.value)
+    return value / e.tolerance - 1.0
+
+
+def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alpha: float = 0.05,
+                  max_permutations: int = 5000, seed: int = 0) -> EnsembleTest:
+    """The test of the module docstring; in every :class:`SkillTrace` the first ``n_robot`` runs are the robot's."""
+    n = skills[0].wrench_tcp.shape[0] if skills else 0
+    n_ref = n - n_robot
+    if n_robot < 1 or n_ref < 1 or n < 3:
+        raise ValueError(f"an ensemble test needs runs on both sides and at least 3 in all, got {n_robot} + {n_ref}")
+    rng = np.random.default_rng(seed)
+    L = _splits(n, n_robot, max_permutations, rng)
+    a = L.astype(float)
+    X = np.stack([skill_features(s.wrench_tcp, s.demo_time) for s in skills], axis=1)  # (n, S, J-1)
+    floors = np.array([f.floor for f in FEATURES[:TRACE]])
+    t_feat, _, _ = _t_stats(X, L, floors)
+    # Trace distance: RMS over the skill of the difference of the two groups' mean force traces, over the
+    # pooled within-group spread (floored), for every split.
+    t_trace, d_trace = [], []
+    for s in skills:
+        F = s.wrench_tcp[..., :3]
+        mean_a = np.einsum("pn,ntc->ptc", a / a.sum(1, keepdims=True), F)
+        mean_b = np.einsum("pn,ntc->ptc", (1 - a) / (1 - a).sum(1, keepdims=True), F)
+        d = np.sqrt(np.mean(np.sum((mean_a - mean_b) ** 2, axis=2), axis=1))
+        ss = (np.einsum("pn,ntc->ptc", a, F ** 2) - a.sum(1)[:, None, None] * mean_a ** 2
+              + np.einsum("pn,ntc->ptc", 1 - a, F ** 2) - (1 - a).sum(1)[:, None, None] * mean_b ** 2)
+        sw = np.sqrt(np.clip(ss.sum(2).mean(1), 0, None) / max(n - 2, 1))
+        sw = np.maximum(sw, FEATURES[TRACE].floor)
+        t_trace.append(d / (sw * np.sqrt(1 / a.sum(1) + 1 / (1 - a).sum(1))))
+        d_trace.append(d)
+    T_skills = np.concatenate([np.abs(t_feat), np.abs(np.stack(t_trace, 1))[..., None]], axis=2)  # (P, S, J)
+    C = calibration_features(skills)
+    has_cal = bool(np.all(np.isfinite(C)))
+    if has_cal:
+        t_cal, _, _ = _t_stats(C, L, np.array([f.floor for f in GLOBAL_FEATURES]))
+        T_cal = np.abs(t_cal)
+    else:
+        T_cal = np.zeros((len(L), 0))
+    max_t = np.maximum(T_skills.reshape(len(L), -1).max(1, initial=0.0), T_cal.max(1, initial=0.0))
+
+    def adjusted(t_obs: float) -> float:
+        return float(np.mean(max_t >= t_obs - 1e-9))
+
+    ia, ib = np.arange(n) < n_robot, np.arange(n) >= n_robot
+    tests = []
+    for k, s in enumerate(skills):
+        effects = []
+        for j, feat in enumerate(FEATURES):
+            p = adjusted(T_skills[0, k, j])
+            if j == TRACE:
+                chance = float(np.median(d_trace[k]))
+                ref = float(np.sqrt(np.mean(np.sum(s.wrench_tcp[ib, :, :3].mean(0) ** 2, axis=1))))
+                effects.append(Effect(feat.name, feat.text, feat.unit, float(d_trace[k][0] - chance), None,
+                                      float(d_trace[k][0]), chance, max(feat.tolerance, feat.relative * ref), p))
+            else:
+                effects.append(_effect(feat, X[ia, k, j], X[ib, k, j], p, float(s.demo_time[-1] - s.demo_time[0])))
+        hits = [e for e in effects if e.p_value < alpha and _beyond(e) > 0]
+        top = max(hits, key=_beyond) if hits else min(effects, key=lambda e: (e.p_value, -_beyond(e)))
+        fn = np.linalg.norm(s.wrench_tcp[..., :3], axis=2)
+        bands = {side: {"mean_force_n": [float(fn[m].mean(1).min()), float(fn[m].mean(1).max())],
+                        "peak_force_n": [float(fn[m].max(1).min()), float(fn[m].max(1).max())]}
+                 for side, m in (("robot", ia), ("reference", ib))}
+        tests.append(SkillTest(s.index, s.class_name, s.demo_start, s.demo_end, len(s.demo_time), top.p_value, top,
+                               bool(hits), effects, bands))
+    calibration = []
+    if has_cal:
+        for j, feat in enumerate(GLOBAL_FEATURES):
+            p = adjusted(T_cal[0, j])
+            e = _effect(feat, C[ia, j], C[ib, j], p)
+            if feat.unit == "x":  # report the force scale as a ratio robot / reference
+                ref = float(np.mean(C[ib, j]))
+                e.value = float(np.mean(C[ia, j]) / ref)
+                e.ci = [1.0 + v / ref for v in e.ci]
+            calibration.append(e)
+    flagged_cal = [e for e in calibration if e.p_value < alpha and _beyond(e) > 0]
+    band_time = np.concatenate([s.demo_time for s in skills]) if skills else None
+    bands = {}
+    for side, m in (("robot", ia), ("reference", ib)):
+        fn = np.concatenate([np.linalg.norm(s.wrench_tcp[m, :, :3], axis=2) for s in skills], axis=1)
+        bands[side] = np.stack([fn.min(0), np.median(fn, 0), fn.max(0)], axis=1)
+    return EnsembleTest(reference, n_robot, n_ref, alpha, len(L), 1.0 / len(L), tests, calibration, flagged_cal,
+                        band_time, bands)

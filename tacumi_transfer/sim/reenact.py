@@ -1,0 +1,221 @@
+"""The demonstration's own variability: a simulated demo re-enacted by its own hands.
+
+A re-enactment runs the demo's two kinematic hands (:class:`.hands.HumanHands`) along the
+demo's true TCP path (its ground truth, one pose per physics step, each shifted by a constant
+``N(0, offset_sd_m^2)`` per axis: a micrometre, far below any tracker), closing and opening the
+jaws at the demo's own times, in a fresh task world of the demo's board. The cable is chaotic,
+so each re-enactment is a new draw of the contact forces of the same demonstration: the
+reference ensemble that a robot's replays are tested against (:mod:`tacumi_transfer.compare.ensemble`).
+
+What the rig would have **measured** in a re-enactment is the demo's own F/T recording with its
+contact part exchanged. The handle's sensor reads, in its frame {G},
+
+    w_G = payload(T_world_G) + C(T_world_G) w_contact + artefacts + bias + drift + noise,
+
+with ``C`` the fixed linear map of the hand's grasp wrench on the cable (world axes, about the
+TCP) into the contact wrench on the tool in {G} (``f = R_G_world (-f_c)``,
+``tau = R_G_world (-tau_c) + p_G_tcp x f``; :func:`contact_in_sensor`). The re-enactment's
+reading is therefore
+
+    w_G' = w_G + C(T_world_G) (w_contact' - w_contact),
+
+which keeps every imperfection of the demo's measurement (payload, triggers, bias, drift,
+noise). A calibration fault (a wrong mount, a wrong payload mass) then acts on each member of
+the reference exactly as on the demo, which is what lets an ensemble test detect it.
+
+Only a simulated demo can be re-enacted (it needs the simulator's ground truth: its path, its
+jaw times and its contact wrench); a real recording is tested against the population of the
+dataset's demos or repeated executions instead.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..episode.model import Episode, Stream
+from ..errors import InputError
+from ..robots import default_gripper
+from ..sync.episode_sync import interpolate_columns
+from ..sync.resample import interpolate_poses, zero_phase_lowpass
+from ..transforms import matrix_from_xyzquat
+from .board import layout_from_dict
+from .handheld import HandheldConfig, events_truth
+from .hands import HumanHands
+from .script import HANDS
+from .world import TaskWorld
+
+
+@dataclass(frozen=True)
+class ReenactSpec:
+    offset_sd_m: float = 1e-6
+    seed: int = 0
+
+
+@dataclass
+class Reenactment:
+    """One re-enactment: per physics step its time, each hand's grasp wrench (world, about the TCP, low-passed
+    as the demo's ground truth is) and grasp state; its task events; how many failed."""
+
+    time: np.ndarray
+    wrench_world: dict[str, np.ndarray]
+    grasped: dict[str, np.ndarray]
+    events: list
+    failed: int
+    offsets_m: dict[str, np.ndarray]
+
+
+def require_simulated(demo: Episode, name: str) -> dict:
+    gt = demo.ground_truth
+    if not gt or "physics" not in gt or "events" not in gt or getattr(demo.metadata.stage, "scene", None) is None:
+        raise InputError("only a simulated demo (with its ground truth and scene) can be re-enacted by its hands; "
+                         "test a real recording against the dataset's population or repeated executions", file=name)
+    return gt
+
+
+def _jaw_events(truth: dict) -> list[tuple[float, str, str]]:
+    """A run's jaw closings and openings ``(time, kind, hand)`` from its ground-truth events."""
+    kinds, hands = str(truth["kind"]).split(","), str(truth["hand"]).split(",")
+    return sorted((float(t), k, h) for t, k, h in zip(np.atleast_1d(truth["time"]), kinds, hands)
+                  if k in ("grasp", "release"))
+
+
+def reenact(demo: Episode, spec: ReenactSpec = ReenactSpec(), config: HandheldConfig = HandheldConfig(),
+            name: str = "demo") -> Reenactment:
+    """Run the demo's hands along its true path in a fresh world (module docstring)."""
+    gt = require_simulated(demo, name)
+    pd = gt["physics"]
+    t_phys = np.asarray(pd["time"], float)
+    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, 7]))
+    offsets = {h: rng.normal(0.0, spec.offset_sd_m, 3) for h in HANDS}
+    events = _jaw_events(gt["events"])
+    layout = layout_from_dict(demo.metadata.stage.scene)
+    rate = 1.0 / float(np.median(np.diff(t_phys)))
+    with TaskWorld(layout, HumanHands(), rules=config.rules, physics_rate_hz=rate,
+                   solver_iterations=config.solver_iterations) as world:
+        path = {h: matrix_from_xyzquat(np.asarray(pd[f"tcp_{h}"], float)) for h in HANDS}
+        for h in HANDS:
+            path[h][:, :3, 3] += offsets[h]
+        wrench = {h: np.zeros((len(t_phys), 6)) for h in HANDS}
+        grasped = {h: np.zeros(len(t_phys), dtype=bool) for h in HANDS}
+        for i in range(len(t_phys)):  # step i ends at t_phys[i], where the demo's hands were
+            while events and events[0][0] <= world.t + 1e-9:
+                _, kind, hand = events.pop(0)
+                world.close_jaw(hand) if kind == "grasp" else world.open_jaw(hand)
+            world.step({h: path[h][i] for h in HANDS})
+            for h in HANDS:
+                wrench[h][i] = world.grasp_wrench_world(h)
+                grasped[h][i] = world.cable.is_grasped(h)
+        world_events = list(world.events)
+    low = {h: zero_phase_lowpass(w, rate, config.wrench_bandwidth_hz) for h, w in wrench.items()}
+    return Reenactment(t_phys, low, grasped, world_events, sum(not e.ok for e in world_events), offsets)
+
+
+def contact_in_sensor(wrench_world: np.ndarray, T_world_sensor: np.ndarray, T_tcp_ft: np.ndarray) -> np.ndarray:
+    """``(N, 6)`` the contact wrench on the tool in the sensor frame from the hand's grasp wrench on the cable
+    ``(N, 6)`` (world axes, about the TCP) and the sensor's poses ``(N, 4, 4)``: the linear map ``C``."""
+    R_sensor_world = T_world_sensor[:, :3, :3].transpose(0, 2, 1)
+    f = np.einsum("nij,nj->ni", R_sensor_world, -wrench_world[:, :3])
+    tau = np.einsum("nij,nj->ni", R_sensor_world, -wrench_world[:, 3:])
+    p_sensor_tcp = np.linalg.inv(T_tcp_ft)[:3, 3]
+    return np.concatenate([f, tau + np.cross(p_sensor_tcp, f)], axis=1)
+
+
+def reenacted_demo(demo: Episode, run: Reenactment, member: int, name: str = "demo") -> Episode:
+    """The demo as its rig would have recorded the re-enactment ``run``: its F/T contact part exchanged
+    (module docstring), the ground truth the re-enactment's; every other stream and the labels the demo's."""
+    gt = require_simulated(demo, name)
+    pd = gt["physics"]
+    ft = demo.stream("right/ft_wrench")
+    t_ft = np.asarray(ft.timestamps, float)
+    T_tcp_ft = default_gripper().T("tcp", "ft_sensor")
+    tcp = np.asarray(pd["tcp_right"], float)
+    clock = np.clip(t_ft, pd["time"][0], pd["time"][-1])
+    T_world_sensor = matrix_from_xyzquat(interpolate_poses(np.asarray(pd["time"], float), tcp, clock)) @ T_tcp_ft
+    delta = interpolate_columns(run.time, run.wrench_world["right"] - np.asarray(pd["right_wrench_world"], float),
+                                clock)
+    reading = np.asarray(ft.data, float) + contact_in_sensor(delta, T_world_sensor, T_tcp_ft)
+    out = Episode(replace(demo.metadata, episode_id=f"{demo.metadata.episode_id}_hands{member:02d}",
+                          extra=dict(demo.metadata.extra) | {"reenactment": {
+                              "of": demo.metadata.episode_id, "member": member,
+                              "offsets_m": {h: run.offsets_m[h].tolist() for h in HANDS},
+                              "failed_events": run.failed}}),
+                  dict(demo.streams), demo.labels, copy.deepcopy(gt))
+    out.add(Stream("right", "ft_wrench", t_ft, reading.astype(ft.data.dtype), ft.rate_hz))
+    physics = dict(out.ground_truth["physics"])
+    for h in HANDS:
+        physics[f"{h}_wrench_world"] = run.wrench_world[h]
+        physics[f"{h}_grasped"] = run.grasped[h]
+    out.ground_truth["physics"] = physics
+    out.ground_truth["events"] = events_truth(run.events)
+    return out
+
+
+
+def demo_digest(demo: Episode) -> str:
+    """A short fingerprint of a demo (its id and F/T recording): a stored re-enactment is reused only for it."""
+    import hashlib
+
+    h = hashlib.sha1(str(demo.metadata.episode_id).encode())
+    h.update(np.ascontiguousarray(np.asarray(demo.stream("right/ft_wrench").data)).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _member_job(job: tuple[str, str, int, str]) -> str:
+    from ..episode.io import read_episode, write_episode
+
+    demo_path, out, member, digest = job
+    demo = read_episode(demo_path, ground_truth=True)
+    run = reenact(demo, ReenactSpec(seed=member), name=demo_path)
+    episode = reenacted_demo(demo, run, member, name=demo_path)
+    episode.metadata.extra["reenactment"]["demo_digest"] = digest
+    write_episode(out, episode)
+    return out
+
+
+def stored_member_matches(path, digest: str) -> bool:
+    from ..episode.io import open_episode
+
+    try:
+        with open_episode(path) as ep:
+            return (ep.metadata.extra.get("reenactment") or {}).get("demo_digest") == digest
+    except Exception:  # a foreign or broken file is simulated anew (written atomically over it)
+        return False
+
+
+def hand_ensemble(demo_path, folder, members: int, *, workers: int = 1, progress: bool = False) -> list:
+    """``members`` re-enactments of the simulated demo at ``demo_path`` as ``folder/hands_JJ.h5`` (JJ from 1);
+    members stored there for the same demo (:func:`demo_digest`) are reused. Returns their paths."""
+    from pathlib import Path
+
+    from ..episode.io import read_episode
+
+    folder = Path(folder)
+    demo = read_episode(demo_path, ground_truth=True)
+    require_simulated(demo, str(demo_path))
+    digest = demo_digest(demo)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = [folder / f"hands_{j:02d}.h5" for j in range(1, members + 1)]
+    todo = [(str(demo_path), str(p), j, digest) for j, p in enumerate(paths, 1)
+            if not (p.exists() and stored_member_matches(p, digest))]
+    run_jobs(_member_job, todo, workers, "hand ensemble", progress)
+    return paths
+
+
+def run_jobs(fn, jobs: list, workers: int, desc: str, progress: bool) -> None:
+    """``fn`` on every job, in ``workers`` processes (in this one for a single worker or job), with a bar."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    with tqdm(total=len(jobs), desc=desc, unit="run", disable=not progress or not jobs) as bar:
+        if workers <= 1 or len(jobs) <= 1:
+            for job in jobs:
+                fn(job)
+                bar.update()
+        else:
+            with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+                for _ in pool.map(fn, jobs):
+                    bar.update()

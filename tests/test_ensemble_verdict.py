@@ -1,0 +1,154 @@
+"""The ensemble test of the forces and the verdict built on it: error rates on exchangeable runs, detection of
+faults of known size, the reflex, the re-enacted demo's measurement chain."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tacumi_transfer.compare.ensemble import SkillTrace, ensemble_test
+from tacumi_transfer.compare.events import EventCheck
+from tacumi_transfer.compare.verdict import ensemble_verdict
+from tacumi_transfer.episode.stages import ReflexRecord
+from tacumi_transfer.replay.api import ReplayConfig
+from tacumi_transfer.replay.ensemble import EnsembleSpec
+from tacumi_transfer.replay.reflex import ReflexMonitor, ReflexThresholds
+
+G = np.array([0.0, 0.0, -9.81])
+
+
+def _runs(rng, n_runs: int, n_skills: int = 4, samples: int = 300, gain=None, load_kg=0.0, n_robot: int = 5):
+    """Synthetic runs: a common smooth pull per skill plus each run's own smooth chaos (0.3 N), gravity fixed;
+    the first ``n_robot`` runs scaled by ``gain`` and loaded by ``load_kg`` along gravity."""
+    skills = []
+    t = np.linspace(0.0, 6.0, samples)
+    for k in range(n_skills):
+        base = np.stack([0.2 * np.sin(t + k), 1.5 + 0.5 * np.sin(0.7 * t + k), 0.3 * np.cos(t)], axis=1)
+        W = np.zeros((n_runs, samples, 6))
+        for r in range(n_runs):
+            phase = rng.uniform(0, 2 * np.pi, 3)
+            W[r, :, :3] = base + 0.3 * np.sin(1.3 * t[:, None] + phase) * rng.uniform(0.5, 1.0, 3)
+            W[r, :, 3:] = 0.01 * np.sin(0.9 * t[:, None] + phase)
+        if gain is not None:
+            W[:n_robot] *= gain
+        W[:n_robot, :, :3] += load_kg * G
+        skills.append(SkillTrace(k, "under_linear_force", 6.0 * k, 6.0 * k + 6.0, 6.0 * k + t, W,
+                                 np.repeat(G[None], samples, 0)))
+    return skills
+
+
+def test_the_smallest_p_value_is_one_over_the_number_of_splits_of_five_robot_and_four_reference_runs():
+    test = ensemble_test(_runs(np.random.default_rng(0), 9), 5, reference="hand_ensemble")
+    assert test.permutations == 126 and test.min_p == pytest.approx(1 / 126)
+    assert all(s.p_value >= test.min_p - 1e-12 for s in test.skills)
+
+
+def test_exchangeable_runs_are_flagged_no_more_often_than_alpha_family_wise():
+    rng = np.random.default_rng(1)
+    rejected = 0
+    trials = 120
+    for _ in range(trials):
+        test = ensemble_test(_runs(rng, 9), 5, reference="hand_ensemble")
+        p_min = min([s.p_value for s in test.skills] + [e.p_value for e in test.calibration])
+        rejected += p_min < 0.05
+    # the maxT permutation test is exact: at most alpha plus the binomial spread of 120 trials (sd 0.02)
+    assert rejected / trials <= 0.05 + 0.05
+
+
+def test_a_robot_side_gain_of_1_3_is_flagged_as_a_force_scale_near_1_3():
+    test = ensemble_test(_runs(np.random.default_rng(2), 9, gain=1.3), 5, reference="hand_ensemble")
+    scale = next(e for e in test.flagged_calibration if e.feature == "force_scale")
+    assert scale.value == pytest.approx(1.3, abs=0.05) and scale.ci[0] < 1.3 < scale.ci[1] + 0.05
+    verdict = ensemble_verdict([], [], test=test)
+    assert verdict.overall != "transfers" and verdict.faults[0] == "force_scale" and "scale" in verdict.reasons[0]
+
+
+def test_a_load_along_gravity_is_estimated_in_kilograms():
+    test = ensemble_test(_runs(np.random.default_rng(3), 9, load_kg=0.1), 5, reference="hand_ensemble")
+    load = next(e for e in test.calibration if e.feature == "gravity_load")
+    assert load.value == pytest.approx(0.1, abs=0.02) and load in test.flagged_calibration
+
+
+def test_runs_from_one_distribution_give_transfers_with_the_test_named():
+    test = ensemble_test(_runs(np.random.default_rng(4), 9), 5, reference="hand_ensemble")
+    verdict = ensemble_verdict([], [], test=test)
+    assert verdict.overall == "transfers", verdict.reasons
+    assert verdict.test == {"reference": "hand_ensemble", "size": 9, "robot_runs": 5, "reference_runs": 4,
+                            "alpha": 0.05}
+
+
+def test_without_an_ensemble_the_forces_are_untested_and_the_verdict_is_at_best_marginal():
+    verdict = ensemble_verdict([], [], test=None)
+    assert verdict.overall == "marginal" and verdict.faults == ["untested"] and verdict.test is None
+
+
+def test_a_reflex_is_named_before_the_events_it_left_undone():
+    checks = [EventCheck("clip", "left", 30.0, None, False, "not_reached", "stopped")]
+    reflex = ReflexRecord(time=26.0, arm="right", quantity="force y", value=-23.0, threshold=20.0)
+    verdict = ensemble_verdict([], checks, reflexes=[reflex], reflex_demo_t=[25.0], test=None)
+    assert verdict.overall == "does_not_transfer"
+    assert verdict.faults[:2] == ["reflex", "event"] and "reflex" in verdict.reasons[0]
+
+
+def test_the_reflex_trips_on_a_sustained_pull_beyond_20_n_and_not_on_a_one_step_spike():
+    dt = 1.0 / 240.0
+    monitor = ReflexMonitor(ReflexThresholds(), dt, {"right": np.eye(3)})
+    spike = np.array([0.0, 0.0, 40.0, 0.0, 0.0, 0.0])
+    assert monitor.check(0.0, "right", spike) is None  # one 240-Hz step at 40 N, low-passed at 30 Hz, reads 17.6 N
+    monitor = ReflexMonitor(ReflexThresholds(), dt, {"right": np.eye(3)})
+    trips = [monitor.check(i * dt, "right", np.array([0.0, 25.0, 0.0, 0.0, 0.0, 0.0])) for i in range(60)]
+    first = next(i for i, r in enumerate(trips) if r is not None)
+    assert trips[first].quantity == "force y" and trips[first].threshold == 20.0 and 0 < first < 30
+
+
+def test_the_reflex_reads_the_wrench_in_the_arms_base_frame():
+    R_base_world = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # base yawed 90 deg
+    monitor = ReflexMonitor(ReflexThresholds(), 1e-3, {"left": R_base_world})
+    trip = None
+    for i in range(200):
+        trip = trip or monitor.check(i * 1e-3, "left", np.array([30.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    assert trip is not None and trip.quantity == "force y" and trip.value < 0
+
+
+def test_ensemble_member_j_is_the_same_however_many_members_are_asked_for():
+    a, b = EnsembleSpec(members=2, seed=3), EnsembleSpec(members=8, seed=3)
+    assert a.member_config(ReplayConfig(), 2) == b.member_config(ReplayConfig(), 2)
+    offsets = np.array([EnsembleSpec(seed=s).member_config(ReplayConfig(), 1).base_offsets_m for s in range(200)])
+    assert np.std(offsets) == pytest.approx(5e-6, rel=0.15)
+    assert EnsembleSpec().member_config(ReplayConfig(), 1).command_jitter_s == 1e-3
+
+
+def test_the_re_enacted_contact_reads_in_the_sensor_frame_as_pinocchio_maps_it():
+    """``contact_in_sensor`` against ``map_wrench``: the tool's contact is minus the hand's grasp wrench, moved
+    from a world-aligned frame at the TCP into the sensor frame."""
+    from scipy.spatial.transform import Rotation
+
+    from tacumi_transfer.sim.reenact import contact_in_sensor
+    from tacumi_transfer.wrench import map_wrench
+
+    rng = np.random.default_rng(5)
+    T_tcp_ft = np.eye(4)
+    T_tcp_ft[:3, :3] = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
+    T_tcp_ft[:3, 3] = [0.01, -0.02, -0.153]
+    T_world_tcp = np.eye(4)
+    T_world_tcp[:3, :3] = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
+    T_world_tcp[:3, 3] = [0.4, 0.1, 0.2]
+    T_world_sensor = T_world_tcp @ T_tcp_ft
+    w = rng.normal(size=(5, 6))
+    T_world_tcpw = np.eye(4)
+    T_world_tcpw[:3, 3] = T_world_tcp[:3, 3]
+    expected = map_wrench(np.linalg.inv(T_world_sensor) @ T_world_tcpw, -w)
+    got = contact_in_sensor(w, np.repeat(T_world_sensor[None], 5, 0), T_tcp_ft)
+    assert np.allclose(got, expected, atol=1e-12)
+
+
+def test_an_injected_payload_mass_scale_changes_only_the_mass():
+    from tacumi_transfer.calibration import RigCalibration
+    from tacumi_transfer.compare.api import Faults
+    from tacumi_transfer.wrench import Payload
+
+    rig = RigCalibration({"right": np.eye(4)}, np.eye(4), Payload(0.8, np.array([0.0, 0.0, 0.05]), np.eye(3) * 1e-3))
+    wrong = Faults(mass_scale=1.2).rig(rig)
+    assert wrong.payload.mass == pytest.approx(0.96) and np.array_equal(wrong.payload.com, rig.payload.com)
+    with pytest.raises(Exception, match="mass scale"):
+        Faults(mass_scale=float("nan"))
