@@ -152,3 +152,10 @@ def test_an_injected_payload_mass_scale_changes_only_the_mass():
     assert wrong.payload.mass == pytest.approx(0.96) and np.array_equal(wrong.payload.com, rig.payload.com)
     with pytest.raises(Exception, match="mass scale"):
         Faults(mass_scale=float("nan"))
+
+
+def test_ensembles_too_small_for_any_p_value_below_alpha_leave_the_forces_untested():
+    test = ensemble_test(_runs(np.random.default_rng(6), 5, n_robot=3, gain=1.5), 3, reference="hand_ensemble")
+    assert test.permutations == 10 and test.min_p == pytest.approx(0.1)
+    verdict = ensemble_verdict([], [], test=test)
+    assert verdict.overall == "marginal" and "underpowered" in verdict.faults and "untested" in verdict.reasons[-1]

@@ -168,7 +168,7 @@ def test_compare_tests_the_robot_ensemble_against_the_hands_and_reuses_the_store
     members = replay_ensemble(retimed, replayed, EnsembleSpec(members=2), workers=2)
     assert [p.name for p in members] == ["robot_01.h5", "robot_02.h5"]
     cal = _calibration_files(rig, tmp_path)
-    argv = ["compare", str(demo), str(replayed), *sum((["--calibration", c] for c in cal), []),
+    argv = ["compare", str(demo), str(replayed), *cal,
             "--ensemble", "2", "--workers", "2", "--inject-ft-gain", "1.3", "--json"]
     assert main(argv) == 0
     data = json.loads(capsys.readouterr().out)

@@ -16,7 +16,9 @@ rule over fixed NRMSE thresholds that it replaces, kept for its per-skill classe
    reason naming the estimated correction.
 4. **Forces by the ensemble test** (:mod:`.ensemble`): flagged skills make it ``marginal``, or
    ``does_not_transfer`` when they cover more than ``fail_share`` of the skill time. Without an
-   ensemble the forces are untested and the verdict is at best ``marginal``.
+   ensemble, or with ensembles too small for any p-value to fall below alpha (3 robot against 2
+   reference runs: 10 splits, p >= 0.1), the forces are untested and the verdict is at best
+   ``marginal``.
 
 Otherwise ``transfers``. Under the test's null (robot and reference runs exchangeable) a
 correct transfer is flagged on forces with probability at most alpha (family-wise, per demo).
@@ -81,7 +83,7 @@ class TransferVerdict:
     """The force test's design: ``{reference, size, alpha}`` (None: forces untested)."""
     faults: list[str] = field(default_factory=list)
     """What the reasons name, in order, as kinds: ``event``, ``reflex``, ``cell_limit``, ``ensemble_events``,
-    ``mount``, ``force_scale``, ``gravity_load``, ``forces``, ``untested``."""
+    ``mount``, ``force_scale``, ``gravity_load``, ``forces``, ``untested``, ``underpowered``."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -157,6 +159,12 @@ def ensemble_verdict(skills: list[SkillComparison], checks: list[EventCheck], *,
         reasons.append("forces untested: no ensemble (replay --ensemble K, and a reference: the demo's hands for a "
                        "simulated demo); every event re-enacted is all this verdict can say")
         kinds.append("untested")
+        cap(Overall.MARGINAL)
+    elif test.min_p >= test.alpha:
+        reasons.append(f"forces untested: {test.robot_runs} robot against {test.reference_runs} reference runs allow "
+                       f"{test.permutations} splits, so no p-value can fall below {test.min_p:.3f} >= alpha "
+                       f"{test.alpha:g}; use ensembles of at least 4 (replay --ensemble K, compare --ensemble K)")
+        kinds.append("underpowered")
         cap(Overall.MARGINAL)
     else:
         flagged = test.flagged
