@@ -59,7 +59,7 @@ def test_a_robot_side_gain_of_1_3_is_flagged_as_a_force_scale_near_1_3():
     test = ensemble_test(_runs(np.random.default_rng(2), 9, gain=1.3), 5, reference="hand_ensemble")
     scale = next(e for e in test.flagged_calibration if e.feature == "force_scale")
     assert scale.value == pytest.approx(1.3, abs=0.05) and scale.ci[0] < 1.3 < scale.ci[1] + 0.05
-    verdict = ensemble_verdict([], [], test=test)
+    verdict = ensemble_verdict([], test=test)
     assert verdict.overall != "transfers" and verdict.faults[0] == "force_scale" and "scale" in verdict.reasons[0]
 
 
@@ -71,21 +71,21 @@ def test_a_load_along_gravity_is_estimated_in_kilograms():
 
 def test_runs_from_one_distribution_give_transfers_with_the_test_named():
     test = ensemble_test(_runs(np.random.default_rng(4), 9), 5, reference="hand_ensemble")
-    verdict = ensemble_verdict([], [], test=test)
+    verdict = ensemble_verdict([], test=test)
     assert verdict.overall == "transfers", verdict.reasons
     assert verdict.test == {"reference": "hand_ensemble", "size": 9, "robot_runs": 5, "reference_runs": 4,
                             "alpha": 0.05}
 
 
 def test_without_an_ensemble_the_forces_are_untested_and_the_verdict_is_at_best_marginal():
-    verdict = ensemble_verdict([], [], test=None)
+    verdict = ensemble_verdict([], test=None)
     assert verdict.overall == "marginal" and verdict.faults == ["untested"] and verdict.test is None
 
 
 def test_a_reflex_is_named_before_the_events_it_left_undone():
     checks = [EventCheck("clip", "left", 30.0, None, False, "not_reached", "stopped")]
     reflex = ReflexRecord(time=26.0, arm="right", quantity="force y", value=-23.0, threshold=20.0)
-    verdict = ensemble_verdict([], checks, reflexes=[reflex], reflex_demo_t=[25.0], test=None)
+    verdict = ensemble_verdict(checks, reflexes=[reflex], reflex_demo_t=[25.0], test=None)
     assert verdict.overall == "does_not_transfer"
     assert verdict.faults[:2] == ["reflex", "event"] and "reflex" in verdict.reasons[0]
 
@@ -157,5 +157,5 @@ def test_an_injected_payload_mass_scale_changes_only_the_mass():
 def test_ensembles_too_small_for_any_p_value_below_alpha_leave_the_forces_untested():
     test = ensemble_test(_runs(np.random.default_rng(6), 5, n_robot=3, gain=1.5), 3, reference="hand_ensemble")
     assert test.permutations == 10 and test.min_p == pytest.approx(0.1)
-    verdict = ensemble_verdict([], [], test=test)
+    verdict = ensemble_verdict([], test=test)
     assert verdict.overall == "marginal" and "underpowered" in verdict.faults and "untested" in verdict.reasons[-1]

@@ -17,7 +17,7 @@ whole recording: a calibration residual, reported with the comparison.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,14 +31,12 @@ from ..sync.resample import zero_phase_lowpass
 from ..wrench import map_wrench
 from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
 from .embodiment import LimitCheck, embodiment_limits, limits_reason, mark_limited_skills, outside_limits
-from .events import EventCheck, check_events, demo_events, first_failure
+from .events import EventCheck, ExpectedEvent, check_events, demo_events, first_failure, stopped_at
 from .frame_fit import FrameFit, fit_frame_error
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
 from .mount import MountEstimate, MountOptions, MountSamples, estimate_mount, mount_samples
 from .ensemble import GRID_HZ, EnsembleTest, SkillTrace, ensemble_test
-from .events import stopped_at
-from .verdict import (EnsembleVerdictOptions, TransferThresholds, TransferVerdict, ensemble_verdict,
-                      mark_dependent_skills)
+from .verdict import EnsembleVerdictOptions, TransferVerdict, ensemble_verdict, mark_dependent_skills
 
 
 @dataclass
@@ -221,8 +219,6 @@ class Faults:
     def robot(self, replay: ReplayWrench) -> ReplayWrench:
         if self.ft_gain is None:
             return replay
-        from dataclasses import replace
-
         return replace(replay, wrench_R=replay.wrench_R * self.ft_gain)
 
     def as_dict(self) -> dict:
@@ -257,7 +253,6 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                      floor_replayed: EpisodeSource | None = None,
                      thresholds: VerdictThresholds = VerdictThresholds(),
                      options: DemoWrenchOptions = DemoWrenchOptions(),
-                     transfer: TransferThresholds = TransferThresholds(),
                      mount: MountOptions = MountOptions(), faults: Faults | None = None,
                      ensembles: Ensembles | None = None,
                      verdict_options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> dict[str, WrenchComparison]:
@@ -276,18 +271,17 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
         raise InputError(f"comparison bandwidth must lie within 0.1-100 Hz, got {bandwidth_hz:g}")
     faults = faults or Faults()
     if inject_error is not None:
-        from dataclasses import replace
-
         faults = replace(faults, mount_error=inject_error)
     ensembles = ensembles or Ensembles()
     replay = replay_wrench(replayed)
-    checks = replay_event_checks(demo, replay)
+    expected = expected_events(demo)
+    checks = replay_event_checks(expected, replay)
     reflexes = list(getattr(replay.record, "reflexes", []) or [])
     reflex_t = [float(np.interp(r.time, replay.time, replay.demo_time)) for r in reflexes]
     if reflex_t:
         checks = stopped_at(checks, min(reflex_t))
     robot_runs = [replay] + [replay_wrench(p) for p in ensembles.robot]
-    member_failures = _member_failures(demo, robot_runs[1:], checks)
+    member_failures = _member_failures(expected, robot_runs[1:], checks)
     variants = {"calibrated": Faults()} | ({"injected": faults} if faults else {})
     out: dict[str, WrenchComparison] = {}
     rigs = {}
@@ -338,13 +332,14 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                                     comparison_mount_samples(comparison, rigs[name], keep))
         comparison.calibration_estimate = estimate_mount(comparison.mount_samples, mount)
         comparison.verdict = ensemble_verdict(
-            comparison.skills, checks, reflexes=reflexes, reflex_demo_t=reflex_t,
+            checks, reflexes=reflexes, reflex_demo_t=reflex_t,
             limits_reason=limits_reason(limits, len(limited)), member_failures=member_failures,
             mount_estimate=comparison.calibration_estimate, test=comparison.test, options=verdict_options)
     return out
 
 
-def _member_failures(demo: EpisodeSource, members: list[ReplayWrench], checks: list[EventCheck]) -> list[str]:
+def _member_failures(expected: list[ExpectedEvent], members: list[ReplayWrench],
+                     checks: list[EventCheck]) -> list[str]:
     """Events the plain replay re-enacted that a perturbed robot run failed, or its reflex (one line each)."""
     ok = {(c.kind, c.hand, round(c.demo_t, 2)) for c in checks if not c.failed}
     out = []
@@ -354,7 +349,7 @@ def _member_failures(demo: EpisodeSource, members: list[ReplayWrench], checks: l
             r = reflexes[0]
             out.append(f"run {j}: Franka's reflex ({r.arm} {r.quantity} {r.value:+.1f}) at robot {r.time:.2f} s")
             continue
-        for c in replay_event_checks(demo, member):
+        for c in replay_event_checks(expected, member):
             if c.failed and (c.kind, c.hand, round(c.demo_t, 2)) in ok:
                 out.append(f"run {j}: {c.hand} {c.kind} at demo {c.demo_t:.2f} s {c.status.replace('_', ' ')}")
                 break
@@ -464,13 +459,17 @@ def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, 
                          comparison.demo_time[keep])
 
 
-def replay_event_checks(demo: EpisodeSource, replay: ReplayWrench) -> list[EventCheck]:
-    """The demo's task events (labels and triggers) against the replay's (:mod:`.events`)."""
+def expected_events(demo: EpisodeSource) -> list[ExpectedEvent]:
+    """The demo's task events from its labels and triggers (:mod:`.events`)."""
     with open_source(demo) as ep:
         labels = ep.labels
     if labels is None:
         raise InputError("the demo has no labels: its grasps and releases are not known", file=source_name(demo))
-    expected = demo_events(labels.frame_timestamps, labels.frame_class_ids, labels.triggers)
+    return demo_events(labels.frame_timestamps, labels.frame_class_ids, labels.triggers)
+
+
+def replay_event_checks(expected: list[ExpectedEvent], replay: ReplayWrench) -> list[EventCheck]:
+    """The demo's expected task events (:func:`expected_events`) against the replay's (:mod:`.events`)."""
     events = [] if replay.record is None else replay.record.events
     return check_events(expected, events, replay.time, replay.demo_time)
 

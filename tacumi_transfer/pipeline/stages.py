@@ -510,7 +510,7 @@ def _compare_ensembles(stage: "CompareStage"):
         robot, folder = [], None
     reference = None
     if stage.reference != "demo" and folder is not None:
-        if stage.ensemble:
+        if stage.ensemble:  # makes the missing members and re-makes those of another demo
             from ..sim.reenact import hand_ensemble
 
             if not isinstance(stage.demo, (str, Path)):
@@ -518,15 +518,14 @@ def _compare_ensembles(stage: "CompareStage"):
             reference = hand_ensemble(stage.demo, folder, stage.ensemble, workers=stage.workers)
         else:
             reference = sorted(folder.glob("hands_[0-9][0-9].h5")) or None
-        if reference is not None:
-            from ..sim.reenact import stored_member_matches, demo_digest
-            from ..episode.io import read_episode
+            if reference is not None:
+                from ..sim.reenact import demo_digest, stored_member_matches
 
-            digest = demo_digest(read_episode(stage.demo))
-            stale = [p for p in reference if not stored_member_matches(p, digest)]
-            if stale:
-                raise InputError("a stored re-enactment is of another demo; rerun with --ensemble K to make them "
-                                 "anew", file=str(stale[0]))
+                digest = demo_digest(stage.demo)
+                stale = [p for p in reference if not stored_member_matches(p, digest)]
+                if stale:
+                    raise InputError("a stored re-enactment is of another demo; rerun with --ensemble K to make "
+                                     "them anew", file=str(stale[0]))
     if stage.reference == "hands" and not reference:
         raise InputError("--reference hands needs the demo's re-enactments: give --ensemble K")
     return Ensembles(robot=list(robot), reference=reference, alpha=stage.alpha)

@@ -268,7 +268,8 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
             contacts.add(world.t, *body.arm_contact())
             recorder.record()
             if reflex is not None:
-                reflexes = [r for a in ARMS if (r := reflex.check(world.t, a, world.grasp_wrench_world(a)))]
+                # the grasp wrench the recorder just logged for this step (not queried from the solver twice)
+                reflexes = [r for a in ARMS if (r := reflex.check(world.t, a, recorder.physics.wrench[a][-1]))]
                 if reflexes:
                     break  # a real arm stops here (cartesian reflex)
         clips = sorted(world.clipped)

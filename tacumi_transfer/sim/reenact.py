@@ -154,12 +154,16 @@ def reenacted_demo(demo: Episode, run: Reenactment, member: int, name: str = "de
 
 
 
-def demo_digest(demo: Episode) -> str:
-    """A short fingerprint of a demo (its id and F/T recording): a stored re-enactment is reused only for it."""
+def demo_digest(demo) -> str:
+    """A short fingerprint of a demo (an episode source: its id and F/T recording): a stored re-enactment is
+    reused only for it."""
     import hashlib
 
-    h = hashlib.sha1(str(demo.metadata.episode_id).encode())
-    h.update(np.ascontiguousarray(np.asarray(demo.stream("right/ft_wrench").data)).tobytes())
+    from ..episode.io import open_source
+
+    with open_source(demo) as ep:
+        h = hashlib.sha1(str(ep.metadata.episode_id).encode())
+        h.update(np.ascontiguousarray(np.asarray(ep.stream("right/ft_wrench").data[:])).tobytes())
     return h.hexdigest()[:16]
 
 
