@@ -1,0 +1,140 @@
+"""The transfer verdict's error rates: correct transfers rated ``transfers``, injected faults flagged and named.
+
+    python benchmarks/bench_verdict.py --seed 5100 --episodes 3 --members 4 [--clips 1] [--workers 2]
+
+Each of ``--episodes`` simulated handheld demos of ``--seed`` (``--clips`` clips, no camera) is
+mapped and retimed with the simulator's true calibration, replayed, replayed ``--members`` times
+more with perturbations (``replay --ensemble``) and re-enacted ``--members`` times by its own hands
+(``compare --ensemble``). Then ``compare_episodes`` rates it with the true calibration and under
+each injected fault at several sizes:
+
+- ``mount``: the F/T mount believed rotated DEG about the sensor's z (an axis the task identifies);
+- ``ft_gain``: the robot's wrist contact wrench reads G times the truth;
+- ``mass_scale``: the demo's payload compensation uses S times the mass;
+- ``dropped_grasp``: the replay skips the left jaw's first closing (a separate replay).
+
+A fault counts as *flagged* when the overall verdict is not ``transfers``, and as *named* when,
+besides, the first reason's kind (``verdict.faults[0]``) is the fault's own (``mount``;
+``force_scale``; ``gravity_load``; ``event``). One JSON line per demo, then a summary line with,
+per fault and size, flagged / named counts, and the rate of ``transfers`` among correct demos
+whose events all succeeded, with the wall time per demo.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' ground-truth helpers
+
+import numpy as np
+
+from helpers import true_rig
+
+from tacumi_transfer.compare.api import Ensembles, Faults, compare_episodes
+from tacumi_transfer.episode import write_episode
+from tacumi_transfer.mapping import map_episode
+from tacumi_transfer.replay import ReplayConfig, replay_retimed
+from tacumi_transfer.replay.ensemble import EnsembleSpec, ensemble_dir, replay_ensemble
+from tacumi_transfer.retiming import retime_mapped
+from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
+from tacumi_transfer.sim.dataset import episode_seed
+from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
+from tacumi_transfer.sim.reenact import hand_ensemble
+
+SIZES = {"mount": (2.0, 5.0, 10.0, 15.0), "ft_gain": (1.1, 1.2, 1.3, 1.5), "mass_scale": (1.1, 1.2, 1.5, 2.0)}
+NAMES = {"mount": "mount", "ft_gain": "force_scale", "mass_scale": "gravity_load", "dropped_grasp": "event"}
+
+
+def faults_of(kind: str, size: float) -> Faults:
+    if kind == "mount":
+        return Faults(mount_error=(size, 0.0, "z"))
+    return Faults(ft_gain=size) if kind == "ft_gain" else Faults(mass_scale=size)
+
+
+def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, workers: int,
+             sizes: dict[str, tuple[float, ...]]) -> dict:
+    t0 = time.perf_counter()
+    s = episode_seed(seed, index)
+    layout = sample_board_layout(np.random.default_rng(s), LayoutRanges(clips=clips))
+    demo = write_episode(folder / "demo.h5", generate_handheld_episode(s, HandheldConfig(render_camera=False), layout))
+    rig = true_rig(demo)
+    _, retimed = retime_mapped(map_episode(demo, rig).episode())
+    retimed_path = write_episode(folder / "retimed.h5", retimed)
+    replayed = write_episode(folder / "replayed.h5", replay_retimed(retimed_path, ReplayConfig())[1])
+    robot = replay_ensemble(retimed_path, replayed, EnsembleSpec(members=members), workers=workers)
+    hands = hand_ensemble(demo, ensemble_dir(replayed), members, workers=workers)
+    ensembles = Ensembles(robot=robot, reference=hands)
+    calibrated = compare_episodes(demo, replayed, rig, ensembles=ensembles)["calibrated"]
+    row = {"seed": seed, "episode": index, "demo_s": float(calibrated.demo_time.max()),
+           "events_ok": not any(e.failed for e in calibrated.events),
+           "true": {"overall": calibrated.verdict.overall, "faults": calibrated.verdict.faults},
+           "mount_estimate_deg": calibrated.calibration_estimate.rotation_deg,
+           "calibration_effects": {e.feature: {"value": e.value, "ci": e.ci, "p": e.p_value}
+                                   for e in calibrated.test.calibration} if calibrated.test else None,
+           "flagged_skills": [{"index": t.index, "class": t.class_name, "feature": t.effect.feature,
+                               "value": t.effect.value, "p": t.p_value} for t in calibrated.test.flagged]
+           if calibrated.test else None, "faults": {}}
+    row["verdict_wall_s"] = time.perf_counter() - t0  # simulation, ensembles and the calibrated verdict
+    for kind, values in sizes.items():
+        for size in values:
+            v = compare_episodes(demo, replayed, rig, faults=faults_of(kind, size), ensembles=ensembles)["injected"]
+            row["faults"][f"{kind}:{size:g}"] = {"overall": v.verdict.overall, "faults": v.verdict.faults}
+    dropped = write_episode(folder / "dropped.h5",
+                            replay_retimed(retimed_path, ReplayConfig(drop_grasps=(("left", 0),)))[1])
+    v = compare_episodes(demo, dropped, rig)["calibrated"]
+    row["faults"]["dropped_grasp:1"] = {"overall": v.verdict.overall, "faults": v.verdict.faults}
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def summary(rows: list[dict]) -> dict:
+    correct = [r for r in rows if r["events_ok"]]
+    out = {"demos": len(rows), "events_ok": len(correct),
+           "true_transfers": sum(r["true"]["overall"] == "transfers" for r in correct),
+           "true_first_reason": {}, "faults": {},
+           "verdict_wall_s_median": float(np.median([r["verdict_wall_s"] for r in rows])) if rows else None}
+    for r in correct:
+        k = r["true"]["faults"][0] if r["true"]["faults"] else "none"
+        out["true_first_reason"][k] = out["true_first_reason"].get(k, 0) + 1
+    for key in sorted({k for r in rows for k in r["faults"]}):
+        kind = key.split(":")[0]
+        part = [r["faults"][key] for r in rows if key in r["faults"]]
+        out["faults"][key] = {"demos": len(part), "flagged": sum(p["overall"] != "transfers" for p in part),
+                              "named": sum(p["overall"] != "transfers" and p["faults"][:1] == [NAMES[kind]]
+                                           for p in part)}
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=5100)
+    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--first", type=int, default=0)
+    ap.add_argument("--members", type=int, default=4)
+    ap.add_argument("--clips", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--sizes", choices=("all", "one"), default="all",
+                    help="every fault size (default) or one per fault (the smoke test)")
+    args = ap.parse_args(argv)
+    sizes = SIZES if args.sizes == "all" else {k: v[-1:] for k, v in SIZES.items()}
+    rows = []
+    for index in range(args.first, args.first + args.episodes):
+        with tempfile.TemporaryDirectory() as folder:
+            row = one_demo(Path(folder), args.seed, index, args.members, args.clips, args.workers, sizes)
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    result = {"benchmark": "verdict", "seed": args.seed, "first": args.first, "episodes": args.episodes,
+              "members": args.members, "clips": args.clips, "summary": summary(rows)}
+    print(json.dumps(result), flush=True)
+    return result
+
+
+if __name__ == "__main__":
+    main()
