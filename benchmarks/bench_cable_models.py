@@ -134,11 +134,12 @@ def measure(build, seconds: float) -> dict:
             "hold_force_n": force}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--runs", type=int, default=3)
-    args = ap.parse_args()
+    ap.add_argument("--variants", help="comma-separated subset of the variants (default: all)")
+    args = ap.parse_args(argv)
     variants = {
         "articulated": lambda: articulated(30),
         "articulated_no_rolling": lambda: articulated(30, rolling=0.0),
@@ -147,13 +148,20 @@ def main() -> None:
         "maximal_it30": lambda: maximal(30),
         "maximal_it60": lambda: maximal(60),
     }
+    if args.variants:
+        unknown = set(args.variants.split(",")) - set(variants)
+        if unknown:
+            ap.error(f"unknown variants {sorted(unknown)}; known: {', '.join(variants)}")
+        variants = {k: v for k, v in variants.items() if k in args.variants.split(",")}
     rows = []
     for name, build in variants.items():
         runs = [measure(build, args.seconds) for _ in range(args.runs)]
         row = {"variant": name} | {k: statistics.median(r[k] for r in runs) for k in runs[0]}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    print(json.dumps({"benchmark": "cable_models", "seconds": args.seconds, "runs": args.runs, "rows": rows}))
+    out = {"benchmark": "cable_models", "seconds": args.seconds, "runs": args.runs, "rows": rows}
+    print(json.dumps(out))
+    return out
 
 
 if __name__ == "__main__":

@@ -49,13 +49,13 @@ def _timed(fn, repeats: int) -> tuple[float, np.ndarray]:
     return statistics.median(times), result
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=512)
     parser.add_argument("--size", type=int, default=64)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
     inputs = {"tactile": rng.integers(0, 256, (args.frames, 40, 32, 3), dtype=np.uint8),
@@ -65,22 +65,25 @@ def main() -> None:
         torch.manual_seed(0 if name == "tactile" else 1)  # as FeatureExtractor seeds each encoder
         enc = build().eval()
         images = inputs[name]
-        base_s, ref = _timed(lambda: _encode(enc, images, args.size, mode=torch.no_grad), args.repeats)
+        base_s, ref = _timed(lambda enc=enc, images=images: _encode(enc, images, args.size, mode=torch.no_grad),
+                             args.repeats)
         res = {"baseline": {"frames_per_s": args.frames / base_s}}
         for label, batch, cl in (("inference_mode", 64, False), ("batch_256", 256, False),
                                  ("channels_last", 64, True), ("channels_last_batch_256", 256, True)):
             if cl:
                 enc = enc.to(memory_format=torch.channels_last)
-            s, y = _timed(lambda b=batch, c=cl: _encode(enc, images, args.size, b, c), args.repeats)
+            s, y = _timed(lambda b=batch, c=cl, enc=enc, images=images: _encode(enc, images, args.size, b, c),
+                          args.repeats)
             res[label] = {"frames_per_s": args.frames / s, "max_abs_diff": float(np.abs(y - ref).max())}
             enc = enc.to(memory_format=torch.contiguous_format)
         extractor = FeatureExtractor(FeatureConfig(modalities=(name,), image_size=args.size))
         shipped = getattr(extractor, name)
-        s, y = _timed(lambda e=shipped: extractor._images(e, images), args.repeats)
+        s, y = _timed(lambda e=shipped, x=extractor, images=images: x._images(e, images), args.repeats)
         res["shipped"] = {"frames_per_s": args.frames / s, "max_abs_diff": float(np.abs(y - ref).max()),
                           "speedup": base_s / s}
         out[name] = res
     print(json.dumps(out))
+    return out
 
 
 if __name__ == "__main__":

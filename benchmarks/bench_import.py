@@ -74,13 +74,13 @@ def timed(bag: Path, streams: dict, out: Path, repeats: int) -> float:
     return statistics.median(times)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=70.0)
     ap.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workdir", default="/tmp/tacumi_bench_import")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     work = Path(args.workdir)
     work.mkdir(parents=True, exist_ok=True)
     bag = work / f"bag_{args.storage}_{int(args.seconds)}s"
@@ -91,11 +91,13 @@ def main() -> None:
     size = sum(f.stat().st_size for f in bag.iterdir())
     non_image = timed(bag, STREAMS, work / "ep.h5", args.repeats)
     full = timed(bag, {**STREAMS, **IMAGES}, work / "ep.h5", args.repeats)
-    print(json.dumps({"seconds": args.seconds, "storage": args.storage, "bag_mib": size / 2**20,
-                      "messages": {"wrench": int(args.seconds * 1000), "poses": 2 * int(args.seconds * 60),
-                                   "tactile": int(args.seconds * 1000 / 60), "camera": int(args.seconds * 30)},
-                      "non_image_s": non_image, "full_s": full, "image_share_s": full - non_image,
-                      "repeats": args.repeats}, indent=2))
+    out = {"seconds": args.seconds, "storage": args.storage, "bag_mib": size / 2**20,
+           "messages": {"wrench": int(args.seconds * 1000), "poses": 2 * int(args.seconds * 60),
+                        "tactile": int(args.seconds * 1000 / 60), "camera": int(args.seconds * 30)},
+           "non_image_s": non_image, "full_s": full, "image_share_s": full - non_image,
+           "repeats": args.repeats}
+    print(json.dumps(out, indent=2))
+    return out
 
 
 if __name__ == "__main__":

@@ -83,13 +83,16 @@ def cable_only_rtf(rate: float, iterations: int, seconds: float) -> float:
         return seconds / (time.perf_counter() - t0)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--runs", type=int, default=3)
-    args = ap.parse_args()
+    ap.add_argument("--configs", default="240:30,240:10,1000:30,1000:10",
+                    help="physics rate (Hz):solver iterations pairs, comma-separated")
+    args = ap.parse_args(argv)
     rows = []
-    for rate, iterations in ((240.0, 30), (240.0, 10), (1000.0, 30), (1000.0, 10)):
+    configs = [(float(r), int(i)) for r, i in (c.split(":") for c in args.configs.split(","))]
+    for rate, iterations in configs:
         row = {"physics_rate_hz": rate, "solver_iterations": iterations}
         two_pandas = functools.partial(bare_panda_rtf, arms=2)  # the cell's arms without the cable
         for name, fn in (("cell", cell_rtf), ("bare_panda", bare_panda_rtf), ("two_bare_pandas", two_pandas),
@@ -99,7 +102,9 @@ def main() -> None:
             row[f"{name}_us_per_step"] = 1e6 / (rtf * rate)
         rows.append(row)
         print(json.dumps(row))
-    print(json.dumps({"benchmark": "replay", "seconds": args.seconds, "runs": args.runs, "rows": rows}))
+    out = {"benchmark": "replay", "seconds": args.seconds, "runs": args.runs, "rows": rows}
+    print(json.dumps(out))
+    return out
 
 
 if __name__ == "__main__":

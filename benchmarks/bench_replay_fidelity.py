@@ -1,6 +1,6 @@
 """Where a replay's force difference comes from: the measurement chain, or the robot and the cable.
 
-    python benchmarks/bench_replay_fidelity.py --seed 3200 --episodes 10 [--workers 2]
+    python benchmarks/bench_replay_fidelity.py --seed 3200 --episodes 10 [--workers 2] [--clips 3] [--variants ...]
 
 Each of ``--episodes`` handheld demos of ``--seed`` (no camera) is generated twice: with the
 rig's Vive-class tracker, and with :meth:`TrackerNoiseModel.without_jitter` (exact poses; the
@@ -29,7 +29,8 @@ re-enacted, how far the replayed TCP ran from the demo's true TCP (median and 95
 per hand, mm), and the simulator's true grasp forces against the demo's (world axes, both
 low-passed at the comparison's 4 Hz, RMS in N per hand while the demo's hand holds; the
 floor against ``measured``'s replay). One JSON line per demo and variant, then a summary
-line. About 6 minutes per demo on one core.
+line. About 6 minutes per demo on one core. ``--clips 1`` boards and a subset of ``--variants`` (the
+``hands_robot_pace`` variant needs ``true_path``) make it a smoke run.
 """
 
 from __future__ import annotations
@@ -56,9 +57,10 @@ from tacumi_transfer.mapping import apply_latencies, map_episode, resolve_latenc
 from tacumi_transfer.replay import ReplayConfig, replay_retimed
 from tacumi_transfer.retiming import retime_mapped
 from tacumi_transfer.sim import HumanHands, TaskWorld, layout_from_dict
+from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
 from tacumi_transfer.sim.calibration_sessions import write_calibration_sessions
-from tacumi_transfer.sim.dataset import generate_dataset_episode
-from tacumi_transfer.sim.handheld import HandheldConfig
+from tacumi_transfer.sim.dataset import episode_seed, generate_dataset_episode
+from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
 from tacumi_transfer.sync.resample import interpolate_poses, zero_phase_lowpass
 from tacumi_transfer.transforms import matrix_from_xyzquat
 
@@ -127,8 +129,13 @@ def force_gap_n(demo, reference: tuple[np.ndarray, dict], other: tuple[np.ndarra
 
 def _events(truth: dict) -> list[tuple[float, str, str]]:
     """A run's jaw closings and openings ``(time, kind, hand)`` from its ground-truth events."""
-    return sorted((float(t), k, h) for t, k, h in zip(np.atleast_1d(truth["time"]), str(truth["kind"]).split(","),
-                                                      str(truth["hand"]).split(",")) if k in ("grasp", "release"))
+    return sorted(
+        (float(t), k, h)
+        for t, k, h in zip(
+            np.atleast_1d(truth["time"]), str(truth["kind"]).split(","), str(truth["hand"]).split(","), strict=True
+        )
+        if k in ("grasp", "release")
+    )
 
 
 def kinematic_hands(demo, replayed=None) -> tuple[np.ndarray, dict, int]:
@@ -140,7 +147,9 @@ def kinematic_hands(demo, replayed=None) -> tuple[np.ndarray, dict, int]:
         events, t_end, demo_time = _events(demo.ground_truth["events"]), float(pd["time"][-1]), None
     else:
         events, t_end = _events(replayed.ground_truth["events"]), float(replayed.ground_truth["physics"]["time"][-1])
-        demo_time = lambda t: demo_time_at(replayed, t)
+
+        def demo_time(t):
+            return demo_time_at(replayed, t)
     with TaskWorld(layout_from_dict(demo.metadata.stage.scene), HumanHands()) as world:
         # As the operator script steps: each step's command is where the hands are at its end.
         ends = (np.arange(int(np.floor(t_end / world.dt))) + 1) * world.dt
@@ -176,7 +185,16 @@ def _row(variant: str, index: int, comparison, gap, force_gap) -> dict:
             "events": len(events) if events else None, "path_gap_mm": gap, "force_gap_n": force_gap}
 
 
-def one_demo(job: tuple[int, int, RigCalibration]) -> list[dict]:
+def _demo(seed: int, index: int, clips: int, config: HandheldConfig):
+    if clips == 3:  # the dataset's own episode
+        return generate_dataset_episode("handheld", index, seed, config)
+    s = episode_seed(seed, index)
+    return generate_handheld_episode(
+        s, config, sample_board_layout(np.random.default_rng(s), LayoutRanges(clips=clips))
+    )
+
+
+def one_demo(job: tuple[int, int, RigCalibration, int, tuple[str, ...]]) -> list[dict]:
     """Every variant of demo ``index`` (a worker process); ``rig`` as calibrated. A stage that refuses
     its input (say ``compare`` a replay whose wrist F/T blew up) ends the demo with an ``error`` row."""
     rows: list[dict] = []
@@ -184,14 +202,16 @@ def one_demo(job: tuple[int, int, RigCalibration]) -> list[dict]:
         _variants(*job, rows)
     except InputError as exc:
         done = {r["variant"] for r in rows}
-        rows.append({"variant": next(v for v in VARIANTS if v not in done), "episode": job[1], "error": str(exc)})
+        rows.append({"variant": next(v for v in job[4] if v not in done), "episode": job[1], "error": str(exc)})
     return rows
 
 
-def _variants(seed: int, index: int, rig: RigCalibration, rows: list[dict]) -> None:
+def _variants(seed: int, index: int, rig: RigCalibration, clips: int, variants: tuple[str, ...],
+              rows: list[dict]) -> None:
     config = HandheldConfig(render_camera=False)
-    demo = generate_dataset_episode("handheld", index, seed, config)
-    exact = generate_dataset_episode("handheld", index, seed, replace(config, tracker=config.tracker.without_jitter()))
+    demo = _demo(seed, index, clips, config)
+    exact = _demo(seed, index, clips, replace(config, tracker=config.tracker.without_jitter())) \
+        if {"exact_tracker", "true_path"} & set(variants) else demo
     latency = {h: float(exact.ground_truth["clock_offsets"][f"tracker_latency_{h}_s"]) for h in HANDS}
     truth_demo = (demo.ground_truth["physics"]["time"], grasp_forces(demo.ground_truth["physics"]))
 
@@ -203,14 +223,27 @@ def _variants(seed: int, index: int, rig: RigCalibration, rows: list[dict]) -> N
                      path_gap_mm(demo, replayed_m), force_gap_n(demo, truth_demo, truth_of(replayed_m))))
     replays = {}
     for variant, variant_rig in (("exact_tracker", rig), ("true_path", true_rig(rig, demo))):
+        if variant not in variants:
+            continue
         rig_v, _, replays[variant] = _replay(exact, variant_rig, latency)
-        rows.append(_row(variant, index, compare_episodes(exact, replays[variant], rig_v)["calibrated"],
-                         path_gap_mm(exact, replays[variant]), force_gap_n(demo, truth_demo, truth_of(replays[variant]))))
+        rows.append(
+            _row(
+                variant,
+                index,
+                compare_episodes(exact, replays[variant], rig_v)["calibrated"],
+                path_gap_mm(exact, replays[variant]),
+                force_gap_n(demo, truth_demo, truth_of(replays[variant])),
+            )
+        )
     for variant, nudge_m in (("floor", 10e-6), ("floor_1nm", 1e-9)):
+        if variant not in variants:
+            continue
         _, _, nudged = _replay(demo, rig_m, {}, nudge_m=nudge_m, retimed=retimed_m)
         rows.append(_row(variant, index, repeatability_floor(replayed_m, nudged), path_gap_mm(demo, nudged),
                          force_gap_n(demo, truth_of(replayed_m), truth_of(nudged))))
-    for variant, paced_by in (("hands_demo_pace", None), ("hands_robot_pace", replays["true_path"])):
+    for variant, paced_by in (("hands_demo_pace", None), ("hands_robot_pace", replays.get("true_path"))):
+        if variant not in variants:
+            continue
         t, f, failed = kinematic_hands(demo, paced_by)
         row = _row(variant, index, None, None, force_gap_n(demo, truth_demo, (t, f)))
         rows.append(row | {"events_failed": failed})
@@ -226,9 +259,12 @@ def summary(rows: list[dict]) -> dict:
         entry = {"demos": len(part)} | ({"failed_episodes": failed} if failed else {})
         if part[0]["force_nrmse"] is not None:
             f = [r["force_nrmse"] for r in part]
-            entry |= {"force_nrmse_mean": statistics.fmean(f), "force_nrmse_sd": statistics.stdev(f) if len(f) > 1 else 0.0,
-                      "force_nrmse_median": statistics.median(f),
-                      "skill_median_median": statistics.median(r["skill_median"] for r in part)}
+            entry |= {
+                "force_nrmse_mean": statistics.fmean(f),
+                "force_nrmse_sd": statistics.stdev(f) if len(f) > 1 else 0.0,
+                "force_nrmse_median": statistics.median(f),
+                "skill_median_median": statistics.median(r["skill_median"] for r in part),
+            }
         if part[0]["events"] is not None:
             entry["events_ok"] = f"{sum(r['events_ok'] for r in part)}/{sum(r['events'] for r in part)}"
         if "events_failed" in part[0]:
@@ -241,23 +277,31 @@ def summary(rows: list[dict]) -> dict:
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=3200)
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--first", type=int, default=0, help="first episode index (to continue a run)")
     ap.add_argument("--workers", type=int, default=2)
-    args = ap.parse_args()
+    ap.add_argument("--clips", type=int, default=3, help="clips per board (3: the dataset's own episodes)")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated subset of " + ", ".join(VARIANTS))
+    args = ap.parse_args(argv)
+    variants = tuple(v for v in VARIANTS if v in args.variants.split(","))
+    if "hands_robot_pace" in variants and "true_path" not in variants:
+        ap.error("the hands_robot_pace variant needs true_path")
     with tempfile.TemporaryDirectory() as folder:
         rig = estimated_rig(args.seed, Path(folder))
     rows = []
+    jobs = [(args.seed, i, rig, args.clips, variants) for i in range(args.first, args.first + args.episodes)]
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for part in pool.map(one_demo, [(args.seed, i, rig) for i in range(args.first, args.first + args.episodes)]):
+        for part in pool.map(one_demo, jobs):
             for row in part:
                 print(json.dumps(row), flush=True)
             rows += part
-    print(json.dumps({"benchmark": "replay_fidelity", "seed": args.seed, "first": args.first, "episodes": args.episodes,
-                      "variants": summary(rows)}))
+    out = {"benchmark": "replay_fidelity", "seed": args.seed, "first": args.first, "episodes": args.episodes,
+           "clips": args.clips, "variants": summary(rows)}
+    print(json.dumps(out))
+    return out
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Retiming: ours (TOPP-RA profile, jerk-limited time law) against toppra on the same mapped paths, several seeds.
 
-    python benchmarks/bench_retime.py [--seeds 2001,2002,2003] [--workdir /tmp/tacumi_bench_retime]
+    python benchmarks/bench_retime.py [--seeds 2001,2002,2003] [--workdir /tmp/tacumi_bench_retime] [--demo D.h5]
 
 For each seed a handheld demo is generated (no camera), mapped with the generator's true
 calibration and latencies (and the mapping's default smoothing), then retimed:
@@ -53,7 +53,9 @@ def toppra_duration(s, Q, v, a, demo_cap=False) -> tuple[float, float]:
     path = ta.SplineInterpolator(s - s[0], Q)
     vel = constraint.JointVelocityConstraint(np.stack([-v, v], axis=1))
     acc = constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1))
-    traj = algo.TOPPRA([vel, acc], path, gridpoints=s - s[0], parametrizer="ParametrizeConstAccel").compute_trajectory(0, 0)
+    traj = algo.TOPPRA([vel, acc], path, gridpoints=s - s[0], parametrizer="ParametrizeConstAccel").compute_trajectory(
+        0, 0
+    )
     if traj is None:
         return float("nan"), float("nan")
     qs = traj(np.arange(0, traj.duration, 1e-3))[:, :14]
@@ -65,10 +67,12 @@ def on_path(traj) -> float:
     return float(sum(p.robot_end - p.robot_start for p in traj.pieces))
 
 
-def bench_seed(seed: int, workdir: Path) -> dict:
-    episode = workdir / f"handheld_{seed}.h5"
-    if not episode.is_file():
-        write_episode(episode, generate_handheld_episode(seed, HandheldConfig(render_camera=False)))
+def bench_seed(seed: int, workdir: Path, episode: Path | None = None) -> dict:
+    """One seed's row; ``episode``: an existing simulated demo (with ground truth) instead of the seed's."""
+    if episode is None:
+        episode = workdir / f"handheld_{seed}.h5"
+        if not episode.is_file():
+            write_episode(episode, generate_handheld_episode(seed, HandheldConfig(render_camera=False)))
     with open_episode(episode) as ep:
         gt = ep.read_ground_truth()
     cal, offsets = gt["calibration"], gt["clock_offsets"]
@@ -86,7 +90,7 @@ def bench_seed(seed: int, workdir: Path) -> dict:
             for name, speed, stop in (("max", "max", False), ("demo", "demo", False), ("max_skills", "max", True))}
     breaks = path_breaks(q)
     cuts = [0, *breaks.tolist(), len(t)]
-    pieces = [(c0, c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:]) if c1 - 1 > c0]
+    pieces = [(c0, c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:], strict=True) if c1 - 1 > c0]
     toppra_max = [toppra_duration(t[i:j + 1], Q[i:j + 1], v, a) for i, j in pieces]
     toppra_demo = [toppra_duration(t[i:j + 1], Q[i:j + 1], v, a, demo_cap=True) for i, j in pieces]
     per_skill = []
@@ -119,16 +123,18 @@ def bench_seed(seed: int, workdir: Path) -> dict:
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", default="2001,2002,2003")
     parser.add_argument("--workdir", default="/tmp/tacumi_bench_retime")
-    args = parser.parse_args()
+    parser.add_argument("--demo", help="one existing simulated demo instead of the seeds' (its row is seed -1)")
+    args = parser.parse_args(argv)
     workdir = Path(args.workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     rows = []
-    for seed in (int(s) for s in args.seeds.split(",")):
-        row = bench_seed(seed, workdir)
+    jobs = [(-1, Path(args.demo))] if args.demo else [(int(s), None) for s in args.seeds.split(",")]
+    for seed, demo in jobs:
+        row = bench_seed(seed, workdir, demo)
         rows.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "per_skill"}))
 
@@ -137,11 +143,13 @@ def main() -> None:
         return {"median": statistics.median(values), "mean": statistics.fmean(values),
                 "std": statistics.pstdev(values), "max": max(values)}
 
-    print(json.dumps({"benchmark": "retime", "seeds": [r["seed"] for r in rows],
-                      **{k: stats(k) for k in ("ratio_max", "ratio_demo", "per_skill_median_ratio",
-                                               "max_limit_ratio", "toppra_jerk_ratio")},
-                      "wall_demo_s": stats_of([r["wall_s"]["demo"] for r in rows]),
-                      "max_tcp_error_mm": max(max(r["max_tcp_error_mm"].values()) for r in rows)}))
+    out = {"benchmark": "retime", "seeds": [r["seed"] for r in rows],
+           **{k: stats(k) for k in ("ratio_max", "ratio_demo", "per_skill_median_ratio",
+                                    "max_limit_ratio", "toppra_jerk_ratio")},
+           "wall_demo_s": stats_of([r["wall_s"]["demo"] for r in rows]),
+           "max_tcp_error_mm": max(max(r["max_tcp_error_mm"].values()) for r in rows)}
+    print(json.dumps(out))
+    return out
 
 
 def stats_of(values):

@@ -24,14 +24,14 @@ from tacumi_transfer.segmentation.features import FeatureConfig
 from tacumi_transfer.segmentation.train import Sequence, TrainConfig, train_segmenter
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=30000)
     parser.add_argument("--dim", type=int, default=532)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--archs", default="bilstm,tcn,transformer,mstcn,mstcn_seq")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
     per = args.frames // 26
@@ -40,8 +40,9 @@ def main() -> None:
     out = {"frames": per * 26, "dim": args.dim, "threads": args.threads}
     for arch in args.archs.split(","):
         t0 = time.perf_counter()
-        seg, info = train_segmenter(seqs, [], FeatureConfig(), TrainConfig.recipe(arch, epochs=1, max_idle_fraction=None),
-                                    progress=False)
+        seg, info = train_segmenter(
+            seqs, [], FeatureConfig(), TrainConfig.recipe(arch, epochs=1, max_idle_fraction=None), progress=False
+        )
         epoch_s = time.perf_counter() - t0
         times = []
         for _ in range(args.repeats):
@@ -52,6 +53,7 @@ def main() -> None:
         infer = per * 26 / statistics.median(times)
         out[arch] = {"train_s_per_epoch": epoch_s, "windows": info["train_windows"], "inference_frames_per_s": infer}
     print(json.dumps(out))
+    return out
 
 
 if __name__ == "__main__":

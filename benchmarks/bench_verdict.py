@@ -34,7 +34,6 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' ground-truth helpers
 
 import numpy as np
-
 from helpers import true_rig
 
 from tacumi_transfer.compare.api import Ensembles, Faults, compare_episodes

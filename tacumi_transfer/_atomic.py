@@ -20,8 +20,8 @@ import os
 import signal
 import tempfile
 import threading
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 
 def output_problem(target: str | os.PathLike) -> str | None:

@@ -20,7 +20,8 @@ DEFAULT_COMMON_RATE_HZ = 1000.0 / 60.0
 """The common learning clock: the tactile rate, 16.67 Hz (60 ms)."""
 
 DEFAULT_SMOOTH_HZ = 12.0
-"""The mapping's low-pass of TCP paths before IK, in Hz. The tracker's white jitter (0.5 mm, 0.05 deg per 60-Hz sample) puts joint accelerations beyond the
+"""The mapping's low-pass of TCP paths before IK, in Hz. The tracker's white jitter (0.5 mm, 0.05 deg per
+60-Hz sample) puts joint accelerations beyond the
 robot's limits into a path followed at the demo's pace; a zero-phase low-pass at 12 Hz keeps the hand's
 motion and its 8-12 Hz tremor and removes most of the jitter: on simulated demos it brings the path
 closer to the true TCP path (95th-percentile error 0.67 -> 0.50 mm)."""

@@ -26,8 +26,17 @@ import numpy as np
 from tqdm import tqdm
 
 from .jsonio import to_jsonable
-from .pipeline import (CalibrateStage, CompareStage, ExportViewStage, MapStage, ReplayStage, RetimeStage, SyncStage,
-                       SynthStage, Workspace)
+from .pipeline import (
+    CalibrateStage,
+    CompareStage,
+    ExportViewStage,
+    MapStage,
+    ReplayStage,
+    RetimeStage,
+    SyncStage,
+    SynthStage,
+    Workspace,
+)
 from .transforms import transform_errors
 
 
@@ -78,7 +87,9 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
         _calibrate(ws, seed, stages, commands)
         clock.done()
 
-        clock.start("synthesis", f"synthesising {size.handheld} handheld + {size.teleop} teleop demos ({workers} processes)")
+        clock.start(
+            "synthesis", f"synthesising {size.handheld} handheld + {size.teleop} teleop demos ({workers} processes)"
+        )
         _datasets(ws, seed, size, workers, stages, commands)
         clock.done()
 
@@ -95,7 +106,9 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
         _compare(ws, demo, stages, images, commands)
         clock.done()
 
-        clock.start("dataset_transfer", f"every handheld demo as a dataset: map, retime, replay, compare ({workers} processes)")
+        clock.start(
+            "dataset_transfer", f"every handheld demo as a dataset: map, retime, replay, compare ({workers} processes)"
+        )
         _dataset_transfer(ws, demo, workers, stages, commands)
         clock.done()
 
@@ -169,7 +182,9 @@ def _datasets(ws: Workspace, seed: int, size: DemoSize, workers: int, stages: di
     t = time.perf_counter()
     # Teleop episodes run ~4x longer: they go first so the pool finishes together.
     for domain, n in (("teleop", size.teleop), ("handheld", size.handheld)):
-        splits = {"val_episodes": size.val_episodes, "test_episodes": size.test_episodes} if domain == "handheld" else {}
+        splits = (
+            {"val_episodes": size.val_episodes, "test_episodes": size.test_episodes} if domain == "handheld" else {}
+        )
         report = SynthStage(domain, ws.dataset(domain), n, seed, workers=workers, **splits).run(progress=False)
         commands.append(report.command())
     stages["synthesis"] = {"handheld_episodes": size.handheld, "teleop_episodes": size.teleop,
@@ -192,9 +207,14 @@ def _sync_map_retime(ws: Workspace, demo: Path, stages: dict, commands: list) ->
         h: e.as_dict() | {"true_ms": float(truth[f"tracker_latency_{h}_s"]) * 1e3}
         for h, e in mapped.latencies.items() if f"tracker_latency_{h}_s" in truth}
     rep = mapped.result.report()
-    stages["map"] = {arm: {k: r[k] for k in ("reached_fraction", "worst_position_residual_mm", "min_manipulability",
-                                             "self_collision_frames")} | {"min_joint_margin_rad": min(r["min_joint_margin_rad"])}
-                     for arm, r in rep["arms"].items()} | {"arm_arm_collision_frames": rep["arm_arm_collision_frames"]}
+    stages["map"] = {
+        arm: {
+            k: r[k]
+            for k in ("reached_fraction", "worst_position_residual_mm", "min_manipulability", "self_collision_frames")
+        }
+        | {"min_joint_margin_rad": min(r["min_joint_margin_rad"])}
+        for arm, r in rep["arms"].items()
+    } | {"arm_arm_collision_frames": rep["arm_arm_collision_frames"]}
     retimed = RetimeStage(ws.derived(demo, "mapped"), ws.derived(demo, "retimed")).run()
     commands.append(retimed.command())
     r = retimed.summary()
@@ -379,8 +399,10 @@ def _headline(stages: dict) -> dict:
 def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
     s = summary["stages"]
     t, p, f = s["calibrate_tracker"], s["calibrate_pivot"], s["calibrate_ft"]
-    print(f"tracker: residual {t['residual_rms_mm']:.2f} mm / {t['residual_rms_deg']:.3f} deg RMS; error vs truth "
-          f"X {t['X_error_mm']:.2f} mm {t['X_error_deg']:.3f} deg, Y {t['Y_error_mm']:.2f} mm {t['Y_error_deg']:.3f} deg")
+    print(
+        f"tracker: residual {t['residual_rms_mm']:.2f} mm / {t['residual_rms_deg']:.3f} deg RMS; error vs truth "
+        f"X {t['X_error_mm']:.2f} mm {t['X_error_deg']:.3f} deg, Y {t['Y_error_mm']:.2f} mm {t['Y_error_deg']:.3f} deg"
+    )
     print(f"pivot:   residual {p['residual_rms_mm']:.2f} mm RMS; TCP error {p['tcp_error_mm']:.2f} mm")
     print(f"F/T:     mass {f['mass_kg']:.4f} kg ({f['mass_error_pct']:+.3f} %), com error {f['com_error_mm']:.3f} mm")
     y = s["synthesis"]
@@ -389,8 +411,14 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
         print(f"latency: {hand} tracker {lat['latency_ms']:.1f} ms ({lat['source']}; true {lat['true_ms']:.1f} ms)"
               + (f" - {lat['note']}" if lat["source"] != "measured" and lat["note"] else ""))
     m, r = s["map"], s["retime"]
-    print("map:     " + "; ".join(f"{a} {v['reached_fraction'] * 100:.1f} % reached, worst "
-                                  f"{v['worst_position_residual_mm']:.3f} mm" for a, v in m.items() if isinstance(v, dict)))
+    print(
+        "map:     "
+        + "; ".join(
+            f"{a} {v['reached_fraction'] * 100:.1f} % reached, worst {v['worst_position_residual_mm']:.3f} mm"
+            for a, v in m.items()
+            if isinstance(v, dict)
+        )
+    )
     print(f"retime:  {r['skills']} skills, demo {r['demo_s']:.1f} s -> robot {r['robot_s']:.1f} s; "
           f"{r['skills_within_1mm']} within 1 mm TCP error (worst {r['worst_tcp_error_mm']:.2f} mm)")
     rp = s["replay"]
@@ -402,7 +430,9 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
           f"{cal['skill_force_nrmse']['median']:.3f}), {inj['overall']['force_nrmse']:.3f} (5 deg / 1 cm injected); "
           f"repeatability floor {c['floor']['overall']['force_nrmse']:.3f}; verdicts {cal['verdicts']}")
     rise = inj["rise"]
-    print("         injected / true per-axis NRMSE: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items()))
+    print(
+        "         injected / true per-axis NRMSE: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items())
+    )
     if "frame_fit_change" in rise:
         ch = rise["frame_fit_change"]
         print(f"         frame fit moved by {np.round(ch['rotation_deg'], 1).tolist()} deg, "
@@ -411,9 +441,12 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
     block = (d.get("dataset") or {}).get("calibrated")
     if block:
         f = block["force_nrmse"]
-        print(f"dataset: {d['demos']} handheld demos mapped, retimed, replayed and compared: verdicts {block['verdicts']}; "
-              f"force NRMSE {f['mean']:.3f} +- {f['sd'] or 0:.3f}; task events re-enacted "
-              f"{block['events']['re_enacted']}/{block['events']['total']}")
+        print(
+            f"dataset: {d['demos']} handheld demos mapped, retimed, replayed and compared: "
+            f"verdicts {block['verdicts']}; "
+            f"force NRMSE {f['mean']:.3f} +- {f['sd'] or 0:.3f}; task events re-enacted "
+            f"{block['events']['re_enacted']}/{block['events']['total']}"
+        )
     for row in s["segmentation"]["rows"]:
         h, r = row["hand"], row["robot"]
         print(f"segment: {row['modalities'] + ' / ' + row['arch']:22s} hand acc {h['accuracy']:5.1f} "
@@ -424,4 +457,7 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
         print(f"  {cmd}")
     print(f"report:  {report}   summary: {ws.summary}   3-D replay: {s['viewer']['path']} "
           f"({s['viewer']['bytes'] / 1e6:.1f} MB)")
-    print(f"wall time {summary['wall_time_s']:.0f} s: " + ", ".join(f"{k} {v:.0f} s" for k, v in summary["stage_wall_s"].items()))
+    print(
+        f"wall time {summary['wall_time_s']:.0f} s: "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in summary["stage_wall_s"].items())
+    )

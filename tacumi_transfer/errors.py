@@ -29,7 +29,7 @@ class InputError(ValueError):
         location = (", ".join(where) + ": ") if where else ""
         return f"{prefix}{location}{self.message}".replace("\n", " ")
 
-    def with_file(self, file: str) -> "InputError":
+    def with_file(self, file: str) -> InputError:
         """The same error attributed to ``file`` where no file was named yet."""
         if self.file is None:
             return InputError(self.message, file=file, stream=self.stream, index=self.index)

@@ -24,23 +24,25 @@ def check_transform(T, *, what: str = "transform", file: str | None = None,
     ``[0 0 0 1]``, a rotation block that is not orthonormal with det +1, or a
     translation so long that it must be in millimetres.
     """
-    where = dict(file=file, stream=stream, index=index)
+    def error(message: str) -> InputError:
+        return InputError(message, file=file, stream=stream, index=index)
+
     try:
         T = np.asarray(T, dtype=np.float64)
     except (TypeError, ValueError):
-        raise InputError(f"{what} is not a numeric 4x4 matrix", **where) from None
+        raise error(f"{what} is not a numeric 4x4 matrix") from None
     if T.shape != (4, 4):
-        raise InputError(f"{what} must be 4x4, got shape {T.shape}", **where)
+        raise error(f"{what} must be 4x4, got shape {T.shape}")
     if not np.isfinite(T).all():
-        raise InputError(f"{what} contains NaN or inf", **where)
+        raise error(f"{what} contains NaN or inf")
     if not np.allclose(T[3], [0, 0, 0, 1], atol=RIGIDITY_TOL):
-        raise InputError(f"{what} last row must be [0, 0, 0, 1]", **where)
+        raise error(f"{what} last row must be [0, 0, 0, 1]")
     R = T[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=RIGIDITY_TOL) or np.linalg.det(R) < 0:
-        raise InputError(f"{what} rotation block is not a rotation (not orthonormal with det +1)", **where)
+        raise error(f"{what} rotation block is not a rotation (not orthonormal with det +1)")
     if np.linalg.norm(T[:3, 3]) > MAX_PLAUSIBLE_TRANSLATION_M:
-        raise InputError(f"{what} translation {np.linalg.norm(T[:3, 3]):.1f} is implausible in metres "
-                         "(millimetres given? convert to metres)", **where)
+        raise error(f"{what} translation {np.linalg.norm(T[:3, 3]):.1f} is implausible in metres "
+                         "(millimetres given? convert to metres)")
     return T
 
 

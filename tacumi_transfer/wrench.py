@@ -46,7 +46,7 @@ class Payload:
         return pin.Inertia(self.mass, np.asarray(self.com, dtype=float), np.asarray(self.inertia_com, dtype=float))
 
     @classmethod
-    def point_mass(cls, mass: float, com) -> "Payload":
+    def point_mass(cls, mass: float, com) -> Payload:
         """A payload whose rotational inertia is unknown (what a static F/T calibration identifies)."""
         return cls(float(mass), np.asarray(com, dtype=float), np.zeros((3, 3)))
 

@@ -126,7 +126,12 @@ def recording(seed: int = 0, duration: float = 1.0, hw=(12, 16)):
     t_img = EPOCH_NS + (np.arange(int(duration * 1000 / 60)) * (NS * 0.06)).astype(np.int64) + 5_000_000
     out["img"] = (t_img, rng.integers(0, 255, (len(t_img), *hw, 3), dtype=np.uint8))
     t_j = EPOCH_NS + np.arange(int(duration * 100)) * 10_000_000
-    out["joints"] = (t_j, rng.normal(size=(len(t_j), 7)), rng.normal(size=(len(t_j), 7)), rng.normal(size=(len(t_j), 7)))
+    out["joints"] = (
+        t_j,
+        rng.normal(size=(len(t_j), 7)),
+        rng.normal(size=(len(t_j), 7)),
+        rng.normal(size=(len(t_j), 7)),
+    )
     out["lock"] = (t_pose, (np.arange(len(t_pose)) % 20 > 9).astype(np.int8))
     out["trigger"] = (t_pose, (np.arange(len(t_pose)) % 7 == 0).astype(np.int8))
     out["width"] = (t_pose, np.linspace(0.08, 0.01, len(t_pose)))

@@ -7,10 +7,9 @@ import shutil
 import h5py
 import numpy as np
 import pytest
+from helpers import file_digest
 
 from tacumi_transfer.cli.main import main
-
-from helpers import file_digest
 
 
 def _edit(path, fn):

@@ -9,10 +9,10 @@ import pytest
 import yaml
 
 from tacumi_transfer.calibration import calibrate_tracker, load_calibration, save_calibration
-from tacumi_transfer.sim.calibration_sessions import write_calibration_sessions
 from tacumi_transfer.cli.main import main
 from tacumi_transfer.errors import InputError
 from tacumi_transfer.robots import default_gripper
+from tacumi_transfer.sim.calibration_sessions import write_calibration_sessions
 from tacumi_transfer.transforms import transform_errors
 
 

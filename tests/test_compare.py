@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tacumi_transfer.wrench import map_wrench
 from tacumi_transfer.compare.api import sensor_mounting_error
-from tacumi_transfer.sync.triggers import trigger_intervals_from_state
 from tacumi_transfer.compare.metrics import VerdictThresholds, compare_skill, signal_ranges, verdict
+from tacumi_transfer.sync.triggers import trigger_intervals_from_state
+from tacumi_transfer.wrench import map_wrench
 
 
 def test_rmse_nrmse_and_pearson_on_a_hand_computed_case():

@@ -49,7 +49,10 @@ def test_a_twist_beyond_the_wrist_range_is_reported_where_joint_7_reaches_its_li
 
 
 def _pair(gap_m: float) -> tuple[FrankaPair, TaskWorld]:
-    bases = {"left": base_pose([0.4, gap_m / 2, 0.0], -np.pi / 2), "right": base_pose([0.4, -gap_m / 2, 0.0], np.pi / 2)}
+    bases = {
+        "left": base_pose([0.4, gap_m / 2, 0.0], -np.pi / 2),
+        "right": base_pose([0.4, -gap_m / 2, 0.0], np.pi / 2),
+    }
     arm = load_robot("panda")
     body = FrankaPair(bases, {a: arm.q_home for a in ("left", "right")})
     return body, TaskWorld(sample_board_layout(np.random.default_rng(0)), body)

@@ -16,7 +16,9 @@ def test_round_trip_is_equal_including_images(episode, episode_path):
     assert set(back.streams) == set(episode.streams)
     for key, stream in episode.streams.items():
         np.testing.assert_array_equal(back.streams[key].timestamps, stream.timestamps)
-        np.testing.assert_array_equal(back.streams[key].data, np.asarray(stream.data).astype(back.streams[key].data.dtype))
+        np.testing.assert_array_equal(
+            back.streams[key].data, np.asarray(stream.data).astype(back.streams[key].data.dtype)
+        )
     assert back.streams["left/tactile_image"].data.dtype == np.uint8
     assert back.metadata.platform == "handheld" and back.metadata.episode_id == "ep0"
     np.testing.assert_array_equal(back.labels.frame_class_ids, episode.labels.frame_class_ids)

@@ -287,8 +287,16 @@ class LaggingArm:
         import os
         import signal
 
-        state = {"q": self.q.copy(), "dq": self.dq.copy(), "q_d": np.asarray(q_command, float), "tau_J": np.zeros(7),
-                 "O_F_ext_hat_K": np.zeros(6), "K_F_ext_hat_K": np.zeros(6), "period_s": 1e-3, "time_s": self.cycle * 1e-3}
+        state = {
+            "q": self.q.copy(),
+            "dq": self.dq.copy(),
+            "q_d": np.asarray(q_command, float),
+            "tau_J": np.zeros(7),
+            "O_F_ext_hat_K": np.zeros(6),
+            "K_F_ext_hat_K": np.zeros(6),
+            "period_s": 1e-3,
+            "time_s": self.cycle * 1e-3,
+        }
         q_next = self.q + (np.asarray(q_command) - self.q) * 0.2  # 1 ms steps, tau = 5 ms
         self.dq, self.q = (q_next - self.q) / 1e-3, q_next
         self.finished.append(bool(finished))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from tacumi_transfer.wrench import map_wrench
 from tacumi_transfer.compare.frame_fit import fit_frame_error
+from tacumi_transfer.wrench import map_wrench
 
 
 def _contact_wrenches(rng: np.random.Generator, n: int = 400) -> np.ndarray:

@@ -17,8 +17,16 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from fuzz_cases import (EXAMPLES, assert_clean, datasets_and_groups, episode_corruption, json_corruption, run_cli,
-                        set_path, tally)
+from fuzz_cases import (
+    EXAMPLES,
+    assert_clean,
+    datasets_and_groups,
+    episode_corruption,
+    json_corruption,
+    run_cli,
+    set_path,
+    tally,
+)
 from helpers import make_episode
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st

@@ -11,8 +11,8 @@ import pytest
 from helpers import DATA
 
 from tacumi_transfer.calibration.hand_eye import closed_form, opencv_robot_world_hand_eye, solve_hand_eye
-from tacumi_transfer.sim.calibration_sessions import flange_pose, synthetic_hand_eye_session
 from tacumi_transfer.errors import DegenerateMotionError
+from tacumi_transfer.sim.calibration_sessions import flange_pose, synthetic_hand_eye_session
 from tacumi_transfer.transforms import transform_errors
 
 OPENCV_METHODS = {"shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import numpy as np
@@ -41,22 +42,54 @@ def _full_bag(path, rec, storage="mcap", header_lag_ns=2_000_000):
     t_j, q, dq, tau = rec["joints"]
     lag = header_lag_ns
     topics = {
-        "/bota/wrench": ("geometry_msgs/msg/WrenchStamped", [(int(t) + lag, m.wrench(int(t), w)) for t, w in zip(t_ft, ft)]),
-        "/vive/right/pose": ("geometry_msgs/msg/PoseStamped", [(int(t) + lag, m.pose(int(t), p)) for t, p in zip(t_p, pose)]),
+        "/bota/wrench": (
+            "geometry_msgs/msg/WrenchStamped",
+            [(int(t) + lag, m.wrench(int(t), w)) for t, w in zip(t_ft, ft, strict=True)],
+        ),
+        "/vive/right/pose": (
+            "geometry_msgs/msg/PoseStamped",
+            [(int(t) + lag, m.pose(int(t), p)) for t, p in zip(t_p, pose, strict=True)],
+        ),
         # /tf carries both trackers and a distractor; the map selects the left one by child frame
-        "/tf": ("tf2_msgs/msg/TFMessage", [(int(t) + lag, m.tf(int(t), [("vive_tracker_left", p), ("other", p * 0 + [0, 0, 0, 0, 0, 0, 1])]))
-                                          for t, p in zip(t_pl, pose_l)]),
-        "/gelsight/image_raw": ("sensor_msgs/msg/Image", [(int(t) + lag, m.image(int(t), f, "bgr8")) for t, f in zip(t_i, img)]),
-        "/camera/mono": ("sensor_msgs/msg/Image", [(int(t) + lag, m.image(int(t), f, "mono8")) for t, f in zip(t_i, img)]),
-        "/camera/color/image_raw/compressed": ("sensor_msgs/msg/CompressedImage",
-                                               [(int(t) + lag, m.compressed(int(t), f, "png")) for t, f in zip(t_i, img)]),
-        "/camera/jpeg": ("sensor_msgs/msg/CompressedImage",
-                         [(int(t) + lag, m.compressed(int(t), f, "jpeg")) for t, f in zip(t_i, img)]),
-        "/franka/joint_states": ("sensor_msgs/msg/JointState",
-                                 [(int(t) + lag, m.joints(int(t), a, b, c)) for t, a, b, c in zip(t_j, q, dq, tau)]),
-        "/tacumi/lock": ("std_msgs/msg/Bool", [(int(t), m.scalar("std_msgs/msg/Bool", bool(v))) for t, v in zip(*rec["lock"])]),
-        "/tacumi/trigger": ("std_msgs/msg/Int8", [(int(t), m.scalar("std_msgs/msg/Int8", int(v))) for t, v in zip(*rec["trigger"])]),
-        "/tacumi/width": ("std_msgs/msg/Float64", [(int(t), m.scalar("std_msgs/msg/Float64", float(v))) for t, v in zip(*rec["width"])]),
+        "/tf": (
+            "tf2_msgs/msg/TFMessage",
+            [
+                (int(t) + lag, m.tf(int(t), [("vive_tracker_left", p), ("other", p * 0 + [0, 0, 0, 0, 0, 0, 1])]))
+                for t, p in zip(t_pl, pose_l, strict=True)
+            ],
+        ),
+        "/gelsight/image_raw": (
+            "sensor_msgs/msg/Image",
+            [(int(t) + lag, m.image(int(t), f, "bgr8")) for t, f in zip(t_i, img, strict=True)],
+        ),
+        "/camera/mono": (
+            "sensor_msgs/msg/Image",
+            [(int(t) + lag, m.image(int(t), f, "mono8")) for t, f in zip(t_i, img, strict=True)],
+        ),
+        "/camera/color/image_raw/compressed": (
+            "sensor_msgs/msg/CompressedImage",
+            [(int(t) + lag, m.compressed(int(t), f, "png")) for t, f in zip(t_i, img, strict=True)],
+        ),
+        "/camera/jpeg": (
+            "sensor_msgs/msg/CompressedImage",
+            [(int(t) + lag, m.compressed(int(t), f, "jpeg")) for t, f in zip(t_i, img, strict=True)],
+        ),
+        "/franka/joint_states": (
+            "sensor_msgs/msg/JointState",
+            [(int(t) + lag, m.joints(int(t), a, b, c)) for t, a, b, c in zip(t_j, q, dq, tau, strict=True)],
+        ),
+        "/tacumi/lock": (
+            "std_msgs/msg/Bool",
+            [(int(t), m.scalar("std_msgs/msg/Bool", bool(v))) for t, v in zip(*rec["lock"], strict=True)],
+        ),
+        "/tacumi/trigger": (
+            "std_msgs/msg/Int8",
+            [(int(t), m.scalar("std_msgs/msg/Int8", int(v))) for t, v in zip(*rec["trigger"], strict=True)],
+        ),
+        "/tacumi/width": (
+            "std_msgs/msg/Float64",
+            [(int(t), m.scalar("std_msgs/msg/Float64", float(v))) for t, v in zip(*rec["width"], strict=True)],
+        ),
     }
     return write_ros2_bag(path, topics, storage)
 
@@ -173,10 +206,20 @@ def test_ros2_sqlite3_bag_imports_the_same_values(tmp_path):
 
     rec = recording(1, duration=0.5)
     m = Msgs(ros2_types())
-    bag = write_ros2_bag(tmp_path / "sqlite_bag", {
-        "/bota/wrench": ("geometry_msgs/msg/WrenchStamped", [(int(t), m.wrench(int(t), w)) for t, w in zip(*rec["ft"])]),
-        "/vive/right/pose": ("geometry_msgs/msg/PoseStamped", [(int(t), m.pose(int(t), p)) for t, p in zip(*rec["pose"])]),
-    }, storage="sqlite3")
+    bag = write_ros2_bag(
+        tmp_path / "sqlite_bag",
+        {
+            "/bota/wrench": (
+                "geometry_msgs/msg/WrenchStamped",
+                [(int(t), m.wrench(int(t), w)) for t, w in zip(*rec["ft"], strict=True)],
+            ),
+            "/vive/right/pose": (
+                "geometry_msgs/msg/PoseStamped",
+                [(int(t), m.pose(int(t), p)) for t, p in zip(*rec["pose"], strict=True)],
+            ),
+        },
+        storage="sqlite3",
+    )
     assert list(bag.glob("*.db3"))
     ep, _ = import_rosbag(bag, {"streams": BASE})
     np.testing.assert_array_equal(ep.streams["right/ft_wrench"].data, rec["ft"][1])
@@ -190,11 +233,23 @@ def test_ros1_bag_imports_wrench_pose_and_images(tmp_path):
 
     rec = recording(2, duration=0.5)
     m = Msgs(ros1_types(), ros1=True)
-    bag = write_ros1_bag(tmp_path / "demo.bag", {
-        "/bota/wrench": ("geometry_msgs/msg/WrenchStamped", [(int(t), m.wrench(int(t), w)) for t, w in zip(*rec["ft"])]),
-        "/vive/right/pose": ("geometry_msgs/msg/PoseStamped", [(int(t), m.pose(int(t), p)) for t, p in zip(*rec["pose"])]),
-        "/gelsight/image_raw": ("sensor_msgs/msg/Image", [(int(t), m.image(int(t), f, "rgb8")) for t, f in zip(*rec["img"])]),
-    })
+    bag = write_ros1_bag(
+        tmp_path / "demo.bag",
+        {
+            "/bota/wrench": (
+                "geometry_msgs/msg/WrenchStamped",
+                [(int(t), m.wrench(int(t), w)) for t, w in zip(*rec["ft"], strict=True)],
+            ),
+            "/vive/right/pose": (
+                "geometry_msgs/msg/PoseStamped",
+                [(int(t), m.pose(int(t), p)) for t, p in zip(*rec["pose"], strict=True)],
+            ),
+            "/gelsight/image_raw": (
+                "sensor_msgs/msg/Image",
+                [(int(t), m.image(int(t), f, "rgb8")) for t, f in zip(*rec["img"], strict=True)],
+            ),
+        },
+    )
     ep, _ = import_rosbag(bag, {"streams": {**BASE, "left/tactile_image": {"topic": "/gelsight/image_raw"}}},
                           tmp_path / "ep.h5")
     ep = read_episode(tmp_path / "ep.h5")
@@ -227,11 +282,20 @@ def _bad_stamp_bag(tmp_path):
     t, w = rec["ft"]
     stamps = t.copy()
     stamps[50], stamps[51] = stamps[51], stamps[50]  # header stamps out of order; log order fine
-    return write_ros2_bag(tmp_path / "bad_stamps", {
-        "/bota/wrench": ("geometry_msgs/msg/WrenchStamped", [(int(lt), m.wrench(int(s), x)) for lt, s, x in zip(t, stamps, w)]),
-        "/vive/right/pose": ("geometry_msgs/msg/PoseStamped", [(int(a), m.pose(int(a), p)) for a, p in zip(*rec["pose"])]),
-        "/chatter": ("std_msgs/msg/String", [(int(t[0]), Msgs(ros2_types()).scalar("std_msgs/msg/String", "hi"))]),
-    })
+    return write_ros2_bag(
+        tmp_path / "bad_stamps",
+        {
+            "/bota/wrench": (
+                "geometry_msgs/msg/WrenchStamped",
+                [(int(lt), m.wrench(int(s), x)) for lt, s, x in zip(t, stamps, w, strict=True)],
+            ),
+            "/vive/right/pose": (
+                "geometry_msgs/msg/PoseStamped",
+                [(int(a), m.pose(int(a), p)) for a, p in zip(*rec["pose"], strict=True)],
+            ),
+            "/chatter": ("std_msgs/msg/String", [(int(t[0]), Msgs(ros2_types()).scalar("std_msgs/msg/String", "hi"))]),
+        },
+    )
 
 
 @pytest.mark.parametrize("case", ["missing_topic", "unsupported_type", "wrong_stream_type", "non_monotonic",
@@ -329,7 +393,9 @@ def test_mcap_round_trip_is_exact(tmp_path, capsys):
         np.testing.assert_allclose(b.timestamps, np.asarray(s.timestamps) - origin, atol=1e-9, rtol=0)
         np.testing.assert_array_equal(b.data, np.asarray(s.data).astype(b.data.dtype))
     # the same trackers also arrive through /tf, selected by child frame
-    via_tf, _ = import_rosbag(mcap, {"streams": {"left/tracker_pose": {"topic": "/tf", "child_frame": "left_tracker_pose"}}})
+    via_tf, _ = import_rosbag(
+        mcap, {"streams": {"left/tracker_pose": {"topic": "/tf", "child_frame": "left_tracker_pose"}}}
+    )
     np.testing.assert_array_equal(via_tf.streams["left/tracker_pose"].data, ep.streams["left/tracker_pose"].data)
     assert file_digest(src) == digest  # the input is never modified
 
@@ -531,9 +597,10 @@ def test_lerobot_export_loads_with_hugging_face_datasets_the_way_lerobot_reads_i
 
 
 def test_lerobot_export_loads_with_lerobots_own_loader(lerobot_export, monkeypatch):
-    pytest.importorskip("lerobot", reason="lerobot cannot be installed here: 0.5+ needs Python >= 3.12 and 0.6.1 "
-                                          "needs torch < 2.12, beside the pinned torch 2.14.1 on Python 3.11 "
-                                          "(shared/REFERENCE.md); the v3 layout is checked above instead")
+    if not os.environ.get("TACUMI_REQUIRE_LEROBOT"):  # CI's Python 3.12 run sets it: there a skip is a failure
+        pytest.importorskip("lerobot", reason="lerobot cannot be installed here: 0.5+ needs Python >= 3.12 and 0.6.1 "
+                                              "needs torch < 2.12, beside torch 2.14.1 on Python 3.11 "
+                                              "(shared/REFERENCE.md); the v3 layout is checked above instead")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")

@@ -243,12 +243,14 @@ def test_a_dataset_on_local_ray_gives_the_same_per_episode_results_as_the_proces
         capsys.readouterr()
         assert main(["map", str(data), *cal, "--out", str(tmp_path / name), *extra, "--json"]) == 0
         results[name] = json.loads(capsys.readouterr().out)
-    for a, b in zip(results["pool"]["per_episode"], results["ray"]["per_episode"]):
+    for a, b in zip(results["pool"]["per_episode"], results["ray"]["per_episode"], strict=True):
         assert a["name"] == b["name"] and a["status"] == b["status"] == "done"
         assert {k: v for k, v in a["summary"].items() if k != "out"} == \
             {k: v for k, v in b["summary"].items() if k != "out"}
         with open_episode(a["output"]) as x, open_episode(b["output"]) as y:
-            np.testing.assert_array_equal(x.stream("left/joint_position").data[()], y.stream("left/joint_position").data[()])
+            np.testing.assert_array_equal(
+                x.stream("left/joint_position").data[()], y.stream("left/joint_position").data[()]
+            )
 
 
 def test_replay_of_a_dataset_folder_reports_an_unretimed_episode_and_writes_its_summary(mapped, tmp_path, capsys):

@@ -8,9 +8,9 @@ import pytest
 
 from tacumi_transfer.calibration.board import register_board
 from tacumi_transfer.errors import DegenerateMotionError
+from tacumi_transfer.robots import load_robot
 from tacumi_transfer.robots.collision import arms_collide, build_collision_model
 from tacumi_transfer.robots.ik import IkOptions, IkSolver
-from tacumi_transfer.robots import load_robot
 from tacumi_transfer.robots.placement import base_pose
 from tacumi_transfer.sim.board import BOARD_FIDUCIALS, default_T_vive_world
 
@@ -65,7 +65,9 @@ def test_pinocchio_fk_agrees_with_pybullet_for_the_same_urdf(arm):
         robot = pybullet.loadURDF(str(arm.urdf_path), useFixedBase=True, physicsClientId=client)
         names = [pybullet.getJointInfo(robot, i, physicsClientId=client)[1].decode()
                  for i in range(pybullet.getNumJoints(robot, physicsClientId=client))]
-        link8 = [pybullet.getJointInfo(robot, i, physicsClientId=client)[12].decode() for i in range(len(names))].index(FLANGE)
+        link8 = [pybullet.getJointInfo(robot, i, physicsClientId=client)[12].decode() for i in range(len(names))].index(
+            FLANGE
+        )
         rng = np.random.default_rng(3)
         for _ in range(20):
             q = rng.uniform(arm.q_min, arm.q_max)
@@ -90,7 +92,9 @@ def test_manipulability_drops_at_a_singularity(arm):
 def test_arms_placed_apart_do_not_collide_and_overlapping_ones_do(arm):
     c = build_collision_model(arm)
     assert not c.self_collision(Q_HOME)
-    assert not arms_collide(c, Q_HOME, base_pose([0, 0.6, 0], -np.pi / 2), c, Q_HOME, base_pose([0, -0.6, 0], np.pi / 2))
+    assert not arms_collide(
+        c, Q_HOME, base_pose([0, 0.6, 0], -np.pi / 2), c, Q_HOME, base_pose([0, -0.6, 0], np.pi / 2)
+    )
     assert arms_collide(c, Q_HOME, base_pose([0, 0, 0], 0.0), c, Q_HOME, base_pose([0.05, 0, 0], 0.0))
 
 

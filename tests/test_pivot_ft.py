@@ -7,9 +7,13 @@ import pytest
 
 from tacumi_transfer.calibration.ft_payload import compensate, identify_payload
 from tacumi_transfer.calibration.pivot import solve_pivot
-from tacumi_transfer.sim.calibration_sessions import payload_gravity_wrench, synthetic_ft_session, synthetic_pivot_session
 from tacumi_transfer.errors import DegenerateMotionError
 from tacumi_transfer.robots import default_gripper
+from tacumi_transfer.sim.calibration_sessions import (
+    payload_gravity_wrench,
+    synthetic_ft_session,
+    synthetic_pivot_session,
+)
 
 
 def test_pivot_noise_free_is_exact():

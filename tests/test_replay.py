@@ -7,18 +7,23 @@ import pybullet
 import pytest
 from pybullet_utils import bullet_client
 
-from tacumi_transfer.wrench import map_wrench, point_force_wrench
 from tacumi_transfer.episode import validate_episode, write_episode
 from tacumi_transfer.episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
-from tacumi_transfer.robots.ik import IkSolver
-from tacumi_transfer.robots import load_robot
-from tacumi_transfer.robots.placement import load_placement
 from tacumi_transfer.episode.stages import Retimed, SkillRecord
-from tacumi_transfer.replay import ReplayConfig, external_wrench_robot, gripper_events, replay_retimed, robot_tool_payload
-from tacumi_transfer.robots import robots_dir
+from tacumi_transfer.replay import (
+    ReplayConfig,
+    external_wrench_robot,
+    gripper_events,
+    replay_retimed,
+    robot_tool_payload,
+)
+from tacumi_transfer.robots import load_robot, robots_dir
+from tacumi_transfer.robots.ik import IkSolver
+from tacumi_transfer.robots.placement import load_placement
 from tacumi_transfer.sim import FrankaPair, RecorderConfig, SensorRecorder, SimFranka, TaskWorld
-from tacumi_transfer.transforms import homogeneous
 from tacumi_transfer.sim.board import layout_to_dict, sample_board_layout
+from tacumi_transfer.transforms import homogeneous
+from tacumi_transfer.wrench import map_wrench, point_force_wrench
 
 Q_HOME = load_robot("panda").q_home
 
@@ -56,14 +61,17 @@ def test_tool_payload_is_the_whole_gripper_from_the_urdf():
     assert robot_tool_payload().mass == pytest.approx(sum(masses), abs=1e-9)
 
 
-def _held_still(bc, robot, steps, push=None, point_tcp=np.zeros(3)):
+def _held_still(bc, robot, steps, push=None, point_tcp=(0.0, 0.0, 0.0)):
+    point_tcp = np.asarray(point_tcp, dtype=float)
     readings, poses = [], []
     for _ in range(steps):
         robot.command(Q_HOME, np.zeros(7))
         if push is not None:
             T = robot.T_world_link("tcp")
             point = T[:3, :3] @ point_tcp + T[:3, 3]
-            bc.applyExternalForce(robot.body, robot.link_index["tcp"], push.tolist(), point.tolist(), pybullet.WORLD_FRAME)
+            bc.applyExternalForce(
+                robot.body, robot.link_index["tcp"], push.tolist(), point.tolist(), pybullet.WORLD_FRAME
+            )
         bc.stepSimulation()
         readings.append(-robot.ft_reaction())
         poses.append(robot.T_world_link("handle"))
@@ -150,8 +158,12 @@ def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(
         # The grasp wrench is the hand's pull on the cable (world axes, about the TCP); the tool feels minus that.
         T_world_tcp = np.stack([bases["right"] @ arm.fk(q) for q in q_log])
         k = slice(-120, None)
-        cable_on_tool = np.stack([map_wrench(np.linalg.inv(T_world_R[i]) @ homogeneous(np.eye(3), T_world_tcp[i][:3, 3]), -w)
-                                  for i, w in zip(range(len(q_log))[k], np.array(grasp_wrench)[k])])
+        cable_on_tool = np.stack(
+            [
+                map_wrench(np.linalg.inv(T_world_R[i]) @ homogeneous(np.eye(3), T_world_tcp[i][:3, 3]), -w)
+                for i, w in zip(range(len(q_log))[k], np.array(grasp_wrench)[k], strict=True)
+            ]
+        )
         assert np.linalg.norm(cable_on_tool[:, :3], axis=1).mean() > 0.1  # the lifted cable pulls down ...
         assert np.allclose(external[k].mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)  # ... and reads so
 
@@ -170,7 +182,9 @@ def _tiny_retimed(tmp_path, layout):
     T_base = np.linalg.inv(bases["right"])
     n = 3000
     t = np.arange(n) * 1e-3
-    z = np.where(t < 1.0, 0.06 * (1 - (3 * t ** 2 - 2 * t ** 3)), np.where(t < 1.5, 0.0, 0.06 * np.clip(t - 1.5, 0, 1.5) / 1.5))
+    z = np.where(
+        t < 1.0, 0.06 * (1 - (3 * t**2 - 2 * t**3)), np.where(t < 1.5, 0.0, 0.06 * np.clip(t - 1.5, 0, 1.5) / 1.5)
+    )
     q_right, q = [], Q_HOME
     for zi in z:
         T[:3, 3] = end + [0, 0, zi]

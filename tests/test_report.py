@@ -27,31 +27,73 @@ def _summary() -> dict:
              "peak_error_n": 0.1}
     scores = {"accuracy": 90.0, "edit": 80.0, "f1@10": 85.0, "f1@25": 80.0, "f1@50": 70.0,
               "per_class_f1": [90.0] * 5, "confusion": np.eye(5).tolist()}
-    return {"seed": 0, "wall_time_s": 1.0, "headline": {"wrench F-NRMSE": "0.100"}, "commands": ["tacumi-transfer demo"],
-            "stages": {
-                "calibrate_tracker": {"residual_rms_mm": 0.3, "residual_rms_deg": 0.05, "X_error_mm": 0.2,
-                                      "X_error_deg": 0.02, "Y_error_mm": 0.3, "Y_error_deg": 0.03},
-                "calibrate_pivot": {"residual_rms_mm": 0.4, "tcp_error_mm": 0.2},
-                "calibrate_ft": {"mass_kg": 0.8, "mass_error_pct": 0.1, "com_error_mm": 0.1, "force_bias_error_n": 0.01},
-                "compare": {"calibrated": {"overall": skill, "verdicts": {"match": 1}, "skills": [skill],
-                                           "skill_force_nrmse": {"median": 0.1, "duration_weighted": 0.1},
-                                           "floor": {"per_skill": {"0": 0.05}}},
-                            "injected": {"overall": skill, "verdicts": {"match": 1}, "skills": [skill],
-                                         "error": {"deg": 5},
-                                         "rise": {"nrmse_ratio": dict.fromkeys(("fx", "fy", "fz", "tx", "ty", "tz"), 1.5),
-                                                  "frame_fit_change": {"rotation_deg": [0, 0, -5],
-                                                                       "offset_mm": [-10, 0, 0]}}},
-                            "floor": {"overall": skill}},
-                "segmentation": {"train_episodes": 4, "test_episodes": 1, "cross_episodes": 1, "epochs": 2,
-                                 "rows": [{"modalities": "all four", "arch": "bilstm", "hand": scores,
-                                           "robot": scores, "paper": [0.94, 0.91]}],
-                                 "grid": {"train_episodes": 4, "val_episodes": 1, "test_episodes": 1,
-                                          "cross_episodes": 1, "epochs": 2, "seeds": [0, 1],
-                                          "majority_baseline": {"hand": 60.0, "robot": 62.0},
-                                          "rows": [{"modalities": "all four", "arch": "bilstm", "features": [],
-                                                    "ft_mode": "raw", "paper": [0.9402, 0.9104],
-                                                    "hand": {"accuracy": {"mean": 93.25, "sd": 0.14}},
-                                                    "robot": {"accuracy": {"mean": 91.2, "sd": 2.4}}}]}}}}
+    return {
+        "seed": 0,
+        "wall_time_s": 1.0,
+        "headline": {"wrench F-NRMSE": "0.100"},
+        "commands": ["tacumi-transfer demo"],
+        "stages": {
+            "calibrate_tracker": {
+                "residual_rms_mm": 0.3,
+                "residual_rms_deg": 0.05,
+                "X_error_mm": 0.2,
+                "X_error_deg": 0.02,
+                "Y_error_mm": 0.3,
+                "Y_error_deg": 0.03,
+            },
+            "calibrate_pivot": {"residual_rms_mm": 0.4, "tcp_error_mm": 0.2},
+            "calibrate_ft": {"mass_kg": 0.8, "mass_error_pct": 0.1, "com_error_mm": 0.1, "force_bias_error_n": 0.01},
+            "compare": {
+                "calibrated": {
+                    "overall": skill,
+                    "verdicts": {"match": 1},
+                    "skills": [skill],
+                    "skill_force_nrmse": {"median": 0.1, "duration_weighted": 0.1},
+                    "floor": {"per_skill": {"0": 0.05}},
+                },
+                "injected": {
+                    "overall": skill,
+                    "verdicts": {"match": 1},
+                    "skills": [skill],
+                    "error": {"deg": 5},
+                    "rise": {
+                        "nrmse_ratio": dict.fromkeys(("fx", "fy", "fz", "tx", "ty", "tz"), 1.5),
+                        "frame_fit_change": {"rotation_deg": [0, 0, -5], "offset_mm": [-10, 0, 0]},
+                    },
+                },
+                "floor": {"overall": skill},
+            },
+            "segmentation": {
+                "train_episodes": 4,
+                "test_episodes": 1,
+                "cross_episodes": 1,
+                "epochs": 2,
+                "rows": [
+                    {"modalities": "all four", "arch": "bilstm", "hand": scores, "robot": scores, "paper": [0.94, 0.91]}
+                ],
+                "grid": {
+                    "train_episodes": 4,
+                    "val_episodes": 1,
+                    "test_episodes": 1,
+                    "cross_episodes": 1,
+                    "epochs": 2,
+                    "seeds": [0, 1],
+                    "majority_baseline": {"hand": 60.0, "robot": 62.0},
+                    "rows": [
+                        {
+                            "modalities": "all four",
+                            "arch": "bilstm",
+                            "features": [],
+                            "ft_mode": "raw",
+                            "paper": [0.9402, 0.9104],
+                            "hand": {"accuracy": {"mean": 93.25, "sd": 0.14}},
+                            "robot": {"accuracy": {"mean": 91.2, "sd": 2.4}},
+                        }
+                    ],
+                },
+            },
+        },
+    }
 
 
 def _dataset_transfer() -> dict:

@@ -8,9 +8,9 @@ import ruckig
 
 from tacumi_transfer.conventions import EVENT_CLASSES
 from tacumi_transfer.episode import Labels
-from tacumi_transfer.robots import load_robot
 from tacumi_transfer.retiming import CloudApiRefused, RetimeOptions, check_limits, retime, skill_spans, state_to_state
 from tacumi_transfer.retiming.guard import checked_calculate, checked_update, franka_input
+from tacumi_transfer.robots import load_robot
 
 Q_HOME = load_robot("panda").q_home
 

@@ -207,7 +207,7 @@ def test_training_is_reproducible_for_a_seed():
     cfg = FeatureConfig(modalities=("ft",))
     a, _ = train_segmenter(train, [], cfg, TrainConfig(arch="tcn", epochs=2, seed=4), progress=False)
     b, _ = train_segmenter(train, [], cfg, TrainConfig(arch="tcn", epochs=2, seed=4), progress=False)
-    for (ka, va), (kb, vb) in zip(a.model.state_dict().items(), b.model.state_dict().items()):
+    for (ka, va), (_, vb) in zip(a.model.state_dict().items(), b.model.state_dict().items(), strict=True):
         assert torch.equal(va, vb), ka
 
 
@@ -322,7 +322,7 @@ def test_whole_sequence_training_is_reproducible_and_predicts_every_frame():
     assert tc.full_sequence and tc.pace_range is not None
     a, _ = train_segmenter(train, [], cfg, tc, progress=False)
     b, _ = train_segmenter(train, [], cfg, tc, progress=False)
-    for (ka, va), (kb, vb) in zip(a.model.state_dict().items(), b.model.state_dict().items()):
+    for (ka, va), (_, vb) in zip(a.model.state_dict().items(), b.model.state_dict().items(), strict=True):
         assert torch.equal(va, vb), ka
     labels, probs = a.predict(train[0].features[:137])
     assert labels.shape == (137,) and probs.shape == (137, 5)
@@ -365,10 +365,10 @@ def test_viterbi_finds_the_exhaustive_optimum_of_the_penalised_path_score():
         p = rng.dirichlet(np.ones(3), size=6)
         penalty = float(rng.uniform(0, 3))
 
-        def score(path):
-            if any(not allowed[a, b] for a, b in zip(path[:-1], path[1:])):
+        def score(path, p=p, penalty=penalty):
+            if any(not allowed[a, b] for a, b in zip(path[:-1], path[1:], strict=True)):
                 return -np.inf
-            changes = sum(a != b for a, b in zip(path[:-1], path[1:]))
+            changes = sum(a != b for a, b in zip(path[:-1], path[1:], strict=True))
             return np.log(p[np.arange(6), list(path)]).sum() - penalty * changes
 
         best = max(itertools.product(range(3), repeat=6), key=score)

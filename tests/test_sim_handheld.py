@@ -55,7 +55,7 @@ def test_episode_lasts_about_a_minute_and_visits_every_class(ep):
 def test_grasp_labels_only_while_the_finger_constraint_holds(ep):
     gt = ep.ground_truth["physics"]
     bins = _bins(gt["time"], ep.labels.frame_timestamps, 1000 / 60)
-    for label, sel in zip(ep.labels.frame_class_ids, bins):
+    for label, sel in zip(ep.labels.frame_class_ids, bins, strict=True):
         held = gt["left_grasped"][sel].mean() if sel.any() else 0.0
         assert (held >= 0.5) == (label in GRASPING), (label, held)
 
@@ -98,7 +98,7 @@ def test_no_class_run_inside_a_grasp_is_shorter_than_the_annotators_dwell(ep):
     assert min_frames == 5  # 0.3 s at 16.67 Hz
     ids = np.asarray(ep.labels.frame_class_ids)
     labels, starts, ends = segments(list(ids))
-    for k, (c, a, b) in enumerate(zip(labels, starts, ends)):
+    for k, (c, a, b) in enumerate(zip(labels, starts, ends, strict=True)):
         inside = 0 < k < len(labels) - 1 and labels[k - 1] in GRASPING and labels[k + 1] in GRASPING
         if c in GRASPING and inside:
             assert b - a >= min_frames, (EVENT_CLASSES[c], a, b)
@@ -272,15 +272,15 @@ def _true_rig(ep, latency=False):
 
 def _demo_wrench_error(episode_file, ep, **options):
     """Per-axis RMSE (N, Nm) of the mapped demo wrench against the physics, both low-passed at 4 Hz."""
-    from tacumi_transfer.wrench import map_wrench
-    from tacumi_transfer.sync.resample import zero_phase_lowpass as lowpass
     from tacumi_transfer.compare.demo_wrench import DemoWrenchOptions, mapped_demo_wrench
+    from tacumi_transfer.sync.resample import zero_phase_lowpass as lowpass
+    from tacumi_transfer.wrench import map_wrench
 
     demo = mapped_demo_wrench(episode_file, _true_rig(ep), DemoWrenchOptions(**options))
     gt = ep.ground_truth["physics"]
     T_tcp_R = default_gripper().T("tcp", "handle")
     truth = []
-    for T, w in zip(matrix_from_xyzquat(gt["tcp_right"]), gt["right_wrench_world"]):
+    for T, w in zip(matrix_from_xyzquat(gt["tcp_right"]), gt["right_wrench_world"], strict=True):
         X = np.eye(4)
         X[:3, 3] = T[:3, 3]  # world axes at the TCP: the frame the physics wrench is given in
         truth.append(map_wrench(np.linalg.inv(T @ T_tcp_R) @ X, -w))

@@ -8,8 +8,17 @@ from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from tacumi_transfer.episode import open_episode, validate_episode, write_episode
-from tacumi_transfer.sync import (bin_mean, bin_mean_gain, common_clock, estimate_clock_offset, interpolate_poses,
-                                  lowpass_then_sample, majority_labels, nearest_previous, synchronise)
+from tacumi_transfer.sync import (
+    bin_mean,
+    bin_mean_gain,
+    common_clock,
+    estimate_clock_offset,
+    interpolate_poses,
+    lowpass_then_sample,
+    majority_labels,
+    nearest_previous,
+    synchronise,
+)
 from tacumi_transfer.sync.resample import lowpass_sos
 
 RATE_IN, RATE_OUT = 1000.0, 1000.0 / 60.0

@@ -44,7 +44,7 @@ def test_the_same_scripted_grasp_and_clip_sequence_gives_the_same_events_by_hand
 
 def test_the_clip_captures_when_the_jaw_reaches_the_slot_in_both_embodiments(by_hand_and_by_robot, layout):
     slot = layout.clips[0].slot_point(layout.slot_height)
-    for name, (script, world, recorder) in by_hand_and_by_robot.items():
+    for name, (_, world, recorder) in by_hand_and_by_robot.items():
         t_clip = world.clipped[0]
         i = int(np.argmin(np.abs(np.asarray(recorder.physics.time) - t_clip)))
         tcp = recorder.physics.tcp["left"][i][:3, 3]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import datetime as _dt
 import os
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import numpy as np
 import yaml
@@ -33,7 +33,7 @@ def _rigid(value: Matrix4) -> Matrix4:
 
 
 class _Common(BaseModel):
-    date: str = Field(default_factory=lambda: _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+    date: str = Field(default_factory=lambda: _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"))
     source_files: list[str] = []
     n_samples: int
     n_inliers: int
@@ -83,7 +83,7 @@ class BoardCalibration(_Common):
     _check = field_validator("T_vive_world")(_rigid)
 
 
-AnyCalibration = Annotated[Union[TrackerCalibration, PivotCalibration, FtCalibration, BoardCalibration],
+AnyCalibration = Annotated[TrackerCalibration | PivotCalibration | FtCalibration | BoardCalibration,
                            Field(discriminator="kind")]
 
 

@@ -9,7 +9,8 @@ and ``Y = T_base_world`` (the tracking system's world in the robot base).
    rescaled to det +1 and projected onto SO(3). Translations then solve
    ``R_A t_X - t_Y = R_Y t_B - t_A`` by linear least squares.
 2. Nonlinear least squares on SE(3) (``scipy.optimize.least_squares``, soft-L1
-   loss) over all pairs, then a final plain least-squares fit on the inliers, with ``X = X0 exp(dx)``, ``Y = Y0 exp(dy)``. Each pair
+   loss) over all pairs, then a final plain least-squares fit on the inliers, with
+   ``X = X0 exp(dx)``, ``Y = Y0 exp(dy)``. Each pair
    contributes the rotation error ``log3(R_YB^T R_AX) / sigma_rot`` and the
    tracker-position error ``(t_AX - t_YB) / sigma_trans``.
 3. Outlier rejection: pairs whose error exceeds ``outlier_factor`` x the median
@@ -103,14 +104,14 @@ def closed_form(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Kronecker-product solution of ``A_i X = Y B_i`` (see module docstring)."""
     I3 = np.eye(3)
     M = np.concatenate([np.hstack([np.kron(I3, a[:3, :3]), -np.kron(b[:3, :3].T, I3)])
-                        for a, b in zip(A, B)])
+                        for a, b in zip(A, B, strict=True)])
     v = np.linalg.svd(M)[2][-1]
     Rx, Ry = v[:9].reshape(3, 3, order="F"), v[9:].reshape(3, 3, order="F")
     det = np.linalg.det(Rx)
     scale = np.sign(det) / abs(det) ** (1 / 3)
     Rx, Ry = project_to_so3(Rx * scale), project_to_so3(Ry * scale)
     lhs = np.concatenate([np.hstack([a[:3, :3], -I3]) for a in A])
-    rhs = np.concatenate([Ry @ b[:3, 3] - a[:3, 3] for a, b in zip(A, B)])
+    rhs = np.concatenate([Ry @ b[:3, 3] - a[:3, 3] for a, b in zip(A, B, strict=True)])
     t = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
     return homogeneous(Rx, t[:3]), homogeneous(Ry, t[3:])
 
@@ -119,7 +120,7 @@ def pair_residuals(A: np.ndarray, B: np.ndarray, X: np.ndarray, Y: np.ndarray) -
     """Per pair: rotation vector of ``R_YB^T R_AX`` (rad, (N, 3)) and ``t_AX - t_YB`` (m, (N, 3))."""
     AX = A @ X
     YB = Y @ B
-    rot = np.stack([pin.log3(project_to_so3(yb[:3, :3].T @ ax[:3, :3])) for ax, yb in zip(AX, YB)])
+    rot = np.stack([pin.log3(project_to_so3(yb[:3, :3].T @ ax[:3, :3])) for ax, yb in zip(AX, YB, strict=True)])
     return rot, AX[:, :3, 3] - YB[:, :3, 3]
 
 

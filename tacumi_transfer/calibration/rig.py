@@ -50,7 +50,7 @@ class RigCalibration:
 
     @classmethod
     def from_calibrations(cls, trackers: list[TrackerCalibration], board: BoardCalibration,
-                          ft: FtCalibration | None = None) -> "RigCalibration":
+                          ft: FtCalibration | None = None) -> RigCalibration:
         T_tracker_tcp: dict[str, np.ndarray] = {}
         for cal in sorted(trackers, key=lambda c: c.hand is not None):  # hand-specific files win
             for hand in (HANDS if cal.hand is None else (cal.hand,)):
@@ -60,7 +60,7 @@ class RigCalibration:
 
     @classmethod
     def from_files(cls, paths: list[str | os.PathLike] | None, *, need: tuple[str, ...] = ("tracker", "board"),
-                   stage: str = "this stage") -> "RigCalibration":
+                   stage: str = "this stage") -> RigCalibration:
         """The rig from calibration YAML files; exactly the kinds in ``need`` are used (others refused)."""
         found: dict[str, list] = {}
         for path in paths or []:
@@ -83,20 +83,20 @@ class RigCalibration:
 
     # --- variants -----------------------------------------------------------------------------
 
-    def with_latency(self, latency_s: dict[str, float]) -> "RigCalibration":
+    def with_latency(self, latency_s: dict[str, float]) -> RigCalibration:
         return replace(self, latency_s={**self.latency_s, **{h: float(v) for h, v in latency_s.items()}})
 
-    def with_mount_error(self, T_G_Gwrong: np.ndarray) -> "RigCalibration":
+    def with_mount_error(self, T_G_Gwrong: np.ndarray) -> RigCalibration:
         """The rig as believed with the F/T sensor frame off by ``T_G_Gwrong`` (an injected error)."""
         return replace(self, T_R_G=self.T_R_G @ T_G_Gwrong, T_tcp_G=self.T_tcp_G @ T_G_Gwrong)
 
-    def with_payload_mass_scale(self, scale: float) -> "RigCalibration":
+    def with_payload_mass_scale(self, scale: float) -> RigCalibration:
         """The rig as believed with the F/T payload's mass ``scale`` times the calibrated one (an injected error;
         the centre of mass kept)."""
         payload = self.require_payload()
         return replace(self, payload=replace(payload, mass=float(payload.mass) * scale))
 
-    def with_mount_correction(self, T_Gbelieved_Gtrue: np.ndarray) -> "RigCalibration":
+    def with_mount_correction(self, T_Gbelieved_Gtrue: np.ndarray) -> RigCalibration:
         """Apply an estimated correction of the sensor mount (:mod:`tacumi_transfer.compare.mount`)."""
         return self.with_mount_error(T_Gbelieved_Gtrue)
 

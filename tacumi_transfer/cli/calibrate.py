@@ -29,8 +29,11 @@ def cmd_calibrate(args) -> int:
     else:
         print(f"F/T payload from {cal.n_samples} orientations (condition number {cal.condition_number:.1f}): "
               f"residual RMS {cal.residual_rms_force_n:.4f} N, {cal.residual_rms_torque_nm:.5f} Nm")
-        print(f"mass {cal.mass:.4f} kg, com {np.round(np.array(cal.com) * 1e3, 2).tolist()} mm, "
-              f"force bias {np.round(cal.force_bias, 4).tolist()} N, torque bias {np.round(cal.torque_bias, 5).tolist()} Nm")
+        print(
+            f"mass {cal.mass:.4f} kg, com {np.round(np.array(cal.com) * 1e3, 2).tolist()} mm, "
+            f"force bias {np.round(cal.force_bias, 4).tolist()} N, "
+            f"torque bias {np.round(cal.torque_bias, 5).tolist()} Nm"
+        )
     if args.out:
         print(f"wrote {args.out}")
     return EXIT_OK

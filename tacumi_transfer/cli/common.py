@@ -96,8 +96,15 @@ def run_dataset(stage: str, template, source: str, args) -> int:
     from ..pipeline.batch import run_batch
 
     out = dataset_out(args, stage, source)
-    report = run_batch(stage, template, episode_paths(source), out, workers=getattr(args, "workers", 1), progress=not args.json,
-                       ray=getattr(args, "ray", None))
+    report = run_batch(
+        stage,
+        template,
+        episode_paths(source),
+        out,
+        workers=getattr(args, "workers", 1),
+        progress=not args.json,
+        ray=getattr(args, "ray", None),
+    )
     return finish_batch(report, args, out)
 
 

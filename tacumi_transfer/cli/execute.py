@@ -27,15 +27,24 @@ def cmd_execute(args) -> int:
         summary = {"dry_run": True, "preflight": "passed", "arm": plan.arm, "robot": plan.robot,
                    "commands": len(plan.q), "duration_s": len(plan.q) * 1e-3,
                    "start_gap_rad": float(abs(info.q - plan.q[0]).max())}
-        print_json(summary) if args.json else print(f"pre-flight passed: {len(plan.q)} commands "
-                                                     f"({len(plan.q) * 1e-3:.3f} s) for the {plan.arm} arm; nothing sent")
+        print_json(summary) if args.json else print(
+            f"pre-flight passed: {len(plan.q)} commands "
+            f"({len(plan.q) * 1e-3:.3f} s) for the {plan.arm} arm; nothing sent"
+        )
         return EXIT_OK
     try:
-        result = execute(plan, client, robot_ip=args.robot_ip, start_tolerance_rad=args.start_tolerance_rad,
-                         progress=not args.json,
-                         on_start=lambda: note(f"pre-flight passed; streaming {len(plan.q)} commands "
-                                               f"({len(plan.q) * 1e-3:.3f} s) to the {plan.arm} arm at {args.robot_ip}; "
-                                               "Ctrl-C stops the arm"))
+        result = execute(
+            plan,
+            client,
+            robot_ip=args.robot_ip,
+            start_tolerance_rad=args.start_tolerance_rad,
+            progress=not args.json,
+            on_start=lambda: note(
+                f"pre-flight passed; streaming {len(plan.q)} commands "
+                f"({len(plan.q) * 1e-3:.3f} s) to the {plan.arm} arm at {args.robot_ip}; "
+                "Ctrl-C stops the arm"
+            ),
+        )
     except KeyboardInterrupt as exc:
         result = getattr(exc, "result", None)
         if result is not None and result.record.commands_sent:
@@ -68,7 +77,9 @@ def register(sub) -> None:
     p.add_argument("--start-tolerance-rad", type=number(0, 1, lo_open=True), default=0.05,
                    help="largest joint gap between the robot and the trajectory's start (default 0.05 rad)")
     p.add_argument("--dry-run", action="store_true", help="connect, read the robot and run the pre-flight; no motion")
-    p.add_argument("--realtime", action="store_true", help="require a real-time kernel (libfranka kEnforce; real robots)")
+    p.add_argument(
+        "--realtime", action="store_true", help="require a real-time kernel (libfranka kEnforce; real robots)"
+    )
     p.add_argument("--out", type=out_file, help="executed robot episode (.h5)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_execute)

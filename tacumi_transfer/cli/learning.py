@@ -27,7 +27,10 @@ def cmd_metrics(args) -> int:
     if args.json:
         print_json(result)
     else:
-        print(f"{scores.episodes} episodes, {scores.frames} frames; background: {', '.join(args.background or []) or 'none'}")
+        print(
+            f"{scores.episodes} episodes, {scores.frames} frames; "
+            f"background: {', '.join(args.background or []) or 'none'}"
+        )
         busy = "n/a" if scores.non_idle_accuracy is None else f"{scores.non_idle_accuracy:.2f}"
         print(f"accuracy {scores.accuracy:.2f} (non-idle {busy})  edit {scores.edit:.2f}  F1@10 {scores.f1[0.1]:.2f}  "
               f"F1@25 {scores.f1[0.25]:.2f}  F1@50 {scores.f1[0.5]:.2f}  boundary F1 {scores.boundary_f1:.2f}")
@@ -192,11 +195,18 @@ def register(sub) -> None:
     def feature_args(q):
         q.add_argument("--modalities", default="camera,tactile,ft,pose",
                        help="comma-separated subset of camera,tactile,ft,pose (default all)")
-        q.add_argument("--image-size", type=number(16, 1024, integer=True), default=64, help="encoder input size in px (paper: 224)")
+        q.add_argument(
+            "--image-size",
+            type=number(16, 1024, integer=True),
+            default=64,
+            help="encoder input size in px (paper: 224)",
+        )
         q.add_argument("--tactile-weights", help="local ResNet-50 weights file (nothing is downloaded)")
         q.add_argument("--camera-weights", help="local ResNet-18 weights file (nothing is downloaded)")
         q.add_argument("--cache", help="feature cache folder (default DATASET/.features)")
-        q.add_argument("--trigger-model", help="trigger-artefact checkpoint for F/T filtering (default: labelled triggers)")
+        q.add_argument(
+            "--trigger-model", help="trigger-artefact checkpoint for F/T filtering (default: labelled triggers)"
+        )
 
     p = sub.add_parser("train", help="train a segmenter on a dataset's train split (early stopping on val)")
     p.add_argument("dataset", help="dataset folder with manifest.yaml")

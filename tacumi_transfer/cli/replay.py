@@ -146,7 +146,9 @@ def cmd_compare(args) -> int:
                   f"{fl['skills_above_floor']}/{len(r.skills)}")
         rise = r.extra.get("rise")
         if rise:
-            print("  rise over the calibrated run: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items()))
+            print(
+                "  rise over the calibrated run: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items())
+            )
     print(f"{'#':>3} {'skill':20s} {'demo s':>13} {'F nrmse':>8} {'T nrmse':>8} {'r(fx,fy,fz)':>20} "
           f"{'peak demo':>9} {'peak sim':>8}  verdict")
     for s in results["calibrated"].skills:
@@ -185,9 +187,11 @@ def _compare_dataset(args) -> int:
         lines.append(f"{name}: verdicts {block['verdicts']}; force NRMSE {f['mean']:.3f} +- {sd} (median "
                      f"{f['median']:.3f}); task events re-enacted {ev['re_enacted']}/{ev['total']}")
         if est is not None:
-            lines.append(f"  pooled mount correction ({est['demos_pooled']} demos): rotation "
-                         f"[{components_text(est['rotation_deg'])}] deg, offset [{components_text(est['offset_mm'])}] mm "
-                         f"({est['note']})")
+            lines.append(
+                f"  pooled mount correction ({est['demos_pooled']} demos): rotation "
+                f"[{components_text(est['rotation_deg'])}] deg, offset [{components_text(est['offset_mm'])}] mm "
+                f"({est['note']})"
+            )
     return finish_batch(report, args, out, lines)
 
 
@@ -270,7 +274,9 @@ def register(sub) -> None:
 
     p = sub.add_parser("view", help="3-D replay in meshcat: simulated robots, demo TCP path, ghost gripper")
     p.add_argument("episode", help="replayed (or teleop) robot episode")
-    p.add_argument("--export", metavar="FILE", type=out_file, help="write a static HTML animation instead of serving live")
+    p.add_argument(
+        "--export", metavar="FILE", type=out_file, help="write a static HTML animation instead of serving live"
+    )
     p.add_argument("--fps", type=number(0.1, 120.0), default=10.0, help="animation frames per second (default 10)")
     p.add_argument("--frames", type=number(2, 100000, integer=True), default=150,
                    help="at most this many frames (default 150)")

@@ -65,7 +65,12 @@ def register(sub) -> None:
     p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0)
     p.add_argument("--full", action="store_true",
                    help="paper-scale dataset: 28 handheld demos (about 30k frames), 6 teleop demos, 4 models")
-    p.add_argument("--workers", type=number(1, 256, integer=True), default=None, help="processes for demo synthesis (default: up to 2)")
+    p.add_argument(
+        "--workers",
+        type=number(1, 256, integer=True),
+        default=None,
+        help="processes for demo synthesis (default: up to 2)",
+    )
     p.add_argument("--grid", action="store_true",
                    help="segmentation: train the paper's six modality sets, not only 'all four', so the report "
                         "carries the whole of Tables I and II (with --full: 73 min in all on 2 cores, 27 more)")

@@ -31,11 +31,11 @@ from ..sync.resample import zero_phase_lowpass
 from ..wrench import map_wrench
 from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
 from .embodiment import LimitCheck, embodiment_limits, limits_reason, mark_limited_skills, outside_limits
+from .ensemble import GRID_HZ, EnsembleTest, SkillTrace, ensemble_test
 from .events import EventCheck, ExpectedEvent, check_events, demo_events, first_failure, stopped_at
 from .frame_fit import FrameFit, fit_frame_error
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
 from .mount import MountEstimate, MountOptions, MountSamples, estimate_mount, mount_samples
-from .ensemble import GRID_HZ, EnsembleTest, SkillTrace, ensemble_test
 from .verdict import EnsembleVerdictOptions, TransferVerdict, ensemble_verdict, mark_dependent_skills
 
 
@@ -180,7 +180,8 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
 
 
 def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: str = "z") -> np.ndarray:
-    """``T_G_Gwrong``: a sensor-frame calibration error, ``yaw_deg`` about the sensor's ``axis``, ``offset_m`` along x."""
+    """``T_G_Gwrong``: a sensor-frame calibration error, ``yaw_deg`` about the sensor's ``axis``, ``offset_m``
+    along x."""
     from scipy.spatial.transform import Rotation
 
     E = np.eye(4)
@@ -388,14 +389,14 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
             continue
         keep = np.ones(len(grid), dtype=bool)
         rows = []
-        for r, w in zip(robot, robot_f):
+        for r, w in zip(robot, robot_f, strict=True):
             k = np.searchsorted(r.demo_time, grid)
             keep &= k < len(r.demo_time)
             k = np.minimum(k, len(r.demo_time) - 1)
             if r.unmapped is not None:
                 keep &= ~r.unmapped[k]
             rows.append(w[k])
-        for d, w in zip(reference, ref_f):
+        for d, w in zip(reference, ref_f, strict=True):
             k = np.clip(np.searchsorted(d.time, grid), 0, len(d.time) - 1)
             keep &= ~d.excluded[k] & (grid >= d.time[0]) & (grid <= d.time[-1])
             rows.append(np.stack([np.interp(grid, d.time, w[:, a]) for a in range(6)], axis=1))
@@ -511,6 +512,11 @@ def sensitivity(calibrated: WrenchComparison, injected: WrenchComparison) -> dic
            "torque_nrmse_ratio": injected.overall.torque_nrmse / max(calibrated.overall.torque_nrmse, 1e-12)}
     if calibrated.frame_fit is not None and injected.frame_fit is not None:
         out["frame_fit_change"] = {
-            "rotation_deg": [b - a for a, b in zip(calibrated.frame_fit.rotation_deg, injected.frame_fit.rotation_deg)],
-            "offset_mm": [b - a for a, b in zip(calibrated.frame_fit.offset_mm, injected.frame_fit.offset_mm)]}
+            "rotation_deg": [
+                b - a for a, b in zip(calibrated.frame_fit.rotation_deg, injected.frame_fit.rotation_deg, strict=True)
+            ],
+            "offset_mm": [
+                b - a for a, b in zip(calibrated.frame_fit.offset_mm, injected.frame_fit.offset_mm, strict=True)
+            ],
+        }
     return out

@@ -73,7 +73,7 @@ def demo_events(frame_t: np.ndarray, class_ids: np.ndarray, triggers: dict) -> l
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     frame_t = np.asarray(frame_t, dtype=float)
     period = float(np.median(np.diff(frame_t))) if len(frame_t) > 1 else 0.0
-    for a, b in zip(starts, ends):
+    for a, b in zip(starts, ends, strict=True):
         t_grasp = float(frame_t[a])
         t_release = float(frame_t[b]) if b < len(frame_t) else float(frame_t[-1] + period)
         out.append(ExpectedEvent("grasp", "left", t_grasp))

@@ -20,7 +20,7 @@ def free_windows(t: np.ndarray, free: np.ndarray, *, window_s: float = 1.0,
     """Index arrays of the windows (at most ``window_s`` long) that tile each free run, guards removed."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], free.astype(int), [0]])))
     out = []
-    for s, e in zip(edges[::2], edges[1::2]):
+    for s, e in zip(edges[::2], edges[1::2], strict=True):
         inner = np.flatnonzero((t >= t[s] + guard_s) & (t < t[e - 1] - guard_s))
         if len(inner) < 3:
             continue

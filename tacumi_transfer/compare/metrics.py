@@ -112,6 +112,6 @@ def compare_skill(index: int, class_name: str, demo_start: float, demo_end: floa
     f_n = float(np.sqrt(np.mean(np.sum(err[:, :3] ** 2, axis=1))) / ranges[6])
     t_n = float(np.sqrt(np.mean(np.sum(err[:, 3:] ** 2, axis=1))) / ranges[7])
     return SkillComparison(index, class_name, demo_start, demo_end, len(demo),
-                           dict(zip(AXES, rmse.tolist())), dict(zip(AXES, nrmse.tolist())),
+                           dict(zip(AXES, rmse.tolist(), strict=True)), dict(zip(AXES, nrmse.tolist(), strict=True)),
                            {a: _pearson(demo[:, i], replay[:, i]) for i, a in enumerate(AXES)},
                            peak_d, peak_r, verdict(f_n, peak_d, peak_r, thresholds), f_n, t_n)

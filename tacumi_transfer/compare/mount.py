@@ -79,7 +79,7 @@ class MountSamples:
                 & (np.abs(n_d - n_r) <= options.magnitude_tolerance * np.maximum(n_d, n_r)))
 
     @staticmethod
-    def concatenate(parts: list["MountSamples"]) -> "MountSamples":
+    def concatenate(parts: list[MountSamples]) -> MountSamples:
         offset, times = 0.0, []
         for p in parts:
             times.append(p.time - p.time.min() + offset)
@@ -219,10 +219,10 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     note = (f"{n} usable samples in {len(ids)} blocks" +
             (f"; not identifiable: {', '.join(bad)} (95 % interval wider than {options.max_ci_deg:g} deg / "
              f"{options.max_ci_mm:g} mm)" if bad else ""))
-    return MountEstimate([float(v) if ok else None for v, ok in zip(rot, ok_rot)],
-                         [float(v) if ok else None for v, ok in zip(off, ok_off)],
-                         [[float(a), float(b)] for a, b in zip(lo[:3], hi[:3])],
-                         [[float(a), float(b)] for a, b in zip(lo[3:], hi[3:])],
+    return MountEstimate([float(v) if ok else None for v, ok in zip(rot, ok_rot, strict=True)],
+                         [float(v) if ok else None for v, ok in zip(off, ok_off, strict=True)],
+                         [[float(a), float(b)] for a, b in zip(lo[:3], hi[:3], strict=True)],
+                         [[float(a), float(b)] for a, b in zip(lo[3:], hi[3:], strict=True)],
                          n, not bad, note, rot.tolist(), off.tolist())
 
 

@@ -27,7 +27,7 @@ def plot_comparison(results: dict, out_dir: Path) -> list[Path]:
     cal = results["calibrated"]
     colours = {"match": "#d8f0d8", "marginal": "#f7ecc8", "mismatch": "#f5d0d0"}
     fig, axes = plt.subplots(6, 1, figsize=(12, 11), sharex=True)
-    for i, (ax, name) in enumerate(zip(axes, AXES)):
+    for i, (ax, name) in enumerate(zip(axes, AXES, strict=True)):
         for s in cal.skills:
             ax.axvspan(s.demo_start, s.demo_end, color=colours[s.verdict], lw=0)
         ax.plot(cal.demo_time, cal.demo[:, i], ".", ms=1.5, color="k", label="demo (mapped to {R})")

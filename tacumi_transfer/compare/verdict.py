@@ -33,6 +33,7 @@ import numpy as np
 from .events import EventCheck, first_failure
 from .metrics import SkillComparison
 
+
 class Overall(StrEnum):
     TRANSFERS = "transfers"
     MARGINAL = "marginal"
@@ -71,7 +72,7 @@ def mount_fault(estimate, options: EnsembleVerdictOptions = EnsembleVerdictOptio
                                           options.mount_rotation_tol_deg, "deg"),
                                          ("offset", estimate.offset_mm, estimate.offset_ci_mm,
                                           options.mount_offset_tol_mm, "mm")):
-        for axis, v, ci in zip("xyz", values, cis):
+        for axis, v, ci in zip("xyz", values, cis, strict=True):
             if v is not None and ci[0] is not None and (ci[0] > tol or ci[1] < -tol):
                 parts.append(f"{what} {'about' if what == 'rotation' else 'along'} {axis} {v:+.2f} {unit} "
                              f"(95 % interval {ci[0]:+.2f} to {ci[1]:+.2f})")
@@ -91,7 +92,7 @@ def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
     for c in (c for c in checks if c.failed):
         first.append((c.demo_t, "event", f"{c.hand} {c.kind} at demo {c.demo_t:.2f} s: "
                                          f"{c.status.replace('_', ' ')} ({c.note})"))
-    for r, t in zip(reflexes or [], reflex_demo_t or []):
+    for r, t in zip(reflexes or [], reflex_demo_t or [], strict=True):
         first.append((t - 1e-6, "reflex", f"Franka's collision reflex: the {r.arm} arm's external {r.quantity} "
                                           f"reached {r.value:+.1f} (threshold {r.threshold:g}) at robot "
                                           f"{r.time:.2f} s, demo {t:.2f} s; a real arm stops there, the replay did"))

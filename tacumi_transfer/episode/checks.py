@@ -186,8 +186,12 @@ def check_labels(ts: np.ndarray, ids: np.ndarray, segments, triggers: dict, *, f
         for i, item in enumerate(items):
             start, end, ident = item
             if not (np.isfinite(start) and np.isfinite(end)) or end <= start:
-                raise InputError(f"interval [{start}, {end}] s is not finite or does not end after it starts", file=file,
-                                 stream=where, index=i)
+                raise InputError(
+                    f"interval [{start}, {end}] s is not finite or does not end after it starts",
+                    file=file,
+                    stream=where,
+                    index=i,
+                )
             if not 0 <= ident < n_ids:
                 raise InputError(f"id {ident} is not one of 0-{n_ids - 1}", file=file, stream=where, index=i)
 

@@ -12,18 +12,18 @@ import contextlib
 import dataclasses
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator, Union
+from typing import Any
 
 import h5py
 import numpy as np
 
 from .._atomic import atomic_path
 from ..errors import InputError
-from .model import Episode, EpisodeMetadata, FrameSource, Labels, Segment, Stream, TriggerInterval
-from .schema import (FORMAT_NAME, SCHEMA_VERSION, SEGMENT_DTYPE, STREAM_SPECS, TRIGGER_DTYPE,
-                     StreamSpec)
 from .checks import check_labels
+from .model import Episode, EpisodeMetadata, FrameSource, Labels, Segment, Stream, TriggerInterval
+from .schema import FORMAT_NAME, SCHEMA_VERSION, SEGMENT_DTYPE, STREAM_SPECS, TRIGGER_DTYPE, StreamSpec
 from .stages import parse_stage
 
 _METADATA_FIELDS = ("platform", "task", "operator", "calibration_ref", "episode_id")
@@ -202,7 +202,7 @@ class EpisodeFile:
     def close(self) -> None:
         self._h5.close()
 
-    def __enter__(self) -> "EpisodeFile":
+    def __enter__(self) -> EpisodeFile:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -224,7 +224,9 @@ class EpisodeFile:
             stage = parse_stage(_json_attr(attrs, "stage", self.path, None), file=str(self.path))
             self._metadata = EpisodeMetadata(extra=extra, stage=stage, **values)
         m = self._metadata  # a fresh copy each time: callers may edit theirs
-        return dataclasses.replace(m, extra=dict(m.extra), stage=None if m.stage is None else m.stage.model_copy(deep=True))
+        return dataclasses.replace(
+            m, extra=dict(m.extra), stage=None if m.stage is None else m.stage.model_copy(deep=True)
+        )
 
     def stream_keys(self) -> list[str]:
         if "streams" not in self._h5:
@@ -331,7 +333,7 @@ def read_episode(path: str | os.PathLike, *, ground_truth: bool = False) -> Epis
         return f.load(ground_truth=ground_truth)
 
 
-EpisodeSource = Union[str, os.PathLike, Episode, EpisodeFile]
+EpisodeSource = str | os.PathLike | Episode | EpisodeFile
 """What every stage's API takes as input: a file path, an open file or an in-memory episode."""
 
 

@@ -52,7 +52,7 @@ class Stream:
     def __len__(self) -> int:
         return len(self.timestamps)
 
-    def load(self) -> "Stream":
+    def load(self) -> Stream:
         """A copy with both arrays in memory."""
         return Stream(self.owner, self.name, np.asarray(self.timestamps[()]),
                       np.asarray(self.data[()]), self.rate_hz)
@@ -104,7 +104,7 @@ class Labels:
         starts = np.concatenate([[0], change])
         ends = np.concatenate([change, [len(class_ids)]])
         out = []
-        for s, e in zip(starts, ends):
+        for s, e in zip(starts, ends, strict=True):
             end_t = timestamps[e] if e < len(timestamps) else timestamps[-1] + period
             out.append(Segment(float(timestamps[s]), float(end_t), int(class_ids[s])))
         return out

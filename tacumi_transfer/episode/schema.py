@@ -51,7 +51,7 @@ class StreamSpec:
         """Whether a dataset's per-sample shape fits this spec."""
         if len(shape) != len(self.sample_shape):
             return False
-        return all(want is None or want == got for want, got in zip(self.sample_shape, shape))
+        return all(want is None or want == got for want, got in zip(self.sample_shape, shape, strict=True))
 
 
 STREAM_SPECS: dict[str, StreamSpec] = {spec.name: spec for spec in (

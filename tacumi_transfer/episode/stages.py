@@ -17,11 +17,10 @@ Matrices are 4x4 row-major lists in metres (rigid; checked on read).
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError,
-                      field_validator)
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
 
 from ..conventions import EVENT_CLASSES, HANDS
 from ..errors import InputError
@@ -242,7 +241,7 @@ class Executed(Retimed):
     real_time_factor: Finite = 0.0
 
 
-StageRecord = Annotated[Union[Recorded, Synchronised, Teleop, Mapped, Retimed, Replayed, Executed],
+StageRecord = Annotated[Recorded | Synchronised | Teleop | Mapped | Retimed | Replayed | Executed,
                         Field(discriminator="stage")]
 _ADAPTER = TypeAdapter(StageRecord)
 STAGE_NAMES = ("recorded", "synchronised", "teleop", "mapped", "retimed", "replayed", "executed")
@@ -298,6 +297,26 @@ def base_poses(record) -> dict[str, np.ndarray]:
     return {arm: np.asarray(T, dtype=float) for arm, T in record.T_world_base.items()}
 
 
-__all__ = ["ClipDoc", "ContactRecord", "EventRecord", "Executed", "TrackingStats", "GraspRecord", "HANDS", "Mapped", "Matrix4", "Recorded", "Replayed",
-           "Retimed", "Scene", "SkillRecord", "StageRecord", "Synchronised", "Teleop", "base_poses",
-           "parse_stage", "read_scene_file", "require_stage"]
+__all__ = [
+    "ClipDoc",
+    "ContactRecord",
+    "EventRecord",
+    "Executed",
+    "TrackingStats",
+    "GraspRecord",
+    "HANDS",
+    "Mapped",
+    "Matrix4",
+    "Recorded",
+    "Replayed",
+    "Retimed",
+    "Scene",
+    "SkillRecord",
+    "StageRecord",
+    "Synchronised",
+    "Teleop",
+    "base_poses",
+    "parse_stage",
+    "read_scene_file",
+    "require_stage",
+]

@@ -109,7 +109,9 @@ def _validate_open(ep: EpisodeFile, file: str, max_gap_frames: float) -> Validat
         if report.streams:
             check_label_span(labels.frame_timestamps, min(s.start_s for s in report.streams),
                              max(s.end_s for s in report.streams), file=file)
-        report.label_counts = {EVENT_CLASSES[c]: int(n) for c, n in zip(*np.unique(ids, return_counts=True))}
+        report.label_counts = {
+            EVENT_CLASSES[c]: int(n) for c, n in zip(*np.unique(ids, return_counts=True), strict=True)
+        }
         report.segments = len(labels.segments)
     return report
 

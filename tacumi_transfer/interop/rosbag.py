@@ -112,7 +112,7 @@ class _Bag:
         except Exception as exc:  # rosbags raises its own error types, struct/IO/KeyError on foreign files
             raise InputError(f"not a readable ROS bag: {describe(exc)}", file=self.file) from None
 
-    def __enter__(self) -> "_Bag":
+    def __enter__(self) -> _Bag:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -127,7 +127,7 @@ class _Bag:
     def messages(self, connections, *, what: str):
         """``(connection, log_ns, message)`` in log order; a truncated or corrupt record is one line."""
         try:
-            for i, (con, log_ns, raw) in enumerate(self.reader.messages(connections=connections)):
+            for con, log_ns, raw in self.reader.messages(connections=connections):
                 yield con, int(log_ns), self.reader.deserialize(raw, con.msgtype)
         except InputError:
             raise
@@ -302,7 +302,7 @@ def _read_messages(bag: _Bag, pending: list[_Pending], topic_map: TopicMap, *, p
 
         bar = tqdm(total=total, desc="import", unit="msg", leave=False, mininterval=0.5, disable=None)
     try:
-        for n, (con, log_ns, msg) in enumerate(bag.messages(connections, what="the mapped topics")):
+        for con, log_ns, msg in bag.messages(connections, what="the mapped topics"):
             if bar is not None:
                 bar.update(1)
             for p in by_topic[con.topic]:

@@ -85,7 +85,9 @@ def import_umi_zarr(store: str | os.PathLike, out_dir: str | os.PathLike, *, fps
     try:
         ends_arr = _array(root, "meta/episode_ends", file)
         if ends_arr is None:
-            raise InputError("store lacks meta/episode_ends (not a UMI replay buffer)", file=file, stream="meta/episode_ends")
+            raise InputError(
+                "store lacks meta/episode_ends (not a UMI replay buffer)", file=file, stream="meta/episode_ends"
+            )
         ends = np.asarray(ends_arr[:])
         if ends.ndim != 1 or len(ends) == 0 or not np.issubdtype(ends.dtype, np.integer):
             raise InputError(f"meta/episode_ends must be a non-empty 1-D integer array (got {ends.shape} {ends.dtype})",
@@ -106,7 +108,7 @@ def import_umi_zarr(store: str | os.PathLike, out_dir: str | os.PathLike, *, fps
         out_dir.mkdir(parents=True, exist_ok=True)
         names, frames = [], []
         starts = np.concatenate([[0], ends[:-1]])
-        bar_items = list(zip(range(len(ends)), starts, ends))
+        bar_items = list(zip(range(len(ends)), starts, ends, strict=True))
         if progress:
             from tqdm import tqdm
 
@@ -176,7 +178,11 @@ def _episode(root, arrays, robots, hands, lo, hi, ts_all, file, episode_id) -> E
         if cam is not None:
             if cam.ndim != 4 or cam.shape[-1] != 3 or cam.shape[0] < hi:
                 raise InputError(f"expected (N >= {hi}, H, W, 3) uint8, got {cam.shape}", file=file, stream=cam_key)
-            ep.add(Stream(hand, "camera_rgb", ts, FrameSource((hi - lo, *cam.shape[1:]), _frames(cam, lo, hi, file, cam_key))))
+            ep.add(
+                Stream(
+                    hand, "camera_rgb", ts, FrameSource((hi - lo, *cam.shape[1:]), _frames(cam, lo, hi, file, cam_key))
+                )
+            )
     return ep
 
 

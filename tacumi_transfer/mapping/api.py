@@ -87,7 +87,9 @@ class ArmMapping:
             run["end_s"] = t
             worst = max(worst, int(rank[i]))
             run["kind"] = kinds[worst]
-            run["joints_at_limit"] = sorted(set(run["joints_at_limit"]) | {int(j) + 1 for j in np.flatnonzero(ik.at_limit[i])})
+            run["joints_at_limit"] = sorted(
+                set(run["joints_at_limit"]) | {int(j) + 1 for j in np.flatnonzero(ik.at_limit[i])}
+            )
         return out
 
 
@@ -172,8 +174,11 @@ def map_episode(source: EpisodeSource, rig: RigCalibration, *, placement: dict[s
             arms[hand] = ArmMapping(hand, T_world_base, traj.time, targets, ik, manip, selfc)
     n = min(len(m.ik.q) for m in arms.values())
     left, right = arms["left"], arms["right"]
-    between = [i for i in range(0, n, collision_stride)
-               if arms_collide(collision, left.ik.q[i], left.T_world_base, collision, right.ik.q[i], right.T_world_base)]
+    between = [
+        i
+        for i in range(0, n, collision_stride)
+        if arms_collide(collision, left.ik.q[i], left.T_world_base, collision, right.ik.q[i], right.T_world_base)
+    ]
     return MappingResult(path, arms, between, rate_hz, robot, meta, labels, dict(rig.latency_s), smooth_hz or None)
 
 

@@ -91,7 +91,9 @@ class LatencyEstimate:
                 "correlation": self.correlation, "note": self.note}
 
 
-def resolve_latencies(spec: dict[str, float | str], source: EpisodeSource, rig: RigCalibration) -> dict[str, LatencyEstimate]:
+def resolve_latencies(
+    spec: dict[str, float | str], source: EpisodeSource, rig: RigCalibration
+) -> dict[str, LatencyEstimate]:
     """Each hand's latency from a per-hand spec: seconds, or ``"auto"`` (estimated from that hand's
     own F/T sensor; a hand without one, or whose correlation is under :data:`MIN_CORRELATION`,
     says so and gets 0). Hands missing from ``spec`` get 0."""

@@ -112,9 +112,8 @@ class CalibrateStage:
     def command(self) -> str:
         return f"{PROG} calibrate {self.kind} {_q(self.input)}" + (f" --out {_q(self.out)}" if self.out else "")
 
-    def run(self) -> "CalibrateReport":
-        from ..calibration import (calibrate_board, calibrate_ft, calibrate_pivot, calibrate_tracker,
-                                   save_calibration)
+    def run(self) -> CalibrateReport:
+        from ..calibration import calibrate_board, calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
 
         _check_out(self.out)
         run = {"tracker": calibrate_tracker, "pivot": calibrate_pivot, "ft": calibrate_ft,
@@ -157,7 +156,7 @@ class SynthStage:
         cmd += f" --test-episodes {self.test_episodes}" if self.test_episodes is not None else ""
         return cmd + (f" --workers {self.workers}" if self.workers > 1 else "")
 
-    def run(self, progress: bool = True) -> "SynthReport":
+    def run(self, progress: bool = True) -> SynthReport:
         import time
 
         if self.domain not in ("handheld", "teleop", "calibration"):
@@ -213,7 +212,7 @@ class SyncStage:
             cmd += f" --method {self.method}"
         return cmd + "".join(f" --offset {_q(f'{k}={v:g}')}" for k, v in self.offsets_s.items())
 
-    def run(self) -> "SyncReport":
+    def run(self) -> SyncReport:
         from ..episode.io import open_source, write_episode
         from ..sync import synchronise
 
@@ -265,7 +264,7 @@ class MapStage:
         cmd += f" --smooth-hz {self.smooth_hz:g}" if self.smooth_hz != DEFAULT_SMOOTH_HZ else ""
         return cmd + (f" --out {_q(self.out)}" if self.out else "")
 
-    def run(self) -> "MapReport":
+    def run(self) -> MapReport:
         from ..calibration.rig import RigCalibration
         from ..mapping import apply_latencies, map_episode, resolve_latencies, write_mapped
         from ..robots.placement import load_placement
@@ -308,7 +307,7 @@ class RetimeStage:
         cmd += " --stop-at-skills" if self.stop_at_skills else ""
         return cmd + (f" --tolerance-mm {self.tolerance_mm:g}" if self.tolerance_mm != 1.0 else "")
 
-    def run(self) -> "RetimeReport":
+    def run(self) -> RetimeReport:
         import time
 
         from ..retiming import RetimeOptions, retime_mapped, write_retimed
@@ -380,7 +379,7 @@ class ReplayStage:
             cmd += f" --ensemble {self.ensemble.members}" + (f" --workers {self.workers}" if self.workers > 1 else "")
         return cmd + (f" --scene {_q(self.scene)}" if self.scene else "")
 
-    def run(self, progress: bool = False) -> "ReplayReport":
+    def run(self, progress: bool = False) -> ReplayReport:
         from ..replay import ReplayConfig, replay_retimed, write_replayed
 
         _check_out(self.out)
@@ -469,7 +468,7 @@ class CompareStage:
     def ensembles(self):
         return _compare_ensembles(self)
 
-    def run(self) -> "CompareReport":
+    def run(self) -> CompareReport:
         from ..calibration.rig import RigCalibration
         from ..compare import compare_episodes, plot_comparison
         from ..mapping import apply_latencies, resolve_latencies
@@ -493,7 +492,7 @@ class CompareStage:
         return report
 
 
-def _compare_ensembles(stage: "CompareStage"):
+def _compare_ensembles(stage: CompareStage):
     """The runs a comparison tests (:class:`~tacumi_transfer.compare.api.Ensembles`): the robot members stored
     beside the replay; the hands' re-enactments stored there (made first when ``ensemble`` asks for them)."""
     from ..compare.api import Ensembles
@@ -554,7 +553,7 @@ class ExportViewStage:
     def command(self) -> str:
         return f"{PROG} view {_q(source_name(self.episode))} --export {_q(self.out)}"
 
-    def run(self) -> "ExportViewReport":
+    def run(self) -> ExportViewReport:
         from ..viewer import export_html, load_viewer_data
 
         _check_out(self.out, what="--export")

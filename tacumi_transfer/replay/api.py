@@ -33,8 +33,17 @@ from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
-from ..episode.stages import (ContactRecord, EventRecord, GraspRecord, ReflexRecord, Replayed, Retimed, SkillRecord,
-                              base_poses, require_stage)
+from ..episode.stages import (
+    ContactRecord,
+    EventRecord,
+    GraspRecord,
+    ReflexRecord,
+    Replayed,
+    Retimed,
+    SkillRecord,
+    base_poses,
+    require_stage,
+)
 from ..errors import InputError
 from ..robots import load_robot
 from ..sim.board import BoardLayout, layout_from_dict

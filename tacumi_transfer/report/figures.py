@@ -31,7 +31,7 @@ def confusion_png(confusions: dict[str, np.ndarray]) -> bytes:
     """Row-normalised confusion matrices side by side, one per domain."""
     plt = _plt()
     fig, axes = plt.subplots(1, len(confusions), figsize=(4.2 * len(confusions), 3.8), squeeze=False)
-    for ax, (name, cm) in zip(axes[0], confusions.items()):
+    for ax, (name, cm) in zip(axes[0], confusions.items(), strict=True):
         cm = np.asarray(cm, dtype=float)
         rows = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
         ax.imshow(rows, vmin=0, vmax=1, cmap="Blues")
@@ -56,13 +56,13 @@ def timelines_png(rows: list[tuple[str, np.ndarray, np.ndarray]], rate_hz: float
     plt = _plt()
     fig, axes = plt.subplots(len(rows), 1, figsize=(12, 1.3 * len(rows) + 0.6), squeeze=False)
     cmap = ListedColormap(CLASS_COLOURS)
-    for ax, (title, truth, pred) in zip(axes[:, 0], rows):
+    for ax, (title, truth, pred) in zip(axes[:, 0], rows, strict=True):
         ax.imshow(np.stack([truth, pred]), aspect="auto", cmap=cmap, vmin=0, vmax=len(EVENT_CLASSES) - 1,
                   interpolation="nearest", extent=(0, len(truth) / rate_hz, 1.5, -0.5))
         ax.set_yticks([0, 1], ["truth", "predicted"], fontsize=8)
         ax.set_title(title, fontsize=9, loc="left")
     axes[-1, 0].set_xlabel("time (s)")
-    fig.legend(handles=[Patch(color=c, label=n) for c, n in zip(CLASS_COLOURS, EVENT_CLASSES)], ncol=5,
+    fig.legend(handles=[Patch(color=c, label=n) for c, n in zip(CLASS_COLOURS, EVENT_CLASSES, strict=True)], ncol=5,
                loc="lower center", fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
     return _png(fig)

@@ -129,7 +129,7 @@ def skill_spans(t: np.ndarray, labels: Labels | None, min_frames: int = 3,
     ends = np.concatenate([change, [len(t)]]) - 1
     spans: list[list[int]] = []
     set_breaks = set() if breaks is None else {int(b) for b in breaks}
-    for s, e in zip(starts, ends):
+    for s, e in zip(starts, ends, strict=True):
         if spans and s not in set_breaks and (e - s + 1 < min_frames or spans[-1][1] - spans[-1][0] + 1 < min_frames):
             spans[-1][1] = e
         else:
@@ -145,7 +145,7 @@ def path_breaks(q_paths: dict[str, np.ndarray], max_step_rad: float = 0.15) -> n
 
 def _pieces(n: int, breaks: np.ndarray, stops: list[int]) -> list[tuple[int, int]]:
     cuts = sorted({0, n} | {int(b) for b in breaks} | {int(s) for s in stops})
-    return [(a, b - 1) for a, b in zip(cuts[:-1], cuts[1:]) if b - 1 >= a]
+    return [(a, b - 1) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b - 1 >= a]
 
 
 def _tcp_positions(arm, Q: np.ndarray, dof: int) -> np.ndarray:
@@ -276,7 +276,7 @@ def _skill_records(t, spans, traj: RetimedTrajectory, stops: set, arms, arm) -> 
     starts = [0] + [int(np.searchsorted(demo_time, t[first] - 1e-9, side="left")) for first, _, _ in spans[1:]]
     ends = starts[1:] + [n]
     out = []
-    for (first, last, class_id), a, b in zip(spans, starts, ends):
+    for (first, last, class_id), a, b in zip(spans, starts, ends, strict=True):
         b = max(b, a + 1)
         demo_span = max(t[last] - t[first], 0.0)
         robot_span = max((b - a) * DT, DT)

@@ -90,7 +90,9 @@ def topp_ra(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
         v_max = np.append(v_max, 1.0)
         a_max = np.append(a_max, 1e12)  # the virtual coordinate has no acceleration limit
     path = toppra.SplineInterpolator(s, q)
-    grid = np.concatenate([np.linspace(a, b, grid_factor, endpoint=False) for a, b in zip(s[:-1], s[1:])] + [s[-1:]])
+    grid = np.concatenate(
+        [np.linspace(a, b, grid_factor, endpoint=False) for a, b in zip(s[:-1], s[1:], strict=True)] + [s[-1:]]
+    )
     # Interpolation discretisation: the acceleration limit holds at both ends of every interval (the default
     # collocation checks only its start, and the acceleration then overshot by up to 80 % before the next point).
     constraints = [constraint.JointVelocityConstraint(np.stack([-v_max, v_max], axis=1)),

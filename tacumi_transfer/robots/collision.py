@@ -53,7 +53,7 @@ def build_collision_model(arm: RobotModel) -> ArmCollisionModel:
     flange = full.getFrameId(arm.flange)
     frame = full.frames[flange]
     added = []
-    for obj, oMg in zip(g_geom.geometryObjects, g_data.oMg):
+    for obj, oMg in zip(g_geom.geometryObjects, g_data.oMg, strict=True):
         name = f"tacumi_{obj.name}"
         new = pin.GeometryObject(name, frame.parentJoint, flange, frame.placement * oMg, obj.geometry)
         geom.addGeometryObject(new)
@@ -79,10 +79,12 @@ def arms_collide(a: ArmCollisionModel, q_a: np.ndarray, T_world_base_a: np.ndarr
     Pa = [pin.SE3(T_world_base_a) * M for M in a.placements(q_a)]
     Pb = [pin.SE3(T_world_base_b) * M for M in b.placements(q_b)]
     request, result = coal.CollisionRequest(), coal.CollisionResult()
-    for oa, Ma in zip(a.geom.geometryObjects, Pa):
+    for oa, Ma in zip(a.geom.geometryObjects, Pa, strict=True):
         ta = coal.Transform3s(Ma.rotation, Ma.translation)
-        for ob, Mb in zip(b.geom.geometryObjects, Pb):
+        for ob, Mb in zip(b.geom.geometryObjects, Pb, strict=True):
             result.clear()
-            if coal.collide(oa.geometry, ta, ob.geometry, coal.Transform3s(Mb.rotation, Mb.translation), request, result):
+            if coal.collide(
+                oa.geometry, ta, ob.geometry, coal.Transform3s(Mb.rotation, Mb.translation), request, result
+            ):
                 return True
     return False

@@ -136,7 +136,9 @@ class GripperModel:
             boxes = [i for i, g in enumerate(geometry.geometryObjects)
                      if self.model.frames[g.parentFrame].name == finger and hasattr(g.geometry, "halfSide")]
             if len(boxes) != 1:
-                raise ValueError(f"{self.urdf_path}: finger {finger!r} needs exactly one collision box, has {len(boxes)}")
+                raise ValueError(
+                    f"{self.urdf_path}: finger {finger!r} needs exactly one collision box, has {len(boxes)}"
+                )
             half = np.asarray(geometry.geometryObjects[boxes[0]].geometry.halfSide)
             T_tcp_box = T_world_tcp.actInv(geometry_data.oMg[boxes[0]])
             corners = np.array([T_tcp_box.act(np.array(c) * half) for c in itertools.product((-1.0, 1.0), repeat=3)])
@@ -166,12 +168,12 @@ def _urdf_inertials(path: Path) -> dict[str, pin.Inertia]:
         xyz = np.fromstring(origin.get("xyz", "0 0 0"), sep=" ") if origin is not None else np.zeros(3)
         rpy = np.fromstring(origin.get("rpy", "0 0 0"), sep=" ") if origin is not None else np.zeros(3)
         i = node.find("inertia").attrib
-        I = np.array([[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]],
-                      [i["ixz"], i["iyz"], i["izz"]]], dtype=float)
+        inertia = np.array([[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]],
+                            [i["ixz"], i["iyz"], i["izz"]]], dtype=float)
         mass = float(node.find("mass").get("value"))
         # URDF: inertia about the inertial origin, in the inertial frame's axes.
         T_link_inertial = pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz)
-        out[link.get("name")] = T_link_inertial.act(pin.Inertia(mass, np.zeros(3), I))
+        out[link.get("name")] = T_link_inertial.act(pin.Inertia(mass, np.zeros(3), inertia))
     return out
 
 

@@ -14,7 +14,7 @@ folder with its ``robot.yaml`` (and URDF) and nothing else: :func:`robot_names` 
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +81,7 @@ class RobotSpec(_Strict):
     limits: LimitsSpec
 
     @model_validator(mode="after")
-    def _shapes(self) -> "RobotSpec":
+    def _shapes(self) -> RobotSpec:
         n = len(self.arm_joints)
         lim = self.limits
         for name in ("q_min", "q_max", "dq_max", "ddq_max", "dddq_max", "tau_max"):
@@ -89,7 +89,7 @@ class RobotSpec(_Strict):
                 raise ValueError(f"limits.{name} has {len(getattr(lim, name))} values for {n} arm joints")
         if len(self.home) != n:
             raise ValueError(f"home has {len(self.home)} values for {n} arm joints")
-        if any(lo >= hi for lo, hi in zip(lim.q_min, lim.q_max)):
+        if any(lo >= hi for lo, hi in zip(lim.q_min, lim.q_max, strict=True)):
             raise ValueError("limits.q_min must lie below limits.q_max for every joint")
         return self
 
@@ -262,7 +262,7 @@ def load_robot_spec(name: str) -> tuple[RobotSpec, Path]:
     return spec, folder
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_robot(name: str = "panda") -> RobotModel:
     """The robot ``name`` (cached per process; see :class:`RobotModel` on its scratch data)."""
     spec, folder = load_robot_spec(name)

@@ -18,7 +18,7 @@ import os
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
-from functools import lru_cache
+from functools import cache
 from multiprocessing import util as mp_util
 from pathlib import Path
 
@@ -84,7 +84,7 @@ def _remove_if_owner(folder: Path, owner: int) -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-@lru_cache(maxsize=None)
+@cache
 def robot_urdf_path(robot: str = "panda") -> Path:
     """The assembled URDF, written once per process to a private temporary folder that is removed at exit.
 

@@ -97,7 +97,7 @@ def _score(seg: Segmenter, seqs: list[Sequence], pred_dir: Path | None) -> dict:
     """Scores of ``seg`` on ``seqs``, per episode too; the predicted labels written to ``pred_dir``."""
     preds, probs = seg.predict_all(seqs)
     scores = seg.score(seqs, predictions=(preds, probs)).as_json()
-    scores["episode_accuracy"] = {s.name: float(np.mean(p == s.labels) * 100) for s, p in zip(seqs, preds)}
+    scores["episode_accuracy"] = {s.name: float(np.mean(p == s.labels) * 100) for s, p in zip(seqs, preds, strict=True)}
     if pred_dir is not None:
         write_label_files(pred_dir, [s.name for s in seqs], preds, seg.classes)
     return scores
@@ -143,8 +143,8 @@ def run_ablation(dataset: Path, cross: Path | None = None, *, epochs: int = 20, 
                                          ft_mode=OURS["ft_mode"]))
         feature_s += time.perf_counter() - t0
         swapped = tuple(None if base is None else
-                        [_with_ft(s, f, full) for s, f in zip(base, ft)] for base, ft in
-                        zip((train, val, test, cross_seqs), ft_only))
+                        [_with_ft(s, f, full) for s, f in zip(base, ft, strict=True)] for base, ft in
+                        zip((train, val, test, cross_seqs), ft_only, strict=True))
         jobs.append((OURS["name"], OURS["modalities"], OURS["arch"], full, swapped))
     rows = []
     bar = tqdm(total=len(jobs) * len(seeds), desc="ablation", unit="model", disable=not progress)

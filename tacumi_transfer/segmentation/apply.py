@@ -66,7 +66,9 @@ def segment_episode(episode: str | os.PathLike, model: str | os.PathLike, out: s
         trig = load_segmenter(trigger_model)
         if trig.train_config.task != "trigger":
             raise InputError("--trigger-model is not a trigger-artefact checkpoint", file=str(trigger_model))
-    config = dataclasses.replace(seg.feature_config, trigger_model=None if trigger_model is None else str(trigger_model))
+    config = dataclasses.replace(
+        seg.feature_config, trigger_model=None if trigger_model is None else str(trigger_model)
+    )
     with EpisodeFile(episode) as ep:
         triggers = {}
         if trig is not None:

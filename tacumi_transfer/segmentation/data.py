@@ -47,7 +47,9 @@ def read_label_file(path: Path) -> list[str]:
     return [line.strip() for line in lines if line.strip()]
 
 
-def write_label_files(folder: str | Path, names: list[str], labels: list[np.ndarray], classes: tuple[str, ...]) -> list[Path]:
+def write_label_files(
+    folder: str | Path, names: list[str], labels: list[np.ndarray], classes: tuple[str, ...]
+) -> list[Path]:
     """``folder/<name>.txt`` per sequence, one class name per frame per line (what :func:`read_label_file` reads).
 
     Each file is written atomically; names must be unique (two episodes of one name would overwrite).
@@ -57,7 +59,7 @@ def write_label_files(folder: str | Path, names: list[str], labels: list[np.ndar
     if len(set(names)) != len(names):
         raise InputError("episode names repeat; their label files would overwrite each other", file=str(folder))
     out = []
-    for name, y in zip(names, labels):
+    for name, y in zip(names, labels, strict=True):
         path = Path(folder) / f"{name}.txt"
         write_text_atomic(path, "".join(f"{classes[int(c)]}\n" for c in y))
         out.append(path)

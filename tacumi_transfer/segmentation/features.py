@@ -269,8 +269,11 @@ class FeatureExtractor:
                     T_world_tcp = T_world_base @ matrix_from_xyzquat(need(f"{hand}/tcp_pose").data)
                 else:
                     rig = self._rig()
-                    T_world_tcp = (np.linalg.inv(rig.T_vive_world) @ matrix_from_xyzquat(need(f"{hand}/tracker_pose").data)
-                                   @ rig.tracker_tcp(hand))
+                    T_world_tcp = (
+                        np.linalg.inv(rig.T_vive_world)
+                        @ matrix_from_xyzquat(need(f"{hand}/tracker_pose").data)
+                        @ rig.tracker_tcp(hand)
+                    )
                 poses.append(xyzquat_from_matrix(T_world_tcp))
             return np.concatenate(poses, axis=1).astype(np.float32)
         raise AssertionError(m)
@@ -282,7 +285,7 @@ class Normaliser:
     std: np.ndarray
 
     @classmethod
-    def fit(cls, features: list[np.ndarray]) -> "Normaliser":
+    def fit(cls, features: list[np.ndarray]) -> Normaliser:
         x = np.concatenate(features)
         return cls(x.mean(axis=0), x.std(axis=0) + 1e-6)
 

@@ -146,15 +146,15 @@ def evaluate(preds: list, gts: list, *, background: tuple = (), num_classes: int
     edits = []
     counts = {o: np.zeros(3) for o in OVERLAPS}
     bf1 = []
-    for p, y in zip(preds, gts):
+    for p, y in zip(preds, gts, strict=True):
         p, y = list(p), list(y)
         if len(p) != len(y):
             raise ValueError(f"prediction has {len(p)} frames, ground truth {len(y)}")
-        hits = [a == b for a, b in zip(p, y)]
+        hits = [a == b for a, b in zip(p, y, strict=True)]
         busy = [b not in idle for b in y]
         correct += sum(hits)
         total += len(y)
-        busy_correct += sum(h for h, b in zip(hits, busy) if b)
+        busy_correct += sum(h for h, b in zip(hits, busy, strict=True) if b)
         busy_total += sum(busy)
         edits.append(edit_score(p, y, background))
         for o in OVERLAPS:

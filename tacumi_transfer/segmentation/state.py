@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 
 def state_mismatch(own: Mapping, state: Mapping, *, may_lack: Callable[[str], bool] = lambda k: False,

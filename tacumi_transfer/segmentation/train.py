@@ -76,7 +76,8 @@ class TrainConfig:
     passes: int = 1
     """Passes over the training episodes per epoch (whole-sequence training: each pass draws new augmentations)."""
     decode: str = "argmax"
-    """``argmax`` per frame, or ``viterbi``: the penalised path over the training labels' transitions (:mod:`.decode`)."""
+    """``argmax`` per frame, or ``viterbi``: the penalised path over the training labels' transitions
+    (:mod:`.decode`)."""
     switch_penalty: float = DEFAULT_SWITCH_PENALTY
     """Viterbi decoding: nats per class change."""
     fixed_marker_length: bool = False
@@ -101,7 +102,7 @@ class TrainConfig:
             object.__setattr__(self, "pace_range", (lo, hi))
 
     @classmethod
-    def recipe(cls, arch: str, **overrides) -> "TrainConfig":
+    def recipe(cls, arch: str, **overrides) -> TrainConfig:
         """The tested training recipe of ``arch`` (``mstcn_seq``: whole episodes, pace and jitter
         augmentation, class-balanced loss; the paper's models: windows), with ``overrides``.
 
@@ -151,7 +152,7 @@ class Segmenter:
 
     def predict_all(self, sequences: list[Sequence]) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Per-sequence ``(labels, probabilities)`` lists."""
-        preds, probs = zip(*(self.predict(s.features) for s in sequences)) if sequences else ((), ())
+        preds, probs = zip(*(self.predict(s.features) for s in sequences), strict=True) if sequences else ((), ())
         return list(preds), list(probs)
 
     def score(self, sequences: list[Sequence], background: tuple = (),
@@ -189,7 +190,7 @@ def stretch(features: np.ndarray, labels: np.ndarray, factor: float, markers: tu
     nearest = np.rint(src).astype(int)
     y = labels[nearest]
     if markers:
-        for c, a, b in zip(*segments(y)):
+        for c, a, b in zip(*segments(y), strict=True):
             if c in markers and b < m:
                 y[a + len(np.unique(nearest[a:b])):b] = y[b]
     return (1 - w) * features[i0] + w * features[i1], y
@@ -315,9 +316,14 @@ def _classes(config: TrainConfig) -> tuple[str, ...]:
 
 def save_segmenter(path: str | os.PathLike, seg: Segmenter) -> Path:
     path = Path(path)
-    meta = {"arch": seg.arch, "feature_config": config_to_json(seg.feature_config),
-            "train_config": json.dumps(asdict(seg.train_config)), "classes": json.dumps(list(_classes(seg.train_config))),
-            "format": "tacumi-segmenter-1", "in_dim": str(len(seg.normaliser.mean))}
+    meta = {
+        "arch": seg.arch,
+        "feature_config": config_to_json(seg.feature_config),
+        "train_config": json.dumps(asdict(seg.train_config)),
+        "classes": json.dumps(list(_classes(seg.train_config))),
+        "format": "tacumi-segmenter-1",
+        "in_dim": str(len(seg.normaliser.mean)),
+    }
     tensors = {f"model.{k}": v.contiguous() for k, v in seg.model.state_dict().items()}
     tensors["normaliser.mean"] = torch.as_tensor(seg.normaliser.mean, dtype=torch.float64)
     tensors["normaliser.std"] = torch.as_tensor(seg.normaliser.std, dtype=torch.float64)
@@ -362,7 +368,9 @@ def load_segmenter(path: str | os.PathLike, expect_features: FeatureConfig | Non
         raise InputError(f"checkpoint declares {in_dim} input features, its feature configuration gives "
                          f"{features.dim}", file=str(path))
     if meta["arch"] not in ARCHITECTURES:
-        raise InputError(f"checkpoint architecture {meta['arch']!r} is not one of {', '.join(ARCHITECTURES)}", file=str(path))
+        raise InputError(
+            f"checkpoint architecture {meta['arch']!r} is not one of {', '.join(ARCHITECTURES)}", file=str(path)
+        )
     if expect_features is not None and features != expect_features:
         raise InputError(f"checkpoint was trained on features {features.modalities} (image size "
                          f"{features.image_size}), not {expect_features.modalities} (image size "

@@ -27,7 +27,9 @@ N_TRIGGER_CLASSES = len(TRIGGER_EVENTS)
 TRIGGER_FEATURES = FeatureConfig(modalities=("ft",), rate_hz=TRIGGER_RATE_HZ)
 
 
-def trigger_features(t: np.ndarray, wrench: np.ndarray, rate_hz: float = TRIGGER_RATE_HZ) -> tuple[np.ndarray, np.ndarray]:
+def trigger_features(
+    t: np.ndarray, wrench: np.ndarray, rate_hz: float = TRIGGER_RATE_HZ
+) -> tuple[np.ndarray, np.ndarray]:
     """``(clock, features (N, 12))``: detrended bin mean and bin standard deviation per axis."""
     clock = common_clock(t[0], t[-1], rate_hz)
     mean, counts = bin_mean(t, wrench, clock)

@@ -44,7 +44,7 @@ def soft_vote(window_probs: np.ndarray, starts: np.ndarray, n_frames: int) -> tu
     W, L, C = window_probs.shape
     total = np.zeros((max(n_frames, starts.max() + L), C))
     count = np.zeros(len(total))
-    for s, p in zip(starts, window_probs):
+    for s, p in zip(starts, window_probs, strict=True):
         total[s:s + L] += p
         count[s:s + L] += 1
     probs = total[:n_frames] / np.maximum(count[:n_frames, None], 1)

@@ -7,8 +7,8 @@ from .board import BoardLayout, ClipPose, LayoutRanges, layout_from_dict, layout
 from .dataset import write_handheld_dataset
 from .embodiment import Embodiment
 from .franka import FrankaPair, SimFranka, TeleoperatedFrankaPair
-from .hands import HumanHands
 from .handheld import HandheldConfig, generate_handheld_episode
+from .hands import HumanHands
 from .recorder import RecorderConfig, RobotLog, SensorRecorder
 from .scene import CableWorld
 from .world import TaskEvent, TaskRules, TaskWorld

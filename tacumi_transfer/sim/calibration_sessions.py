@@ -17,8 +17,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..robots import default_gripper, load_robot
-from ..wrench import Payload
 from ..transforms import perturb_pose
+from ..wrench import Payload
 
 
 def flange_pose(q_arm: np.ndarray, robot: str = "panda") -> np.ndarray:
@@ -177,7 +177,7 @@ def _board_points(rng: np.random.Generator, noise_m: float = 5e-4) -> dict:
 
     T = default_T_vive_world()
     vive = BOARD_FIDUCIALS @ T[:3, :3].T + T[:3, 3] + rng.normal(0, noise_m / np.sqrt(3), BOARD_FIDUCIALS.shape)
-    return {"points": [{"world": w.tolist(), "vive": v.tolist()} for w, v in zip(BOARD_FIDUCIALS, vive)]}
+    return {"points": [{"world": w.tolist(), "vive": v.tolist()} for w, v in zip(BOARD_FIDUCIALS, vive, strict=True)]}
 
 
 def _matrix_json(T: np.ndarray) -> list:
@@ -206,21 +206,44 @@ def write_calibration_sessions(out, *, seed: int = 0, n_pairs: int = 30, n_outli
         "ft_episode": write_episode(out / "ft_session.h5", ft_session_episode(ft)),
     }
     docs = {
-        "hand_eye_json": ("hand_eye_pairs.json", {"pairs": [{"T_base_flange": _matrix_json(a), "T_world_tracker":
-                                                             _matrix_json(b)} for a, b in zip(he.T_base_flange,
-                                                                                              he.T_world_tracker)]}),
-        "pivot_json": ("pivot_poses.json", {"poses": [{"T_world_tracker": _matrix_json(t)} for t in pv.T_world_tracker]}),
-        "ft_json": ("ft_samples.json", {"gravity_base": ft.gravity_base.tolist(),
-                                        "samples": [{"T_base_sensor": _matrix_json(t), "wrench": w.tolist()}
-                                                    for t, w in zip(ft.T_base_sensor, ft.wrench)]}),
+        "hand_eye_json": (
+            "hand_eye_pairs.json",
+            {
+                "pairs": [
+                    {"T_base_flange": _matrix_json(a), "T_world_tracker": _matrix_json(b)}
+                    for a, b in zip(he.T_base_flange, he.T_world_tracker, strict=True)
+                ]
+            },
+        ),
+        "pivot_json": (
+            "pivot_poses.json",
+            {"poses": [{"T_world_tracker": _matrix_json(t)} for t in pv.T_world_tracker]},
+        ),
+        "ft_json": (
+            "ft_samples.json",
+            {
+                "gravity_base": ft.gravity_base.tolist(),
+                "samples": [
+                    {"T_base_sensor": _matrix_json(t), "wrench": w.tolist()}
+                    for t, w in zip(ft.T_base_sensor, ft.wrench, strict=True)
+                ],
+            },
+        ),
         "board_json": ("board_points.json", _board_points(np.random.default_rng(seed + 3))),
-        "ground_truth": ("ground_truth.json", {
-            "T_flange_tracker": _matrix_json(he.X_true), "T_base_world": _matrix_json(he.Y_true),
-            "hand_eye_outlier_index": he.outlier_index.tolist(),
-            "p_tracker_tcp": pv.p_tracker_tcp_true.tolist(), "mass": ft.payload.mass,
-            "T_vive_world": _matrix_json(default_T_vive_world()),
-            "com": ft.payload.com.tolist(), "force_bias": ft.force_bias.tolist(),
-            "torque_bias": ft.torque_bias.tolist()}),
+        "ground_truth": (
+            "ground_truth.json",
+            {
+                "T_flange_tracker": _matrix_json(he.X_true),
+                "T_base_world": _matrix_json(he.Y_true),
+                "hand_eye_outlier_index": he.outlier_index.tolist(),
+                "p_tracker_tcp": pv.p_tracker_tcp_true.tolist(),
+                "mass": ft.payload.mass,
+                "T_vive_world": _matrix_json(default_T_vive_world()),
+                "com": ft.payload.com.tolist(),
+                "force_bias": ft.force_bias.tolist(),
+                "torque_bias": ft.torque_bias.tolist(),
+            },
+        ),
     }
     for key, (name, doc) in docs.items():
         write_text_atomic(out / name, json.dumps(doc))

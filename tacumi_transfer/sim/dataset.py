@@ -61,7 +61,9 @@ def generate_dataset_episode(domain: str, index: int, seed: int, config=None):
     return generate_teleop_episode(episode_seed(seed + TELEOP_SEED_OFFSET, index), config or TeleopConfig())
 
 
-def dataset_manifest(domain: str, episodes: int, n_val: int | None = None, n_test: int | None = None) -> DatasetManifest:
+def dataset_manifest(
+    domain: str, episodes: int, n_val: int | None = None, n_test: int | None = None
+) -> DatasetManifest:
     """Handheld episodes split train/val/test (:func:`split_for`); teleop episodes are all test episodes."""
     return DatasetManifest(task="cable_mounting", domain=domain, episodes=[
         ManifestEntry(file=episode_name(domain, i),

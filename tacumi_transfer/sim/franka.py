@@ -51,7 +51,7 @@ class SimFranka:
     _T_handle_inertial: pin.SE3 = None
 
     @classmethod
-    def load(cls, bc, T_world_base: np.ndarray, q0: np.ndarray, robot: str = "panda") -> "SimFranka":
+    def load(cls, bc, T_world_base: np.ndarray, q0: np.ndarray, robot: str = "panda") -> SimFranka:
         model = load_robot(robot)
         quat = quat_xyzw_from_rotation(T_world_base[:3, :3])
         body = bc.loadURDF(str(robot_urdf_path(robot)), T_world_base[:3, 3].tolist(), quat, useFixedBase=True,
@@ -77,7 +77,7 @@ class SimFranka:
         return len(self.arm_joints)
 
     def reset(self, q: np.ndarray) -> None:
-        for j, qj in zip(self.arm_joints, q):
+        for j, qj in zip(self.arm_joints, q, strict=True):
             self.bc.resetJointState(self.body, j, float(qj), 0.0)
         self.command(q, np.zeros(self.dof))
 

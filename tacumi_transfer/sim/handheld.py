@@ -31,8 +31,16 @@ from .hands import HumanHands
 from .labels import LabelConfig, frame_labels, phase_ids
 from .recorder import RecorderConfig, SensorRecorder
 from .script import HANDS, LOCK, PHASES, RELEASE, OperatorConfig, TaskScript
-from .sensors import (CameraModel, FtNoiseModel, TactileModel, TrackerNoiseModel, ft_reading, jitter_poses,
-                      tracker_sample_times, trigger_artefact)
+from .sensors import (
+    CameraModel,
+    FtNoiseModel,
+    TactileModel,
+    TrackerNoiseModel,
+    ft_reading,
+    jitter_poses,
+    tracker_sample_times,
+    trigger_artefact,
+)
 from .world import TaskRules, TaskWorld
 
 
@@ -198,7 +206,8 @@ def _build_episode(script: TaskScript, world: TaskWorld, recorder: SensorRecorde
 
 
 def events_truth(world) -> dict:
-    """A world's task events (or a list of them) as arrays (``kind``/``hand`` as comma-joined names), for ground truth."""
+    """A world's task events (or a list of them) as arrays (``kind``/``hand`` as comma-joined names), for
+    ground truth."""
     ev = world if isinstance(world, list) else world.events
     return {"kind": ",".join(e.kind for e in ev), "hand": ",".join(e.hand for e in ev),
             "time": np.array([e.time for e in ev], dtype=float), "ok": np.array([e.ok for e in ev], dtype=bool),

@@ -108,16 +108,16 @@ def debounce_held(ids: np.ndarray, min_frames: int) -> np.ndarray:
         return ids
     held = ids != EVENT_CLASSES.index("idle")
     edges = np.flatnonzero(np.diff(np.r_[0, held.astype(np.int8), 0]))
-    for start, end in zip(edges[::2], edges[1::2]):
+    for start, end in zip(edges[::2], edges[1::2], strict=True):
         run = ids[start:end]
         cuts = np.r_[0, np.flatnonzero(run[1:] != run[:-1]) + 1, len(run)]
-        spans = [(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
+        spans = [(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
         long_enough = [b - a >= min_frames for a, b in spans]
         if not any(long_enough):
             run[:] = run[0]
             continue
         current = run[spans[long_enough.index(True)][0]]  # a short first run joins the first long run
-        for (a, b), ok in zip(spans, long_enough):
+        for (a, b), ok in zip(spans, long_enough, strict=True):
             if ok:
                 current = run[a]
             run[a:b] = current

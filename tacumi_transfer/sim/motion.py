@@ -84,7 +84,7 @@ class Tremor:
 
     @classmethod
     def sample(cls, rng: np.random.Generator, rms_m: float = 3e-4, rms_rad: float = np.radians(0.08),
-               components: int = 4, band_hz: tuple[float, float] = (8.0, 12.0)) -> "Tremor":
+               components: int = 4, band_hz: tuple[float, float] = (8.0, 12.0)) -> Tremor:
         f = rng.uniform(*band_hz, components)
         a = rng.uniform(0.5, 1.0, (components, 3))
         r = rng.uniform(0.5, 1.0, (components, 3))

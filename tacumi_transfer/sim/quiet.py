@@ -12,7 +12,7 @@ import contextlib
 import ctypes
 import os
 import sys
-from typing import Iterator
+from collections.abc import Iterator
 
 STDOUT_FD = 1
 

@@ -110,7 +110,7 @@ class SensorRecorder:
             self._view, self._proj = camera.matrices()
             self._next_camera = 1.0 / camera.rate_hz if config.camera_phase_s is None else config.camera_phase_s
             if not world.body.has_geometry:
-                for hand, colour in zip(hands, ((0.2, 0.6, 0.3, 1.0), (0.85, 0.4, 0.1, 1.0))):
+                for hand, colour in zip(hands, ((0.2, 0.6, 0.3, 1.0), (0.85, 0.4, 0.1, 1.0)), strict=True):
                     world.cable.add_hand_visual(hand, colour)
 
     def record(self) -> None:

@@ -78,7 +78,7 @@ def require_simulated(demo: Episode, name: str) -> dict:
 def _jaw_events(truth: dict) -> list[tuple[float, str, str]]:
     """A run's jaw closings and openings ``(time, kind, hand)`` from its ground-truth events."""
     kinds, hands = str(truth["kind"]).split(","), str(truth["hand"]).split(",")
-    return sorted((float(t), k, h) for t, k, h in zip(np.atleast_1d(truth["time"]), kinds, hands)
+    return sorted((float(t), k, h) for t, k, h in zip(np.atleast_1d(truth["time"]), kinds, hands, strict=True)
                   if k in ("grasp", "release"))
 
 

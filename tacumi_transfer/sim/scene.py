@@ -102,12 +102,23 @@ class CableWorld:
         cols = [bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=h) for h, _ in shapes]
         viss = [bc.createVisualShape(pybullet.GEOM_BOX, halfExtents=h, rgbaColor=[0.2, 0.2, 0.2, 1]) for h, _ in shapes]
         quat = bc.getQuaternionFromEuler([0, 0, clip.yaw])
-        return bc.createMultiBody(0, cols[0], viss[0], basePosition=[clip.x, clip.y, 0.0], baseOrientation=quat,
-                                  linkMasses=[0, 0], linkCollisionShapeIndices=cols[1:], linkVisualShapeIndices=viss[1:],
-                                  linkPositions=[s[1] for s in shapes[1:]], linkOrientations=[[0, 0, 0, 1]] * 2,
-                                  linkInertialFramePositions=[[0, 0, 0]] * 2,
-                                  linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2, linkParentIndices=[0, 0],
-                                  linkJointTypes=[pybullet.JOINT_FIXED] * 2, linkJointAxis=[[0, 0, 1]] * 2)
+        return bc.createMultiBody(
+            0,
+            cols[0],
+            viss[0],
+            basePosition=[clip.x, clip.y, 0.0],
+            baseOrientation=quat,
+            linkMasses=[0, 0],
+            linkCollisionShapeIndices=cols[1:],
+            linkVisualShapeIndices=viss[1:],
+            linkPositions=[s[1] for s in shapes[1:]],
+            linkOrientations=[[0, 0, 0, 1]] * 2,
+            linkInertialFramePositions=[[0, 0, 0]] * 2,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
+            linkParentIndices=[0, 0],
+            linkJointTypes=[pybullet.JOINT_FIXED] * 2,
+            linkJointAxis=[[0, 0, 1]] * 2,
+        )
 
     def _make_cable(self) -> int:
         bc, lay = self.bc, self.layout
@@ -220,7 +231,7 @@ class CableWorld:
                 continue
             grasp.points_tcp = grasp.points_tcp + (grasp.target_tcp - grasp.points_tcp) / grasp.steps_left
             grasp.steps_left -= 1
-            for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp):
+            for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp, strict=True):
                 self.bc.changeConstraint(cid, jointChildPivot=p_tcp.tolist(), maxForce=self.grasp_max_force)
 
     def nearest_cable_point(self, point: np.ndarray) -> tuple[int, float, float]:
@@ -238,7 +249,7 @@ class CableWorld:
         grasp = self.grasps.get(name)
         if grasp is None or grasp.held_by_body:
             return
-        for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp):
+        for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp, strict=True):
             target = T_world_tcp[:3, :3] @ p_tcp + T_world_tcp[:3, 3]
             self.bc.changeConstraint(cid, target.tolist(), maxForce=self.grasp_max_force)
 
@@ -248,7 +259,7 @@ class CableWorld:
         if grasp is None:
             return np.zeros(6)
         wrench = np.zeros(6)
-        for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp):
+        for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp, strict=True):
             # PyBullet reports a point constraint's force on the cable with the opposite sign.
             f = -np.asarray(self.bc.getConstraintState(cid)[:3])
             r = T_world_tcp[:3, :3] @ p_tcp
@@ -292,9 +303,14 @@ class CableWorld:
 
     def render(self, width: int, height: int, view: np.ndarray, projection: np.ndarray) -> np.ndarray:
         """RGB ``(height, width, 3)`` uint8 from PyBullet's software renderer."""
-        _, _, rgba, _, _ = self.bc.getCameraImage(width, height, viewMatrix=view.ravel(order="F").tolist(),
-                                                  projectionMatrix=projection.ravel(order="F").tolist(),
-                                                  renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK)
+        _, _, rgba, _, _ = self.bc.getCameraImage(
+            width,
+            height,
+            viewMatrix=view.ravel(order="F").tolist(),
+            projectionMatrix=projection.ravel(order="F").tolist(),
+            renderer=pybullet.ER_TINY_RENDERER,
+            flags=pybullet.ER_NO_SEGMENTATION_MASK,
+        )
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
 
     def close(self) -> None:
@@ -303,7 +319,7 @@ class CableWorld:
         except pybullet.error:
             pass
 
-    def __enter__(self) -> "CableWorld":
+    def __enter__(self) -> CableWorld:
         return self
 
     def __exit__(self, *exc) -> None:

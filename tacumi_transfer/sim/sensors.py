@@ -10,9 +10,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..wrench import payload_wrench  # noqa: F401  (the sensor model's tool load)
 from ..transforms import perturb_pose
-
+from ..wrench import payload_wrench  # noqa: F401  (the sensor model's tool load)
 
 # --- F/T --------------------------------------------------------------------------------------
 
@@ -152,7 +151,7 @@ def render_tactile(model: TactileModel, in_contact: bool, cable_dir_xy: np.ndarr
     px = mx / model.gel_width_m * W + (W - 1) / 2
     py = my / model.gel_height_m * H + (H - 1) / 2
     blobs = np.zeros((H, W))
-    for cx, cy in zip(px, py):
+    for cx, cy in zip(px, py, strict=True):
         blobs += np.exp(-((xs - cx) ** 2 + (ys - cy) ** 2) / 1.2)
     img -= np.clip(blobs, 0, 1)[..., None] * 100.0
     img += rng.normal(0, model.noise, img.shape)

@@ -26,13 +26,13 @@ import numpy as np
 
 from ..episode.model import Episode, EpisodeMetadata, Labels
 from ..episode.stages import TeleopStage
+from ..robots.placement import load_placement
 from ..sync.resample import zero_phase_lowpass
 from .board import BoardLayout, layout_to_dict, sample_board_layout
 from .franka import TeleoperatedFrankaPair
 from .handheld import HandheldConfig, events_truth, run_task
 from .labels import frame_labels, phase_ids
 from .motion import Tremor
-from ..robots.placement import load_placement
 from .script import HANDS, PHASES, OperatorConfig, TaskScript, home_tcp_poses
 from .sensors import CameraModel
 

@@ -153,7 +153,7 @@ class TaskWorld:
     def close(self) -> None:
         self.cable.close()
 
-    def __enter__(self) -> "TaskWorld":
+    def __enter__(self) -> TaskWorld:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -2,8 +2,15 @@
 
 from .episode_sync import SyncReport, synchronise
 from .offset import OffsetEstimate, estimate_clock_offset, pose_speed, vector_magnitude
-from .resample import (bin_mean, bin_mean_gain, common_clock, interpolate_poses, lowpass_then_sample,
-                       majority_labels, nearest_previous)
+from .resample import (
+                       bin_mean,
+                       bin_mean_gain,
+                       common_clock,
+                       interpolate_poses,
+                       lowpass_then_sample,
+                       majority_labels,
+                       nearest_previous,
+)
 
 __all__ = ["OffsetEstimate", "SyncReport", "bin_mean", "bin_mean_gain", "common_clock",
            "estimate_clock_offset", "interpolate_poses", "lowpass_then_sample", "majority_labels",

@@ -21,7 +21,7 @@ def trigger_intervals_from_state(t: np.ndarray, state: np.ndarray) -> list[tuple
     edges = np.flatnonzero(np.diff(np.concatenate([[0], active.astype(int), [0]])))
     t = np.asarray(t)
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
-    return [(float(t[s]), float(t[e - 1] + dt)) for s, e in zip(edges[::2], edges[1::2])]
+    return [(float(t[s]), float(t[e - 1] + dt)) for s, e in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def filter_trigger_intervals(timestamps: np.ndarray, wrench: np.ndarray, intervals, *, seed: int = 0,

@@ -1,8 +1,8 @@
 """3-D replay viewer (meshcat): the simulated robots beside the demo's TCP path and a ghost gripper.
 
 Scene, in the board (world) frame: the board and clips from the episode's
-scene description; per arm the robot drawn with its collision meshes (about 1 % of the visual meshes' bytes, so an export stays
-small) and the TacUMI gripper as a box at the flange; the demo's TCP path of
+scene description; per arm the robot drawn with its collision meshes (about 1 % of the visual meshes'
+bytes, so an export stays small) and the TacUMI gripper as a box at the flange; the demo's TCP path of
 each hand as a line and a translucent ghost gripper following the demo pose
 that the robot is tracking (through the time map). Works on replayed
 episodes (``tacumi-transfer replay``) and teleop episodes (no ghost there).
@@ -111,12 +111,12 @@ class ReplayViewer:
     """Builds the meshcat scene and its animation (see module docstring)."""
 
     def __init__(self, data: ViewerData, zmq_url: str) -> None:
+        import contextlib
+        import sys
+
         import meshcat
         import pinocchio as pin
         from pinocchio.visualize import MeshcatVisualizer
-
-        import contextlib
-        import sys
 
         from ..robots import load_robot
 
@@ -164,7 +164,7 @@ class ReplayViewer:
             q = self.data.q[a][k]
             pin.forwardKinematics(self.model, viz.data, q)
             pin.updateGeometryPlacements(self.model, viz.data, self.geom, viz.visual_data)
-            for obj, oMg in zip(self.geom.geometryObjects, viz.visual_data.oMg):
+            for obj, oMg in zip(self.geom.geometryObjects, viz.visual_data.oMg, strict=True):
                 out[viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)] = self.data.T_world_base[a] @ oMg.homogeneous
             pin.updateFramePlacement(self.model, viz.data, self.flange_id)
             T_flange = self.data.T_world_base[a] @ viz.data.oMf[self.flange_id].homogeneous

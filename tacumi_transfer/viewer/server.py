@@ -16,7 +16,7 @@ import os
 import signal
 import subprocess
 import sys
-from typing import Iterator
+from collections.abc import Iterator
 
 LOOPBACK = "127.0.0.1"
 

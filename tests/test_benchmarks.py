@@ -1,0 +1,117 @@
+"""Smoke tests of every script in benchmarks/: each runs end to end at a tiny size and reports its keys.
+
+Nothing runs the benchmarks otherwise, so a refactor that changes a signature they call broke
+``bench_ik.py`` unnoticed (``tcp_trajectory() takes 3 positional arguments but 4 were given``).
+These tests time nothing: speed targets stay in the scripts. ``bench_verdict.py`` has its own
+(tests/test_bench_verdict.py).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+from tacumi_transfer.episode import open_episode
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def bench(name: str):
+    """The script as a module, registered under its name so a process pool can pickle its functions."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_benchmark_has_a_smoke_test():
+    here = Path(__file__).read_text() + (Path(__file__).parent / "test_bench_verdict.py").read_text()
+    missing = [p.stem for p in BENCHMARKS.glob("bench_*.py") if f'"{p.stem}"' not in here]
+    assert not missing
+
+
+@pytest.fixture(scope="module")
+def synth_run(tmp_path_factory):
+    """bench_synth at one one-clip episode without camera; the episode it made serves the IK and retiming smokes."""
+    out = tmp_path_factory.mktemp("bench") / "demo.h5"
+    return bench("bench_synth").main(["--runs", "1", "--clips", "1", "--no-camera", "--out", str(out)]), out
+
+
+def test_bench_synth_times_one_episode_and_writes_it(synth_run):
+    result, demo = synth_run
+    assert result["runs"] == 1 and result["clips"] == 1 and not result["camera"]
+    assert result["median_wall_s"] > 0 and result["realtime_factor"] > 0
+    with open_episode(demo) as ep:
+        assert math.isclose(float(ep.labels.frame_timestamps[-1]), result["median_episode_s"])
+
+
+def test_bench_ik_solves_a_given_demo_with_both_solvers(synth_run):
+    pytest.importorskip("pink")
+    result = bench("bench_ik").main(["--demo", str(synth_run[1]), "--runs", "1", "--frames", "60"])
+    assert result["frames_per_arm"] == {"left": 60, "right": 60}
+    for solver in ("ours", "pink"):
+        assert result[solver]["frames_per_s_median"] > 0
+        assert result[solver]["limit_violations"] == 0
+    assert result["ours"]["p99_position_residual_mm"] <= result["tolerance_mm"] * 1.01
+
+
+def test_bench_retime_compares_with_toppra_on_a_given_demo(synth_run, tmp_path):
+    result = bench("bench_retime").main(["--demo", str(synth_run[1]), "--workdir", str(tmp_path)])
+    assert result["seeds"] == [-1]
+    assert result["max_limit_ratio"]["max"] <= 1.0 + 1e-6
+    assert 0.5 < result["ratio_max"]["median"] < 2.0
+
+
+def test_bench_replay_fidelity_runs_two_variants_on_one_short_demo():
+    result = bench("bench_replay_fidelity").main(["--seed", "17", "--episodes", "1", "--clips", "1", "--workers", "1",
+                                                  "--variants", "measured,hands_demo_pace"])
+    assert set(result["variants"]) == {"measured", "hands_demo_pace"}
+    measured = result["variants"]["measured"]
+    assert measured["demos"] == 1 and set(measured["force_gap_median_n"]) == {"left", "right"}
+    assert "events_ok" in measured and measured["path_gap_median_mm"]["right"] < 50.0
+
+
+def test_bench_replay_reports_every_scene():
+    result = bench("bench_replay").main(["--seconds", "0.05", "--runs", "1", "--configs", "240:10"])
+    assert [(r["physics_rate_hz"], r["solver_iterations"]) for r in result["rows"]] == [(240.0, 10)]
+    for row in result["rows"]:
+        for scene in ("cell", "bare_panda", "two_bare_pandas", "cable_only"):
+            assert row[f"{scene}_rtf"] > 0
+
+
+def test_bench_cable_models_pulls_both_kinds_of_cable():
+    result = bench("bench_cable_models").main(["--seconds", "0.1", "--runs", "1",
+                                               "--variants", "articulated_10,maximal_it10"])
+    assert [r["variant"] for r in result["rows"]] == ["articulated_10", "maximal_it10"]
+    for row in result["rows"]:
+        assert row["rest_us_per_step"] > 0 and row["pulled_length_m"] > 0 and math.isfinite(row["hold_force_n"])
+
+
+def test_bench_features_checks_each_variant_against_the_baseline():
+    result = bench("bench_features").main(["--frames", "4", "--size", "32", "--threads", "1", "--repeats", "1"])
+    for name in ("tactile", "camera"):
+        assert set(result[name]) >= {"baseline", "inference_mode", "channels_last", "shipped"}
+        assert result[name]["shipped"]["max_abs_diff"] < 1e-3
+
+
+def test_bench_segmenter_trains_and_times_every_architecture():
+    archs = ("bilstm", "tcn", "transformer", "mstcn", "mstcn_seq")
+    result = bench("bench_segmenter").main(["--frames", "780", "--dim", "8", "--threads", "1", "--repeats", "1",
+                                            "--archs", ",".join(archs)])
+    assert result["frames"] == 780
+    for arch in archs:  # mstcn_seq trains on whole sequences, the others on windows
+        assert result[arch]["inference_frames_per_s"] > 0
+        assert (result[arch]["windows"] > 0) == (arch != "mstcn_seq")
+
+
+def test_bench_import_reads_a_one_second_bag(tmp_path):
+    pytest.importorskip("rosbags")
+    result = bench("bench_import").main(["--seconds", "1", "--repeats", "1", "--workdir", str(tmp_path)])
+    assert result["messages"]["wrench"] == 1000 and result["full_s"] > 0 and result["bag_mib"] > 0
