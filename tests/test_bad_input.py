@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -125,7 +126,45 @@ def _trigger_ending_at_inf(f):
     _replace(f, "labels/triggers/right", d)
 
 
+def _beside(f, name: str) -> str:
+    """A second HDF5 file next to ``f`` holding ``f``'s F/T samples as ``/d`` (what a link could point at)."""
+    other = Path(f.filename).with_name(name)
+    with h5py.File(other, "w") as g:
+        g["d"] = f["streams/right/ft_wrench/data"][()]
+    return other.name
+
+
+def _external_link(f):
+    target = _beside(f, "elsewhere.h5")
+    del f["streams/right/ft_wrench/data"]
+    f["streams/right/ft_wrench/data"] = h5py.ExternalLink(target, "/d")
+
+
+def _external_storage(f):
+    data = f["streams/right/ft_wrench/data"][()]
+    raw = Path(f.filename).with_name("elsewhere.bin")
+    raw.write_bytes(data.tobytes())
+    del f["streams/right/ft_wrench/data"]
+    f.create_dataset("streams/right/ft_wrench/data", shape=data.shape, dtype=data.dtype,
+                     external=[(str(raw), 0, data.nbytes)])
+
+
+def _virtual_dataset(f):
+    data = f["streams/right/ft_wrench/data"]
+    shape, dtype = data.shape, data.dtype
+    target = _beside(f, "elsewhere.h5")
+    layout = h5py.VirtualLayout(shape=shape, dtype=dtype)
+    layout[:] = h5py.VirtualSource(target, "d", shape=shape)
+    del f["streams/right/ft_wrench/data"]
+    f.create_virtual_dataset("streams/right/ft_wrench/data", layout)
+
+
 CASES = {
+    "external link to another file": (_external_link, "stream streams/right/ft_wrench/data",
+                                      "external link to 'elsewhere.h5'"),
+    "data in external raw storage": (_external_storage, "stream streams/right/ft_wrench/data", "external file(s)"),
+    "virtual dataset mapping another file": (_virtual_dataset, "stream streams/right/ft_wrench/data",
+                                             "virtual dataset mapping ['elsewhere.h5']"),
     "label frames in milliseconds": (_labels_in_milliseconds, "stream labels/frames", "label frames span"),
     "trigger interval ending at inf": (_trigger_ending_at_inf, "stream labels/triggers/right, index 1", "not finite"),
     "metadata extra not JSON": (_extra_not_json, "stream metadata/extra", "not valid JSON"),
@@ -219,3 +258,26 @@ def test_sync_refuses_bad_input_and_writes_nothing(tmp_path, episode_path, capsy
 
 def test_valid_episode_passes(episode_path, capsys):
     assert main(["validate", str(episode_path)]) == 0
+
+
+@pytest.mark.parametrize("escape", ["dotdot", "absolute", "symlink"])
+def test_a_manifest_naming_a_file_outside_its_folder_is_refused(tmp_path, episode_path, escape):
+    from tacumi_transfer.episode.manifest import DatasetManifest, ManifestEntry, read_manifest, write_manifest
+    from tacumi_transfer.errors import InputError
+
+    folder = tmp_path / "dataset"
+    folder.mkdir()
+    outside = tmp_path / "outside.h5"
+    shutil.copy(episode_path, outside)
+    shutil.copy(episode_path, folder / "inside.h5")
+    name = {"dotdot": "../outside.h5", "absolute": str(outside), "symlink": "link.h5"}[escape]
+    if escape == "symlink":
+        (folder / "link.h5").symlink_to(outside)
+    entries = [ManifestEntry(file="inside.h5", split="train"), ManifestEntry(file=name, split="test")]
+    write_manifest(folder, DatasetManifest(task="cable_mounting", domain="handheld", episodes=entries))
+    with pytest.raises(InputError, match="outside the dataset folder") as exc:
+        read_manifest(folder)
+    assert exc.value.index == 1 and exc.value.stream == "episodes"
+    entries[1] = ManifestEntry(file="inside.h5", split="test")  # the same manifest without the escape reads
+    write_manifest(folder, DatasetManifest(task="cable_mounting", domain="handheld", episodes=entries))
+    assert [p.name for p in read_manifest(folder).files(folder)] == ["inside.h5", "inside.h5"]

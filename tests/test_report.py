@@ -154,3 +154,31 @@ def test_report_renders_in_headless_chromium_without_script_errors(tmp_path):
     pixels = mpimg.imread(shot)
     assert pixels.shape[0] >= 1000 and pixels[..., :3].std() > 0.05  # something was drawn, not a blank page
     assert "Uncaught" not in run.stderr and "Uncaught" not in dom.stderr
+
+
+PAYLOAD = '"><script>alert(1)</script><img src=x onerror=alert(2)>'
+
+
+def _poisoned(value, keys: bool = False):
+    """Every string value (and with ``keys``, every key) with the payload appended, as a crafted recording would."""
+    if isinstance(value, dict):
+        return {(k + PAYLOAD if keys else k): _poisoned(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_poisoned(v) for v in value]
+    return value + PAYLOAD if isinstance(value, str) else value
+
+
+def test_report_escapes_every_string_that_comes_from_a_file(tmp_path):
+    summary = _summary()
+    stages = summary["stages"]
+    # The strings a recording, a label file or a topic map controls: names, classes, verdicts, headline labels.
+    stages["compare"]["calibrated"]["skills"][0] = _poisoned(stages["compare"]["calibrated"]["skills"][0])
+    stages["compare"]["calibrated"]["verdicts"] = _poisoned(stages["compare"]["calibrated"]["verdicts"], keys=True)
+    stages["segmentation"]["rows"][0]["modalities"] += PAYLOAD
+    stages["segmentation"]["grid"]["rows"][0]["arch"] += PAYLOAD
+    summary["headline"] = _poisoned(summary["headline"], keys=True)
+    summary["commands"] = _poisoned(summary["commands"])
+    text = write_report(tmp_path, summary, _images()).read_text()
+    assert "alert(1)" in text  # the payload is shown, as text
+    assert "<script>alert" not in text and "<img src=x" not in text
+    assert text.count("<script>") == 1  # the report's own

@@ -179,9 +179,34 @@ class EpisodeFile:
                              file=str(self.path)) from None
         try:
             self._check_header()
+            self._check_self_contained()
         except BaseException:
             self._h5.close()
             raise
+
+    def _check_self_contained(self) -> None:
+        """Refuse a file whose data lives elsewhere: an external link, a dataset in external raw storage, or a
+        virtual dataset mapping another file. Each would make a reader read a file nobody passed to it (the
+        episode format writes none of them)."""
+        def problem(name: str, link: object) -> tuple[str, str] | None:  # a non-None return stops the visit
+            if isinstance(link, h5py.ExternalLink):
+                return name, f"is an HDF5 external link to {link.filename!r}:{link.path}"
+            if not isinstance(link, h5py.HardLink):
+                return None
+            obj = self._h5.get(name)
+            if isinstance(obj, h5py.Dataset) and obj.external:
+                return name, f"stores its data in external file(s) {sorted({str(e[0]) for e in obj.external})}"
+            if isinstance(obj, h5py.Dataset) and obj.is_virtual:
+                outside = sorted({m.file_name for m in obj.virtual_sources() if m.file_name != "."})
+                if outside:
+                    return name, f"is a virtual dataset mapping {outside}"
+            return None
+
+        # Raised outside the visit: an exception inside h5py's visitor callback surfaces as a SystemError.
+        found = self._h5.visititems_links(problem)
+        if found is not None:
+            name, what = found
+            raise InputError(f"{what}; an episode must hold its own data", file=str(self.path), stream=name)
 
     def _check_header(self) -> None:
         attrs = self._h5.attrs

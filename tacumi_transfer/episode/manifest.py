@@ -76,7 +76,13 @@ def read_manifest(folder: str | os.PathLike) -> DatasetManifest:
         raise InputError(f"invalid manifest field {loc}: {err['msg']}", file=str(path)) from None
     except (UnicodeDecodeError, RecursionError) as exc:
         raise InputError(f"invalid manifest: {type(exc).__name__}", file=str(path)) from None
+    root = Path(folder).resolve()
     for i, entry in enumerate(manifest.episodes):
+        # A manifest names files inside its folder: no absolute path, no "..", no symlink out of the folder.
+        target = (Path(folder) / entry.file).resolve()
+        if Path(entry.file).is_absolute() or ".." in Path(entry.file).parts or not target.is_relative_to(root):
+            raise InputError(f"episode file {entry.file!r} lies outside the dataset folder (a manifest names files "
+                             "inside it)", file=str(path), stream="episodes", index=i)
         if not (Path(folder) / entry.file).is_file():
             raise InputError(f"episode file {entry.file!r} listed but missing", file=str(path),
                              stream="episodes", index=i)

@@ -46,7 +46,8 @@ def _table(header: list[str], rows: list[list], classes: list[str] | None = None
     head = "".join(f'<th class="{"l" if i < left else ""}">{html.escape(h)}</th>' for i, h in enumerate(header))
     body = []
     for k, row in enumerate(rows):
-        cls = f' class="{classes[k]}"' if classes and classes[k] else ""
+        # A row's class is a verdict read from a file: escaped like any text (it once let a crafted file inject markup).
+        cls = f' class="{html.escape(classes[k], quote=True)}"' if classes and classes[k] else ""
         cells = "".join(f'<td class="{"l" if i < left else ""}">{_fmt(v)}</td>' for i, v in enumerate(row))
         body.append(f"<tr{cls}>{cells}</tr>")
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"

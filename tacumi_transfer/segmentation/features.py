@@ -212,7 +212,7 @@ class FeatureExtractor:
         if self.cache_dir is not None:
             cache = self.cache_dir / f"{path.stem}_{self.config.key()}.npz"
             if cache.is_file() and cache.stat().st_mtime >= path.stat().st_mtime:
-                data = np.load(cache)
+                data = np.load(cache, allow_pickle=False)
                 return data["features"], data["labels"], data["clock"]
         with EpisodeFile(path) as ep:
             synced, _ = synchronise(ep, rate_hz=self.config.rate_hz)
