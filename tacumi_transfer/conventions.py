@@ -5,12 +5,16 @@ Every module takes these from here so the label ids are defined once.
 
 from __future__ import annotations
 
+from typing import Literal
+
 EVENT_CLASSES: tuple[str, ...] = ("idle", "grasped", "under_linear_force", "under_torque", "released")
 """Per-frame event classes; the index is the label id stored in episodes."""
 
 TRIGGER_EVENTS: tuple[str, ...] = ("none", "pull", "lock", "release")
 """Trigger events on the raw F/T channel; the index is the stored id."""
 
+Hand = Literal["left", "right"]
+"""A hand of the handheld rig, or the arm that stands in for it."""
 HANDS: tuple[str, ...] = ("left", "right")
 PLATFORMS: tuple[str, ...] = ("handheld", "teleop", "sim")
 

@@ -61,7 +61,7 @@ class HandEyeResult:
     """Per-pair tracker position residual (mm), every pair."""
     inliers: np.ndarray
     """Boolean mask of the pairs used in the final fit."""
-    closed_form: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
+    closed_form: tuple[np.ndarray, np.ndarray] | None = field(repr=False, default=None)
 
     @property
     def rms_rot_deg(self) -> float:

@@ -81,13 +81,14 @@ def load_hand_eye_pairs(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
                              stream="right/tracker_pose")
         return A, B
     pairs = _list(_load_json(path), "pairs", path)
-    A, B = [], []
+    flange: list[np.ndarray] = []
+    tracker: list[np.ndarray] = []
     for i, pair in enumerate(pairs):
-        A.append(check_transform(_field(pair, "T_base_flange", path, "pairs", i), what="T_base_flange",
+        flange.append(check_transform(_field(pair, "T_base_flange", path, "pairs", i), what="T_base_flange",
                                  file=str(path), stream="pairs.T_base_flange", index=i))
-        B.append(check_transform(_field(pair, "T_world_tracker", path, "pairs", i), what="T_world_tracker",
-                                 file=str(path), stream="pairs.T_world_tracker", index=i))
-    return np.array(A).reshape(-1, 4, 4), np.array(B).reshape(-1, 4, 4)
+        tracker.append(check_transform(_field(pair, "T_world_tracker", path, "pairs", i), what="T_world_tracker",
+                                       file=str(path), stream="pairs.T_world_tracker", index=i))
+    return np.array(flange).reshape(-1, 4, 4), np.array(tracker).reshape(-1, 4, 4)
 
 
 def load_pivot_poses(path: str | os.PathLike) -> np.ndarray:
@@ -155,7 +156,8 @@ def load_board_points(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     _check_exists(path)
     items = _list(_load_json(path), "points", path)
-    world, vive = [], []
+    world: list[np.ndarray] = []
+    vive: list[np.ndarray] = []
     for i, item in enumerate(items):
         for key, out in (("world", world), ("vive", vive)):
             try:

@@ -38,7 +38,7 @@ def save_mount_samples(path: str | Path, samples: dict[str, MountSamples]) -> No
     arrays = {f"{name}.{f}": np.asarray(getattr(s, f), dtype=np.float64)
               for name, s in samples.items() for f in SAMPLE_FIELDS}
     with atomic_path(path) as tmp, open(tmp, "wb") as handle:
-        np.savez(handle, **arrays)
+        np.savez(handle, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as the allow_pickle flag
 
 
 def load_mount_samples(path: str | Path) -> dict[str, MountSamples]:

@@ -348,13 +348,13 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
             if feat.unit == "x":  # report the force scale as a ratio robot / reference
                 ref = float(np.mean(C[ib, j]))
                 e.value = float(np.mean(C[ia, j]) / ref)
-                e.ci = [1.0 + v / ref for v in e.ci]
+                e.ci = None if e.ci is None else [1.0 + v / ref for v in e.ci]
             calibration.append(e)
     flagged_cal = [e for e in calibration if e.p_value < alpha and _beyond(e) > 0]
     band_time = np.concatenate([s.demo_time for s in skills]) if skills else None
-    bands = {}
+    trace_bands = {}
     for side, m in (("robot", ia), ("reference", ib)):
         fn = np.concatenate([np.linalg.norm(s.wrench_tcp[m, :, :3], axis=2) for s in skills], axis=1)
-        bands[side] = np.stack([fn.min(0), np.median(fn, 0), fn.max(0)], axis=1)
+        trace_bands[side] = np.stack([fn.min(0), np.median(fn, 0), fn.max(0)], axis=1)
     return EnsembleTest(reference, n_robot, n_ref, alpha, len(L), 1.0 / len(L), tests, calibration, flagged_cal,
-                        band_time, bands)
+                        band_time, trace_bands)

@@ -103,7 +103,7 @@ def check_events(expected: list[ExpectedEvent], replay_events: list, robot_t: np
         candidates = [(abs(t - ev.demo_t), i) for i, (e, t) in enumerate(replay)
                       if e.kind == ev.kind and e.hand == ev.hand and i not in used]
         if ev.kind == "clip":
-            lo, hi = ev.cycle
+            lo, hi = ev.cycle if ev.cycle is not None else (ev.demo_t, ev.demo_t)
             hits = [i for i, (e, t) in enumerate(replay) if e.kind == "clip" and e.ok and lo - 0.1 <= t <= hi + 0.5
                     and i not in used]
             if hits:

@@ -70,5 +70,5 @@ def fit_frame_error(demo: np.ndarray, replay: np.ndarray, floor_n: float = 0.3,
     residual = replay[use, 3:] - rotation.apply(demo[use, 3:])
     p, *_ = np.linalg.lstsq(_skew_rows(f_r[use]).reshape(-1, 3), residual.reshape(-1), rcond=rcond)
     rotvec = rotation.as_rotvec(degrees=True)
-    return FrameFit(tuple(float(v) for v in rotvec), float(np.linalg.norm(rotvec)),
-                    tuple(float(v) * 1e3 for v in p), int(use.sum()))
+    return FrameFit((float(rotvec[0]), float(rotvec[1]), float(rotvec[2])), float(np.linalg.norm(rotvec)),
+                    (float(p[0]) * 1e3, float(p[1]) * 1e3, float(p[2]) * 1e3), int(use.sum()))

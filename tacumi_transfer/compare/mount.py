@@ -94,8 +94,8 @@ class MountEstimate:
     """Rotation vector of the correction ``R_c`` (deg, {G} axes); None where not identifiable."""
     offset_mm: list[float | None]
     """Offset ``p_c`` of the correction (mm, {G} axes); None where not identifiable."""
-    rotation_ci_deg: list[list[float]]
-    offset_ci_mm: list[list[float]]
+    rotation_ci_deg: list[list[float | None]]
+    offset_ci_mm: list[list[float | None]]
     samples: int
     identifiable: bool
     note: str = ""
@@ -188,7 +188,7 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     """The mount correction from paired samples (module docstring)."""
     use = samples.usable(options)
     n = int(use.sum())
-    nan3 = [[None, None]] * 3
+    nan3: list[list[float | None]] = [[None, None]] * 3
     if n < options.min_samples:
         return MountEstimate([None] * 3, [None] * 3, nan3, nan3, n, False,
                              f"not identifiable: {n} usable samples (need {options.min_samples}) where the replay's "
@@ -200,14 +200,14 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     blocks = np.floor((t - t.min()) / options.block_s).astype(int)
     ids = np.unique(blocks)
     rng = np.random.default_rng(options.seed)
-    boot = []
+    boot_list = []
     members = [np.flatnonzero(blocks == b) for b in ids]
     for _ in range(options.bootstrap):
         pick = rng.integers(0, len(ids), len(ids))
         idx = np.concatenate([members[k] for k in pick])
         th_b, p_b = _fit(d[idx], r[idx], w[idx], MountOptions(**{**options.__dict__, "iterations": 6}))
-        boot.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
-    boot = np.array(boot)
+        boot_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
+    boot = np.array(boot_list)
     lo, hi = np.percentile(boot, 2.5, axis=0), np.percentile(boot, 97.5, axis=0)
     rot, off = estimate[:3], estimate[3:]
     widths = hi - lo

@@ -22,7 +22,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
 
-from ..conventions import EVENT_CLASSES, HANDS
+from ..conventions import EVENT_CLASSES, HANDS, Hand
 from ..errors import InputError
 from ..transforms import check_transform
 
@@ -37,7 +37,6 @@ def _rigid(value: list[list[float]]) -> list[list[float]]:
 
 Matrix4 = Annotated[list[list[float]], AfterValidator(_rigid)]
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Hand = Literal["left", "right"]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
@@ -136,7 +135,7 @@ class SkillRecord(_Record):
 
 
 class Retimed(Mapped):
-    stage: Literal["retimed"] = "retimed"
+    stage: Literal["retimed"] = "retimed"  # type: ignore[assignment]  # pydantic's tagged subclass
     mapped: str
     skills: list[SkillRecord]
     speed: str = "demo"
@@ -189,7 +188,7 @@ class ReflexRecord(_Record):
 
 
 class Replayed(Retimed):
-    stage: Literal["replayed"] = "replayed"
+    stage: Literal["replayed"] = "replayed"  # type: ignore[assignment]  # pydantic's tagged subclass
     retimed: str
     physics_rate_hz: Annotated[float, Field(gt=0)]
     solver_iterations: Annotated[int, Field(gt=0)]
@@ -220,7 +219,7 @@ class TrackingStats(_Record):
 class Executed(Retimed):
     """A retimed trajectory (or one skill of it) streamed to a Franka through libfranka (``execute``)."""
 
-    stage: Literal["executed"] = "executed"
+    stage: Literal["executed"] = "executed"  # type: ignore[assignment]  # pydantic's tagged subclass
     retimed: str
     arm: Hand
     robot_ip: str
@@ -277,11 +276,12 @@ def read_scene_file(path) -> Scene:
                          file=str(path)) from None
 
 
-STAGE_HINTS = {Mapped: "run `tacumi-transfer map` first", Retimed: "run `tacumi-transfer retime` first",
-               Replayed: "run `tacumi-transfer replay` first"}
+STAGE_HINTS: dict[type[BaseModel], str] = {Mapped: "run `tacumi-transfer map` first",
+                                           Retimed: "run `tacumi-transfer retime` first",
+                                           Replayed: "run `tacumi-transfer replay` first"}
 
 
-def require_stage(record, kind: type, *, file: str | None = None, exact: bool = True):
+def require_stage(record, kind: type[BaseModel], *, file: str | None = None, exact: bool = True):
     """``record`` if it is a ``kind`` record (exactly, or a subclass with ``exact=False``), else a one-line error."""
     ok = type(record) is kind if exact else isinstance(record, kind)
     if not ok:

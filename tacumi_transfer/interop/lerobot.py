@@ -110,6 +110,7 @@ def export_lerobot(sources: list[EpisodeSource], out: str | os.PathLike, *, fps:
                                  "export episodes of one kind together", file=source_name(src))
             if ep.metadata.task not in task_names:
                 task_names.append(ep.metadata.task)
+    assert plan is not None  # at least one episode (refused earlier otherwise)
     joints = [k for k in ("left/joint_position", "right/joint_position") if k in plan]
     features = {v["feature"]: {k: v[k] for k in ("dtype", "shape", "names")} for v in plan.values()}
     if joints:

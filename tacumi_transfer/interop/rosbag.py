@@ -161,8 +161,8 @@ def inspect_bag(path: str | os.PathLike) -> BagInventory:
             ns_arr = np.asarray(ns, dtype=np.int64)
             rate = (len(ns) - 1) / ((ns_arr[-1] - ns_arr[0]) / _NS) if len(ns) > 1 and ns_arr[-1] > ns_arr[0] else None
             topics.append(TopicInfo(topic, types[topic], len(ns), None if rate is None else float(rate),
-                                    None if not ns else (ns_arr[0] - t0) / _NS,
-                                    None if not ns else (ns_arr[-1] - t0) / _NS,
+                                    None if not ns or t0 is None else (ns_arr[0] - t0) / _NS,
+                                    None if not ns or t0 is None else (ns_arr[-1] - t0) / _NS,
                                     sorted(frames.get(topic, ()))))
         duration = (max(all_ns) - t0) / _NS if all_ns else 0.0
         return BagInventory(bag.file, topics, None if t0 is None else t0 / _NS, duration,
@@ -315,6 +315,7 @@ def _read_messages(bag: _Bag, pending: list[_Pending], topic_map: TopicMap, *, p
 def _take(bag: _Bag, p: _Pending, msg, log_ns: int, stamp_mode: str) -> None:
     name, mt = p.name, p.msgtype
     if mt == "tf2_msgs/msg/TFMessage":
+        assert p.source.child_frame is not None  # the topic map requires it for /tf
         items = rm.tf_matches(msg, p.source.child_frame, p.source.parent_frame)
     else:
         items = [msg]
@@ -367,11 +368,14 @@ def _assemble(bag: _Bag, pending: list[_Pending], topic_map: TopicMap, episode_i
         t_end = max(t_end, float(ts[-1]))
         rate = float((len(ts) - 1) / (ts[-1] - ts[0])) if len(ts) > 1 else None
         spec = STREAM_SPECS[p.name]
+        data: np.ndarray | FrameSource
         if p.msgtype in rm.IMAGE:
+            assert p.frame_shape is not None  # set by the first frame taken
             data = FrameSource((len(ts), *p.frame_shape), _frames(bag, p))
         else:
-            data = _rows(bag, p, spec)
-            check_values(p.name, data, file=bag.file, stream=p.key)
+            rows = _rows(bag, p, spec)
+            check_values(p.name, rows, file=bag.file, stream=p.key)
+            data = rows
         episode.add(Stream(p.key.partition("/")[0], p.name, ts, data, rate))
         stamped = p.msgtype in rm.STAMPED
         offset = None

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration.rig import RigCalibration
-from ..conventions import DEFAULT_SMOOTH_HZ
+from ..conventions import DEFAULT_SMOOTH_HZ, HANDS
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
 from ..episode.stages import Mapped
@@ -28,7 +28,7 @@ from ..transforms import xyzquat_from_matrix
 from .placement import search_placement
 from .tcp import shared_clock, tcp_trajectory
 
-ARMS = ("left", "right")
+ARMS = HANDS
 
 
 @dataclass

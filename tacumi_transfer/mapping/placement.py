@@ -62,4 +62,5 @@ def search_placement(arm: RobotModel, T_world_tcp: np.ndarray, *, center_xy, yaw
         score = score_placement(arm, base_pose([center_xy[0] + dx, center_xy[1] + dy, 0.0], yaw), sub)
         if best is None or score.key() > best.key():
             best = score
+    assert best is not None  # the grid has at least one point
     return best

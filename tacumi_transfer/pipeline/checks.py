@@ -23,7 +23,7 @@ MEASURED_SLACK_RAD = 0.02
 
 def check_robot_limits(path: str | os.PathLike) -> list[str]:
     """Check a robot episode's joint streams against its robot; returns the streams checked."""
-    checked = []
+    checked: list[str] = []
     with EpisodeFile(path) as ep:
         record = ep.metadata.stage
         if not isinstance(record, (Mapped, Teleop)):

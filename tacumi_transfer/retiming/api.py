@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..conventions import HANDS
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
@@ -46,7 +47,7 @@ from .guard import state_to_state
 from .profile import path_spline, reference, sample_profile, smooth_time_law, topp_ra
 
 DT = 1e-3
-ARMS = ("left", "right")
+ARMS = HANDS
 SPEEDS = ("demo", "max")
 
 

@@ -149,11 +149,20 @@ class GripperModel:
                            pad_z_m=(float(max(lo_a[2], lo_b[2])), float(min(hi_a[2], hi_b[2]))))
 
 
+def urdf_attr(element: ET.Element, path: str, name: str) -> str:
+    """Attribute ``name`` of ``element``'s sub-element ``path`` (``""``: the element itself); a URDF that lacks it
+    is malformed (the URDFs read here ship with the package)."""
+    node = element.find(path) if path else element
+    value = None if node is None else node.get(name)
+    if value is None:
+        raise ValueError(f"URDF <{element.tag}> lacks {path or element.tag!r}'s {name!r} attribute")
+    return value
+
+
 def _urdf_children(path: Path) -> dict[str, list[str]]:
     children: dict[str, list[str]] = {}
     for joint in ET.parse(path).getroot().iter("joint"):
-        parent = joint.find("parent").get("link")
-        children.setdefault(parent, []).append(joint.find("child").get("link"))
+        children.setdefault(urdf_attr(joint, "parent", "link"), []).append(urdf_attr(joint, "child", "link"))
     return children
 
 
@@ -164,16 +173,19 @@ def _urdf_inertials(path: Path) -> dict[str, pin.Inertia]:
         node = link.find("inertial")
         if node is None:
             continue
+        inertia_node = node.find("inertia")
+        if inertia_node is None:
+            raise ValueError(f"{path}: link {link.get('name')!r} has an <inertial> without <inertia>")
         origin = node.find("origin")
         xyz = np.fromstring(origin.get("xyz", "0 0 0"), sep=" ") if origin is not None else np.zeros(3)
         rpy = np.fromstring(origin.get("rpy", "0 0 0"), sep=" ") if origin is not None else np.zeros(3)
-        i = node.find("inertia").attrib
+        i = inertia_node.attrib
         inertia = np.array([[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]],
                             [i["ixz"], i["iyz"], i["izz"]]], dtype=float)
-        mass = float(node.find("mass").get("value"))
+        mass = float(urdf_attr(node, "mass", "value"))
         # URDF: inertia about the inertial origin, in the inertial frame's axes.
         T_link_inertial = pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz)
-        out[link.get("name")] = T_link_inertial.act(pin.Inertia(mass, np.zeros(3), inertia))
+        out[urdf_attr(link, "", "name")] = T_link_inertial.act(pin.Inertia(mass, np.zeros(3), inertia))
     return out
 
 

@@ -58,7 +58,7 @@ class IkTrajectory:
     def strained(self) -> np.ndarray:
         """(N,) frames with a joint held at its bound or a joint jump into them: where the arm does not move
         as the target path does, though it may still reach it."""
-        out = self.at_limit.any(axis=1)
+        out = np.asarray(self.at_limit.any(axis=1))
         out[self.jumps] = True
         return out
 

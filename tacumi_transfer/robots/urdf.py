@@ -22,7 +22,7 @@ from functools import cache
 from multiprocessing import util as mp_util
 from pathlib import Path
 
-from .gripper import GRIPPER_URDF
+from .gripper import GRIPPER_URDF, urdf_attr
 from .model import load_robot
 from .paths import robots_dir
 
@@ -43,7 +43,7 @@ def build_robot_urdf(robot: str = "panda") -> str:
     root = ET.parse(arm.urdf_path).getroot()
     dropped = set(arm.spec.hand_links)
     for joint in list(root.findall("joint")):
-        if joint.find("child").get("link") in dropped:
+        if urdf_attr(joint, "child", "link") in dropped:
             root.remove(joint)
     for link in list(root.findall("link")):
         if link.get("name") in dropped:
@@ -51,15 +51,15 @@ def build_robot_urdf(robot: str = "panda") -> str:
     for link in root.findall("link"):
         for visual in link.findall("visual"):
             mesh = visual.find("geometry/mesh")
-            if mesh is not None and "/meshes/visual/" in mesh.get("filename"):
-                mesh.set("filename", mesh.get("filename").replace("/meshes/visual/", "/meshes/collision/")
+            if mesh is not None and "/meshes/visual/" in urdf_attr(mesh, "", "filename"):
+                mesh.set("filename", urdf_attr(mesh, "", "filename").replace("/meshes/visual/", "/meshes/collision/")
                          .rsplit(".", 1)[0] + ".stl")
                 for material in visual.findall("material"):
                     visual.remove(material)
                 material = ET.SubElement(visual, "material", name="robot_white")
                 ET.SubElement(material, "color", rgba="0.92 0.92 0.92 1")
     for mesh in root.iter("mesh"):
-        mesh.set("filename", mesh.get("filename").replace("package://", str(arm.package_dir) + "/"))
+        mesh.set("filename", urdf_attr(mesh, "", "filename").replace("package://", str(arm.package_dir) + "/"))
     gripper = ET.parse(robots_dir() / GRIPPER_URDF).getroot()
     for joint in gripper.findall("joint"):
         if joint.get("name") in FINGER_JOINTS:

@@ -20,10 +20,12 @@ nothing else. The arms still collide with each other.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
+from ..conventions import HANDS
 from ..robots import IkSolver, load_robot
 from ..robots.urdf import MOUNT_JOINT, robot_urdf_path
 from ..transforms import homogeneous, quat_xyzw_from_rotation, se3
@@ -35,14 +37,15 @@ from .scene import CableWorld
 with quiet_stdout():
     import pybullet
 
-ARMS = ("left", "right")
+ARMS = HANDS
 
 
 @dataclass
 class SimFranka:
     """One arm body in a bullet client, with joint indices resolved by name."""
 
-    bc: object
+    bc: Any
+    """The arm's PyBullet client (``pybullet_utils.bullet_client.BulletClient``: no type information)."""
     body: int
     arm_joints: list[int]
     ft_joint: int
@@ -116,13 +119,14 @@ class FrankaPair(Embodiment):
     """Two arms at ``T_world_base`` starting at ``q0``; command ``{arm: (q, dq)}`` joint targets."""
 
     has_geometry = True
+    world: CableWorld
+    """Set by :meth:`attach`."""
 
     def __init__(self, T_world_base: dict[str, np.ndarray], q0: dict[str, np.ndarray], robot: str = "panda") -> None:
         self.robot = robot
         self.T_world_base = {a: np.asarray(T, dtype=float) for a, T in T_world_base.items()}
         self.q0 = {a: np.asarray(q, dtype=float) for a, q in q0.items()}
         self.arms: dict[str, SimFranka] = {}
-        self.world: CableWorld | None = None
 
     def attach(self, world: CableWorld) -> None:
         self.world = world
@@ -143,7 +147,8 @@ class FrankaPair(Embodiment):
         arm = self.arms[hand]
         return arm.body, arm.link_index["tcp"]
 
-    def apply(self, command: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+    def apply(self, command: dict) -> None:
+        """``command``: ``{arm: (q, dq)}`` joint targets (rad, rad/s)."""
         for arm, (q, dq) in command.items():
             self.arms[arm].command(q, dq)
 

@@ -25,9 +25,10 @@ class HumanHands(Embodiment):
     """Two kinematic hands (see module docstring); bodies appear at their first commanded pose."""
 
     HAND_MASS_KG = 5.0
+    world: CableWorld
+    """Set by :meth:`attach`."""
 
     def __init__(self) -> None:
-        self.world: CableWorld | None = None
         self.bodies: dict[str, int] = {}
         self.poses: dict[str, np.ndarray] = {}
         self._next: dict[str, np.ndarray] = {}

@@ -16,6 +16,7 @@ from collections.abc import Iterator
 
 STDOUT_FD = 1
 
+_libc: ctypes.CDLL | None
 try:
     _libc = ctypes.CDLL(None)
 except (OSError, TypeError):  # no C library handle (Windows): buffered banner text may still appear
@@ -31,7 +32,8 @@ def quiet_stdout() -> Iterator[None]:
         return
     for stream in (sys.stdout, sys.__stdout__):
         with contextlib.suppress(AttributeError, OSError, ValueError):
-            stream.flush()
+            if stream is not None:
+                stream.flush()
     saved = os.dup(STDOUT_FD)
     try:
         with open(os.devnull, "w") as devnull:

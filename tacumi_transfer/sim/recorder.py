@@ -127,7 +127,7 @@ class SensorRecorder:
             log.grasped[h].append(world.is_grasped(h))
         if self.robot is not None:
             self.robot.time.append(t)
-            for arm, (q, dq, tau, ft) in world.body.robot_readings().items():
+            for arm, (q, dq, tau, ft) in (world.body.robot_readings() or {}).items():
                 self.robot.q[arm].append(q)
                 self.robot.dq[arm].append(dq)
                 self.robot.tau[arm].append(tau)
@@ -160,7 +160,7 @@ class SensorRecorder:
                       np.stack(self.tactile_frames), self.config.tactile_rate_hz)
 
     def camera_stream(self) -> Stream | None:
-        if not self.camera_frames:
+        if not self.camera_frames or self.config.camera is None:
             return None
         return Stream("scene", "camera_rgb", np.asarray(self.camera_times), np.stack(self.camera_frames),
                       self.config.camera.rate_hz)

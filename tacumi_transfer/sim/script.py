@@ -22,12 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..conventions import TRIGGER_EVENTS
+from ..conventions import HANDS, TRIGGER_EVENTS
 from .motion import HandTrajectory, Tremor, look_down_pose
 from .recorder import SensorRecorder
 from .world import TaskWorld
 
-HANDS = ("left", "right")
 PULL, LOCK, RELEASE = (TRIGGER_EVENTS.index(n) for n in ("pull", "lock", "release"))
 OPEN_WIDTH, CLOSED_WIDTH = 0.08, 0.006
 PHASES = ("idle", "reach", "grasp", "tension", "insert", "twist", "release", "retreat")

@@ -96,12 +96,12 @@ class TaskWorld:
         caught = (link, fraction) if self.rules.jaw.catches(point_tcp, self.layout.cable_radius) else (
             self.rules.jaw.catch_point((self.cable.cable_points() - T[:3, 3]) @ T[:3, :3], self.layout.cable_radius))
         ok = caught is not None
-        if ok:
+        if caught is not None:
             link, fraction = caught  # the polyline's segment j is link j
             self.cable.grasp(hand, link, fraction, T, holder=self.body.holder(hand),
                              center_steps=int(round(self.rules.jaw_centering_s / self.dt)))
         self.events.append(TaskEvent("grasp", hand, self.t, ok, link=link, fraction=fraction, distance_m=distance,
-                                     point_tcp_m=tuple(float(v) for v in point_tcp)))
+                                     point_tcp_m=(float(point_tcp[0]), float(point_tcp[1]), float(point_tcp[2]))))
         return ok
 
     def open_jaw(self, hand: str) -> None:

@@ -53,7 +53,7 @@ def estimate_clock_offset(t_a: np.ndarray, x_a: np.ndarray, t_b: np.ndarray, x_b
     b = np.stack([np.interp(grid, t_b, col) for col in x_b.T], axis=1)
     a = (a - a.mean(axis=0)) / (np.linalg.norm(a - a.mean(axis=0)) or 1.0)
     b = (b - b.mean(axis=0)) / (np.linalg.norm(b - b.mean(axis=0)) or 1.0)
-    corr = sum(signal.correlate(b[:, j], a[:, j], mode="full", method="fft") for j in range(a.shape[1]))
+    corr = np.sum([signal.correlate(b[:, j], a[:, j], mode="full", method="fft") for j in range(a.shape[1])], axis=0)
     lags = signal.correlation_lags(len(b), len(a), mode="full")
     window = np.abs(lags) <= max_lag_s * rate
     corr_w, lags_w = corr[window], lags[window]

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..conventions import HANDS
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeFile, EpisodeSource, open_source, source_name
 from ..episode.stages import base_poses
@@ -29,7 +30,7 @@ from ..errors import InputError
 from ..robots import DEFAULT_ROBOT
 from ..transforms import homogeneous, matrix_from_xyzquat
 
-ARMS = ("left", "right")
+ARMS = HANDS
 GRIPPER_BOX = (0.09, 0.06, 0.135)
 """Gripper body (m) drawn from the flange to the TCP."""
 
@@ -145,7 +146,7 @@ class ReplayViewer:
         scene = self.data.scene or {}
         for k, clip in enumerate(scene.get("clips", [])):
             vis[f"clips/{k}"].set_object(g.Box([0.02, 0.03, 0.035]), g.MeshLambertMaterial(color=0x333333))
-            T = homogeneous(Rotation.from_euler("z", clip["yaw"]).as_matrix(), [clip["x"], clip["y"], 0.0175])
+            T = homogeneous(Rotation.from_euler("z", clip["yaw"]).as_matrix(), np.array([clip["x"], clip["y"], 0.0175]))
             vis[f"clips/{k}"].set_transform(T)
         for a in ARMS:
             vis[f"{a}_gripper"].set_object(g.Box(list(GRIPPER_BOX)), g.MeshLambertMaterial(color=0xD96619))

@@ -51,7 +51,8 @@ def loopback_server() -> Iterator[tuple[str, str]]:
     proc = subprocess.Popen([sys.executable, "-u", "-m", "tacumi_transfer.viewer.server"], stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, env=env)
     try:
-        urls = {}
+        urls: dict[str, str] = {}
+        assert proc.stdout is not None  # stdout=PIPE
         while len(urls) < 2:
             line = proc.stdout.readline().decode(errors="replace").strip()
             if not line and proc.poll() is not None:
