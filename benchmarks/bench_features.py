@@ -41,7 +41,7 @@ def _encode(encoder: nn.Module, images: np.ndarray, size: int, batch: int = 64, 
 
 
 def _timed(fn, repeats: int) -> tuple[float, np.ndarray]:
-    times, result = [], None
+    times, result = [], np.empty(0)
     for _ in range(repeats):
         t0 = time.perf_counter()
         result = fn()

@@ -16,6 +16,7 @@ import json
 import os
 import statistics
 import time
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -40,7 +41,9 @@ def targets_from_demo(path: str) -> dict[str, np.ndarray]:
     """Each hand's TCP targets ``(N, 4, 4)`` in its arm's base frame, mapped with the demo's true calibration."""
     placement = load_placement()
     with open_episode(path) as ep:
-        cal = ep.read_ground_truth()["calibration"]
+        gt = ep.read_ground_truth()
+        assert gt is not None, f"{path} has no ground truth (a simulated demo is needed)"
+        cal = gt["calibration"]
         rig = RigCalibration({h: np.asarray(cal["T_tracker_tcp"]) for h in ("left", "right")},
                              np.asarray(cal["T_vive_world"]))
         return {h: np.linalg.inv(placement[h]) @ tcp_trajectory(ep, h, rig).T_world_tcp for h in ("left", "right")}
@@ -101,8 +104,9 @@ def main(argv: list[str] | None = None) -> dict:
     targets = targets_from_demo(demo)
     if args.frames:
         targets = {h: T[:args.frames] for h, T in targets.items()}
-    out = {"frames_per_arm": {h: len(t) for h, t in targets.items()}, "tolerance_mm": options.tol_position_m * 1e3,
-           "tolerance_deg": float(np.degrees(options.tol_rotation_rad))}
+    out: dict[str, Any] = {"frames_per_arm": {h: len(t) for h, t in targets.items()},
+                           "tolerance_mm": options.tol_position_m * 1e3,
+                           "tolerance_deg": float(np.degrees(options.tol_rotation_rad))}
     for name, run in (("ours", run_ours), ("pink", run_pink)):
         rates, viol, worst_mm, worst_deg = [], 0, 0.0, 0.0
         for _ in range(args.runs if name == "ours" else 1):

@@ -43,6 +43,7 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -155,7 +156,7 @@ def kinematic_hands(demo, replayed=None) -> tuple[np.ndarray, dict, int]:
         ends = (np.arange(int(np.floor(t_end / world.dt))) + 1) * world.dt
         tau = np.clip(ends if demo_time is None else demo_time(ends), pd["time"][0], pd["time"][-1])
         path = {h: matrix_from_xyzquat(interpolate_poses(pd["time"], pd[f"tcp_{h}"], tau)) for h in HANDS}
-        forces = {h: [] for h in HANDS}
+        forces: dict[str, list[np.ndarray]] = {h: [] for h in HANDS}
         for i in range(len(ends)):
             while events and events[0][0] <= world.t + 1e-9:
                 _, kind, hand = events.pop(0)
@@ -256,7 +257,7 @@ def summary(rows: list[dict]) -> dict:
         failed = [r["episode"] for r in rows if r["variant"] == variant and "error" in r]
         if not part:
             continue
-        entry = {"demos": len(part)} | ({"failed_episodes": failed} if failed else {})
+        entry: dict[str, Any] = {"demos": len(part)} | ({"failed_episodes": failed} if failed else {})
         if part[0]["force_nrmse"] is not None:
             f = [r["force_nrmse"] for r in part]
             entry |= {

@@ -27,6 +27,7 @@ import json
 import os
 import statistics
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -75,6 +76,7 @@ def bench_seed(seed: int, workdir: Path, episode: Path | None = None) -> dict:
             write_episode(episode, generate_handheld_episode(seed, HandheldConfig(render_camera=False)))
     with open_episode(episode) as ep:
         gt = ep.read_ground_truth()
+        assert gt is not None, f"{episode} has no ground truth (a simulated demo is needed)"
     cal, offsets = gt["calibration"], gt["clock_offsets"]
     rig = RigCalibration({h: np.asarray(cal["T_tracker_tcp"]) for h in ("left", "right")},
                          np.asarray(cal["T_vive_world"])).with_latency(
@@ -93,7 +95,7 @@ def bench_seed(seed: int, workdir: Path, episode: Path | None = None) -> dict:
     pieces = [(c0, c1 - 1) for c0, c1 in zip(cuts[:-1], cuts[1:], strict=True) if c1 - 1 > c0]
     toppra_max = [toppra_duration(t[i:j + 1], Q[i:j + 1], v, a) for i, j in pieces]
     toppra_demo = [toppra_duration(t[i:j + 1], Q[i:j + 1], v, a, demo_cap=True) for i, j in pieces]
-    per_skill = []
+    per_skill: list[dict[str, Any]] = []
     for skill in runs["max_skills"].skills:
         first = int(np.searchsorted(t, skill.demo_start - 1e-9))
         last = int(np.searchsorted(t, skill.demo_end - 1e-9))

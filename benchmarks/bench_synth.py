@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> dict:
         t0 = time.perf_counter()
         ep = generate_handheld_episode(seed, config, layout)
         wall.append(time.perf_counter() - t0)
+        assert ep.labels is not None  # the generator labels every episode
         sim.append(float(ep.labels.frame_timestamps[-1]))
     if args.out:
         write_episode(args.out, ep)

@@ -29,6 +29,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' ground-truth helpers
@@ -47,7 +48,8 @@ from tacumi_transfer.sim.dataset import episode_seed
 from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
 from tacumi_transfer.sim.reenact import hand_ensemble
 
-SIZES = {"mount": (2.0, 5.0, 10.0, 15.0), "ft_gain": (1.1, 1.2, 1.3, 1.5), "mass_scale": (1.1, 1.2, 1.5, 2.0)}
+SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "ft_gain": (1.1, 1.2, 1.3, 1.5),
+                                       "mass_scale": (1.1, 1.2, 1.5, 2.0)}
 NAMES = {"mount": "mount", "ft_gain": "force_scale", "mass_scale": "gravity_load", "dropped_grasp": "event"}
 
 
@@ -57,8 +59,13 @@ def faults_of(kind: str, size: float) -> Faults:
     return Faults(ft_gain=size) if kind == "ft_gain" else Faults(mass_scale=size)
 
 
+def _verdict(comparison) -> dict[str, Any]:
+    assert comparison.verdict is not None  # compare_episodes always rates
+    return {"overall": comparison.verdict.overall, "faults": comparison.verdict.faults}
+
+
 def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, workers: int,
-             sizes: dict[str, tuple[float, ...]]) -> dict:
+             sizes: dict[str, tuple[float, ...]]) -> dict[str, Any]:
     t0 = time.perf_counter()
     s = episode_seed(seed, index)
     layout = sample_board_layout(np.random.default_rng(s), LayoutRanges(clips=clips))
@@ -71,41 +78,46 @@ def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, work
     hands = hand_ensemble(demo, ensemble_dir(replayed), members, workers=workers)
     ensembles = Ensembles(robot=robot, reference=hands)
     calibrated = compare_episodes(demo, replayed, rig, ensembles=ensembles)["calibrated"]
-    row = {"seed": seed, "episode": index, "demo_s": float(calibrated.demo_time.max()),
+    estimate = calibrated.calibration_estimate
+    faults: dict[str, dict[str, Any]] = {}
+    row: dict[str, Any] = {
+           "seed": seed, "episode": index, "demo_s": float(calibrated.demo_time.max()),
            "events_ok": not any(e.failed for e in calibrated.events),
-           "true": {"overall": calibrated.verdict.overall, "faults": calibrated.verdict.faults},
-           "mount_estimate_deg": calibrated.calibration_estimate.rotation_deg,
+           "true": _verdict(calibrated),
+           "mount_estimate_deg": None if estimate is None else estimate.rotation_deg,
            "calibration_effects": {e.feature: {"value": e.value, "ci": e.ci, "p": e.p_value}
                                    for e in calibrated.test.calibration} if calibrated.test else None,
            "flagged_skills": [{"index": t.index, "class": t.class_name, "feature": t.effect.feature,
                                "value": t.effect.value, "p": t.p_value} for t in calibrated.test.flagged]
-           if calibrated.test else None, "faults": {}}
+           if calibrated.test else None, "faults": faults}
     row["verdict_wall_s"] = time.perf_counter() - t0  # simulation, ensembles and the calibrated verdict
     for kind, values in sizes.items():
         for size in values:
             v = compare_episodes(demo, replayed, rig, faults=faults_of(kind, size), ensembles=ensembles)["injected"]
-            row["faults"][f"{kind}:{size:g}"] = {"overall": v.verdict.overall, "faults": v.verdict.faults}
+            faults[f"{kind}:{size:g}"] = _verdict(v)
     dropped = write_episode(folder / "dropped.h5",
                             replay_retimed(retimed_path, ReplayConfig(drop_grasps=(("left", 0),)))[1])
     v = compare_episodes(demo, dropped, rig)["calibrated"]
-    row["faults"]["dropped_grasp:1"] = {"overall": v.verdict.overall, "faults": v.verdict.faults}
+    faults["dropped_grasp:1"] = _verdict(v)
     row["wall_s"] = time.perf_counter() - t0
     return row
 
 
 def summary(rows: list[dict]) -> dict:
     correct = [r for r in rows if r["events_ok"]]
+    first_reason: dict[str, int] = {}
+    faults: dict[str, dict[str, int]] = {}
     out = {"demos": len(rows), "events_ok": len(correct),
            "true_transfers": sum(r["true"]["overall"] == "transfers" for r in correct),
-           "true_first_reason": {}, "faults": {},
+           "true_first_reason": first_reason, "faults": faults,
            "verdict_wall_s_median": float(np.median([r["verdict_wall_s"] for r in rows])) if rows else None}
     for r in correct:
         k = r["true"]["faults"][0] if r["true"]["faults"] else "none"
-        out["true_first_reason"][k] = out["true_first_reason"].get(k, 0) + 1
+        first_reason[k] = first_reason.get(k, 0) + 1
     for key in sorted({k for r in rows for k in r["faults"]}):
         kind = key.split(":")[0]
         part = [r["faults"][key] for r in rows if key in r["faults"]]
-        out["faults"][key] = {"demos": len(part), "flagged": sum(p["overall"] != "transfers" for p in part),
+        faults[key] = {"demos": len(part), "flagged": sum(p["overall"] != "transfers" for p in part),
                               "named": sum(p["overall"] != "transfers" and p["faults"][:1] == [NAMES[kind]]
                                            for p in part)}
     return out
@@ -122,7 +134,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--sizes", choices=("all", "one"), default="all",
                     help="every fault size (default) or one per fault (the smoke test)")
     args = ap.parse_args(argv)
-    sizes = SIZES if args.sizes == "all" else {k: v[-1:] for k, v in SIZES.items()}
+    sizes: dict[str, tuple[float, ...]] = SIZES if args.sizes == "all" else {k: v[-1:] for k, v in SIZES.items()}
     rows = []
     for index in range(args.first, args.first + args.episodes):
         with tempfile.TemporaryDirectory() as folder:

@@ -16,6 +16,7 @@ TRIGGER_EVENTS: tuple[str, ...] = ("none", "pull", "lock", "release")
 Hand = Literal["left", "right"]
 """A hand of the handheld rig, or the arm that stands in for it."""
 HANDS: tuple[str, ...] = ("left", "right")
+
 PLATFORMS: tuple[str, ...] = ("handheld", "teleop", "sim")
 
 IDLE = EVENT_CLASSES.index("idle")

@@ -21,6 +21,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -63,7 +64,7 @@ INJECTED_ERROR = (5.0, 0.01, "z")
 """The calibration error injected for the sensitivity check: 5 deg about the sensor z, 1 cm along x."""
 NUDGE_UM = 10.0
 """The repeatability replay's base shift (micrometres): far below any calibration's error."""
-LATENCY = {"left": "auto", "right": "auto"}
+LATENCY: dict[str, float | str] = {"left": "auto", "right": "auto"}
 """Each tracker's latency from its own hand's F/T sensor where it has one."""
 
 
@@ -135,7 +136,8 @@ class _StageClock:
     """The demo's progress bar, and each stage's wall time (s) into ``summary["stage_wall_s"]``."""
 
     def __init__(self, bar, wall: dict) -> None:
-        self.bar, self.wall, self.key, self.t0 = bar, wall, None, 0.0
+        self.bar, self.wall, self.t0 = bar, wall, 0.0
+        self.key: str | None = None
 
     def start(self, key: str, text: str) -> None:
         self.key, self.t0 = key, time.perf_counter()
@@ -182,10 +184,10 @@ def _datasets(ws: Workspace, seed: int, size: DemoSize, workers: int, stages: di
     t = time.perf_counter()
     # Teleop episodes run ~4x longer: they go first so the pool finishes together.
     for domain, n in (("teleop", size.teleop), ("handheld", size.handheld)):
-        splits = (
-            {"val_episodes": size.val_episodes, "test_episodes": size.test_episodes} if domain == "handheld" else {}
-        )
-        report = SynthStage(domain, ws.dataset(domain), n, seed, workers=workers, **splits).run(progress=False)
+        handheld = domain == "handheld"
+        report = SynthStage(domain, ws.dataset(domain), n, seed, workers=workers,
+                            val_episodes=size.val_episodes if handheld else None,
+                            test_episodes=size.test_episodes if handheld else None).run(progress=False)
         commands.append(report.command())
     stages["synthesis"] = {"handheld_episodes": size.handheld, "teleop_episodes": size.teleop,
                            "wall_s": time.perf_counter() - t, "processes": workers}
@@ -284,8 +286,11 @@ def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, com
         folders[stage].mkdir(parents=True, exist_ok=True)
         _link(ws.derived(demo, stage), folders[stage] / demo.name)
     out: dict = {"demos": len(demos), "processes": workers}
-    stage_templates = (("map", MapStage(None, ws.calibrations("tracker", "board"), None, LATENCY), "mapped"),
-                       ("retime", RetimeStage(None), "retimed"), ("replay", ReplayStage(None), "replayed"))
+    # Templates: run_batch sets each episode's input and output (the first demo stands in until then).
+    first = demos[0]
+    stage_templates: tuple[tuple[str, Any, str], ...] = (
+        ("map", MapStage(first, ws.calibrations("tracker", "board"), None, LATENCY), "mapped"),
+        ("retime", RetimeStage(first), "retimed"), ("replay", ReplayStage(first), "replayed"))
     inputs, source = demos, hand
     for stage, template, folder in stage_templates:
         report = run_batch(stage, template, inputs, folders[folder], workers=workers, progress=False)
@@ -296,16 +301,17 @@ def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, com
         inputs, source = [folders[folder] / d.name for d in demos], folders[folder]
     replays = [e.summary for e in report.episodes if e.summary]
     out["replay"]["rtf_median"] = float(np.median([r["real_time_factor"] for r in replays])) if replays else None
-    template = CompareStage(None, None, ws.calibrations("tracker", "board", "ft"), LATENCY, INJECTED_ERROR)
-    compared = run_compare_batch(template, demos, folders["replayed"], folders["compared"], workers=workers,
+    compare_template = CompareStage(first, folders["replayed"] / first.name, ws.calibrations("tracker", "board", "ft"),
+                                    LATENCY, INJECTED_ERROR)
+    compared = run_compare_batch(compare_template, demos, folders["replayed"], folders["compared"], workers=workers,
                                  progress=False)
     out["compare"] = {k: compared.summary()[k] for k in ("done", "skipped", "failed", "wall_s")}
     out["compare"]["failures"] = [f"{e.name}: {e.error}" for e in compared.failed]
     out["dataset"] = compared.dataset
     out["paths"] = {k: str(v) for k, v in folders.items()}
     stages["dataset_transfer"] = out
-    commands.append(replace(template, demo=hand, replayed=folders["replayed"], out=folders["compared"]).command()
-                    + f" --workers {workers}")
+    batch_compare = replace(compare_template, demo=hand, replayed=folders["replayed"], out=folders["compared"])
+    commands.append(batch_compare.command() + f" --workers {workers}")
 
 
 def _link(src: Path, dst: Path) -> None:
@@ -335,20 +341,20 @@ def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: d
 
     hand_ds, robot_ds = ws.dataset("handheld"), ws.dataset("teleop")
     out = ws.root / "segmentation"
-    paper_archs = tuple(a for a in size.archs if a != OURS["arch"])
+    paper_archs = tuple(a for a in size.archs if a != OURS.arch)
     result = run_ablation(hand_ds, robot_ds, epochs=size.epochs, seeds=size.seeds(seed), feature_seed=seed,
-                          archs=paper_archs, sets=None if grid else ("all four",), ours=OURS["arch"] in size.archs,
+                          archs=paper_archs, sets=None if grid else ("all four",), ours=OURS.arch in size.archs,
                           out=out, progress=False, save_pred=True)
     rows, timeline_rows, confusions = [], [], {}
     for r in result["rows"]:
-        if r["modalities"] not in ("all four", OURS["name"]):
+        if r["modalities"] not in ("all four", OURS.name):
             continue
         first = r["per_seed"][0]
         rows.append({"modalities": r["modalities"], "arch": r["arch"], "features": r["features"],
                      "ft_mode": r["ft_mode"], "seeds": r["seeds"], "paper": r["paper"],
                      **{d: {k: (v["mean"] if isinstance(v, dict) else v) for k, v in r[d].items()}
                         for d in ("hand", "robot")}})
-        label = "ours" if r["modalities"] == OURS["name"] else r["arch"]
+        label = "ours" if r["modalities"] == OURS.name else r["arch"]
         confusions[f"{label}: handheld test"] = np.array(first["hand"]["confusion"])
         confusions[f"{label}: teleop (robot)"] = np.array(first["robot"]["confusion"])
         pred_dir = Path(first["predictions"])
@@ -364,8 +370,8 @@ def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: d
     stages["segmentation"] |= {"rows": rows, "ablation": str(out / "ablation.json"),
                                "grid": {k: v for k, v in result.items() if k != "rows"}
                                | {"rows": [{k: v for k, v in r.items() if k != "per_seed"} for r in result["rows"]]},
-                               "ours": {"arch": OURS["arch"], "features": list(OURS["modalities"]),
-                                        "ft_mode": OURS["ft_mode"]}, "all_four": list(MODALITY_SETS["all four"])}
+                               "ours": {"arch": OURS.arch, "features": list(OURS.modalities),
+                                        "ft_mode": OURS.ft_mode}, "all_four": list(MODALITY_SETS["all four"])}
     images["per_class_f1"] = per_class_f1_png(
         [(f"{r['arch']} / {d}", r[d]["per_class_f1"]) for r in rows for d in ("hand", "robot")])
     images["confusion"] = confusion_png(dict(list(confusions.items())[:4]))

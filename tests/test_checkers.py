@@ -29,3 +29,10 @@ def test_ruff_would_flag_a_zip_without_strict(tmp_path):
     bad.write_text("pairs = list(zip([1], [2]))\n")
     result = _run("ruff", "check", "--no-cache", "--config", str(ROOT / "pyproject.toml"), str(bad), cwd=tmp_path)
     assert result.returncode == 1 and "B905" in result.stdout
+
+
+def test_mypy_finds_nothing_in_the_package_or_the_benchmarks(tmp_path):
+    pytest.importorskip("mypy", reason="mypy is in the test extra")
+    result = _run("mypy", "--cache-dir", str(tmp_path / "mypy_cache"))  # files and options: pyproject.toml
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
+    assert "no issues found" in result.stdout

@@ -18,6 +18,7 @@ and the demo's wrench maps to {R} as ``w_R = T_R_G.act(w_G)``.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -59,7 +60,7 @@ class RigCalibration:
                    None if ft is None else ft.payload())
 
     @classmethod
-    def from_files(cls, paths: list[str | os.PathLike] | None, *, need: tuple[str, ...] = ("tracker", "board"),
+    def from_files(cls, paths: Sequence[str | os.PathLike] | None, *, need: tuple[str, ...] = ("tracker", "board"),
                    stage: str = "this stage") -> RigCalibration:
         """The rig from calibration YAML files; exactly the kinds in ``need`` are used (others refused)."""
         found: dict[str, list] = {}

@@ -46,10 +46,10 @@ def cmd_execute(args) -> int:
             ),
         )
     except KeyboardInterrupt as exc:
-        result = getattr(exc, "result", None)
-        if result is not None and result.record.commands_sent:
-            write_episode(args.out, result.episode)
-            note(f"interrupted: the arm was stopped; {result.record.commands_sent} cycles recorded in {args.out}")
+        partial = getattr(exc, "result", None)
+        if partial is not None and partial.record.commands_sent:
+            write_episode(args.out, partial.episode)
+            note(f"interrupted: the arm was stopped; {partial.record.commands_sent} cycles recorded in {args.out}")
         raise
     except ExecutionStopped as exc:
         if not exc.result.record.commands_sent:
@@ -62,9 +62,10 @@ def cmd_execute(args) -> int:
         print_json(summary)
     else:
         t = result.record.tracking
+        tracking = ("" if t is None else f"; tracking error max {t.max_rad * 1e3:.2f} mrad, "
+                    f"RMS {t.rms_rad * 1e3:.2f} mrad, final {t.final_rad * 1e3:.2f} mrad")
         print(f"executed {result.record.commands_sent} commands on the {plan.arm} arm in {result.wall_s:.2f} s "
-              f"(x{result.record.real_time_factor:.2f} real time); tracking error max {t.max_rad * 1e3:.2f} mrad, "
-              f"RMS {t.rms_rad * 1e3:.2f} mrad, final {t.final_rad * 1e3:.2f} mrad; wrote {args.out}")
+              f"(x{result.record.real_time_factor:.2f} real time){tracking}; wrote {args.out}")
     return EXIT_OK
 
 

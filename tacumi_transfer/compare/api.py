@@ -17,6 +17,7 @@ whole recording: a calibration residual, reported with the comparison.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -223,7 +224,7 @@ class Faults:
         return replace(replay, wrench_R=replay.wrench_R * self.ft_gain)
 
     def as_dict(self) -> dict:
-        out = {}
+        out: dict[str, object] = {}
         if self.mount_error is not None:
             out["mount_error"] = {"deg": self.mount_error[0], "offset_m": self.mount_error[1],
                                   "axis": self.mount_error[2]}
@@ -242,8 +243,8 @@ class Ensembles:
     executions; ``reference``: re-enactments of the demo by its own hands (simulated demos), or None (then the
     demo alone is the reference)."""
 
-    robot: list[EpisodeSource] = field(default_factory=list)
-    reference: list[EpisodeSource] | None = None
+    robot: Sequence[EpisodeSource] = field(default_factory=list)
+    reference: Sequence[EpisodeSource] | None = None
     reference_kind: str = "hand_ensemble"
     alpha: float = 0.05
     seed: int = 0
@@ -437,8 +438,9 @@ def re_enactable(comparison: WrenchComparison, keep: np.ndarray, thresholds: Ver
     figure. The skill median is over the skills no failed event or cell limit marked."""
     thresholds = thresholds or VerdictThresholds()
     skills = [s for s in comparison.skills if not s.note]
-    out = {"samples": int(keep.sum()), "of_samples": len(keep), "skills": len(skills),
-           "of_skills": len(comparison.skills), "force_nrmse": None, "skill_median": None}
+    out: dict[str, float | int | None] = {"samples": int(keep.sum()), "of_samples": len(keep), "skills": len(skills),
+                                          "of_skills": len(comparison.skills), "force_nrmse": None,
+                                          "skill_median": None}
     if keep.sum() >= 3:
         part = compare_skill(-1, "re-enactable", float(comparison.demo_time[keep].min()),
                              float(comparison.demo_time[keep].max()), comparison.demo[keep], comparison.replay[keep],
@@ -456,6 +458,8 @@ def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, 
     from ..robots import default_gripper
 
     T_tcp_R = default_gripper().T("tcp", ROBOT_SENSOR_FRAME)
+    if comparison.demo_G is None:
+        raise ValueError("the comparison kept no demo wrench in the sensor frame (demo_G) for the mount estimate")
     return mount_samples(comparison.demo_G[keep], comparison.replay[keep], rig.T_tcp_G, T_tcp_R,
                          comparison.demo_time[keep])
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,6 +62,14 @@ class ExecutionPlan:
     q: np.ndarray
     record: Retimed
     skill: int | None = None
+
+
+class InterruptedExecution(KeyboardInterrupt):
+    """Ctrl-C during an execution, after the arm was stopped: ``result`` holds what was sent and recorded."""
+
+    def __init__(self, result: Any) -> None:
+        super().__init__()
+        self.result = result
 
 
 def plan_from_retimed(source: EpisodeSource, arm: str, *, skill: int | None = None) -> ExecutionPlan:
@@ -170,7 +179,7 @@ class PylibfrankaClient(FrankaClient):
             self.robot = self.pf.Robot(host, cfg)
         except Exception as exc:  # pylibfranka raises NetworkException, IncompatibleVersionException, ...
             raise InputError(f"cannot connect to a Franka at {host}: {describe(exc)}") from None
-        self.control = None
+        self.control: Any = None  # pylibfranka's ActiveControl once started (no type information)
 
     def info(self) -> RobotInfo:
         from importlib.metadata import version
@@ -193,7 +202,7 @@ class PylibfrankaClient(FrankaClient):
                 "O_F_ext_hat_K": state.O_F_ext_hat_K, "K_F_ext_hat_K": state.K_F_ext_hat_K,
                 "period_s": period.to_sec(), "time_s": state.time.to_sec()}
 
-    def errors(self) -> tuple[type, ...]:
+    def errors(self) -> tuple[type[BaseException], ...]:
         """libfranka's exceptions; pybind11 does not derive them from one base (NetworkException is no
         FrankaException), so each is named."""
         names = ("FrankaException", "NetworkException", "ControlException", "CommandException", "RealtimeException",
@@ -245,7 +254,7 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     if on_start is not None:
         on_start()
     n = len(plan.q)
-    log = {k: [] for k in STATE_KEYS}
+    log: dict[str, list] = {k: [] for k in STATE_KEYS}
     log["command"] = []
     errors = client.errors() if hasattr(client, "errors") else ()
     bar = None
@@ -262,8 +271,7 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     wall = time.perf_counter() - t0
     result = _result(plan, info, log, sent, stopped, robot_ip, wall, stop_sent)
     if interrupted is not None:
-        interrupted.result = result
-        raise interrupted
+        raise InterruptedExecution(result) from interrupted
     if stopped is not None:
         raise ExecutionStopped(f"execution stopped after {sent} of {n} commands: {stopped}", result)
     return result

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import io
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -82,7 +83,7 @@ def _feature_plan(ep) -> dict[str, dict]:
     return plan
 
 
-def export_lerobot(sources: list[EpisodeSource], out: str | os.PathLike, *, fps: int = 30,
+def export_lerobot(sources: Sequence[EpisodeSource], out: str | os.PathLike, *, fps: int = 30,
                    robot_type: str | None = None, progress: bool = False) -> LeRobotExport:
     """Write ``sources`` as one LeRobot v3 dataset under ``out`` (a new or empty folder)."""
     pa = require("pyarrow", "lerobot", purpose="writing LeRobot datasets")

@@ -164,7 +164,7 @@ def inspect_bag(path: str | os.PathLike) -> BagInventory:
                                     None if not ns or t0 is None else (ns_arr[0] - t0) / _NS,
                                     None if not ns or t0 is None else (ns_arr[-1] - t0) / _NS,
                                     sorted(frames.get(topic, ()))))
-        duration = (max(all_ns) - t0) / _NS if all_ns else 0.0
+        duration = (max(all_ns) - t0) / _NS if all_ns and t0 is not None else 0.0
         return BagInventory(bag.file, topics, None if t0 is None else t0 / _NS, duration,
                             propose_topic_map(topics))
 

@@ -9,7 +9,9 @@ stage on its own), so nobody copies command lines or file names by hand.
 
 from __future__ import annotations
 
+import os
 import shlex
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -116,8 +118,9 @@ class CalibrateStage:
         from ..calibration import calibrate_board, calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
 
         _check_out(self.out)
-        run = {"tracker": calibrate_tracker, "pivot": calibrate_pivot, "ft": calibrate_ft,
-               "board": calibrate_board}[self.kind]
+        runs: dict[str, Callable[..., Any]] = {"tracker": calibrate_tracker, "pivot": calibrate_pivot,
+                                               "ft": calibrate_ft, "board": calibrate_board}
+        run = runs[self.kind]
         cal = run(self.input)
         if self.out:
             save_calibration(self.out, cal)
@@ -386,8 +389,10 @@ class ReplayStage:
         layout = None
         if self.scene:
             layout = load_scene_file(self.scene)
-        if self.ensemble is not None and (self.out is None or layout is not None):
-            raise InputError("--ensemble needs --out (its members are stored beside it) and the episode's own scene")
+        if self.ensemble is not None and (self.out is None or layout is not None
+                                          or not isinstance(self.retimed, (str, os.PathLike))):
+            raise InputError("--ensemble needs a retimed file, --out (its members are stored beside it) and the "
+                             "episode's own scene")
         result, episode = replay_retimed(self.retimed, self.config or ReplayConfig(), scene=layout, progress=progress)
         if self.out:
             write_replayed(self.out, episode)
@@ -395,6 +400,7 @@ class ReplayStage:
         if self.ensemble is not None:
             from ..replay.ensemble import replay_ensemble
 
+            assert self.out is not None and isinstance(self.retimed, (str, os.PathLike))  # checked above
             members = replay_ensemble(self.retimed, self.out, self.ensemble, self.config or ReplayConfig(),
                                       workers=self.workers, progress=progress)
         return ReplayReport(self, result, episode, [str(m) for m in members])
@@ -485,8 +491,8 @@ class CompareStage:
         if self.samples_out is not None:
             from ..compare.dataset import save_mount_samples
 
-            save_mount_samples(self.samples_out, {n: r.mount_samples for n, r in results.items()
-                                                  if getattr(r, "mount_samples", None) is not None})
+            save_mount_samples(self.samples_out, {n: samples for n, r in results.items()
+                                                  if (samples := getattr(r, "mount_samples", None)) is not None})
         if self.out is not None:
             write_text_atomic(self.out, dumps(report.summary()))
         return report

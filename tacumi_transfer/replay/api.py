@@ -286,7 +286,9 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
         task_events = [EventRecord(kind=e.kind, hand=e.hand, time=e.time, ok=e.ok, clip=e.clip,
                                    distance_m=e.distance_m, point_tcp_m=e.point_tcp_m) for e in world_events]
     wall = time.perf_counter() - wall0
-    steps_run = len(recorder.robot.time)
+    robot_log = recorder.robot
+    assert robot_log is not None  # a robot embodiment: the recorder logs its joints and wrist
+    steps_run = len(robot_log.time)
     result = ReplayResult(events, caught, clips, wall, steps_run / config.physics_rate_hz, task_events,
                           contacts.intervals, reflexes)
     stage = Replayed(**(record.model_dump() | dict(
@@ -300,9 +302,9 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
         platform="sim", task=meta.task, operator=meta.operator, calibration_ref=meta.calibration_ref,
         episode_id=meta.episode_id.replace("_retimed", "") + "_replayed", extra=dict(meta.extra), stage=stage))
     rate = config.physics_rate_hz
-    t = np.asarray(recorder.robot.time)
+    t = np.asarray(robot_log.time)
     for a in ARMS:
-        for stream in recorder.robot.robot_streams(a, rate, record.robot):
+        for stream in robot_log.robot_streams(a, rate, record.robot):
             episode.add(stream)
         idx = np.minimum(np.round(t * 1000.0).astype(int), n_traj - 1)
         episode.add(Stream(a, "demo_time", t, demo_time[idx], rate))

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..episode.stages import Hand, ReflexRecord
+from ..episode.stages import ReflexRecord
 
 AXES = "xyz"
 
@@ -45,7 +45,7 @@ class ReflexMonitor:
         self.state = {arm: np.zeros(6) for arm in R_base_world}
         self.limits = np.array(list(thresholds.force_n) + list(thresholds.torque_nm))
 
-    def check(self, t: float, arm: Hand, wrench_world: np.ndarray) -> ReflexRecord | None:
+    def check(self, t: float, arm: str, wrench_world: np.ndarray) -> ReflexRecord | None:
         """Feed one step's wrench ``(6,)`` (world axes); a record when this step trips the reflex."""
         R = self.R_base_world[arm]
         w = np.concatenate([R @ wrench_world[:3], R @ wrench_world[3:]])

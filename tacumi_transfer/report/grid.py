@@ -49,11 +49,11 @@ def _scored_domains(ablation: dict) -> list[tuple[str, str, int]]:
 
 def paper_tables_html(ablation: dict) -> str:
     """Tables I and II in the paper's layout, measured (mean ± sd over seeds) above the paper's accuracy."""
-    rows = [r for r in ablation["rows"] if r["modalities"] != OURS["name"]]
+    rows = [r for r in ablation["rows"] if r["modalities"] != OURS.name]
     archs = list(dict.fromkeys(r["arch"] for r in rows))
     sets = [s for s in MODALITY_SETS if any(r["modalities"] == s for r in rows)]
     by_key = {(r["modalities"], r["arch"]): r for r in rows}
-    ours = [r for r in ablation["rows"] if r["modalities"] == OURS["name"]]
+    ours = [r for r in ablation["rows"] if r["modalities"] == OURS.name]
     out = []
     for domain, title, paper_index in _scored_domains(ablation):
         head = '<th class="l">modalities</th>' + "".join(f"<th>{html.escape(a)}</th>" for a in archs)

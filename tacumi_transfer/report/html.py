@@ -59,7 +59,7 @@ def _kpis(items: list[tuple[str, str]]) -> str:
 
 def _calibration(s: dict) -> str:
     t, p, f = s.get("calibrate_tracker"), s.get("calibrate_pivot"), s.get("calibrate_ft")
-    if not t:
+    if not (t and p and f):  # the section needs all three calibrations
         return ""
     rows = [["tracker (robot-world-hand-eye)", f"{t['residual_rms_mm']:.2f} mm / {t['residual_rms_deg']:.3f} deg",
              f"X {t['X_error_mm']:.2f} mm, {t['X_error_deg']:.3f} deg; Y {t['Y_error_mm']:.2f} mm, "

@@ -135,7 +135,7 @@ def skill_spans(t: np.ndarray, labels: Labels | None, min_frames: int = 3,
             spans[-1][1] = e
         else:
             spans.append([s, e, int(ids[s])])
-    return [tuple(s) for s in spans]
+    return [(s[0], s[1], s[2]) for s in spans]
 
 
 def path_breaks(q_paths: dict[str, np.ndarray], max_step_rad: float = 0.15) -> np.ndarray:
@@ -281,7 +281,7 @@ def _skill_records(t, spans, traj: RetimedTrajectory, stops: set, arms, arm) -> 
         b = max(b, a + 1)
         demo_span = max(t[last] - t[first], 0.0)
         robot_span = max((b - a) * DT, DT)
-        err = float(traj.tcp_error_m[a:b].max()) if b > a else 0.0
+        err = float(traj.tcp_error_m[a:b].max()) if b > a and traj.tcp_error_m is not None else 0.0
         out.append(SkillRecord(class_id=class_id, demo_start=float(t[first]), demo_end=float(t[last]),
                                robot_start=a * DT, robot_end=b * DT, alpha=demo_span / robot_span,
                                max_tcp_error_mm={h: err * 1e3 for h in arms},

@@ -19,7 +19,9 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -59,8 +61,17 @@ PAPER = {
 }
 
 
-OURS = {"name": "ours", "arch": "mstcn_seq", "modalities": ("tactile", "ft", "pose"), "ft_mode": "contact"}
-"""Our model's row: the architecture (its recipe in :meth:`TrainConfig.recipe`) and its inputs."""
+@dataclass(frozen=True)
+class OurModel:
+    """Our model's row: the architecture (its recipe in :meth:`TrainConfig.recipe`) and its inputs."""
+
+    name: str
+    arch: str
+    modalities: tuple[str, ...]
+    ft_mode: str
+
+
+OURS = OurModel(name="ours", arch="mstcn_seq", modalities=("tactile", "ft", "pose"), ft_mode="contact")
 
 METRICS = ("accuracy", "non_idle_accuracy", "edit", "f1@10", "f1@25", "f1@50", "boundary_f1")
 
@@ -123,11 +134,11 @@ def run_ablation(dataset: Path, cross: Path | None = None, *, epochs: int = 20, 
 
     def features(config: FeatureConfig) -> tuple[list, list, list, list | None]:
         ext = FeatureExtractor(config, cache_dir=dataset / ".features")
-        split = [load_sequences(dataset, s, ext, progress) for s in ("train", "val", "test")]
+        train, val, test = (load_sequences(dataset, s, ext, progress) for s in ("train", "val", "test"))
         crossed = None
         if cross is not None:
             crossed = load_sequences(cross, None, FeatureExtractor(config, cache_dir=cross / ".features"), progress)
-        return (*split, crossed)
+        return train, val, test, crossed
 
     t0 = time.perf_counter()
     train, val, test, cross_seqs = features(full)
@@ -140,20 +151,23 @@ def run_ablation(dataset: Path, cross: Path | None = None, *, epochs: int = 20, 
         t0 = time.perf_counter()
         # Only the columns ours changes are extracted again; images come from the cache above.
         ft_only = features(FeatureConfig(modalities=("ft",), image_size=image_size, seed=feature_seed,
-                                         ft_mode=OURS["ft_mode"]))
+                                         ft_mode=OURS.ft_mode))
         feature_s += time.perf_counter() - t0
-        swapped = tuple(None if base is None else
-                        [_with_ft(s, f, full) for s, f in zip(base, ft, strict=True)] for base, ft in
-                        zip((train, val, test, cross_seqs), ft_only, strict=True))
-        jobs.append((OURS["name"], OURS["modalities"], OURS["arch"], full, swapped))
+        def swap(base: list, ft: list) -> list:
+            return [_with_ft(s, f, full) for s, f in zip(base, ft, strict=True)]
+
+        ft_cross = ft_only[3]
+        swapped = (swap(train, ft_only[0]), swap(val, ft_only[1]), swap(test, ft_only[2]),
+                   None if cross_seqs is None or ft_cross is None else swap(cross_seqs, ft_cross))
+        jobs.append((OURS.name, OURS.modalities, OURS.arch, full, swapped))
     rows = []
     bar = tqdm(total=len(jobs) * len(seeds), desc="ablation", unit="model", disable=not progress)
     for name, subset, arch, source, (tr, va, te, cr) in jobs:
         cfg = FeatureConfig(modalities=subset, image_size=image_size, seed=feature_seed,
-                            ft_mode=OURS["ft_mode"] if name == OURS["name"] else ft_mode)
+                            ft_mode=OURS.ft_mode if name == OURS.name else ft_mode)
         tr, va, te = (select_modalities(x, source, subset) for x in (tr, va, te))
         cr = select_modalities(cr, source, subset) if cr is not None else None
-        per_seed = []
+        per_seed: list[dict[str, Any]] = []
         for seed in seeds:
             tc = TrainConfig.recipe(arch, epochs=epochs, seed=seed)
             path = out / "checkpoints" / f"{_slug(name)}__{arch}__seed{seed}.safetensors"

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -159,7 +160,7 @@ def is_robot_episode(ep) -> bool:
 class FeatureExtractor:
     """Turns an episode into a ``(frames, dim)`` feature matrix and its per-frame labels."""
 
-    def __init__(self, config: FeatureConfig = FeatureConfig(), cache_dir: str | Path | None = None) -> None:
+    def __init__(self, config: FeatureConfig = FeatureConfig(), cache_dir: str | os.PathLike | None = None) -> None:
         self.config = config
         self.cache_dir = Path(cache_dir) if cache_dir else None
         # Each encoder draws its random weights from its own seed, so a modality's features are the same
@@ -236,9 +237,9 @@ class FeatureExtractor:
                 raise InputError(f"modality {m!r} needs this stream", file=str(path), stream=key)
             return synced.streams[key]
 
-        if m == "tactile":
+        if m == "tactile" and self.tactile is not None:
             return self._images(self.tactile, need("left/tactile_image").data)
-        if m == "camera":
+        if m == "camera" and self.camera is not None:
             return self._images(self.camera, need("scene/camera_rgb").data)
         if m == "ft" and self.config.ft_mode == "contact":
             t, wrench = self._contact_wrench(ep)

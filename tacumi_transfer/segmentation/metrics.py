@@ -32,7 +32,9 @@ OVERLAPS = (0.10, 0.25, 0.50)
 def segments(labels, background: tuple = ()) -> tuple[list, list, list]:
     """``(labels, starts, ends)`` of runs, ends exclusive, background runs dropped."""
     labels = list(labels)
-    seg_labels, starts, ends = [], [], []
+    seg_labels: list = []
+    starts: list[int] = []
+    ends: list[int] = []
     if not labels:
         return seg_labels, starts, ends
     if labels[0] not in background:
@@ -121,8 +123,9 @@ class SegmentationScores:
     """Accuracy over frames whose true label is not idle (None when every frame is idle)."""
 
     def as_json(self) -> dict:
-        out = {"accuracy": self.accuracy, "non_idle_accuracy": self.non_idle_accuracy, "edit": self.edit,
-               "boundary_f1": self.boundary_f1, "frames": self.frames, "episodes": self.episodes}
+        out: dict[str, object] = {"accuracy": self.accuracy, "non_idle_accuracy": self.non_idle_accuracy,
+                                  "edit": self.edit, "boundary_f1": self.boundary_f1, "frames": self.frames,
+                                  "episodes": self.episodes}
         out.update({f"f1@{int(round(k * 100))}": v for k, v in self.f1.items()})
         if self.per_class_f1:
             out["per_class_f1"] = self.per_class_f1

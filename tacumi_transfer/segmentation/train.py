@@ -55,7 +55,7 @@ class TrainConfig:
     arch: str = "bilstm"
     window: int = 50
     stride: int = 10
-    max_idle_fraction: float = 0.8
+    max_idle_fraction: float | None = 0.8
     epochs: int = 30
     batch_size: int = 32
     lr: float = 1e-3
@@ -147,6 +147,7 @@ class Segmenter:
                 labels, probs = soft_vote(torch.softmax(self.model(torch.as_tensor(X)), dim=-1).numpy(), starts,
                                           len(features))
         if self.train_config.decode == "viterbi":
+            assert self.allowed is not None  # set wherever decode is viterbi (training, checkpoint loading)
             labels = viterbi(probs, self.allowed, self.train_config.switch_penalty)
         return labels, probs
 
@@ -217,9 +218,14 @@ def _augmented(x: np.ndarray, y: np.ndarray, config: TrainConfig, rng: np.random
 
 def _loss(model: nn.Module, ce: nn.Module, xb: torch.Tensor, yb: torch.Tensor, config: TrainConfig) -> torch.Tensor:
     n = config.n_classes
-    if hasattr(model, "forward_stages"):  # multi-stage models: every stage's loss, each with MS-TCN smoothing
-        return sum(ce(o.reshape(-1, n), yb.reshape(-1)) + config.smoothing_weight * smoothing_loss(o)
-                   for o in model.forward_stages(xb))
+    stages = getattr(model, "forward_stages", None)
+    if stages is not None:  # multi-stage models: every stage's loss, each with MS-TCN smoothing
+        losses = [ce(o.reshape(-1, n), yb.reshape(-1)) + config.smoothing_weight * smoothing_loss(o)
+                  for o in stages(xb)]
+        total = losses[0]
+        for stage_loss in losses[1:]:
+            total = total + stage_loss
+        return total
     return ce(model(xb).reshape(-1, n), yb.reshape(-1))
 
 
@@ -228,9 +234,11 @@ def _training_data(train: list[Sequence], normaliser: Normaliser, config: TrainC
     ``(X (W, L, D), Y (W, L))`` kept after the idle filter."""
     if config.full_sequence:
         return [(normaliser(s.features), np.asarray(s.labels, dtype=np.int64)) for s in train]
-    Xs, Ys = [], []
+    Xs: list[np.ndarray] = []
+    Ys: list[np.ndarray] = []
     for s in train:
         X, Y, _ = make_windows(normaliser(s.features), s.labels, config.window, config.stride, config.max_idle_fraction)
+        assert Y is not None  # labels given
         Xs.append(X)
         Ys.append(Y)
     return torch.as_tensor(np.concatenate(Xs)), torch.as_tensor(np.concatenate(Ys))
@@ -248,7 +256,8 @@ def _batches(data, config: TrainConfig, rng: np.random.Generator):
     if config.full_sequence:
         for _ in range(config.passes):
             for i in rng.permutation(len(data)):
-                yield _augmented(*data[i], config, rng)
+                x, y = data[i]
+                yield _augmented(x, y, config, rng)
         return
     X, Y = data
     order = rng.permutation(len(X))
@@ -275,7 +284,8 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
     ce = nn.CrossEntropyLoss(weight=_class_weights(labels, n_classes) if config.class_balanced else None)
     allowed = allowed_transitions([s.labels for s in train], n_classes) if config.decode == "viterbi" else None
     seg = Segmenter(model, config.arch, feature_config, normaliser, config, allowed)
-    best_acc, best_state, since, history = -np.inf, None, 0, []
+    best_acc, since, history = -np.inf, 0, []
+    best_state: dict[str, torch.Tensor] | None = None
     for epoch in tqdm(range(config.epochs), desc=f"train {config.arch}", unit="epoch", disable=not progress):
         model.train()
         total, frames = 0.0, 0
@@ -293,7 +303,7 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
         acc = seg.score(val).accuracy if val else None
         history.append({"epoch": epoch, "loss": total / frames, "val_accuracy": acc})
         # Per frame: pace augmentation changes how many frames an epoch holds (a sum would pick the shortest).
-        score = acc if val else -total / frames
+        score = acc if acc is not None else -total / frames
         if score > best_acc:
             best_acc, since = score, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
@@ -301,6 +311,7 @@ def train_segmenter(train: list[Sequence], val: list[Sequence], feature_config: 
             since += 1
             if since >= config.patience:
                 break
+    assert best_state is not None  # the first epoch's finite loss beats -inf
     model.load_state_dict(best_state)
     # Windows per epoch; whole-sequence training has none (it trains on whole episodes).
     train_windows = 0 if config.full_sequence else int(len(labels) // config.window)
@@ -385,7 +396,10 @@ def load_segmenter(path: str | os.PathLike, expect_features: FeatureConfig | Non
                                              or allowed.dtype != torch.bool):
         raise InputError(f"a Viterbi-decoded checkpoint needs a ({n}, {n}) bool tensor 'decoder.allowed'",
                          file=str(path))
-    allowed = allowed.numpy() | np.eye(n, dtype=bool) if train_config.decode == "viterbi" else None
+    allowed_np = None
+    if train_config.decode == "viterbi":
+        assert allowed is not None  # refused above otherwise
+        allowed_np = allowed.numpy() | np.eye(n, dtype=bool)
     if normaliser.mean.shape != (in_dim,) or normaliser.std.shape != (in_dim,):
         raise InputError(f"the normaliser has {normaliser.mean.shape} values for {in_dim} features", file=str(path))
     if not (np.isfinite(normaliser.mean).all() and np.isfinite(normaliser.std).all() and (normaliser.std > 0).all()):
@@ -401,4 +415,4 @@ def load_segmenter(path: str | os.PathLike, expect_features: FeatureConfig | Non
     if bad:
         raise InputError(f"the checkpoint's tensor {bad[0]!r} holds NaN or inf", file=str(path))
     model.load_state_dict(state)
-    return Segmenter(model, meta["arch"], features, normaliser, train_config, allowed)
+    return Segmenter(model, meta["arch"], features, normaliser, train_config, allowed_np)

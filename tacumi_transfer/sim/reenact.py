@@ -144,6 +144,7 @@ def reenacted_demo(demo: Episode, run: Reenactment, member: int, name: str = "de
                               "failed_events": run.failed}}),
                   dict(demo.streams), demo.labels, copy.deepcopy(gt))
     out.add(Stream("right", "ft_wrench", t_ft, reading.astype(ft.data.dtype), ft.rate_hz))
+    assert out.ground_truth is not None  # a copy of the demo's (require_simulated)
     physics = dict(out.ground_truth["physics"])
     for h in HANDS:
         physics[f"{h}_wrench_world"] = run.wrench_world[h]

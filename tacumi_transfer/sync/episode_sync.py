@@ -43,7 +43,7 @@ class SyncReport:
     frame_age_s: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def synchronise(ep: EpisodeFile, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
+def synchronise(ep: EpisodeFile | Episode, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
                 offsets_s: dict[str, float] | None = None, method: str = "bin_mean") -> tuple[Episode, SyncReport]:
     """Resample every stream of ``ep`` onto ``rate_hz`` ticks over the streams' common span.
 

@@ -12,10 +12,11 @@ import numpy as np
 
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeFile
+from ..episode.model import Episode
 from .resample import nearest_previous
 
 
-def free_mask(ep: EpisodeFile, hand: str, t: np.ndarray, rest_s: float = 0.5) -> np.ndarray:
+def free_mask(ep: EpisodeFile | Episode, hand: str, t: np.ndarray, rest_s: float = 0.5) -> np.ndarray:
     """``(N,)`` True where the hand's tool holds nothing, at the times ``t`` (s)."""
     t = np.asarray(t, dtype=np.float64)
     if ep.has_stream(f"{hand}/lock_state"):
