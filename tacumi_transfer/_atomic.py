@@ -10,13 +10,19 @@ half-written one:
   The interrupt is re-raised once the body returns, before the rename;
 - a ``SIGKILL`` cannot be caught, so the temporary name carries the writer's
   PID (``.<target>.<pid>.<random>.part``) and the next write of the same target
-  removes the leftovers of writers that are no longer alive.
+  removes the leftovers of writers that are no longer alive;
+- a full disk, a file-size limit (``ulimit -f``), a quota or a read-only folder is one
+  :class:`~tacumi_transfer.errors.InputError` naming the target (exit 2), after the
+  temporary file is removed; h5py reports these as a ``RuntimeError`` raised while it
+  closes the file, with the ``OSError`` as its context, so the whole chain is read.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
 import signal
 import tempfile
 import threading
@@ -83,6 +89,34 @@ def deferred_sigint() -> Iterator[list[bool]]:
         signal.signal(signal.SIGINT, previous)
 
 
+_WRITE_ERRNOS = {errno.ENOSPC: "no space left on the device", errno.EFBIG: "the file-size limit was reached",
+                 errno.EDQUOT: "the disk quota is exceeded", errno.EROFS: "the file system is read-only",
+                 errno.EACCES: "permission denied", errno.EPERM: "permission denied"}
+
+
+def write_failure(exc: BaseException) -> str | None:
+    """Why a write failed, when ``exc`` (or an exception it arose from) is a storage error: a full disk, a size
+    limit, a quota, a read-only or forbidden folder; None for any other exception."""
+    seen: BaseException | None = exc
+    for _ in range(8):  # the exception, its context and cause, a few levels deep
+        if seen is None:
+            return None
+        if isinstance(seen, OSError) and seen.errno in _WRITE_ERRNOS:
+            return _WRITE_ERRNOS[seen.errno]
+        found = re.search(r"errno = (\d+)", str(seen))  # h5py's messages carry the C errno as text
+        if found and int(found.group(1)) in _WRITE_ERRNOS:
+            return _WRITE_ERRNOS[int(found.group(1))]
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+def _refuse_write(target: Path, reason: str) -> BaseException:
+    from .errors import InputError
+
+    return InputError(f"cannot write the output: {reason}; nothing was written (inputs are untouched)",
+                      file=str(target))
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
@@ -91,11 +125,17 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     ``target`` is untouched and the exception (``KeyboardInterrupt``) propagates.
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
     for part in stale_parts(target):
         with contextlib.suppress(OSError):
             part.unlink()
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".part", dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".part", dir=target.parent)
+    except OSError as exc:
+        reason = write_failure(exc)
+        if reason is None:
+            raise
+        raise _refuse_write(target, reason) from None
     os.close(fd)
     tmp = Path(tmp_name)
     umask = os.umask(0)
@@ -109,9 +149,12 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
             with open(tmp, "rb+") as handle:
                 os.fsync(handle.fileno())
             os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+        reason = None if isinstance(exc, KeyboardInterrupt) else write_failure(exc)
+        if reason is not None:
+            raise _refuse_write(target, reason) from None
         raise
 
 
@@ -119,3 +162,48 @@ def write_text_atomic(target: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``target`` atomically."""
     with atomic_path(target) as tmp:
         tmp.write_text(text)
+
+
+LOCK_NAME = ".tacumi.lock"
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | os.PathLike) -> Iterator[None]:
+    """Hold ``folder`` (an output folder) for this process: a second run writing into it at the same time is
+    refused with one line naming the holder's process id. The lock is a file ``.tacumi.lock`` holding the PID,
+    created exclusively; a lock whose process is gone (killed) is taken over. Re-entrant within one process
+    (the demo holds its workspace while its batches hold their folders)."""
+    from .errors import InputError
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / LOCK_NAME
+    for _ in range(3):  # a dead holder's lock is removed and the creation retried (another run may race us)
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                holder = int(lock.read_text().split()[0])
+            except (OSError, ValueError, IndexError):
+                holder = None  # unreadable or half-written: treated as a dead holder's
+            if holder == os.getpid():
+                yield  # ours already (re-entrant)
+                return
+            if holder is not None and _pid_alive(holder):
+                raise InputError(f"another run (process {holder}) is writing into this folder; wait for it to "
+                                 f"finish or stop it (its lock: {LOCK_NAME})", file=str(folder)) from None
+            with contextlib.suppress(FileNotFoundError):
+                lock.unlink()
+            continue
+        with os.fdopen(fd, "w") as handle:
+            handle.write(f"{os.getpid()}\n")
+        break
+    else:
+        raise InputError(f"could not take the folder's lock {LOCK_NAME} (other runs keep creating it)",
+                         file=str(folder))
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            if int(lock.read_text().split()[0]) == os.getpid():
+                lock.unlink()

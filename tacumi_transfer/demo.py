@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from ._atomic import folder_lock
 from .jsonio import to_jsonable
 from .pipeline import (
     CalibrateStage,
@@ -76,6 +77,11 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
     of the size's paper architectures, so the report carries the whole of Tables I and II.
     """
     ws = Workspace(Path(out))
+    with folder_lock(ws.root):  # a second demo into the same folder is refused, not interleaved
+        return _run_demo(ws, seed, full, workers, grid)
+
+
+def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: bool) -> dict:
     size = FULL_SIZE if full else DEFAULT_SIZE
     workers = workers or min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()

@@ -231,3 +231,93 @@ def test_regression_json_stdout_carries_no_simulator_banner_while_python_stdout_
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout == '{"ok": true}\n'
     assert "progress text" in out.stderr
+
+
+@pytest.mark.parametrize("limit_kib", [0, 40])
+def test_a_file_size_limit_mid_write_is_one_line_exit_2_with_no_partial_file(tmp_path, limit_kib):
+    """``ulimit -f`` (EFBIG) stands in for a full disk (ENOSPC): the same errno path, without a small tmpfs.
+    Python ignores SIGXFSZ, so the write fails with an OSError that h5py rewraps while closing the file."""
+    import resource
+
+    src = write_episode(tmp_path / "in.h5", make_episode(duration=3.0))
+    before = src.read_bytes()
+    out = tmp_path / "out" / "synced.h5"
+    (tmp_path / "out").mkdir()
+    limit = limit_kib * 1024
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    proc = subprocess.run([sys.executable, "-m", "tacumi_transfer", "sync", str(src), "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, preexec_fn=cap, cwd=REPO)
+    err = [line for line in proc.stderr.splitlines() if "pybullet build time" not in line]
+    assert proc.returncode == 2, proc.stderr
+    assert len(err) == 1 and str(out) in err[0] and "file-size limit" in err[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert list((tmp_path / "out").iterdir()) == []  # no output, no part file
+    assert src.read_bytes() == before
+    # Once space is back, the same command completes.
+    assert main(["sync", str(src), "--out", str(out)]) == 0 and out.exists()
+
+
+@pytest.mark.parametrize("code", ["ENOSPC", "EDQUOT", "EROFS"])
+def test_a_storage_error_inside_an_atomic_write_is_one_input_error_and_leaves_nothing(tmp_path, code):
+    """A full disk mid-write, as h5py reports it: a RuntimeError raised while closing, the OSError its context."""
+    import errno
+
+    from tacumi_transfer.errors import InputError
+
+    target = tmp_path / "out.h5"
+    target.write_bytes(b"old")
+    with pytest.raises(InputError, match="cannot write the output") as exc:
+        with atomic_path(target) as tmp:
+            tmp.write_bytes(b"half")
+            try:
+                raise OSError(getattr(errno, code), os.strerror(getattr(errno, code)))
+            except OSError:
+                raise RuntimeError(f"Can't decrement id ref count (errno = {getattr(errno, code)})") from None
+    assert exc.value.file == str(target)
+    assert target.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.h5"]
+
+
+def test_an_error_that_is_not_about_storage_passes_through_an_atomic_write(tmp_path):
+    with pytest.raises(ZeroDivisionError):
+        with atomic_path(tmp_path / "out.h5"):
+            raise ZeroDivisionError
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_second_run_into_a_held_folder_is_refused_naming_the_holder(tmp_path, capsys):
+    """Two runs into one output folder: the second sees the first's lock (a live process id) and stops."""
+    from tacumi_transfer._atomic import LOCK_NAME
+    from tacumi_transfer.errors import InputError
+    from tacumi_transfer.pipeline.batch import run_batch
+    from tacumi_transfer.pipeline.stages import RetimeStage
+
+    src = write_episode(tmp_path / "in" / "a.h5", make_episode(duration=2.0))
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        out = tmp_path / "batch"
+        out.mkdir()
+        (out / LOCK_NAME).write_text(f"{holder.pid}\n")
+        # the batch stage, as `tacumi-transfer retime FOLDER --out OUT` runs it
+        with pytest.raises(InputError, match=f"another run \\(process {holder.pid}\\)"):
+            run_batch("retime", RetimeStage(src), [src], out, progress=False)
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]  # nothing written beside the lock
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_lock_left_by_a_killed_run_is_taken_over_and_released(tmp_path):
+    from tacumi_transfer._atomic import LOCK_NAME, folder_lock
+
+    folder = tmp_path / "out"
+    folder.mkdir()
+    (folder / LOCK_NAME).write_text(f"{_dead_pid()}\n")
+    with folder_lock(folder):
+        assert (folder / LOCK_NAME).read_text().split()[0] == str(os.getpid())
+        with folder_lock(folder):  # re-entrant in one process
+            pass
+        assert (folder / LOCK_NAME).exists()
+    assert not (folder / LOCK_NAME).exists()

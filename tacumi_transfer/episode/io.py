@@ -117,14 +117,52 @@ def _read_tree(group: h5py.Group) -> dict[str, Any]:
     return out
 
 
+def _tree_bytes(tree: Any) -> int:
+    if isinstance(tree, dict):
+        return sum(_tree_bytes(v) for v in tree.values())
+    return int(getattr(tree, "nbytes", 0)) or (np.asarray(tree).nbytes if isinstance(tree, (list, tuple)) else 0)
+
+
+def episode_bytes(episode: Episode) -> int:
+    """About how many bytes ``episode`` takes on disk (its arrays, uncompressed, plus 1 MiB of structure)."""
+    total = 2 ** 20
+    for stream in episode.streams.values():
+        total += int(getattr(stream.data, "nbytes", 0)) + int(getattr(stream.timestamps, "nbytes", 0))
+    return total + _tree_bytes(episode.ground_truth or {})
+
+
+def check_room(path: Path, needed: int) -> None:
+    """Refuse to start a write of ``needed`` bytes that cannot finish: past the free space of ``path``'s device
+    or the process's file-size limit (``ulimit -f``). A write that fails midway can crash HDF5 itself (seen: a
+    segmentation fault after EFBIG), so the room is checked first."""
+    import resource
+    import shutil
+
+    folder = path.parent if path.parent.exists() else Path(os.path.abspath(path)).parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    free = shutil.disk_usage(folder).free
+    soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    limit = None if soft == resource.RLIM_INFINITY else soft
+    mib = 2 ** 20
+    if needed > free:
+        raise InputError(f"cannot write the output: it needs about {needed / mib:.1f} MiB and the device has "
+                         f"{free / mib:.1f} MiB free; nothing was written", file=str(path))
+    if limit is not None and needed > limit:
+        raise InputError(f"cannot write the output: it needs about {needed / mib:.1f} MiB, past the file-size "
+                         f"limit of {limit / mib:.2f} MiB (ulimit -f); nothing was written", file=str(path))
+
+
 def write_episode(path: str | os.PathLike, episode: Episode) -> Path:
     """Write ``episode`` to ``path`` atomically and return the path.
 
-    Streams are validated against :data:`STREAM_SPECS` before anything is written.
+    Streams are validated against :data:`STREAM_SPECS`, and the room for the file checked
+    (:func:`check_room`), before anything is written.
     """
     path = Path(path)
     for stream in episode.streams.values():
         _spec_for(stream, path)
+    check_room(path, episode_bytes(episode))
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = FORMAT_NAME

@@ -35,7 +35,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .._atomic import write_text_atomic
+from .._atomic import folder_lock, write_text_atomic
 from ..errors import InputError, describe
 from ..jsonio import dumps
 
@@ -156,15 +156,16 @@ def run_batch(stage: str, template, inputs: list[Path], out_dir: Path, *, worker
     if stage not in INPUT_FIELD:
         raise InputError(f"no batch mode for {stage!r} (have: {', '.join(INPUT_FIELD)}, compare)")
     out_dir = _out_folder(out_dir, inputs)
-    report = BatchReport(stage, str(out_dir))
-    jobs = []
-    for src in inputs:
-        output = out_dir / src.name
-        if _already_done(output, stage):
-            report.episodes.append(EpisodeOutcome(src.stem, str(src), str(output), "skipped"))
-        else:
-            jobs.append((stage, template, src.stem, {INPUT_FIELD[stage]: src, "out": output}, output))
-    return _execute(report, jobs, workers, progress, ray)
+    with folder_lock(out_dir):  # a second batch into the same folder is refused, not interleaved
+        report = BatchReport(stage, str(out_dir))
+        jobs = []
+        for src in inputs:
+            output = out_dir / src.name
+            if _already_done(output, stage):
+                report.episodes.append(EpisodeOutcome(src.stem, str(src), str(output), "skipped"))
+            else:
+                jobs.append((stage, template, src.stem, {INPUT_FIELD[stage]: src, "out": output}, output))
+        return _execute(report, jobs, workers, progress, ray)
 
 
 def run_compare_batch(template, demos: list[Path], replayed_dir: Path, out_dir: Path, *,
@@ -173,9 +174,15 @@ def run_compare_batch(template, demos: list[Path], replayed_dir: Path, out_dir: 
     """``compare`` (``template``, a ``CompareStage``) of every demo with the replay of its name in
     ``replayed_dir`` (and the nudged replay of its name in ``floor_dir``); the summary's ``dataset``
     pools them (module docstring). A demo without a replay is reported as failed."""
+    out_dir = _out_folder(out_dir, [*demos, Path(replayed_dir)])
+    with folder_lock(out_dir):
+        return _compare_batch(template, demos, replayed_dir, out_dir, floor_dir, workers, progress, ray)
+
+
+def _compare_batch(template, demos: list[Path], replayed_dir: Path, out_dir: Path, floor_dir: Path | None,
+                   workers: int, progress: bool, ray: str | None) -> BatchReport:
     from ..compare.dataset import dataset_summary, load_mount_samples
 
-    out_dir = _out_folder(out_dir, [*demos, Path(replayed_dir)])
     report = BatchReport("compare", str(out_dir))
     jobs, missing = [], []
     for demo in demos:

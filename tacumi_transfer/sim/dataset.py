@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .._atomic import folder_lock
 from ..episode.io import write_episode
 from ..episode.manifest import DatasetManifest, ManifestEntry, episode_name, write_manifest
 from .handheld import HandheldConfig, generate_handheld_episode
@@ -101,7 +102,7 @@ def write_dataset(out: str | Path, domain: str, *, episodes: int, seed: int = 0,
         config = replace(config, render_camera=False)
     todo = list(range(episodes)) if indices is None else list(indices)
     jobs = [(domain, str(out), i, seed, config) for i in todo]
-    with tqdm(total=len(jobs), desc=f"{domain} demos", unit="episode", disable=not progress) as bar:
+    with folder_lock(out), tqdm(total=len(jobs), desc=f"{domain} demos", unit="episode", disable=not progress) as bar:
         if workers > 1 and len(jobs) > 1:
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 for _ in pool.map(_generate_job, jobs):
