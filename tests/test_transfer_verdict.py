@@ -85,8 +85,9 @@ def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_
         assert {"rotation_deg", "offset_mm", "rotation_ci_deg", "offset_ci_mm", "samples", "identifiable"} <= set(est)
 
 
+@pytest.mark.parametrize("arm", ["right", "left"])  # the left wrist is not compared, yet its NaN is a broken run
 def test_regression_one_nan_among_the_replayed_wrenches_is_refused_naming_stream_and_index(demo_and_replays,
-                                                                                          tmp_path, capsys):
+                                                                                          tmp_path, capsys, arm):
     import shutil
 
     import h5py
@@ -95,16 +96,16 @@ def test_regression_one_nan_among_the_replayed_wrenches_is_refused_naming_stream
     bad = tmp_path / "nan_replayed.h5"
     shutil.copy(replayed, bad)
     with h5py.File(bad, "r+") as f:
-        data = f["streams/right/ft_wrench/data"][()]
+        data = f[f"streams/{arm}/ft_wrench/data"][()]
         data[2905, 2] = np.nan
-        del f["streams/right/ft_wrench/data"]
-        f.create_dataset("streams/right/ft_wrench/data", data=data)
+        del f[f"streams/{arm}/ft_wrench/data"]
+        f.create_dataset(f"streams/{arm}/ft_wrench/data", data=data)
     capsys.readouterr()
     assert main(["compare", str(demo), str(bad), *_calibration_files(rig, tmp_path), "--json"]) == 2
     captured = capsys.readouterr()
     err = captured.err.strip().splitlines()
     assert captured.out == "" and len(err) == 1
-    assert str(bad) in err[0] and "right/ft_wrench, index 2905" in err[0] and "NaN" in err[0]
+    assert str(bad) in err[0] and f"{arm}/ft_wrench, index 2905" in err[0] and "NaN" in err[0]
 
 
 def test_compare_of_a_dataset_folder_pools_the_demos_resumes_and_reports_a_demo_without_a_replay(demo_and_replays,

@@ -128,6 +128,9 @@ def replay_wrench(source: EpisodeSource, hand: str = "right") -> ReplayWrench:
         if not ep.has_stream(f"{hand}/demo_time"):
             raise InputError("replayed episode lacks a stream", file=path, stream=f"{hand}/demo_time")
         t, wrench, rate = robot_contact_wrench(ep, hand)
+        for other in ("left", "right"):  # the other arm's wrist is not compared, but a NaN there is a broken run
+            if other != hand and ep.has_stream(f"{other}/ft_wrench"):
+                load_stream(ep, f"{other}/ft_wrench")
         t_map, demo_time = load_stream(ep, f"{hand}/demo_time")
         if len(t_map) != len(t) or np.any(np.diff(demo_time) < -1e-9):
             raise InputError("the time map is not monotonic or not on the F/T clock", file=path,
