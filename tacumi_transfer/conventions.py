@@ -24,6 +24,18 @@ IDLE = EVENT_CLASSES.index("idle")
 DEFAULT_COMMON_RATE_HZ = 1000.0 / 60.0
 """The common learning clock: the tactile rate, 16.67 Hz (60 ms)."""
 
+DEFAULT_PHYSICS_RATE_HZ = 240.0
+"""The simulator's physics (and, on a robot, control) rate: PyBullet's default step, the handheld demos' rate."""
+
+DEFAULT_SOLVER_ITERATIONS = 30
+"""PyBullet's constraint-solver iterations per step for the cable world (the handheld demos' and replays')."""
+
+DEFAULT_ALPHA = 0.05
+"""The verdict's family-wise error rate over a demo's skills."""
+
+COMPARE_BANDWIDTH_HZ = 4.0
+"""The comparison's zero-phase low-pass on both wrenches, in Hz: contact forces, not the cable's chatter."""
+
 DEFAULT_SMOOTH_HZ = 12.0
 """The mapping's low-pass of TCP paths before IK, in Hz. The tracker's white jitter (0.5 mm, 0.05 deg per
 60-Hz sample) puts joint accelerations beyond the

@@ -7,6 +7,7 @@ from dataclasses import asdict
 
 import numpy as np
 
+from ..conventions import DEFAULT_COMMON_RATE_HZ
 from ..errors import InputError
 from .common import EXIT_OK, episode_paths, number, out_file, print_json
 
@@ -115,7 +116,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("sync", help="resample every stream onto one common clock")
     p.add_argument("path", help="episode file (.h5)")
-    p.add_argument("--rate", type=number(0.1, 10000.0), default=1000.0 / 60.0,
+    p.add_argument("--rate", type=number(0.1, 10000.0), default=DEFAULT_COMMON_RATE_HZ,
                    help="common clock rate in Hz (default 16.67)")
     p.add_argument("--out", required=True, type=out_file, help="output episode file")
     p.add_argument("--method", choices=("bin_mean", "lowpass"), default="bin_mean",

@@ -82,26 +82,27 @@ def cmd_import_umi(args) -> int:
     return EXIT_OK
 
 
+def _export_counts(args, export, key: str, text) -> int:
+    """An exporter that returns per-channel counts: ``{"out", key: counts}`` as JSON, else ``text(counts)``."""
+    counts = export(args.episode, args.out, progress=not args.json)
+    if args.json:
+        print_json({"out": str(args.out), key: counts})
+    else:
+        print(f"wrote {args.out}: {text(counts)}")
+    return EXIT_OK
+
+
 def cmd_export_mcap(args) -> int:
     from ..interop.mcap import export_mcap
 
-    counts = export_mcap(args.episode, args.out, progress=not args.json)
-    if args.json:
-        print_json({"out": str(args.out), "topics": counts})
-    else:
-        print(f"wrote {args.out}: {len(counts)} topics, {sum(counts.values())} messages")
-    return EXIT_OK
+    return _export_counts(args, export_mcap, "topics", lambda c: f"{len(c)} topics, {sum(c.values())} messages")
 
 
 def cmd_export_rerun(args) -> int:
     from ..interop.rerun_export import export_rerun
 
-    counts = export_rerun(args.episode, args.out, progress=not args.json)
-    if args.json:
-        print_json({"out": str(args.out), "entities": counts})
-    else:
-        print(f"wrote {args.out}: {len(counts)} entities (open with `rerun {args.out}`)")
-    return EXIT_OK
+    return _export_counts(args, export_rerun, "entities",
+                          lambda c: f"{len(c)} entities (open with `rerun {args.out}`)")
 
 
 def cmd_export_lerobot(args) -> int:

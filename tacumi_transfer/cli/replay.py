@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..conventions import COMPARE_BANDWIDTH_HZ, DEFAULT_ALPHA, DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
 from ..errors import InputError
 from ..pipeline import CompareStage, ExportViewStage, ReplayStage, parse_latency
 from .common import (
@@ -215,9 +216,10 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path, help="output robot episode; a folder for a dataset folder")
     add_dataset_args(p)
     p.add_argument("--scene", help="scene description YAML (board layout) when the episode carries none")
-    p.add_argument("--physics-rate", type=number(30.0, 10000.0), default=240.0,
+    p.add_argument("--physics-rate", type=number(30.0, 10000.0), default=DEFAULT_PHYSICS_RATE_HZ,
                    help="physics = control rate in Hz (default 240, the demos' rate; 1000 follows every 1 kHz sample)")
-    p.add_argument("--solver-iterations", type=number(1, 1000, integer=True), default=30,
+    p.add_argument("--solver-iterations", type=number(1, 1000, integer=True),
+                   default=DEFAULT_SOLVER_ITERATIONS,
                    help="PyBullet constraint-solver iterations")
     p.add_argument("--camera-rate", type=number(0.0, 240.0), default=0.0,
                    help="third-person camera rate in Hz (default 0: none)")
@@ -258,9 +260,9 @@ def register(sub) -> None:
     p.add_argument("--reference", choices=("auto", "hands", "demo"), default="auto",
                    help="the force test's reference: the hands' re-enactments (stored or --ensemble), or the demo "
                         "itself against the robot's runs (auto: hands where there are any)")
-    p.add_argument("--alpha", type=number(0.001, 0.49), default=0.05,
+    p.add_argument("--alpha", type=number(0.001, 0.49), default=DEFAULT_ALPHA,
                    help="family-wise error rate of the force test over a demo's skills (default 0.05)")
-    p.add_argument("--bandwidth", type=number(0.1, 100.0), default=4.0,
+    p.add_argument("--bandwidth", type=number(0.1, 100.0), default=COMPARE_BANDWIDTH_HZ,
                    help="common low-pass in Hz (default 4: below the hand tremor band, 8-12 Hz)")
     p.add_argument("--floor", metavar="NUDGED",
                    help="a second replay of the same retimed file with `replay --nudge-um`: the simulator's own "

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..calibration.rig import RigCalibration
+from ..conventions import COMPARE_BANDWIDTH_HZ, DEFAULT_ALPHA
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name
 from ..episode.stages import Replayed, SkillRecord, require_stage
@@ -141,7 +142,7 @@ def replay_wrench(source: EpisodeSource, hand: str = "right") -> ReplayWrench:
     return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), record, still_map & (speed > 1e-3))
 
 
-def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: float = 4.0,
+def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: float = COMPARE_BANDWIDTH_HZ,
                      sample_rate_hz: float = 100.0,
                      thresholds: VerdictThresholds = VerdictThresholds()) -> WrenchComparison:
     """Per-skill metrics of ``replay`` against ``demo`` (see module docstring)."""
@@ -249,12 +250,12 @@ class Ensembles:
     robot: Sequence[EpisodeSource] = field(default_factory=list)
     reference: Sequence[EpisodeSource] | None = None
     reference_kind: str = "hand_ensemble"
-    alpha: float = 0.05
+    alpha: float = DEFAULT_ALPHA
     seed: int = 0
 
 
 def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalibration, *,
-                     inject_error: tuple[float, float, str] | None = None, bandwidth_hz: float = 4.0,
+                     inject_error: tuple[float, float, str] | None = None, bandwidth_hz: float = COMPARE_BANDWIDTH_HZ,
                      floor_replayed: EpisodeSource | None = None,
                      thresholds: VerdictThresholds = VerdictThresholds(),
                      options: DemoWrenchOptions = DemoWrenchOptions(),
@@ -375,7 +376,8 @@ def _gravity_tcp(replayed: EpisodeSource, hand: str = "right") -> tuple[np.ndarr
 
 
 def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base: ReplayWrench,
-                    base_source: EpisodeSource, bandwidth_hz: float = 4.0, hand: str = "right") -> list[SkillTrace]:
+                    base_source: EpisodeSource, bandwidth_hz: float = COMPARE_BANDWIDTH_HZ,
+                    hand: str = "right") -> list[SkillTrace]:
     """Every run's contact wrench in the TCP frame on one demo-time grid per skill (``GRID_HZ``), robot runs
     first; a grid point is kept only where every run has a comparable sample (no trigger interval, no move
     without a demo counterpart, before any run's end)."""
@@ -491,7 +493,7 @@ def skills_above_floor(comparison: WrenchComparison, floor_per_skill: dict[int, 
 
 
 def repeatability_floor(replayed_path: EpisodeSource, nudged_path: EpisodeSource, *,
-                        bandwidth_hz: float = 4.0,
+                        bandwidth_hz: float = COMPARE_BANDWIDTH_HZ,
                         thresholds: VerdictThresholds = VerdictThresholds()) -> WrenchComparison:
     """The same metrics between two replays of one retimed file, one nudged (``replay --nudge-um``).
 

@@ -50,6 +50,8 @@ from itertools import combinations
 import numpy as np
 from scipy import stats as sps
 
+from ..conventions import DEFAULT_ALPHA
+
 GRID_HZ = 50.0
 """Rate of the common demo-time grid the runs are read on (the wrenches are low-passed at 4 Hz)."""
 ONSET_N = 0.5
@@ -279,7 +281,7 @@ def _beyond(e: Effect) -> float:
     return value / e.tolerance - 1.0
 
 
-def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alpha: float = 0.05,
+def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alpha: float = DEFAULT_ALPHA,
                   max_permutations: int = 5000, seed: int = 0) -> EnsembleTest:
     """The test of the module docstring; in every :class:`SkillTrace` the first ``n_robot`` runs are the robot's."""
     n = skills[0].wrench_tcp.shape[0] if skills else 0

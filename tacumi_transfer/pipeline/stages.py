@@ -19,7 +19,15 @@ from typing import Any
 import numpy as np
 
 from .._atomic import output_problem, write_text_atomic
-from ..conventions import DEFAULT_SMOOTH_HZ, HANDS
+from ..conventions import (
+    COMPARE_BANDWIDTH_HZ,
+    DEFAULT_ALPHA,
+    DEFAULT_COMMON_RATE_HZ,
+    DEFAULT_PHYSICS_RATE_HZ,
+    DEFAULT_SMOOTH_HZ,
+    DEFAULT_SOLVER_ITERATIONS,
+    HANDS,
+)
 from ..episode.io import EpisodeSource, source_name
 from ..errors import InputError
 from ..jsonio import dumps
@@ -203,13 +211,13 @@ class SynthReport(StageReport):
 class SyncStage:
     episode: EpisodeSource
     out: Path | None = None
-    rate_hz: float = 1000.0 / 60.0
+    rate_hz: float = DEFAULT_COMMON_RATE_HZ
     method: str = "bin_mean"
     offsets_s: dict[str, float] = field(default_factory=dict)
 
     def command(self) -> str:
         cmd = f"{PROG} sync {_q(source_name(self.episode))} --out {_q(self.out)}"
-        if abs(self.rate_hz - 1000.0 / 60.0) > 1e-9:
+        if abs(self.rate_hz - DEFAULT_COMMON_RATE_HZ) > 1e-9:
             cmd += f" --rate {self.rate_hz:g}"
         if self.method != "bin_mean":
             cmd += f" --method {self.method}"
@@ -373,8 +381,8 @@ class ReplayStage:
 
         c = self.config or ReplayConfig()
         cmd = f"{PROG} replay {_q(source_name(self.retimed))} --out {_q(self.out)}"
-        cmd += f" --physics-rate {c.physics_rate_hz:g}" if c.physics_rate_hz != 240.0 else ""
-        cmd += f" --solver-iterations {c.solver_iterations}" if c.solver_iterations != 30 else ""
+        cmd += f" --physics-rate {c.physics_rate_hz:g}" if c.physics_rate_hz != DEFAULT_PHYSICS_RATE_HZ else ""
+        cmd += f" --solver-iterations {c.solver_iterations}" if c.solver_iterations != DEFAULT_SOLVER_ITERATIONS else ""
         cmd += f" --camera-rate {c.camera.rate_hz:g}" if c.camera is not None else ""
         cmd += f" --nudge-um {c.nudge_m * 1e6:g}" if c.nudge_m else ""
         cmd += "".join(f" --drop-grasp {a}:{k}" for a, k in c.drop_grasps)
@@ -436,7 +444,7 @@ class CompareStage:
     inject_error: tuple[float, float, str] | None = None
     floor: EpisodeSource | None = None
     plots: Path | None = None
-    bandwidth_hz: float = 4.0
+    bandwidth_hz: float = COMPARE_BANDWIDTH_HZ
     out: Path | None = None
     """Where the report (strict JSON, what ``--json`` prints) is written; None: nowhere."""
     samples_out: Path | None = None
@@ -448,7 +456,7 @@ class CompareStage:
     replay); None: use the members already stored there."""
     reference: str = "auto"
     """``auto`` (the hands' re-enactments where stored or asked for, else the demo itself), ``hands`` or ``demo``."""
-    alpha: float = 0.05
+    alpha: float = DEFAULT_ALPHA
     workers: int = 1
 
     def command(self) -> str:
@@ -464,10 +472,10 @@ class CompareStage:
         cmd += f" --inject-mass-scale {f.mass_scale:g}" if f is not None and f.mass_scale is not None else ""
         cmd += f" --ensemble {self.ensemble}" if self.ensemble else ""
         cmd += f" --reference {self.reference}" if self.reference != "auto" else ""
-        cmd += f" --alpha {self.alpha:g}" if self.alpha != 0.05 else ""
+        cmd += f" --alpha {self.alpha:g}" if self.alpha != DEFAULT_ALPHA else ""
         cmd += f" --workers {self.workers}" if self.workers > 1 and self.ensemble else ""
         cmd += f" --floor {_q(source_name(self.floor))}" if self.floor is not None else ""
-        cmd += f" --bandwidth {self.bandwidth_hz:g}" if self.bandwidth_hz != 4.0 else ""
+        cmd += f" --bandwidth {self.bandwidth_hz:g}" if self.bandwidth_hz != COMPARE_BANDWIDTH_HZ else ""
         cmd += f" --out {_q(self.out)}" if self.out is not None else ""
         return cmd + (f" --plots {_q(self.plots)}" if self.plots else "")
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..conventions import EVENT_CLASSES, TRIGGER_EVENTS
+from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS, EVENT_CLASSES, TRIGGER_EVENTS
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
@@ -59,10 +59,10 @@ LOCK, RELEASE = TRIGGER_EVENTS.index("lock"), TRIGGER_EVENTS.index("release")
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    physics_rate_hz: float = 240.0
+    physics_rate_hz: float = DEFAULT_PHYSICS_RATE_HZ
     """Physics (= control) rate. 240 Hz is the rate the handheld demos were simulated at; 1000 Hz
     runs the 1 kHz retimed trajectory sample by sample at about a quarter of the speed."""
-    solver_iterations: int = 30
+    solver_iterations: int = DEFAULT_SOLVER_ITERATIONS
     rules: TaskRules = field(default_factory=TaskRules)
     tactile: TactileModel = field(default_factory=TactileModel)
     camera: CameraModel | None = None

@@ -104,15 +104,14 @@ class TransformerSeg(nn.Module):
         return self.head(self.encoder(h))
 
 
-class MultiStageTCN(nn.Module):
-    """Stage 1 on the features, then refinement stages on softmax outputs; returns every stage's logits."""
+class _MultiStage(nn.Module):
+    """MS-TCN's refinement (Farha and Gall, 2019): stage 1 on the features, each later stage on the softmax of
+    the one before. Subclasses build ``self.stages``; no parameters here, so checkpoints keep their keys."""
 
-    def __init__(self, in_dim: int, n_classes: int, stages: int = 3, channels: int = 64, blocks: int = 6):
-        super().__init__()
-        self.stages = nn.ModuleList([TCN(in_dim, n_classes, channels, blocks)] +
-                                    [TCN(n_classes, n_classes, channels, blocks) for _ in range(stages - 1)])
+    stages: nn.ModuleList
 
     def forward_stages(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Every stage's ``(B, L, n_classes)`` logits for ``(B, L, D)`` features (each stage has a loss)."""
         outs = [self.stages[0](x)]
         for stage in self.stages[1:]:
             outs.append(stage(torch.softmax(outs[-1], dim=-1)))
@@ -120,6 +119,15 @@ class MultiStageTCN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.forward_stages(x)[-1]
+
+
+class MultiStageTCN(_MultiStage):
+    """Stage 1 on the features, then refinement stages on softmax outputs; returns every stage's logits."""
+
+    def __init__(self, in_dim: int, n_classes: int, stages: int = 3, channels: int = 64, blocks: int = 6):
+        super().__init__()
+        self.stages = nn.ModuleList([TCN(in_dim, n_classes, channels, blocks)] +
+                                    [TCN(n_classes, n_classes, channels, blocks) for _ in range(stages - 1)])
 
 
 def smoothing_loss(logits: torch.Tensor, tau: float = 4.0) -> torch.Tensor:
@@ -153,7 +161,7 @@ class _Stage(nn.Module):
         return pointwise(self.layers(pointwise(x, self.inp)), self.head)
 
 
-class SequenceMSTCN(nn.Module):
+class SequenceMSTCN(_MultiStage):
     """Ours: MS-TCN as published (Farha and Gall, 2019) at 32 channels: 3 stages of 10 dilated residual layers.
 
     Dilations 1..512 give each frame 2047 frames of context (two minutes at 16.67 Hz). No
@@ -167,19 +175,6 @@ class SequenceMSTCN(nn.Module):
         self.stages = nn.ModuleList([_Stage(in_dim, n_classes, channels, layers, dropout)] +
                                     [_Stage(n_classes, n_classes, channels, layers, dropout)
                                      for _ in range(stages - 1)])
-
-    def forward_stages(self, x: torch.Tensor) -> list[torch.Tensor]:
-        """Every stage's ``(B, L, n_classes)`` logits for ``(B, L, D)`` features."""
-        outs = [self.stages[0](x)]
-        for stage in self.stages[1:]:
-            outs.append(stage(torch.softmax(outs[-1], dim=-1)))
-        return outs
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.stages[0](x)
-        for stage in self.stages[1:]:
-            h = stage(torch.softmax(h, dim=-1))
-        return h
 
 
 ARCHITECTURES = {"bilstm": BiLSTM, "tcn": TCN, "transformer": TransformerSeg, "mstcn": MultiStageTCN,

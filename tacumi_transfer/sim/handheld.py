@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from ..conventions import DEFAULT_COMMON_RATE_HZ, DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
 from ..episode.stages import Recorded
 from ..robots import default_gripper
@@ -46,13 +47,13 @@ from .world import TaskRules, TaskWorld
 
 @dataclass(frozen=True)
 class HandheldConfig:
-    physics_rate_hz: float = 240.0
+    physics_rate_hz: float = DEFAULT_PHYSICS_RATE_HZ
     ft_rate_hz: float = 1000.0
-    label_rate_hz: float = 1000.0 / 60.0
+    label_rate_hz: float = DEFAULT_COMMON_RATE_HZ
     operator: OperatorConfig = field(default_factory=OperatorConfig)
     labels: LabelConfig = field(default_factory=LabelConfig)
     rules: TaskRules = field(default_factory=TaskRules)
-    solver_iterations: int = 30
+    solver_iterations: int = DEFAULT_SOLVER_ITERATIONS
     wrench_bandwidth_hz: float = 30.0
     """Zero-phase low-pass on the simulated grasp wrenches: the gripper structure's bandwidth,
     which also removes the constraint solver's step-to-step chatter under high tension."""

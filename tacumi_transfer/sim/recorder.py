@@ -17,7 +17,7 @@ their streams are sampled alike.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -44,36 +44,37 @@ class RecorderConfig:
 
 
 @dataclass
-class PhysicsLog:
-    """Per physics step: time, TCP poses, grasp wrenches (world axes, about the TCP), grasp state."""
+class _StepLog:
+    """Lists appended once per physics step: ``time``, and in each dict field one list per hand (or arm)."""
 
     hands: tuple[str, ...] = ("left", "right")
     time: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            store = getattr(self, f.name)
+            if isinstance(store, dict):
+                for h in self.hands:
+                    store.setdefault(h, [])
+
+
+@dataclass
+class PhysicsLog(_StepLog):
+    """Per physics step: time, TCP poses, grasp wrenches (world axes, about the TCP), grasp state."""
+
     tcp: dict = field(default_factory=dict)
     wrench: dict = field(default_factory=dict)
     grasped: dict = field(default_factory=dict)
 
-    def __post_init__(self) -> None:
-        for store in (self.tcp, self.wrench, self.grasped):
-            for h in self.hands:
-                store.setdefault(h, [])
-
 
 @dataclass
-class RobotLog:
+class RobotLog(_StepLog):
     """Per physics step and arm: joint states, motor torques and raw wrist F/T ({R}, sensor sign)."""
 
-    arms: tuple[str, ...] = ("left", "right")
-    time: list = field(default_factory=list)
     q: dict = field(default_factory=dict)
     dq: dict = field(default_factory=dict)
     tau: dict = field(default_factory=dict)
     ft_wrench: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        for store in (self.q, self.dq, self.tau, self.ft_wrench):
-            for a in self.arms:
-                store.setdefault(a, [])
 
     def arrays(self, key: str, arm: str) -> np.ndarray:
         return np.asarray(getattr(self, key)[arm])

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
 from ..transforms import quat_xyzw_from_rotation
 from .board import BoardLayout
 from .quiet import quiet_stdout
@@ -51,9 +52,10 @@ class Grasp:
 class CableWorld:
     """One PyBullet client holding the board, clips and cable (see module docstring)."""
 
-    def __init__(self, layout: BoardLayout, *, time_step: float = 1.0 / 240.0, grasp_max_force: float = 60.0,
-                 pad_span: float = 0.016,
-                 clip_max_force: float = 80.0, solver_iterations: int = 30, settle_s: float = 4.0) -> None:
+    def __init__(self, layout: BoardLayout, *, time_step: float = 1.0 / DEFAULT_PHYSICS_RATE_HZ,
+                 grasp_max_force: float = 60.0, pad_span: float = 0.016,
+                 clip_max_force: float = 80.0, solver_iterations: int = DEFAULT_SOLVER_ITERATIONS,
+                 settle_s: float = 4.0) -> None:
         self.layout = layout
         self.time_step = time_step
         self.grasp_max_force = grasp_max_force

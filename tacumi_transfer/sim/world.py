@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
 from ..robots.gripper import JawGeometry, default_jaw
 from .board import BoardLayout
 from .embodiment import Embodiment
@@ -67,7 +68,8 @@ class TaskWorld:
     """The task world of ``layout`` driven by ``embodiment`` (see module docstring)."""
 
     def __init__(self, layout: BoardLayout, embodiment: Embodiment, *, rules: TaskRules = TaskRules(),
-                 physics_rate_hz: float = 240.0, solver_iterations: int = 30) -> None:
+                 physics_rate_hz: float = DEFAULT_PHYSICS_RATE_HZ,
+                 solver_iterations: int = DEFAULT_SOLVER_ITERATIONS) -> None:
         self.rules = rules
         self.dt = 1.0 / physics_rate_hz
         self.physics_rate_hz = physics_rate_hz
