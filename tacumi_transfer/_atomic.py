@@ -68,25 +68,33 @@ def stale_parts(target: str | os.PathLike) -> list[Path]:
 
 
 @contextlib.contextmanager
-def deferred_sigint() -> Iterator[list[bool]]:
-    """Hold SIGINT while the block runs; yields a one-element flag that records whether it came."""
-    got = [False]
+def deferred_sigint(also: tuple[signal.Signals, ...] = ()) -> Iterator[list]:
+    """Hold SIGINT (and the signals in ``also``, e.g. SIGTERM and SIGHUP) while the block runs; yields a flag
+    list: ``got[0]`` whether one came, ``got[1:]`` the signal numbers that came, in order.
+
+    A signal is held only where its handler is Python's default (``default_int_handler`` for SIGINT, ``SIG_DFL``
+    for the others): a user's own handler, or ``SIG_IGN`` (``nohup``), is left alone."""
+    got: list = [False]
     if threading.current_thread() is not threading.main_thread():
-        yield got
-        return
-    previous = signal.getsignal(signal.SIGINT)
-    if previous is not signal.default_int_handler:  # a user's own handler, or SIG_IGN: leave it alone
         yield got
         return
 
     def hold(signum, frame):
         got[0] = True
+        got.append(signum)
 
-    signal.signal(signal.SIGINT, hold)
+    held = {}
+    for sig in (signal.SIGINT, *also):
+        previous = signal.getsignal(sig)
+        default = signal.default_int_handler if sig == signal.SIGINT else signal.SIG_DFL
+        if previous is default:
+            held[sig] = previous
+            signal.signal(sig, hold)
     try:
         yield got
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, previous in held.items():
+            signal.signal(sig, previous)
 
 
 _WRITE_ERRNOS = {errno.ENOSPC: "no space left on the device", errno.EFBIG: "the file-size limit was reached",

@@ -154,6 +154,13 @@ def test_execute_streams_a_retimed_fr3_skill_and_records_the_robot(fr3_retimed, 
     assert np.abs(q_end - traj.data[keep][-1]).max() < 0.01  # the arm ended where the skill ends
     periods = ep.streams["right/control_period"].data
     assert np.median(periods) == pytest.approx(1e-3)
+    # regression: `export mcap` of an executed recording ended in a traceback (its external-wrench estimates went
+    # out as Float64 scalars, its command streams had no JointState field); every stream now goes out
+    pytest.importorskip("rosbags", reason="the [ros] extra is not installed")
+    from tacumi_transfer.interop.mcap import export_mcap
+
+    counts = export_mcap(out, tmp_path / "executed.mcap")
+    assert len(counts) >= len(ep.streams) and sum(counts.values()) > 0
     assert not np.any(ep.streams["right/ext_wrench_base"].data)  # franky-sim estimates no external wrench
     assert main(["validate", str(out)]) == 0
 
@@ -238,18 +245,23 @@ def _settled_joint_positions(server, still_rad=1e-3, window_s=0.3, limit_s=5.0):
     return q_prev, None
 
 
-def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_retimed, tmp_path):
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGHUP"])  # Ctrl-C, `timeout`/kill, a dropped ssh session
+def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_retimed, tmp_path, sig):
     import signal
 
     out = tmp_path / "executed.h5"
     server, proc = _moving_execution(fr3_retimed, out)
     try:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(getattr(signal, sig))
         _, err = proc.communicate(timeout=60)
         q_rest, settle_s = _settled_joint_positions(server)
     finally:
         server.close()
-    assert proc.returncode == 130, err
+    signum = getattr(signal, sig)
+    assert proc.returncode == (130 if sig == "SIGINT" else 128 + signum), err
+    lines = [line for line in err.splitlines() if line.startswith("tacumi-transfer:")]
+    expected = "tacumi-transfer: interrupted" + ("" if sig == "SIGINT" else f" by {sig}")
+    assert lines[-1] == expected, err
     assert out.exists(), err
     ep = read_episode(out)
     assert ep.metadata.stage.stopped == "interrupted" and not ep.metadata.stage.completed

@@ -265,3 +265,24 @@ def test_replay_of_a_dataset_folder_reports_an_unretimed_episode_and_writes_its_
     summary = json.loads((tmp_path / "replayed" / "batch_replay.json").read_text())
     assert summary["failed"] == 1 and summary["per_episode"][0]["name"] == "m"
     assert not list((tmp_path / "replayed").glob("*.h5"))
+
+
+def test_regression_a_ray_address_with_no_cluster_is_one_line_not_a_hang():
+    """`--ray 127.0.0.1:6399` with nothing listening waited in ray.init for over 120 s; now it is refused at once."""
+    import socket
+    import time
+
+    from tacumi_transfer.errors import InputError
+    from tacumi_transfer.pipeline.batch import _check_ray_address
+
+    with socket.socket() as probe:  # a port nobody listens on: bound, then closed
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    t0 = time.perf_counter()
+    with pytest.raises(InputError, match=f"no Ray cluster answers at 127.0.0.1:{port}"):
+        _check_ray_address(f"127.0.0.1:{port}")
+    assert time.perf_counter() - t0 < 6.0
+    with socket.socket() as server:  # something listening there is handed on to ray.init
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        _check_ray_address(f"ray://127.0.0.1:{server.getsockname()[1]}")

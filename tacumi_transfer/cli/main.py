@@ -9,6 +9,7 @@ exits 130; no traceback.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from .. import __version__
@@ -48,10 +49,14 @@ def main(argv: list[str] | None = None) -> int:
         _close_progress_bars()
         print(f"tacumi-transfer: error: {exc.one_line()}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         _close_progress_bars()
-        print("tacumi-transfer: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        signum = getattr(exc, "signum", signal.SIGINT)  # execute also stops on SIGTERM and SIGHUP
+        if signum == signal.SIGINT:
+            print("tacumi-transfer: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        print(f"tacumi-transfer: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
+        return 128 + int(signum)
 
 
 def _close_progress_bars() -> None:

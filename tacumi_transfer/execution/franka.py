@@ -30,6 +30,7 @@ official Python binding (``[franka]`` extra). A test can give another client.
 
 from __future__ import annotations
 
+import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,12 +65,19 @@ class ExecutionPlan:
     skill: int | None = None
 
 
-class InterruptedExecution(KeyboardInterrupt):
-    """Ctrl-C during an execution, after the arm was stopped: ``result`` holds what was sent and recorded."""
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+"""Besides Ctrl-C, what ends a session (``timeout``, ``kill``, a dropped ssh connection): each stops the arm the
+same controlled way, then the partial recording is written."""
 
-    def __init__(self, result: Any) -> None:
+
+class InterruptedExecution(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM/SIGHUP) during an execution, after the arm was stopped: ``result`` holds what was sent
+    and recorded, ``signum`` the signal."""
+
+    def __init__(self, result: Any, signum: int = signal.SIGINT) -> None:
         super().__init__()
         self.result = result
+        self.signum = int(signum)
 
 
 def plan_from_retimed(source: EpisodeSource, arm: str, *, skill: int | None = None) -> ExecutionPlan:
@@ -264,14 +272,15 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
         bar = tqdm(total=n, desc=f"execute {plan.arm}", unit="cycle", leave=False, mininterval=0.5, disable=None)
     t0 = time.perf_counter()
     interrupted = None
-    with deferred_sigint() as pressed:  # Ctrl-C sets a flag the loop reads between cycles (see the docstring)
+    # Ctrl-C, SIGTERM and SIGHUP set a flag the loop reads between cycles (see the docstring)
+    with deferred_sigint(also=STOP_SIGNALS) as pressed:
         stopped, sent, stop_sent = _stream(plan, client, model, log, errors, pressed, bar)
     if isinstance(stopped, KeyboardInterrupt):
         interrupted, stopped = stopped, "interrupted"
     wall = time.perf_counter() - t0
     result = _result(plan, info, log, sent, stopped, robot_ip, wall, stop_sent)
     if interrupted is not None:
-        raise InterruptedExecution(result) from interrupted
+        raise InterruptedExecution(result, pressed[1] if len(pressed) > 1 else signal.SIGINT) from interrupted
     if stopped is not None:
         raise ExecutionStopped(f"execution stopped after {sent} of {n} commands: {stopped}", result)
     return result
@@ -296,11 +305,11 @@ def _at_rest(q_log: list) -> bool:
 
 
 def _stream(plan: ExecutionPlan, client: FrankaClient, model: RobotModel, log: dict, errors: tuple,
-            pressed: list[bool], bar) -> tuple[str | KeyboardInterrupt | None, int, int]:
+            pressed: list, bar) -> tuple[str | KeyboardInterrupt | None, int, int]:
     """The control loop: ``(why it stopped, plan commands sent, stop commands sent)``, ``log`` filled.
 
-    ``pressed[0]`` is the held Ctrl-C, read every cycle; a ``KeyboardInterrupt`` raised anyway (SIGINT
-    not held: not the main thread, a user's own handler) takes the same path.
+    ``pressed[0]`` is the held Ctrl-C (or SIGTERM/SIGHUP), read every cycle; a ``KeyboardInterrupt`` raised
+    anyway (SIGINT not held: not the main thread, a user's own handler) takes the same path.
     """
     n = len(plan.q)
     sent, stop_sent = 0, 0

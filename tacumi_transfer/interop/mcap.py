@@ -132,14 +132,15 @@ def export_mcap(source: EpisodeSource, out: str | os.PathLike, *, progress: bool
 
 def _builder(build: _Messages, key: str, spec, data):
     name = spec.name
-    if name == "ft_wrench":
+    if spec.kind == "wrench":  # the wrist F/T, and an executed run's external-wrench estimates
         return "geometry_msgs/msg/WrenchStamped", build.wrench
     if spec.kind == "pose":
         return "geometry_msgs/msg/PoseStamped", build.pose
     if spec.kind == "image":
         return "sensor_msgs/msg/Image", build.image
     if name.startswith("joint_"):
-        field = {"joint_position": "position", "joint_velocity": "velocity", "joint_torque": "effort"}[name]
+        # positions: the measured ones and an executed run's commands, desired positions and tracking errors
+        field = {"joint_velocity": "velocity", "joint_torque": "effort"}.get(name, "position")
         names = [f"{key.partition('/')[0]}_joint{i + 1}" for i in range(np.asarray(data).shape[1])]
         return "sensor_msgs/msg/JointState", lambda ns, frame, v: build.joints(ns, frame, field, v, names)
     T = build.T

@@ -119,6 +119,22 @@ def _run_job(job: tuple) -> EpisodeOutcome:
         return EpisodeOutcome(name, str(source), str(output), "failed", describe(exc), time.perf_counter() - t0)
 
 
+def _check_ray_address(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse a ``host:port`` (or ``ray://host:port``) where nothing listens, in one line: ``ray.init`` itself
+    waits on such an address without end (measured: still waiting after 120 s)."""
+    import socket
+
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return  # another form (a cluster's own resolution): left to ray.init
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise InputError(f"no Ray cluster answers at {address} ({exc.strerror or type(exc).__name__}); start one "
+                         "(`ray start --head`) or run without --ray") from None
+
+
 def _ray_results(jobs: list[tuple], address: str, workers: int):
     """Each job as a Ray task, results as they finish; ``address`` ``auto`` starts a local Ray."""
     from .._extras import require
@@ -130,6 +146,7 @@ def _ray_results(jobs: list[tuple], address: str, workers: int):
         if address == "auto":
             ray.init(num_cpus=workers, **kwargs)
         else:
+            _check_ray_address(address)
             try:
                 ray.init(address=address, **kwargs)
             except (ConnectionError, ValueError, RuntimeError) as exc:
