@@ -402,13 +402,16 @@ def _rows(bag: _Bag, p: _Pending, spec) -> np.ndarray:
 def _frames(bag: _Bag, p: _Pending):
     """A callable that re-reads the topic and yields its frames, each the first frame's shape."""
 
+    first = p.frame_shape
+    assert first is not None  # set by the first frame taken
+
     def frames():
         i = 0
         for _con, _log_ns, msg in bag.messages(p.connections, what=p.source.topic):
             frame = _decode(bag, p, msg, i)
-            if frame.shape != p.frame_shape:
+            if frame.shape != first:
                 raise InputError(f"topic {p.source.topic}: frame is {frame.shape[1]}x{frame.shape[0]}, the first "
-                                 f"{p.frame_shape[1]}x{p.frame_shape[0]}", file=bag.file, stream=p.key, index=i)
+                                 f"{first[1]}x{first[0]}", file=bag.file, stream=p.key, index=i)
             yield frame
             i += 1
 
