@@ -62,6 +62,11 @@ def test_ft_json_output_keys(sessions, capsys):
     assert out["mass"] == pytest.approx(truth["mass"], rel=0.01)
     episode_out = _run_json(capsys, "calibrate", "ft", str(files["ft_episode"]), "--json")
     assert episode_out["mass"] == pytest.approx(out["mass"], rel=1e-9)
+    # every parameter carries its 95 % interval (kg, m, N, N m), and the truth lies in the mass's
+    u = out["uncertainty"]
+    assert u["level"] == 0.95 and u["mass"][0] < out["mass"] < u["mass"][1]
+    assert u["mass"][0] <= truth["mass"] <= u["mass"][1]
+    assert all(len(u[k]) == 3 and all(lo < hi for lo, hi in u[k]) for k in ("com", "force_bias", "torque_bias"))
 
 
 def test_pivot_cli_and_yaml_round_trip(sessions, tmp_path, capsys):

@@ -91,3 +91,35 @@ def test_inertial_compensation_removes_m_a_under_linear_acceleration():
     ext = compensate(reading, R, p, s.force_bias, s.torque_bias, s.gravity_base,
                      acceleration_sensor=np.concatenate([a_sensor, np.zeros(3)]))
     np.testing.assert_allclose(ext, np.zeros((1, 6)), atol=1e-12)
+
+
+def _ft_fit(seed, **kw):
+    s = synthetic_ft_session(24, seed, **kw)
+    truth = {"mass": s.payload.mass, "com": s.payload.com, "force_bias": s.force_bias, "torque_bias": s.torque_bias}
+    return identify_payload(s.T_base_sensor, s.wrench, s.gravity_base), truth
+
+
+@pytest.mark.parametrize("raw", [False, True])  # averaged holds, and single raw 1 kHz readings (20x the noise)
+def test_each_payload_parameter_s_95_interval_holds_the_truth_in_92_to_98_percent_of_sessions(raw):
+    """400 seeded sessions: the payload fit's Student-t intervals cover the simulator's truth as often as stated.
+    (Fresh seeds 10000-10999, averaged holds: 93.8-96.3 % per parameter, in the closing note.)"""
+    kw = {"samples_per_pose": 1} if raw else {}
+    hits = []
+    for seed in range(400):
+        fit, truth = _ft_fit(seed, **kw)
+        iv = fit.intervals(0.95)
+        row = [iv["mass"][0] <= truth["mass"] <= iv["mass"][1]]
+        for key in ("com", "force_bias", "torque_bias"):
+            row += [lo <= t <= hi for (lo, hi), t in zip(iv[key], truth[key], strict=True)]
+        hits.append(row)
+    coverage = np.mean(hits, axis=0)
+    assert np.all((coverage >= 0.92) & (coverage <= 0.98)), coverage
+
+
+def test_a_payload_interval_narrows_as_the_noise_falls_and_centres_on_the_estimate():
+    noisy, _ = _ft_fit(5, samples_per_pose=1)
+    averaged, _ = _ft_fit(5)
+    width = lambda fit: fit.intervals()["mass"][1] - fit.intervals()["mass"][0]  # noqa: E731
+    assert width(averaged) < width(noisy) / 10  # 500-sample averages: sqrt(500) = 22x less noise
+    lo, hi = averaged.intervals()["mass"]
+    assert lo < averaged.mass < hi and (averaged.mass - lo) == pytest.approx(hi - averaged.mass)

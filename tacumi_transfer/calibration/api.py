@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import InputError
 from ..robots import default_gripper
 from .board import register_board
-from .files import BoardCalibration, FtCalibration, PivotCalibration, TrackerCalibration
+from .files import BoardCalibration, FtCalibration, FtUncertainty, PivotCalibration, TrackerCalibration
 from .ft_payload import identify_payload
 from .hand_eye import HandEyeOptions, solve_hand_eye
 from .inputs import load_board_points, load_ft_samples, load_hand_eye_pairs, load_pivot_poses
@@ -50,11 +50,13 @@ def calibrate_pivot(path: str | os.PathLike) -> PivotCalibration:
 def calibrate_ft(path: str | os.PathLike) -> FtCalibration:
     T, W, gravity = load_ft_samples(path)
     result = _attributed(lambda: identify_payload(T, W, gravity), path)
+    intervals = result.intervals(0.95)
     return FtCalibration(mass=result.mass, com=result.com.tolist(), force_bias=result.force_bias.tolist(),
                          torque_bias=result.torque_bias.tolist(), gravity_base=gravity.tolist(),
                          residual_rms_force_n=result.rms_force_n, residual_rms_torque_nm=result.rms_torque_nm,
                          condition_number=result.condition_number, n_samples=len(W), n_inliers=len(W),
-                         source_files=[str(path)])
+                         source_files=[str(path)],
+                         uncertainty=FtUncertainty(level=0.95, **intervals) if intervals else None)
 
 
 def calibrate_board(path: str | os.PathLike) -> BoardCalibration:

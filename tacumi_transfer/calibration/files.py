@@ -59,6 +59,23 @@ class PivotCalibration(_Common):
     residual_rms_mm: float
 
 
+Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class FtUncertainty(BaseModel):
+    """95 % intervals of the payload fit (:mod:`.ft_payload`: Student t of each fit's degrees of freedom)."""
+
+    level: float = 0.95
+    mass: Interval
+    """kg"""
+    com: Annotated[list[Interval], Field(min_length=3, max_length=3)]
+    """m, per sensor axis"""
+    force_bias: Annotated[list[Interval], Field(min_length=3, max_length=3)]
+    """N"""
+    torque_bias: Annotated[list[Interval], Field(min_length=3, max_length=3)]
+    """N m"""
+
+
 class FtCalibration(_Common):
     kind: Literal["ft"] = "ft"
     mass: float = Field(gt=0)
@@ -69,6 +86,8 @@ class FtCalibration(_Common):
     residual_rms_force_n: float
     residual_rms_torque_nm: float
     condition_number: float
+    uncertainty: FtUncertainty | None = None
+    """None in files written before intervals were estimated, or from too few samples."""
 
     def payload(self) -> Payload:
         """The identified payload in the sensor frame (no rotational inertia: a static calibration)."""

@@ -12,6 +12,19 @@ which is linear in ``phi = [m, m c (3), f_b (3), tau_b (3)]`` (10 parameters):
 
 solved by least squares over all orientations. The gravity directions seen in
 the sensor frame must span 3-D or ``c`` and the biases are not separable.
+
+Uncertainty. The force rows involve only ``[m, f_b]`` and the torque rows only
+``[m c, tau_b]``, so the fit is two independent least-squares problems, each with
+its own noise: ``A_f x_f = b_f`` (3N rows, 4 unknowns) and ``A_t x_t = b_t``
+(3N rows, 6 unknowns). With white noise of unknown variance in each,
+
+    Cov(x) = s^2 (A^T A)^-1,    s^2 = |A x - b|^2 / (3N - p),
+
+and ``(x_k - x_k,true) / sd_k`` follows Student's t with ``3N - p`` degrees of
+freedom: the 95 % interval is ``x_k +- t_0.975 sd_k`` (exact for a linear model
+with Gaussian noise). The centre of mass ``c = (m c) / m`` takes the delta method,
+``Cov(c) = Cov(mc)/m^2 + c c^T var(m)/m^2`` (``m`` and ``m c`` come from separate
+rows, hence independent).
 """
 
 from __future__ import annotations
@@ -36,6 +49,33 @@ class FtCalibrationResult:
     """Per-sample force residual norm (N)."""
     residual_torque_nm: np.ndarray
     condition_number: float
+    covariance: np.ndarray | None = None
+    """(10, 10) covariance of ``phi = [m, m c, f_b, tau_b]`` (module docstring); None below 11 samples."""
+    dof: tuple[int, int] = (0, 0)
+    """Degrees of freedom of the force and the torque fit (``3N - 4``, ``3N - 6``)."""
+
+    def intervals(self, level: float = 0.95) -> dict[str, list]:
+        """Per parameter ``[lo, hi]`` at ``level``: ``mass`` (kg), ``com`` (m, per axis), ``force_bias`` (N),
+        ``torque_bias`` (N m); Student-t quantiles of each fit's degrees of freedom (module docstring)."""
+        from scipy import stats
+
+        if self.covariance is None:
+            return {}
+        sd = np.sqrt(np.diag(self.covariance))
+        t_f, t_t = (float(stats.t.ppf(0.5 + level / 2, d)) for d in self.dof)
+        m = self.mass
+        cov_mc = self.covariance[MASS_COM, MASS_COM]
+        var_m = self.covariance[0, 0]
+        sd_com = np.sqrt(np.diag(cov_mc) / m ** 2 + self.com ** 2 * var_m / m ** 2)
+        half_t_mass = t_f * sd[0]
+
+        def around(values, half):
+            return [[float(v - h), float(v + h)] for v, h in zip(values, half, strict=True)]
+
+        return {"mass": [float(m - half_t_mass), float(m + half_t_mass)],
+                "com": around(self.com, t_t * sd_com),
+                "force_bias": around(self.force_bias, t_f * sd[FORCE_BIAS]),
+                "torque_bias": around(self.torque_bias, t_t * sd[TORQUE_BIAS])}
 
     @property
     def rms_force_n(self) -> float:
@@ -98,9 +138,27 @@ def identify_payload(T_base_sensor, wrench_sensor, gravity_base=(0.0, 0.0, -9.81
         raise InputError(f"identified payload mass {mass:.1f} kg is implausible for a handheld gripper (over "
                          f"{MAX_PAYLOAD_KG:g} kg): wrenches in mN or Nmm, or gravity not in m/s^2?")
     r = (A @ phi - b).reshape(-1, 6)
+    covariance, dof = _covariance(A, r, len(W))
     return FtCalibrationResult(mass, phi[MASS_COM] / mass, phi[FORCE_BIAS], phi[TORQUE_BIAS],
                                np.linalg.norm(r[:, FORCE], axis=1), np.linalg.norm(r[:, TORQUE], axis=1),
-                               float(np.linalg.cond(A)))
+                               float(np.linalg.cond(A)), covariance, dof)
+
+
+def _covariance(A: np.ndarray, residual: np.ndarray, n: int) -> tuple[np.ndarray | None, tuple[int, int]]:
+    """``Cov(phi)`` of the two decoupled fits (module docstring) from the stacked regressor ``A`` (6N, 10) and
+    the residuals ``(N, 6)``; None when a fit has no degree of freedom left."""
+    rows = A.reshape(n, 6, 10)
+    cov = np.zeros((10, 10))
+    dof = []
+    for part, cols in ((FORCE, np.r_[MASS, FORCE_BIAS]), (TORQUE, np.r_[MASS_COM, TORQUE_BIAS])):
+        a = rows[:, part][:, :, cols].reshape(-1, len(cols))
+        d = a.shape[0] - len(cols)
+        if d <= 0:
+            return None, (0, 0)
+        s2 = float(np.sum(residual[:, part] ** 2)) / d
+        cov[np.ix_(cols, cols)] = s2 * np.linalg.inv(a.T @ a)
+        dof.append(d)
+    return cov, (dof[0], dof[1])
 
 
 def gravity_wrench(payload: Payload, R_base_sensor: np.ndarray, gravity_base) -> np.ndarray:
