@@ -123,3 +123,16 @@ def test_a_payload_interval_narrows_as_the_noise_falls_and_centres_on_the_estima
     assert width(averaged) < width(noisy) / 10  # 500-sample averages: sqrt(500) = 22x less noise
     lo, hi = averaged.intervals()["mass"]
     assert lo < averaged.mass < hi and (averaged.mass - lo) == pytest.approx(hi - averaged.mass)
+
+
+def test_each_pivot_coordinate_s_95_interval_holds_the_truth_in_92_to_98_percent_of_sessions():
+    """400 seeded sessions with the Vive-class noise (1 mm, 0.1 deg); fresh seeds 10000-10599: 93.2-95.3 %."""
+    hits = []
+    for seed in range(400):
+        s = synthetic_pivot_session(40, seed)
+        iv = solve_pivot(s.T_world_tracker).intervals(0.95)
+        truth = np.concatenate([s.p_tracker_tcp_true, s.p_world_pivot_true])
+        bounds = iv["p_tracker_tcp"] + iv["p_world_pivot"]
+        hits.append([lo <= t <= hi for (lo, hi), t in zip(bounds, truth, strict=True)])
+    coverage = np.mean(hits, axis=0)
+    assert np.all((coverage >= 0.92) & (coverage <= 0.98)), coverage

@@ -12,7 +12,14 @@ import numpy as np
 from ..errors import InputError
 from ..robots import default_gripper
 from .board import register_board
-from .files import BoardCalibration, FtCalibration, FtUncertainty, PivotCalibration, TrackerCalibration
+from .files import (
+    BoardCalibration,
+    FtCalibration,
+    FtUncertainty,
+    PivotCalibration,
+    PivotUncertainty,
+    TrackerCalibration,
+)
 from .ft_payload import identify_payload
 from .hand_eye import HandEyeOptions, solve_hand_eye
 from .inputs import load_board_points, load_ft_samples, load_hand_eye_pairs, load_pivot_poses
@@ -42,9 +49,11 @@ def calibrate_tracker(path: str | os.PathLike, options: HandEyeOptions = HandEye
 def calibrate_pivot(path: str | os.PathLike) -> PivotCalibration:
     T = load_pivot_poses(path)
     result = _attributed(lambda: solve_pivot(T), path)
+    intervals = result.intervals(0.95)
     return PivotCalibration(p_tracker_tcp=result.p_tracker_tcp.tolist(), p_world_pivot=result.p_world_pivot.tolist(),
                             residual_rms_mm=result.rms_mm, n_samples=len(T), n_inliers=int(result.inliers.sum()),
-                            source_files=[str(path)])
+                            source_files=[str(path)],
+                            uncertainty=PivotUncertainty(level=0.95, **intervals) if intervals else None)
 
 
 def calibrate_ft(path: str | os.PathLike) -> FtCalibration:

@@ -52,11 +52,22 @@ class TrackerCalibration(_Common):
     _check = field_validator("T_flange_tracker", "T_base_world", "T_tracker_tcp")(_rigid)
 
 
+class PivotUncertainty(BaseModel):
+    """95 % intervals of the pivot fit (:mod:`.pivot`), per axis, in metres like the values."""
+
+    level: float = 0.95
+    p_tracker_tcp: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                             Field(min_length=3, max_length=3)]
+    p_world_pivot: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                             Field(min_length=3, max_length=3)]
+
+
 class PivotCalibration(_Common):
     kind: Literal["pivot"] = "pivot"
     p_tracker_tcp: Vector3
     p_world_pivot: Vector3
     residual_rms_mm: float
+    uncertainty: PivotUncertainty | None = None
 
 
 Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
