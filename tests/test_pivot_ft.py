@@ -136,3 +136,35 @@ def test_each_pivot_coordinate_s_95_interval_holds_the_truth_in_92_to_98_percent
         hits.append([lo <= t <= hi for (lo, hi), t in zip(bounds, truth, strict=True)])
     coverage = np.mean(hits, axis=0)
     assert np.all((coverage >= 0.92) & (coverage <= 0.98)), coverage
+
+
+def test_the_board_registration_s_correction_intervals_hold_the_truth_in_92_to_98_percent_of_sessions():
+    """C = T_est^-1 T_true per session (5 touched fiducials, 0.5 mm): its rotation vector and translation fall in
+    the reported intervals as often as stated, on 400 seeded sessions."""
+    import pinocchio as pin
+
+    from tacumi_transfer.calibration.board import register_board
+    from tacumi_transfer.sim.board import BOARD_FIDUCIALS, default_T_vive_world
+    from tacumi_transfer.sim.calibration_sessions import _board_points
+
+    T_true = default_T_vive_world()
+    hits = []
+    for seed in range(400):
+        points = _board_points(np.random.default_rng(seed))["points"]
+        fit = register_board([p["world"] for p in points], [p["vive"] for p in points])
+        iv = fit.correction_intervals(0.95)
+        assert iv["identifiable"] == [True] * 6 and fit.dof == 3 * len(BOARD_FIDUCIALS) - 6
+        C = np.linalg.inv(fit.T_vive_world) @ T_true
+        xi = np.concatenate([np.degrees(pin.log3(C[:3, :3])), C[:3, 3] * 1e3])
+        bounds = iv["rotation_ci_deg"] + iv["translation_ci_mm"]
+        hits.append([lo <= x <= hi for (lo, hi), x in zip(bounds, xi, strict=True)])
+    coverage = np.mean(hits, axis=0)
+    assert np.all((coverage >= 0.92) & (coverage <= 0.98)), coverage
+
+
+def test_board_points_on_a_line_leave_the_rotation_about_it_unidentified():
+    from tacumi_transfer.calibration.board import _correction_covariance
+
+    P = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [0.5, 0.0, 0.0], [0.9, 0.0, 0.0]])
+    cov, dof, identifiable = _correction_covariance(P, P + 0.1, np.eye(4))
+    assert cov is None and identifiable == (False, True, True, True, True, True)  # rotation about x (the line)

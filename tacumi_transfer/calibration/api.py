@@ -19,6 +19,7 @@ from .files import (
     PivotCalibration,
     PivotUncertainty,
     TrackerCalibration,
+    TransformUncertainty,
 )
 from .ft_payload import identify_payload
 from .hand_eye import HandEyeOptions, solve_hand_eye
@@ -72,5 +73,8 @@ def calibrate_board(path: str | os.PathLike) -> BoardCalibration:
     """Board registration ``T_vive_world`` from touched board points."""
     world, vive = load_board_points(path)
     result = _attributed(lambda: register_board(world, vive), path)
+    intervals = result.correction_intervals(0.95)
     return BoardCalibration(T_vive_world=result.T_vive_world.tolist(), residual_rms_mm=result.rms_mm,
-                            n_samples=len(world), n_inliers=len(world), source_files=[str(path)])
+                            n_samples=len(world), n_inliers=len(world), source_files=[str(path)],
+                            uncertainty={"T_vive_world": TransformUncertainty(level=0.95, **intervals)}
+                            if intervals else None)

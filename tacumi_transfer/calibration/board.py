@@ -4,6 +4,16 @@ The user touches known board points (``sim.board.BOARD_FIDUCIALS`` on the defaul
 board) with the calibrated TCP; ``p_vive_i = T_vive_world p_world_i``. The
 rigid transform is the Kabsch solution: centroids subtracted, rotation from
 ``scipy.spatial.transform.Rotation.align_vectors``, translation from the centroids.
+
+Uncertainty, on the correction ``C = exp(xi)`` with ``T_true = T_est C`` (``xi`` = rotation
+vector, translation; the convention of the mount estimate). Point ``i``'s residual
+``r_i = R (C p_i) + t - q_i`` has the Jacobian ``J_i = [-R [p_i]x, R]`` at ``xi = 0``, so
+
+    Cov(xi) = s^2 (J^T J)^-1,    s^2 = sum |r_i|^2 / (3N - 6),
+
+with Student-t intervals of ``3N - 6`` degrees of freedom around 0. A component is not
+identifiable where ``J^T J`` has a (near-)null direction with weight on it (points on a line
+leave the rotation about that line free).
 """
 
 from __future__ import annotations
@@ -21,6 +31,21 @@ from ..transforms import homogeneous
 class BoardRegistration:
     T_vive_world: np.ndarray
     residual_mm: np.ndarray
+    covariance: np.ndarray | None = None
+    """(6, 6) covariance of the correction ``xi`` (rad, m; module docstring); None without degrees of freedom."""
+    dof: int = 0
+    identifiable: tuple[bool, ...] = (True,) * 6
+
+    def correction_intervals(self, level: float = 0.95) -> dict[str, list]:
+        """``rotation_ci_deg`` and ``translation_ci_mm`` (per axis ``[lo, hi]`` of ``C``) and ``identifiable``."""
+        from scipy import stats
+
+        if self.covariance is None:
+            return {}
+        half = float(stats.t.ppf(0.5 + level / 2, self.dof)) * np.sqrt(np.diag(self.covariance))
+        half = np.concatenate([np.degrees(half[:3]), half[3:] * 1e3])
+        pairs = [[float(-h), float(h)] for h in half]
+        return {"rotation_ci_deg": pairs[:3], "translation_ci_mm": pairs[3:], "identifiable": list(self.identifiable)}
 
     @property
     def rms_mm(self) -> float:
@@ -55,8 +80,24 @@ def register_board(points_world, points_vive, max_residual_mm: float = MAX_RESID
         raise InputError(f"board point misfits by {residual[worst]:.1f} mm (more than {max_residual_mm:g} mm: a "
                          f"mis-touched point or a wrong correspondence{where}); re-measure or remove it",
                          stream="points", index=worst)
-    return BoardRegistration(T, residual)
+    return BoardRegistration(T, residual, *_correction_covariance(P, Q, T))
 
+
+def _correction_covariance(P: np.ndarray, Q: np.ndarray, T: np.ndarray) -> tuple:
+    """``(Cov(xi), dof, identifiable)`` of the correction (module docstring)."""
+    import pinocchio as pin
+
+    R = T[:3, :3]
+    J = np.concatenate([np.hstack([-R @ pin.skew(p), R]) for p in P])
+    r = (P @ R.T + T[:3, 3] - Q).reshape(-1)
+    dof = J.shape[0] - 6
+    JtJ = J.T @ J
+    w, V = np.linalg.eigh(JtJ)
+    null = V[:, w < 1e-9 * w.max()]
+    identifiable = tuple(bool(np.all(np.abs(null[k]) < 0.1)) for k in range(6))
+    if dof <= 0 or not all(identifiable):
+        return None, max(dof, 0), identifiable
+    return float(r @ r) / dof * np.linalg.inv(JtJ), dof, identifiable
 
 def _fit(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares rigid ``T`` with ``Q ~ T P`` and the per-point residuals (mm)."""

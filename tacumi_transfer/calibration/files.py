@@ -105,10 +105,24 @@ class FtCalibration(_Common):
         return Payload.point_mass(self.mass, self.com)
 
 
+class TransformUncertainty(BaseModel):
+    """95 % intervals on the correction ``C`` of an estimated transform, ``T_true = T_est C``: ``C``'s rotation
+    vector (deg) and translation (mm) per axis, and whether the data determine each of the six."""
+
+    level: float = 0.95
+    rotation_ci_deg: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                               Field(min_length=3, max_length=3)]
+    translation_ci_mm: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                                 Field(min_length=3, max_length=3)]
+    identifiable: Annotated[list[bool], Field(min_length=6, max_length=6)]
+
+
 class BoardCalibration(_Common):
     kind: Literal["board"] = "board"
     T_vive_world: Matrix4
     residual_rms_mm: float
+    uncertainty: dict[str, TransformUncertainty] | None = None
+    """By transform key (``T_vive_world``); None in older files or without degrees of freedom."""
 
     _check = field_validator("T_vive_world")(_rigid)
 
