@@ -37,6 +37,11 @@ def test_tracker_json_output_has_the_promised_keys_and_is_accurate(sessions, cap
     assert transform_errors(X, np.array(truth["T_flange_tracker"]))[1] < 1.0
     assert transform_errors(Y, np.array(truth["T_base_world"]))[1] < 2.0
     assert out["n_inliers"] == out["n_samples"] - len(truth["hand_eye_outlier_index"])
+    # the JSON contract: per estimated transform, intervals on its correction C (T_true = T_est C) and identifiability
+    for key in ("T_flange_tracker", "T_base_world"):
+        u = out["uncertainty"][key]
+        assert u["identifiable"] == [True] * 6 and len(u["rotation_ci_deg"]) == len(u["translation_ci_mm"]) == 3
+        assert all(lo < 0 < hi for lo, hi in u["rotation_ci_deg"] + u["translation_ci_mm"])
 
 
 def test_tracker_to_tcp_follows_from_x_and_the_gripper_geometry(sessions):

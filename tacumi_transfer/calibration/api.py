@@ -44,7 +44,9 @@ def calibrate_tracker(path: str | os.PathLike, options: HandEyeOptions = HandEye
         T_flange_tracker=result.T_flange_tracker.tolist(), T_base_world=result.T_base_world.tolist(),
         T_tracker_tcp=T_tracker_tcp.tolist(), residual_rms_mm=result.rms_trans_mm,
         residual_rms_deg=result.rms_rot_deg, n_samples=len(A), n_inliers=int(result.inliers.sum()),
-        source_files=[str(path)])
+        source_files=[str(path)],
+        uncertainty={key: TransformUncertainty(level=0.95, **iv) for key, iv in result.correction_intervals().items()}
+        or None)
 
 
 def calibrate_pivot(path: str | os.PathLike) -> PivotCalibration:

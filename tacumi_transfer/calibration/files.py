@@ -39,6 +39,18 @@ class _Common(BaseModel):
     n_inliers: int
 
 
+class TransformUncertainty(BaseModel):
+    """95 % intervals on the correction ``C`` of an estimated transform, ``T_true = T_est C``: ``C``'s rotation
+    vector (deg) and translation (mm) per axis, and whether the data determine each of the six."""
+
+    level: float = 0.95
+    rotation_ci_deg: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                               Field(min_length=3, max_length=3)]
+    translation_ci_mm: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                                 Field(min_length=3, max_length=3)]
+    identifiable: Annotated[list[bool], Field(min_length=6, max_length=6)]
+
+
 class TrackerCalibration(_Common):
     kind: Literal["tracker"] = "tracker"
     hand: Literal["left", "right"] | None = None
@@ -48,6 +60,8 @@ class TrackerCalibration(_Common):
     T_tracker_tcp: Matrix4
     residual_rms_mm: float
     residual_rms_deg: float
+    uncertainty: dict[str, TransformUncertainty] | None = None
+    """By transform key (``T_flange_tracker``, ``T_base_world``); None in older files."""
 
     _check = field_validator("T_flange_tracker", "T_base_world", "T_tracker_tcp")(_rigid)
 
@@ -103,18 +117,6 @@ class FtCalibration(_Common):
     def payload(self) -> Payload:
         """The identified payload in the sensor frame (no rotational inertia: a static calibration)."""
         return Payload.point_mass(self.mass, self.com)
-
-
-class TransformUncertainty(BaseModel):
-    """95 % intervals on the correction ``C`` of an estimated transform, ``T_true = T_est C``: ``C``'s rotation
-    vector (deg) and translation (mm) per axis, and whether the data determine each of the six."""
-
-    level: float = 0.95
-    rotation_ci_deg: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
-                               Field(min_length=3, max_length=3)]
-    translation_ci_mm: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
-                                 Field(min_length=3, max_length=3)]
-    identifiable: Annotated[list[bool], Field(min_length=6, max_length=6)]
 
 
 class BoardCalibration(_Common):

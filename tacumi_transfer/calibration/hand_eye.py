@@ -16,6 +16,21 @@ and ``Y = T_base_world`` (the tracking system's world in the robot base).
 3. Outlier rejection: pairs whose error exceeds ``outlier_factor`` x the median
    (and a noise floor) are dropped and the fit is repeated until the inlier set
    is stable.
+4. Uncertainty, on the corrections ``X_true = X exp(xi_X)``, ``Y_true = Y exp(xi_Y)``
+   (Pinocchio's ``exp6``: translation first, then the rotation vector): from the final
+   fit's Jacobian ``J`` (6N x 12, residuals scaled by the sigmas), with the rotation and
+   the translation rows each scaled by their own observed variance (the sigmas fix
+   only their ratio),
+
+       Cov = (J^T J)^-1 (s_r^2 J_r^T J_r + s_t^2 J_t^T J_t) (J^T J)^-1,
+       s_r^2 = |r_rot|^2 / (3N - 6),  s_t^2 = |r_trans|^2 / (3N - 6),
+
+   and Student-t intervals of ``3N - 6`` degrees of freedom. A component is not
+   identifiable where ``J^T J`` has a near-null direction with weight on it.
+   These intervals carry the pairs' noise only. Measured on MoveIt's real eye-to-hand sample (50 pairs):
+   the reference ``T_base_world`` lies 0.33 deg about y and 0.94 mm along x from our estimate, outside
+   intervals of +-0.03 deg and +-0.85 mm. Real rigs have systematic errors (the robot's kinematic
+   calibration, marker bias) that no noise model of the pairs shows.
 """
 
 from __future__ import annotations
@@ -62,6 +77,27 @@ class HandEyeResult:
     inliers: np.ndarray
     """Boolean mask of the pairs used in the final fit."""
     closed_form: tuple[np.ndarray, np.ndarray] | None = field(repr=False, default=None)
+    covariance: np.ndarray | None = field(repr=False, default=None)
+    """(12, 12) covariance of ``[xi_X, xi_Y]`` (m, rad; module docstring, step 4)."""
+    dof: int = 0
+    identifiable: tuple[bool, ...] = (True,) * 12
+
+    def correction_intervals(self, level: float = 0.95) -> dict[str, dict]:
+        """``{T_flange_tracker, T_base_world}``: each ``rotation_ci_deg``, ``translation_ci_mm`` (per axis
+        ``[lo, hi]`` of the correction C, ``T_true = T_est C``) and ``identifiable`` (6: rotation, translation)."""
+        from scipy import stats
+
+        if self.covariance is None:
+            return {}
+        half = float(stats.t.ppf(0.5 + level / 2, self.dof)) * np.sqrt(np.diag(self.covariance))
+        out = {}
+        for key, k in (("T_flange_tracker", 0), ("T_base_world", 6)):
+            trans, rot = half[k:k + 3] * 1e3, np.degrees(half[k + 3:k + 6])
+            ident = self.identifiable[k:k + 6]
+            out[key] = {"rotation_ci_deg": [[float(-h), float(h)] for h in rot],
+                        "translation_ci_mm": [[float(-h), float(h)] for h in trans],
+                        "identifiable": [*ident[3:], *ident[:3]]}
+        return out
 
     @property
     def rms_rot_deg(self) -> float:
@@ -125,6 +161,11 @@ def pair_residuals(A: np.ndarray, B: np.ndarray, X: np.ndarray, Y: np.ndarray) -
 
 
 def _refine(A, B, X0, Y0, options: HandEyeOptions, loss: str) -> tuple[np.ndarray, np.ndarray]:
+    X, Y, _ = _refine_solution(A, B, X0, Y0, options, loss)
+    return X, Y
+
+
+def _refine_solution(A, B, X0, Y0, options: HandEyeOptions, loss: str):
     X0s, Y0s = se3(X0), se3(Y0)
 
     def unpack(p):
@@ -136,7 +177,24 @@ def _refine(A, B, X0, Y0, options: HandEyeOptions, loss: str) -> tuple[np.ndarra
         return np.concatenate([(rot / options.sigma_rot_rad).ravel(), (trans / options.sigma_trans_m).ravel()])
 
     sol = least_squares(fun, np.zeros(12), loss=loss, f_scale=3.0, method="trf")
-    return unpack(sol.x)
+    X, Y = unpack(sol.x)
+    return X, Y, sol
+
+
+def _covariance(sol, n: int) -> tuple[np.ndarray | None, int, tuple[bool, ...]]:
+    """Step 4 of the module docstring from the final fit's ``least_squares`` result over ``n`` pairs."""
+    J, r = sol.jac, sol.fun
+    dof = 3 * n - 6
+    JtJ = J.T @ J
+    w, V = np.linalg.eigh(JtJ)
+    null = V[:, w < 1e-9 * w.max()]
+    identifiable = tuple(bool(np.all(np.abs(null[k]) < 0.1)) for k in range(12))
+    if dof <= 0 or not all(identifiable):
+        return None, max(dof, 0), identifiable
+    inv = np.linalg.inv(JtJ)
+    rot, trans = slice(0, 3 * n), slice(3 * n, 6 * n)
+    meat = sum(float(r[part] @ r[part]) / dof * (J[part].T @ J[part]) for part in (rot, trans))
+    return inv @ meat @ inv, dof, identifiable
 
 
 def solve_hand_eye(T_base_flange, T_world_tracker, options: HandEyeOptions = HandEyeOptions()) -> HandEyeResult:
@@ -169,11 +227,11 @@ def solve_hand_eye(T_base_flange, T_world_tracker, options: HandEyeOptions = Han
         inliers = new
         X, Y = closed_form(A[inliers], B[inliers])
     # Final fit on the inliers with the plain (Gaussian maximum-likelihood) loss.
-    X, Y = _refine(A[inliers], B[inliers], X, Y, options, loss="linear")
+    X, Y, final = _refine_solution(A[inliers], B[inliers], X, Y, options, loss="linear")
     rot, trans = pair_residuals(A, B, X, Y)
     rot_deg = np.degrees(np.linalg.norm(rot, axis=1))
     trans_mm = np.linalg.norm(trans, axis=1) * 1e3
-    return HandEyeResult(X, Y, rot_deg, trans_mm, inliers, closed)
+    return HandEyeResult(X, Y, rot_deg, trans_mm, inliers, closed, *_covariance(final, int(inliers.sum())))
 
 
 def opencv_robot_world_hand_eye(T_base_flange, T_world_tracker, method: int) -> tuple[np.ndarray, np.ndarray]:
