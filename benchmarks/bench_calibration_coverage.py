@@ -5,7 +5,8 @@
 Per kind and parameter, the share of ``--sessions`` sessions (seeds ``--first`` on) whose interval holds the
 truth: F/T payload (mass, centre of mass, biases), pivot (TCP in the tracker, pivot point), board registration
 and robot-world-hand-eye (the corrections C = T_est^-1 T_true: rotation vector, translation), the hand-eye
-with 0 and with 2 outlier pairs. Target (issue 34): 92-98 % for every parameter.
+with 0 and with 2 outlier pairs, and the F/T mount's rotation from the gravity sweep (mounts up to 6 deg
+off). Target (issue 34): 92-98 % for every parameter.
 """
 
 from __future__ import annotations
@@ -50,6 +51,16 @@ def ft(seed: int) -> list[bool]:
             + _inside(iv["force_bias"], s.force_bias) + _inside(iv["torque_bias"], s.torque_bias))
 
 
+def ft_mount(seed: int) -> list[bool]:
+    """A mount rotated up to 6 deg about each axis, recovered from the sweep (``identify_mount_rotation``)."""
+    from tacumi_transfer.calibration.ft_payload import identify_mount_rotation
+
+    rotvec = np.random.default_rng([seed, 34]).uniform(-6.0, 6.0, 3)
+    s = synthetic_ft_session(24, seed, mount_rotvec_deg=tuple(rotvec))
+    fit = identify_mount_rotation(s.T_base_sensor, s.wrench, s.gravity_base)
+    return _inside(fit.ci_deg.tolist(), rotvec)
+
+
 def pivot(seed: int) -> list[bool]:
     s = synthetic_pivot_session(40, seed)
     iv = solve_pivot(s.T_world_tracker).intervals()
@@ -76,7 +87,8 @@ def tracker(seed: int, outliers: int) -> list[bool]:
     return out
 
 
-NAMES = {"ft": ["mass", "com_x", "com_y", "com_z", "fb_x", "fb_y", "fb_z", "tb_x", "tb_y", "tb_z"],
+NAMES = {"ft_mount": ["rx", "ry", "rz"],
+         "ft": ["mass", "com_x", "com_y", "com_z", "fb_x", "fb_y", "fb_z", "tb_x", "tb_y", "tb_z"],
          "pivot": ["tcp_x", "tcp_y", "tcp_z", "pivot_x", "pivot_y", "pivot_z"],
          "board": ["rx", "ry", "rz", "tx", "ty", "tz"],
          "tracker": [f"{t}_{c}" for t in ("X", "Y") for c in ("rx", "ry", "rz", "tx", "ty", "tz")]}
@@ -88,17 +100,19 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--sessions", type=int, default=300)
     ap.add_argument("--kinds", default="ft,pivot,board,tracker")
     args = ap.parse_args(argv)
-    runs = {"ft": ft, "pivot": pivot, "board": board, "tracker": lambda s: tracker(s, 0),
+    runs = {"ft": ft, "ft_mount": ft_mount, "pivot": pivot, "board": board, "tracker": lambda s: tracker(s, 0),
             "tracker_2_outliers": lambda s: tracker(s, 2)}
     kinds = args.kinds.split(",")
     if "tracker" in kinds:
         kinds.append("tracker_2_outliers")
+    if "ft" in kinds:
+        kinds.insert(kinds.index("ft") + 1, "ft_mount")
     out: dict = {"benchmark": "calibration_coverage", "first": args.first, "sessions": args.sessions, "kinds": {}}
     for kind in kinds:
         t0 = time.perf_counter()
         hits = np.array([runs[kind](seed) for seed in range(args.first, args.first + args.sessions)])
         cover = hits.mean(axis=0)
-        names = NAMES[kind.split("_")[0] if kind.startswith("tracker") else kind]
+        names = NAMES["tracker" if kind.startswith("tracker") else kind]
         out["kinds"][kind] = {
             "coverage_pct": {n: round(float(c) * 100, 1) for n, c in zip(names, cover, strict=True)},
             "min_pct": round(float(cover.min()) * 100, 1), "max_pct": round(float(cover.max()) * 100, 1),

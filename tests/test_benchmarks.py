@@ -120,6 +120,6 @@ def test_bench_import_reads_a_one_second_bag(tmp_path):
 def test_bench_calibration_coverage_reports_every_parameter_of_every_kind():
     result = bench("bench_calibration_coverage").main(["--first", "3", "--sessions", "2"])
     kinds = result["kinds"]
-    assert set(kinds) == {"ft", "pivot", "board", "tracker", "tracker_2_outliers"}
+    assert set(kinds) == {"ft", "ft_mount", "pivot", "board", "tracker", "tracker_2_outliers"}
     assert len(kinds["ft"]["coverage_pct"]) == 10 and len(kinds["tracker"]["coverage_pct"]) == 12
     assert all(0.0 <= k["min_pct"] <= k["max_pct"] <= 100.0 for k in kinds.values())

@@ -72,6 +72,8 @@ def test_ft_json_output_keys(sessions, capsys):
     assert u["level"] == 0.95 and u["mass"][0] < out["mass"] < u["mass"][1]
     assert u["mass"][0] <= truth["mass"] <= u["mass"][1]
     assert all(len(u[k]) == 3 and all(lo < hi for lo, hi in u[k]) for k in ("com", "force_bias", "torque_bias"))
+    # the sweep's mount rotation: the sessions mount the sensor as the URDF states, so its interval holds 0
+    assert all(lo <= 0.0 <= hi for lo, hi in u["mount_rotation_deg"]) and len(out["mount_rotation_deg"]) == 3
 
 
 def test_pivot_cli_and_yaml_round_trip(sessions, tmp_path, capsys):

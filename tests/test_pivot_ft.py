@@ -168,3 +168,28 @@ def test_board_points_on_a_line_leave_the_rotation_about_it_unidentified():
     P = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [0.5, 0.0, 0.0], [0.9, 0.0, 0.0]])
     cov, dof, identifiable = _correction_covariance(P, P + 0.1, np.eye(4))
     assert cov is None and identifiable == (False, True, True, True, True, True)  # rotation about x (the line)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_a_gravity_sweep_recovers_an_ft_mount_rotated_5_deg_about_each_axis(axis):
+    """The mount's rotation from the sweep alone, beside the payload: within 0.5 deg (issue 34's bar; measured
+    about 0.005 deg), its interval holding the truth, and the payload then fitted as if the mount were right."""
+    from tacumi_transfer.calibration.ft_payload import identify_mount_rotation
+
+    rotvec = np.zeros(3)
+    rotvec[axis] = 5.0
+    s = synthetic_ft_session(24, 40 + axis, mount_rotvec_deg=tuple(rotvec))
+    fit = identify_mount_rotation(s.T_base_sensor, s.wrench, s.gravity_base)
+    assert np.abs(fit.rotvec_deg - rotvec).max() < 0.5
+    assert np.all((fit.ci_deg[:, 0] <= rotvec) & (rotvec <= fit.ci_deg[:, 1]))
+    naive = identify_payload(s.T_base_sensor, s.wrench, s.gravity_base)
+    assert fit.payload.rms_force_n < naive.rms_force_n / 20  # the nominal frame leaves 5 deg of weight unexplained
+    assert fit.payload.mass == pytest.approx(s.payload.mass, rel=1e-3)
+
+
+def test_a_mount_as_the_urdf_states_it_is_estimated_at_zero():
+    from tacumi_transfer.calibration.ft_payload import identify_mount_rotation
+
+    s = synthetic_ft_session(24, 3)
+    fit = identify_mount_rotation(s.T_base_sensor, s.wrench, s.gravity_base)
+    assert np.all((fit.ci_deg[:, 0] <= 0) & (0 <= fit.ci_deg[:, 1])) and np.abs(fit.rotvec_deg).max() < 0.05

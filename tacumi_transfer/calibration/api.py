@@ -21,7 +21,7 @@ from .files import (
     TrackerCalibration,
     TransformUncertainty,
 )
-from .ft_payload import identify_payload
+from .ft_payload import identify_mount_rotation, identify_payload
 from .hand_eye import HandEyeOptions, solve_hand_eye
 from .inputs import load_board_points, load_ft_samples, load_hand_eye_pairs, load_pivot_poses
 from .pivot import solve_pivot
@@ -62,12 +62,15 @@ def calibrate_pivot(path: str | os.PathLike) -> PivotCalibration:
 def calibrate_ft(path: str | os.PathLike) -> FtCalibration:
     T, W, gravity = load_ft_samples(path)
     result = _attributed(lambda: identify_payload(T, W, gravity), path)
+    mount = _attributed(lambda: identify_mount_rotation(T, W, gravity), path)
     intervals = result.intervals(0.95)
+    if intervals:
+        intervals["mount_rotation_deg"] = mount.ci_deg.tolist()
     return FtCalibration(mass=result.mass, com=result.com.tolist(), force_bias=result.force_bias.tolist(),
                          torque_bias=result.torque_bias.tolist(), gravity_base=gravity.tolist(),
                          residual_rms_force_n=result.rms_force_n, residual_rms_torque_nm=result.rms_torque_nm,
                          condition_number=result.condition_number, n_samples=len(W), n_inliers=len(W),
-                         source_files=[str(path)],
+                         source_files=[str(path)], mount_rotation_deg=mount.rotvec_deg.tolist(),
                          uncertainty=FtUncertainty(level=0.95, **intervals) if intervals else None)
 
 

@@ -99,6 +99,8 @@ class FtUncertainty(BaseModel):
     """N"""
     torque_bias: Annotated[list[Interval], Field(min_length=3, max_length=3)]
     """N m"""
+    mount_rotation_deg: Annotated[list[Interval], Field(min_length=3, max_length=3)] | None = None
+    """deg, per sensor axis (the gravity sweep's estimate of the mount's rotation)"""
 
 
 class FtCalibration(_Common):
@@ -111,6 +113,9 @@ class FtCalibration(_Common):
     residual_rms_force_n: float
     residual_rms_torque_nm: float
     condition_number: float
+    mount_rotation_deg: Vector3 | None = None
+    """The sensor's mount rotation C from the orientations' gravity (``T_true = T_nominal C``, rotation vector,
+    deg): near zero for a mount as the gripper URDF states it. The payload above is fitted in the nominal frame."""
     uncertainty: FtUncertainty | None = None
     """None in files written before intervals were estimated, or from too few samples."""
 

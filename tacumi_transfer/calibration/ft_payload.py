@@ -144,6 +144,82 @@ def identify_payload(T_base_sensor, wrench_sensor, gravity_base=(0.0, 0.0, -9.81
                                float(np.linalg.cond(A)), covariance, dof)
 
 
+@dataclass
+class MountRotationFit:
+    """The F/T mount's rotation from a gravity sweep: ``C`` with ``T_base_sensor,true = T_base_sensor C``."""
+
+    rotvec_deg: np.ndarray
+    """C's rotation vector (deg, sensor axes)."""
+    ci_deg: np.ndarray
+    """(3, 2) 95 % interval per axis (deg)."""
+    payload: FtCalibrationResult
+    """The payload fit in the corrected sensor frame."""
+
+
+def identify_mount_rotation(T_base_sensor, wrench_sensor, gravity_base=(0.0, 0.0, -9.81),
+                            level: float = 0.95) -> MountRotationFit:
+    """The sensor's mount rotation ``C`` beside mass, centre of mass and biases, from static orientations.
+
+    The wrench's direction under gravity fixes the sensor's attitude: with ``g_i = (R_i C)^T g``, the force
+    rows ``f_i = m g_i + f_b`` determine ``C`` once gravity spans 3-D in the sensor frame (a sweep). For a
+    given ``C`` the payload is the linear fit of :func:`identify_payload`, so ``C`` is found by nonlinear least
+    squares over that fit's residuals (variable projection), force and torque rows each scaled by their noise
+    (from a first fit at ``C = I``). The interval is from the Jacobian of the weighted residuals in all 13
+    unknowns, Student t of ``6N - 13`` degrees of freedom.
+    """
+    from scipy import stats
+    from scipy.optimize import least_squares
+
+    T = np.asarray(T_base_sensor, dtype=np.float64)
+    W = np.asarray(wrench_sensor, dtype=np.float64)
+    g = np.asarray(gravity_base, dtype=np.float64)
+    n = len(W)
+
+    def noise(fit: FtCalibrationResult) -> np.ndarray:  # per-axis sd of the force and the torque rows
+        return np.repeat([max(fit.rms_force_n, 1e-9), max(fit.rms_torque_nm, 1e-12)], 3) / np.sqrt(3)
+
+    def stacked(theta):
+        R = T[:, :3, :3] @ pin.exp3(theta)
+        g_sensor = np.einsum("nji,j->ni", R, g)
+        return np.concatenate([regressor(gs) for gs in g_sensor])
+
+    b = W.reshape(-1)
+
+    def corrected(theta) -> np.ndarray:
+        C = np.eye(4)
+        C[:3, :3] = pin.exp3(theta)
+        return T @ C
+
+    theta = np.zeros(3)
+    fit = identify_payload(T, W, g)
+    for _ in range(2):  # the second pass weighs the rows by the noise of the corrected fit, not the misfit's
+        weights = np.tile(1.0 / noise(fit), n)
+
+        def residual(th, weights=weights):
+            A = stacked(th) * weights[:, None]
+            phi = np.linalg.lstsq(A, b * weights, rcond=None)[0]
+            return A @ phi - b * weights
+
+        theta = least_squares(residual, theta, method="lm").x
+        fit = identify_payload(corrected(theta), W, g)
+    # Jacobian in [theta, phi] of the weighted residuals: theta by central differences, phi exactly (A).
+    A = stacked(theta) * weights[:, None]
+    phi = np.concatenate([[fit.mass], fit.mass * fit.com, fit.force_bias, fit.torque_bias])
+
+    def model(th):
+        return (stacked(th) * weights[:, None]) @ phi
+
+    h = 1e-6
+    J_theta = np.stack([(model(theta + h * e) - model(theta - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+    J = np.hstack([J_theta, A])
+    r = A @ phi - b * weights
+    dof = J.shape[0] - J.shape[1]
+    cov = float(r @ r) / dof * np.linalg.inv(J.T @ J)
+    half = float(stats.t.ppf(0.5 + level / 2, dof)) * np.degrees(np.sqrt(np.diag(cov)[:3]))
+    rot = np.degrees(theta)
+    return MountRotationFit(rot, np.stack([rot - half, rot + half], axis=1), fit)
+
+
 def _covariance(A: np.ndarray, residual: np.ndarray, n: int) -> tuple[np.ndarray | None, tuple[int, int]]:
     """``Cov(phi)`` of the two decoupled fits (module docstring) from the stacked regressor ``A`` (6N, 10) and
     the residuals ``(N, 6)``; None when a fit has no degree of freedom left."""

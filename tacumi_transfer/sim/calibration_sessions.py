@@ -91,11 +91,14 @@ def payload_gravity_wrench(payload: Payload, R_base_sensor: np.ndarray, gravity_
 
 
 def synthetic_ft_session(n_orientations: int = 24, seed: int = 0, *, force_noise_n: float = 0.05,
-                         torque_noise_nm: float = 0.002, samples_per_pose: int = 500) -> FtSession:
+                         torque_noise_nm: float = 0.002, samples_per_pose: int = 500,
+                         mount_rotvec_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> FtSession:
     """Static readings at ``n_orientations`` random flange orientations.
 
     Each reading is the mean of ``samples_per_pose`` 1 kHz samples, so its noise is
     ``noise / sqrt(samples_per_pose)``, as a user averaging a static hold would get.
+    ``mount_rotvec_deg``: the sensor is really mounted rotated by ``C = exp(rotvec)`` from its
+    nominal frame (``T_true = T_nominal C``); ``T_base_sensor`` stays the nominal, as the user believes.
     """
     rng = np.random.default_rng(seed)
     gripper = default_gripper()
@@ -106,8 +109,9 @@ def synthetic_ft_session(n_orientations: int = 24, seed: int = 0, *, force_noise
     torque_bias = rng.normal(0, 0.1, 3)
     qs = random_arm_configurations(n_orientations, rng, spread_rad=1.2)
     T = np.stack([flange_pose(q) @ T_flange_sensor for q in qs])
+    R_mount = pin.exp3(np.radians(np.asarray(mount_rotvec_deg, dtype=float)))
     scale = 1.0 / np.sqrt(samples_per_pose)
-    wrench = np.stack([payload_gravity_wrench(payload, t[:3, :3], gravity) for t in T])
+    wrench = np.stack([payload_gravity_wrench(payload, t[:3, :3] @ R_mount, gravity) for t in T])
     wrench += np.concatenate([force_bias, torque_bias])
     wrench[:, :3] += rng.normal(0, force_noise_n * scale, (n_orientations, 3))
     wrench[:, 3:] += rng.normal(0, torque_noise_nm * scale, (n_orientations, 3))
