@@ -1,4 +1,5 @@
-"""Summary statistics the toolkit reports over repeated runs (training seeds, a dataset's demos)."""
+"""Summary statistics the toolkit reports over repeated runs (training seeds, a dataset's demos), and the
+identifiability of a least-squares fit's parameters."""
 
 from __future__ import annotations
 
@@ -12,3 +13,12 @@ def spread(values: list[float | None]) -> dict:
     v = v[np.isfinite(v)]
     return {"mean": float(v.mean()) if len(v) else None, "sd": float(v.std(ddof=1)) if len(v) > 1 else None,
             "values": list(values)}
+
+
+def identifiable_parameters(JtJ: np.ndarray, rel_tol: float = 1e-9, weight: float = 0.1) -> tuple[bool, ...]:
+    """Per parameter of a least-squares fit with normal matrix ``JtJ`` (P, P): False where a (near-)null
+    direction of ``JtJ`` (eigenvalue below ``rel_tol`` of the largest) puts more than ``weight`` on it, i.e.
+    the data leave that parameter free (points on a line leave the rotation about the line free)."""
+    w, V = np.linalg.eigh(JtJ)
+    null = V[:, w < rel_tol * w.max()]
+    return tuple(bool(np.all(np.abs(null[k]) < weight)) for k in range(JtJ.shape[0]))

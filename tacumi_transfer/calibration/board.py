@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import DegenerateMotionError, InputError
+from ..stats import identifiable_parameters
 from ..transforms import homogeneous
 
 
@@ -92,12 +93,11 @@ def _correction_covariance(P: np.ndarray, Q: np.ndarray, T: np.ndarray) -> tuple
     r = (P @ R.T + T[:3, 3] - Q).reshape(-1)
     dof = J.shape[0] - 6
     JtJ = J.T @ J
-    w, V = np.linalg.eigh(JtJ)
-    null = V[:, w < 1e-9 * w.max()]
-    identifiable = tuple(bool(np.all(np.abs(null[k]) < 0.1)) for k in range(6))
+    identifiable = identifiable_parameters(JtJ)
     if dof <= 0 or not all(identifiable):
         return None, max(dof, 0), identifiable
     return float(r @ r) / dof * np.linalg.inv(JtJ), dof, identifiable
+
 
 def _fit(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares rigid ``T`` with ``Q ~ T P`` and the per-point residuals (mm)."""

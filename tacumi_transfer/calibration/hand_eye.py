@@ -42,6 +42,7 @@ import pinocchio as pin
 from scipy.optimize import least_squares
 
 from ..errors import DegenerateMotionError, InputError
+from ..stats import identifiable_parameters
 from ..transforms import homogeneous, project_to_so3, se3
 
 
@@ -186,9 +187,7 @@ def _covariance(sol, n: int) -> tuple[np.ndarray | None, int, tuple[bool, ...]]:
     J, r = sol.jac, sol.fun
     dof = 3 * n - 6
     JtJ = J.T @ J
-    w, V = np.linalg.eigh(JtJ)
-    null = V[:, w < 1e-9 * w.max()]
-    identifiable = tuple(bool(np.all(np.abs(null[k]) < 0.1)) for k in range(12))
+    identifiable = identifiable_parameters(JtJ)
     if dof <= 0 or not all(identifiable):
         return None, max(dof, 0), identifiable
     inv = np.linalg.inv(JtJ)
