@@ -228,6 +228,48 @@ def test_ros2_sqlite3_bag_imports_the_same_values(tmp_path):
                                (rec["pose"][0] - rec["ft"][0][0]) / NS, atol=1e-9)
 
 
+def _nine_name_joint_bag(tmp_path, names, q):
+    """A bag whose JointState carries ``names`` (a real driver's: fingers first) beside a wrench and a pose."""
+    rec = recording(2, duration=0.3)
+    m = Msgs(ros2_types())
+    t_j = rec["ft"][0][::10]
+    JointState = m.T["sensor_msgs/msg/JointState"]
+    joints = [(int(t), JointState(m.header(int(t), "base"), list(names), q[k], q[k] * 0.1, q[k] * 2.0))
+              for k, t in enumerate(t_j)]
+    topics = {"/bota/wrench": ("geometry_msgs/msg/WrenchStamped",
+                               [(int(t), m.wrench(int(t), w)) for t, w in zip(*rec["ft"], strict=True)]),
+              "/vive/right/pose": ("geometry_msgs/msg/PoseStamped",
+                                   [(int(t), m.pose(int(t), p)) for t, p in zip(*rec["pose"], strict=True)]),
+              "/joint_states": ("sensor_msgs/msg/JointState", joints)}
+    return write_ros2_bag(tmp_path / "joint_bag", topics), len(t_j)
+
+
+def test_regression_a_joint_state_with_finger_joints_is_selected_by_name_not_taken_nine_wide(tmp_path):
+    """A JointState with nine names, fingers first, imported as a nine-wide joint_position with the names
+    ignored; the topic map now names the arm's joints and the values are picked by name."""
+    from tacumi_transfer.errors import InputError
+    from tacumi_transfer.interop.rosbag import import_rosbag
+
+    names = ["panda_finger_joint1", "panda_finger_joint2"] + [f"panda_joint{i}" for i in range(1, 8)]
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(40, 9))
+    bag, n = _nine_name_joint_bag(tmp_path, names, q)
+    streams = dict(BASE)
+    with pytest.raises(InputError, match=r"gripper joints \['panda_finger_joint1', 'panda_finger_joint2'\]"):
+        import_rosbag(bag, {"streams": streams | {"right/joint_position": {"topic": "/joint_states"}}})
+    arm = [f"panda_joint{i}" for i in (7, 6, 5, 4, 3, 2, 1)]  # any order: the stream stores the map's
+    ep, _ = import_rosbag(bag, {"streams": streams | {
+        "right/joint_position": {"topic": "/joint_states", "joints": arm},
+        "right/joint_torque": {"topic": "/joint_states", "joints": arm}}})
+    want = [names.index(a) for a in arm]
+    np.testing.assert_array_equal(ep.streams["right/joint_position"].data, q[:n, want])
+    np.testing.assert_array_equal(ep.streams["right/joint_torque"].data, q[:n, want] * 2.0)
+    with pytest.raises(InputError, match=r"lacks joint\(s\) \['fr3_joint1'\]") as exc:
+        import_rosbag(bag, {"streams": streams | {"right/joint_position": {"topic": "/joint_states",
+                                                                          "joints": ["fr3_joint1"]}}})
+    assert exc.value.stream == "right/joint_position" and exc.value.index == 0
+
+
 def test_ros1_bag_imports_wrench_pose_and_images(tmp_path):
     from tacumi_transfer.interop.rosbag import import_rosbag
 

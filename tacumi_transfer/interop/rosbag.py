@@ -332,9 +332,32 @@ def _take(bag: _Bag, p: _Pending, msg, log_ns: int, stamp_mode: str) -> None:
         elif mt in rm.POSE:
             p.rows.append(rm.pose_sample(item))
         elif mt in rm.JOINTS:
-            p.rows.append(rm.joint_sample(item, name))
+            p.rows.append(_select_joints(bag, p, item, rm.joint_sample(item, name)))
         else:
             p.rows.append(rm.scalar_sample(item))
+
+
+def _select_joints(bag: _Bag, p: _Pending, msg, values: np.ndarray) -> np.ndarray:
+    """A JointState message's values of the topic map's ``joints`` (by name, in their order); without a list,
+    the message's own order, unless it carries gripper joints beside the arm's (refused: which are the arm's?)."""
+    names = [str(n).lstrip("/") for n in msg.name]
+    index, topic = len(p.rows), p.source.topic
+    wanted = p.source.joints
+    if wanted is None:
+        fingers = [n for n in names if "finger" in n.lower() or "gripper" in n.lower()]
+        if fingers:
+            raise InputError(f"topic {topic}: JointState carries gripper joints {fingers} beside the arm's; name the "
+                             f"arm's joints in the topic map ({p.key}: {{topic: {topic}, joints: [...]}})",
+                             file=bag.file, stream=p.key, index=index)
+        return values
+    if len(names) != len(values):
+        raise InputError(f"topic {topic}: JointState has {len(names)} names for {len(values)} values",
+                         file=bag.file, stream=p.key, index=index)
+    missing = [n for n in wanted if n not in names]
+    if missing:
+        raise InputError(f"topic {topic}: JointState lacks joint(s) {missing} (it names {names})",
+                         file=bag.file, stream=p.key, index=index)
+    return values[[names.index(n) for n in wanted]]
 
 
 def _decode(bag: _Bag, p: _Pending, msg, index: int) -> np.ndarray:

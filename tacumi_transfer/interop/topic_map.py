@@ -38,6 +38,10 @@ class TopicSource(BaseModel):
     topic: str = Field(min_length=1)
     child_frame: str | None = None
     parent_frame: str | None = None
+    joints: list[str] | None = Field(default=None, min_length=1)
+    """For a ``JointState`` topic: the arm's joint names, in the order the stream stores them. Real drivers
+    publish the gripper's fingers beside the arm (``panda_finger_joint1``, ... first); the values are picked by
+    name, and a message lacking a named joint is refused."""
 
 
 class TopicMap(BaseModel):
