@@ -545,6 +545,23 @@ def lerobot_export(tmp_path_factory):
     return out, eps
 
 
+def test_regression_the_lerobot_export_records_where_in_the_recording_frame_0_lies(lerobot_export):
+    """Frame 0 lay 0.033 s after the episode's start and nothing said so: each episode's row now gives it, and
+    frame k's value is the recording's at tacumi/source_start_s + k / fps."""
+    import pyarrow.parquet as pq
+
+    out, eps = lerobot_export
+    rows = pq.read_table(out / "meta" / "episodes" / "chunk-000" / "file-000.parquet").to_pylist()
+    for row, ep_path in zip(rows, eps, strict=True):
+        src = read_episode(ep_path)
+        t0 = row["tacumi/source_start_s"]
+        assert row["tacumi/source"] == str(ep_path) and 0.0 < t0 < 0.2
+        # the common span starts where the last stream starts
+        assert t0 >= max(float(s.timestamps[0]) for s in src.streams.values()) - 1e-9
+        data = pq.read_table(out / "data" / "chunk-000" / f"file-{row['data/file_index']:03d}.parquet").to_pylist()
+        assert data[0]["timestamp"] == 0.0 and data[0]["episode_index"] == row["episode_index"]
+
+
 def test_lerobot_export_has_the_v3_layout_and_consistent_metadata(lerobot_export):
     import pandas as pd
     import pyarrow.parquet as pq

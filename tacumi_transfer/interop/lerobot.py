@@ -23,6 +23,10 @@ wrenches bin-averaged, poses interpolated on SE(3), images nearest-previous). Fe
 - LeRobot's own ``timestamp`` (``frame_index / fps``), ``frame_index``, ``episode_index``,
   ``index``, ``task_index``.
 
+``meta/episodes`` carries, per episode, ``tacumi/source`` (the source file) and
+``tacumi/source_start_s``: the source recording's time of frame 0 (the streams' common span
+starts after t = 0; a frame's recording time is ``tacumi/source_start_s + timestamp``).
+
 All episodes of one export must have the same streams and image sizes (one feature set).
 """
 
@@ -144,6 +148,8 @@ def export_lerobot(sources: Sequence[EpisodeSource], out: str | os.PathLike, *, 
                 synced, _ = synchronise(ep, rate_hz=float(fps))
                 columns, ep_stats = _episode_columns(synced, plan, joints, features, e, total, fps,
                                                      task_names.index(ep.metadata.task), pa)
+                # frame 0 lies where the streams' common span starts, not at the recording's t = 0
+                source_start = float(synced.stream(next(iter(plan))).timestamps[0])
                 names_out.append(source_name(src))
             n = len(columns["frame_index"])
             chunk, file_index = divmod(e, CHUNK_SIZE)
@@ -153,7 +159,8 @@ def export_lerobot(sources: Sequence[EpisodeSource], out: str | os.PathLike, *, 
             row = {"episode_index": e, "tasks": [task_names[columns["task_index"][0].as_py()]], "length": n,
                    "data/chunk_index": chunk, "data/file_index": file_index,
                    "dataset_from_index": total, "dataset_to_index": total + n,
-                   "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
+                   "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
+                   "tacumi/source_start_s": source_start, "tacumi/source": names_out[-1]}
             for feat, st in ep_stats.items():
                 stats_acc.add(feat, st)
                 for stat, value in st.items():
