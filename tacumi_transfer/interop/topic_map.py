@@ -40,8 +40,8 @@ class TopicSource(BaseModel):
     parent_frame: str | None = None
     joints: list[str] | None = Field(default=None, min_length=1)
     """For a ``JointState`` topic: the arm's joint names, in the order the stream stores them. Real drivers
-    publish the gripper's fingers beside the arm (``panda_finger_joint1``, ... first); the values are picked by
-    name, and a message lacking a named joint is refused."""
+    publish the gripper's finger joints beside the arm's (often first); the values are picked by name, and a
+    message lacking a named joint is refused."""
 
 
 class TopicMap(BaseModel):
