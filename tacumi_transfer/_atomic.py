@@ -125,6 +125,29 @@ def _refuse_write(target: Path, reason: str) -> BaseException:
                       file=str(target))
 
 
+def check_room(target: str | os.PathLike, needed: int) -> None:
+    """Refuse, before it starts, a write of about ``needed`` bytes to ``target`` that cannot finish: past the free
+    space of its device or the process's file-size limit (``ulimit -f``). For writers that a failure midway can
+    harm (seen: HDF5 crashed with a segmentation fault after EFBIG); the same one line as a failure in
+    :func:`atomic_path`."""
+    import resource
+    import shutil
+
+    target = Path(target)
+    folder = Path(os.path.abspath(target)).parent
+    while not folder.exists() and folder != folder.parent:  # the folders a write would create
+        folder = folder.parent
+    free = shutil.disk_usage(folder).free
+    soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    mib = 2 ** 20
+    if needed > free:
+        raise _refuse_write(target, f"it needs about {needed / mib:.1f} MiB and the device has {free / mib:.1f} "
+                                    "MiB free")
+    if soft != resource.RLIM_INFINITY and needed > soft:
+        raise _refuse_write(target, f"it needs about {needed / mib:.1f} MiB, past the file-size limit of "
+                                    f"{soft / mib:.2f} MiB (ulimit -f)")
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.

@@ -22,3 +22,10 @@ def identifiable_parameters(JtJ: np.ndarray, rel_tol: float = 1e-9, weight: floa
     w, V = np.linalg.eigh(JtJ)
     null = V[:, w < rel_tol * w.max()]
     return tuple(bool(np.all(np.abs(null[k]) < weight)) for k in range(JtJ.shape[0]))
+
+
+def student_t(level: float, dof: int) -> float:
+    """The two-sided Student-t quantile: a ``level`` interval is ``estimate +- student_t(level, dof) * sd``."""
+    from scipy import stats
+
+    return float(stats.t.ppf(0.5 + level / 2, dof))

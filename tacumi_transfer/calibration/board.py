@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import DegenerateMotionError, InputError
-from ..stats import identifiable_parameters
+from ..stats import identifiable_parameters, student_t
 from ..transforms import homogeneous
 
 
@@ -39,11 +39,9 @@ class BoardRegistration:
 
     def correction_intervals(self, level: float = 0.95) -> dict[str, list]:
         """``rotation_ci_deg`` and ``translation_ci_mm`` (per axis ``[lo, hi]`` of ``C``) and ``identifiable``."""
-        from scipy import stats
-
         if self.covariance is None:
             return {}
-        half = float(stats.t.ppf(0.5 + level / 2, self.dof)) * np.sqrt(np.diag(self.covariance))
+        half = student_t(level, self.dof) * np.sqrt(np.diag(self.covariance))
         half = np.concatenate([np.degrees(half[:3]), half[3:] * 1e3])
         pairs = [[float(-h), float(h)] for h in half]
         return {"rotation_ci_deg": pairs[:3], "translation_ci_mm": pairs[3:], "identifiable": list(self.identifiable)}

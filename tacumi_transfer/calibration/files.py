@@ -22,6 +22,10 @@ from ..wrench import Payload
 
 Matrix4 = list[list[float]]
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
+"""``[lo, hi]``"""
+AxisIntervals = Annotated[list[Interval], Field(min_length=3, max_length=3)]
+"""One :data:`Interval` per axis."""
 
 
 def _rigid(value: Matrix4) -> Matrix4:
@@ -44,10 +48,8 @@ class TransformUncertainty(BaseModel):
     vector (deg) and translation (mm) per axis, and whether the data determine each of the six."""
 
     level: float = 0.95
-    rotation_ci_deg: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
-                               Field(min_length=3, max_length=3)]
-    translation_ci_mm: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
-                                 Field(min_length=3, max_length=3)]
+    rotation_ci_deg: AxisIntervals
+    translation_ci_mm: AxisIntervals
     identifiable: Annotated[list[bool], Field(min_length=6, max_length=6)]
 
 
@@ -70,10 +72,8 @@ class PivotUncertainty(BaseModel):
     """95 % intervals of the pivot fit (:mod:`.pivot`), per axis, in metres like the values."""
 
     level: float = 0.95
-    p_tracker_tcp: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
-                             Field(min_length=3, max_length=3)]
-    p_world_pivot: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
-                             Field(min_length=3, max_length=3)]
+    p_tracker_tcp: AxisIntervals
+    p_world_pivot: AxisIntervals
 
 
 class PivotCalibration(_Common):
@@ -84,22 +84,19 @@ class PivotCalibration(_Common):
     uncertainty: PivotUncertainty | None = None
 
 
-Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
-
-
 class FtUncertainty(BaseModel):
     """95 % intervals of the payload fit (:mod:`.ft_payload`: Student t of each fit's degrees of freedom)."""
 
     level: float = 0.95
     mass: Interval
     """kg"""
-    com: Annotated[list[Interval], Field(min_length=3, max_length=3)]
+    com: AxisIntervals
     """m, per sensor axis"""
-    force_bias: Annotated[list[Interval], Field(min_length=3, max_length=3)]
+    force_bias: AxisIntervals
     """N"""
-    torque_bias: Annotated[list[Interval], Field(min_length=3, max_length=3)]
+    torque_bias: AxisIntervals
     """N m"""
-    mount_rotation_deg: Annotated[list[Interval], Field(min_length=3, max_length=3)] | None = None
+    mount_rotation_deg: AxisIntervals | None = None
     """deg, per sensor axis (the gravity sweep's estimate of the mount's rotation)"""
 
 

@@ -35,6 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import DegenerateMotionError, InputError
+from ..stats import student_t
 from ..wrench import Payload
 
 
@@ -57,12 +58,10 @@ class FtCalibrationResult:
     def intervals(self, level: float = 0.95) -> dict[str, list]:
         """Per parameter ``[lo, hi]`` at ``level``: ``mass`` (kg), ``com`` (m, per axis), ``force_bias`` (N),
         ``torque_bias`` (N m); Student-t quantiles of each fit's degrees of freedom (module docstring)."""
-        from scipy import stats
-
         if self.covariance is None:
             return {}
         sd = np.sqrt(np.diag(self.covariance))
-        t_f, t_t = (float(stats.t.ppf(0.5 + level / 2, d)) for d in self.dof)
+        t_f, t_t = (student_t(level, d) for d in self.dof)
         m = self.mass
         cov_mc = self.covariance[MASS_COM, MASS_COM]
         var_m = self.covariance[0, 0]
@@ -167,7 +166,6 @@ def identify_mount_rotation(T_base_sensor, wrench_sensor, gravity_base=(0.0, 0.0
     (from a first fit at ``C = I``). The interval is from the Jacobian of the weighted residuals in all 13
     unknowns, Student t of ``6N - 13`` degrees of freedom.
     """
-    from scipy import stats
     from scipy.optimize import least_squares
 
     T = np.asarray(T_base_sensor, dtype=np.float64)
@@ -215,7 +213,7 @@ def identify_mount_rotation(T_base_sensor, wrench_sensor, gravity_base=(0.0, 0.0
     r = A @ phi - b * weights
     dof = J.shape[0] - J.shape[1]
     cov = float(r @ r) / dof * np.linalg.inv(J.T @ J)
-    half = float(stats.t.ppf(0.5 + level / 2, dof)) * np.degrees(np.sqrt(np.diag(cov)[:3]))
+    half = student_t(level, dof) * np.degrees(np.sqrt(np.diag(cov)[:3]))
     rot = np.degrees(theta)
     return MountRotationFit(rot, np.stack([rot - half, rot + half], axis=1), fit)
 

@@ -42,7 +42,7 @@ import pinocchio as pin
 from scipy.optimize import least_squares
 
 from ..errors import DegenerateMotionError, InputError
-from ..stats import identifiable_parameters
+from ..stats import identifiable_parameters, student_t
 from ..transforms import homogeneous, project_to_so3, se3
 
 
@@ -86,11 +86,9 @@ class HandEyeResult:
     def correction_intervals(self, level: float = 0.95) -> dict[str, dict]:
         """``{T_flange_tracker, T_base_world}``: each ``rotation_ci_deg``, ``translation_ci_mm`` (per axis
         ``[lo, hi]`` of the correction C, ``T_true = T_est C``) and ``identifiable`` (6: rotation, translation)."""
-        from scipy import stats
-
         if self.covariance is None:
             return {}
-        half = float(stats.t.ppf(0.5 + level / 2, self.dof)) * np.sqrt(np.diag(self.covariance))
+        half = student_t(level, self.dof) * np.sqrt(np.diag(self.covariance))
         out = {}
         for key, k in (("T_flange_tracker", 0), ("T_base_world", 6)):
             trans, rot = half[k:k + 3] * 1e3, np.degrees(half[k + 3:k + 6])

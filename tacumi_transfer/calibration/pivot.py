@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DegenerateMotionError
+from ..stats import student_t
 
 
 @dataclass
@@ -39,11 +40,9 @@ class PivotResult:
 
     def intervals(self, level: float = 0.95) -> dict[str, list[list[float]]]:
         """``{p_tracker_tcp, p_world_pivot}``: per axis ``[lo, hi]`` (m) at ``level``."""
-        from scipy import stats
-
         if self.covariance is None:
             return {}
-        half = float(stats.t.ppf(0.5 + level / 2, self.dof)) * np.sqrt(np.diag(self.covariance))
+        half = student_t(level, self.dof) * np.sqrt(np.diag(self.covariance))
         x = np.concatenate([self.p_tracker_tcp, self.p_world_pivot])
         pairs = [[float(v - h), float(v + h)] for v, h in zip(x, half, strict=True)]
         return {"p_tracker_tcp": pairs[:3], "p_world_pivot": pairs[3:]}
@@ -53,10 +52,15 @@ class PivotResult:
         return float(np.sqrt(np.mean(self.residual_mm[self.inliers] ** 2)))
 
 
-def _solve(T: np.ndarray) -> np.ndarray:
+def _system(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``[R_i, -I] [p_tcp; p_pivot] = -t_i`` stacked over the poses: ``(lhs (3N, 6), rhs (3N,))``."""
     lhs = np.concatenate([np.hstack([t[:3, :3], -np.eye(3)]) for t in T])
     rhs = -np.concatenate([t[:3, 3] for t in T])
-    return np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+    return lhs, rhs
+
+
+def _solve(T: np.ndarray) -> np.ndarray:
+    return np.linalg.lstsq(*_system(T), rcond=None)[0]
 
 
 def check_pivot_motion(T_world_tracker: np.ndarray, min_poses: int = 4, min_tilt_deg: float = 10.0) -> None:
@@ -64,8 +68,7 @@ def check_pivot_motion(T_world_tracker: np.ndarray, min_poses: int = 4, min_tilt
     if len(T_world_tracker) < min_poses:
         raise DegenerateMotionError(f"{len(T_world_tracker)} poses is too few: pivot through at least {min_poses} "
                                     "(30 or more recommended) tilted about two axes")
-    lhs = np.concatenate([np.hstack([t[:3, :3], -np.eye(3)]) for t in T_world_tracker])
-    s = np.linalg.svd(lhs, compute_uv=False)
+    s = np.linalg.svd(_system(T_world_tracker)[0], compute_uv=False)
     spread = np.degrees(np.arcsin(np.clip(s[-1] / s[0], 0, 1)))
     if spread < min_tilt_deg / 4:
         raise DegenerateMotionError("the tool was not tilted enough about two axes: pivot it at least "
@@ -88,10 +91,10 @@ def solve_pivot(T_world_tracker, *, outlier_factor: float = 4.0, outlier_floor_m
         inliers = new
     sol = _solve(T[inliers])
     residual = np.linalg.norm(np.einsum("nij,j->ni", T[:, :3, :3], sol[:3]) + T[:, :3, 3] - sol[3:], axis=1) * 1e3
-    lhs = np.concatenate([np.hstack([t[:3, :3], -np.eye(3)]) for t in T[inliers]])
+    lhs, rhs = _system(T[inliers])
     dof = lhs.shape[0] - 6
     covariance = None
     if dof > 0:
-        rows = lhs @ sol + np.concatenate([t[:3, 3] for t in T[inliers]])
+        rows = lhs @ sol - rhs
         covariance = float(rows @ rows) / dof * np.linalg.inv(lhs.T @ lhs)
     return PivotResult(sol[:3], sol[3:], residual, inliers, covariance, max(dof, 0))

@@ -19,7 +19,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from .._atomic import atomic_path
+from .._atomic import atomic_path, check_room
 from ..errors import InputError
 from .checks import check_labels
 from .model import Episode, EpisodeMetadata, FrameSource, Labels, Segment, Stream, TriggerInterval
@@ -131,33 +131,12 @@ def episode_bytes(episode: Episode) -> int:
     return total + _tree_bytes(episode.ground_truth or {})
 
 
-def check_room(path: Path, needed: int) -> None:
-    """Refuse to start a write of ``needed`` bytes that cannot finish: past the free space of ``path``'s device
-    or the process's file-size limit (``ulimit -f``). A write that fails midway can crash HDF5 itself (seen: a
-    segmentation fault after EFBIG), so the room is checked first."""
-    import resource
-    import shutil
-
-    folder = path.parent if path.parent.exists() else Path(os.path.abspath(path)).parent
-    while not folder.exists() and folder != folder.parent:
-        folder = folder.parent
-    free = shutil.disk_usage(folder).free
-    soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
-    limit = None if soft == resource.RLIM_INFINITY else soft
-    mib = 2 ** 20
-    if needed > free:
-        raise InputError(f"cannot write the output: it needs about {needed / mib:.1f} MiB and the device has "
-                         f"{free / mib:.1f} MiB free; nothing was written", file=str(path))
-    if limit is not None and needed > limit:
-        raise InputError(f"cannot write the output: it needs about {needed / mib:.1f} MiB, past the file-size "
-                         f"limit of {limit / mib:.2f} MiB (ulimit -f); nothing was written", file=str(path))
-
-
 def write_episode(path: str | os.PathLike, episode: Episode) -> Path:
     """Write ``episode`` to ``path`` atomically and return the path.
 
     Streams are validated against :data:`STREAM_SPECS`, and the room for the file checked
-    (:func:`check_room`), before anything is written.
+    (:func:`~tacumi_transfer._atomic.check_room`: a write that fails midway can crash HDF5 itself), before
+    anything is written.
     """
     path = Path(path)
     for stream in episode.streams.values():
