@@ -10,4 +10,10 @@ The package mirrors the pipeline, one stage per subpackage:
 Frames, units and labels follow ``docs/CONVENTIONS.md``.
 """
 
+import os as _os
+
+# MuJoCo (the optional second engine) picks its OpenGL platform when it is first imported; EGL renders the
+# camera off screen without a display. Set before anything here can import it; a user's own choice wins.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+
 __version__ = "0.1.0"

@@ -20,6 +20,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "rerun": ("rerun",),
     "franka": ("pylibfranka", "franky_sim"),
     "ray": ("ray",),
+    "mujoco": ("mujoco",),
 }
 """Each extra of pyproject.toml and the modules it provides (kept in step by a test)."""
 

@@ -47,3 +47,7 @@ closer to the true TCP path (95th-percentile error 0.67 -> 0.50 mm)."""
 def event_id(name: str) -> int:
     """Label id of an event class name (``ValueError`` for an unknown name)."""
     return EVENT_CLASSES.index(name)
+
+ENGINES: tuple[str, ...] = ("pybullet", "mujoco")
+"""The physics engines behind the simulated task world (:mod:`tacumi_transfer.sim.engines`); the first is the
+default, the second the optional extra ``[mujoco]``."""

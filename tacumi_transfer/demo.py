@@ -27,6 +27,8 @@ import numpy as np
 from tqdm import tqdm
 
 from ._atomic import folder_lock
+from .conventions import ENGINES
+from .errors import InputError
 from .jsonio import to_jsonable
 from .pipeline import (
     CalibrateStage,
@@ -70,7 +72,7 @@ LATENCY: dict[str, float | str] = {"left": "auto", "right": "auto"}
 
 
 def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | None = None, grid: bool = False,
-             ) -> dict:
+             engine: str = "pybullet") -> dict:
     """Run every stage into ``out`` and return the summary (also written to ``out/summary.json``).
 
     ``grid``: the segmentation stage trains the seed paper's six modality sets (not only "all four") for each
@@ -78,14 +80,16 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
     """
     ws = Workspace(Path(out))
     with folder_lock(ws.root):  # a second demo into the same folder is refused, not interleaved
-        return _run_demo(ws, seed, full, workers, grid)
+        if engine not in ENGINES:
+            raise InputError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        return _run_demo(ws, seed, full, workers, grid, engine)
 
 
-def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: bool) -> dict:
+def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: bool, engine: str) -> dict:
     size = FULL_SIZE if full else DEFAULT_SIZE
     workers = workers or min(2, os.cpu_count() or 1)
     t0 = time.perf_counter()
-    summary: dict = {"seed": seed, "size": size.__dict__, "grid": grid, "stages": {}, "commands": []}
+    summary: dict = {"seed": seed, "engine": engine, "size": size.__dict__, "grid": grid, "stages": {}, "commands": []}
     stages, commands = summary["stages"], summary["commands"]
     images: dict[str, bytes] = {}
     with tqdm(total=8, desc="demo", unit="stage") as bar:
@@ -97,7 +101,7 @@ def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: b
         clock.start(
             "synthesis", f"synthesising {size.handheld} handheld + {size.teleop} teleop demos ({workers} processes)"
         )
-        _datasets(ws, seed, size, workers, stages, commands)
+        _datasets(ws, seed, size, workers, stages, commands, engine)
         clock.done()
 
         clock.start("sync_map_retime", "sync, map, retime")
@@ -106,7 +110,7 @@ def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: b
         clock.done()
 
         clock.start("replay", "replay on the simulated robot pair")
-        _replay(ws, demo, stages, commands, workers)
+        _replay(ws, demo, stages, commands, workers, engine)
         clock.done()
 
         clock.start("compare", "wrench comparison")
@@ -116,7 +120,7 @@ def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: b
         clock.start(
             "dataset_transfer", f"every handheld demo as a dataset: map, retime, replay, compare ({workers} processes)"
         )
-        _dataset_transfer(ws, demo, workers, stages, commands)
+        _dataset_transfer(ws, demo, workers, stages, commands, engine)
         clock.done()
 
         clock.start("segmentation", "segmenter: train on handheld, score on handheld and teleop")
@@ -186,14 +190,16 @@ def _calibrate(ws: Workspace, seed: int, stages: dict, commands: list) -> None:
     stages["calibrate_board"] = {"residual_rms_mm": board.residual_rms_mm, "error_deg": eb[0], "error_mm": eb[1]}
 
 
-def _datasets(ws: Workspace, seed: int, size: DemoSize, workers: int, stages: dict, commands: list) -> None:
+def _datasets(ws: Workspace, seed: int, size: DemoSize, workers: int, stages: dict, commands: list,
+              engine: str = "pybullet") -> None:
     t = time.perf_counter()
     # Teleop episodes run ~4x longer: they go first so the pool finishes together.
     for domain, n in (("teleop", size.teleop), ("handheld", size.handheld)):
         handheld = domain == "handheld"
         report = SynthStage(domain, ws.dataset(domain), n, seed, workers=workers,
                             val_episodes=size.val_episodes if handheld else None,
-                            test_episodes=size.test_episodes if handheld else None).run(progress=False)
+                            test_episodes=size.test_episodes if handheld else None,
+                            engine=engine).run(progress=False)
         commands.append(report.command())
     stages["synthesis"] = {"handheld_episodes": size.handheld, "teleop_episodes": size.teleop,
                            "wall_s": time.perf_counter() - t, "processes": workers}
@@ -235,21 +241,21 @@ def _sync_map_retime(ws: Workspace, demo: Path, stages: dict, commands: list) ->
                        "max_tcp_error_mm": max(s["max_tcp_error_mm"].values())} for s in r["skills"]]}
 
 
-def _replay_one(retimed: Path, replayed: Path, nudge_m: float):
+def _replay_one(retimed: Path, replayed: Path, nudge_m: float, engine: str = "pybullet"):
     from .episode.validate import validate_episode
     from .replay import ReplayConfig
 
-    report = ReplayStage(retimed, replayed, ReplayConfig(nudge_m=nudge_m)).run()
+    report = ReplayStage(retimed, replayed, ReplayConfig(nudge_m=nudge_m, engine=engine)).run()
     validate_episode(replayed)
     return report.result, report.command()
 
 
-def _replay(ws: Workspace, demo: Path, stages: dict, commands: list, workers: int) -> None:
+def _replay(ws: Workspace, demo: Path, stages: dict, commands: list, workers: int, engine: str = "pybullet") -> None:
     """The replay, and beside it (in a second process when there is one) the nudged repeatability replay."""
     retimed, replayed, nudged = (ws.derived(demo, s) for s in ("retimed", "replayed", "replayed_nudged"))
     with ProcessPoolExecutor(max_workers=min(workers, 2)) as pool:
-        main = pool.submit(_replay_one, retimed, replayed, 0.0)
-        probe = pool.submit(_replay_one, retimed, nudged, NUDGE_UM * 1e-6)
+        main = pool.submit(_replay_one, retimed, replayed, 0.0, engine)
+        probe = pool.submit(_replay_one, retimed, nudged, NUDGE_UM * 1e-6, engine)
         result, command = main.result()
         _, probe_command = probe.result()
     stages["replay"] = {"robot_s": result.robot_s, "wall_s": result.wall_s, "rtf": result.real_time_factor,
@@ -275,7 +281,10 @@ def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: li
     commands.append(report.command())
 
 
-def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, commands: list) -> None:
+def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, commands: list,
+                      engine: str = "pybullet") -> None:
+    from .replay import ReplayConfig
+
     """Every handheld demo through map, retime, replay and compare as a dataset (the batch stages).
 
     The first demo already went through each stage above: its outputs are linked into the batch
@@ -296,7 +305,8 @@ def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, com
     first = demos[0]
     stage_templates: tuple[tuple[str, Any, str], ...] = (
         ("map", MapStage(first, ws.calibrations("tracker", "board"), None, LATENCY), "mapped"),
-        ("retime", RetimeStage(first), "retimed"), ("replay", ReplayStage(first), "replayed"))
+        ("retime", RetimeStage(first), "retimed"),
+        ("replay", ReplayStage(first, config=ReplayConfig(engine=engine)), "replayed"))
     inputs, source = demos, hand
     for stage, template, folder in stage_templates:
         report = run_batch(stage, template, inputs, folders[folder], workers=workers, progress=False)

@@ -96,6 +96,12 @@ def quat_xyzw_from_rotation(R: np.ndarray) -> list[float]:
     return pin.Quaternion(np.asarray(R, dtype=np.float64)).coeffs().tolist()
 
 
+def quat_wxyz_from_rotation(R: np.ndarray) -> list[float]:
+    """One 3x3 rotation -> ``[qw, qx, qy, qz]`` (MuJoCo's order); see :func:`quat_xyzw_from_rotation`."""
+    x, y, z, w = quat_xyzw_from_rotation(R)
+    return [w, x, y, z]
+
+
 def rotation_angle_deg(R: np.ndarray) -> float:
     """Angle of a rotation matrix in degrees."""
     return float(np.degrees(np.linalg.norm(pin.log3(project_to_so3(R)))))

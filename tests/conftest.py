@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before any test imports mujoco (the package sets it too, on import)
 
 import pytest
 from helpers import make_episode

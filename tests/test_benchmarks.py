@@ -78,12 +78,30 @@ def test_bench_replay_fidelity_runs_two_variants_on_one_short_demo():
     assert "events_ok" in measured and measured["path_gap_median_mm"]["right"] < 50.0
 
 
-def test_bench_replay_reports_every_scene():
+def test_bench_replay_reports_every_scene_in_both_engines():
     result = bench("bench_replay").main(["--seconds", "0.05", "--runs", "1", "--configs", "240:10"])
-    assert [(r["physics_rate_hz"], r["solver_iterations"]) for r in result["rows"]] == [(240.0, 10)]
+    assert [(r["engine"], r["physics_rate_hz"], r["solver_iterations"]) for r in result["rows"]] == [
+        ("pybullet", 240.0, 10), ("mujoco", 240.0, 10)]
     for row in result["rows"]:
         for scene in ("cell", "bare_panda", "two_bare_pandas", "cable_only"):
             assert row[f"{scene}_rtf"] > 0
+
+
+def test_bench_engines_replays_one_demo_in_both_engines():
+    result = bench("bench_engines").main(["--seed", "17", "--episodes", "1", "--clips", "1", "--demo-engine", "mujoco",
+                                          "--max-robot-s", "3"])
+    summary = result["summary"]
+    assert summary["demos"] == 1 and set(summary["real_time_factor_median"]) == {"pybullet", "mujoco"}
+    assert summary["events_agree"] in (0, 1)
+
+
+def test_bench_engine_cable_measures_both_cables():
+    result = bench("bench_engine_cable").main(["--cell-seconds", "2.5"])
+    for engine in ("pybullet", "mujoco"):
+        rows = result["engines"][engine]
+        assert set(rows["pull"]) == {"0.005", "0.01", "0.02", "0.03"} and len(rows["hang_n"]) == 3
+        assert 0.05 < rows["cell"]["median_n"] < 1.0  # it holds the lifted cable: a fraction of its weight
+    assert 0.7 < result["mujoco_over_pybullet"]["cell_median"] < 1.3
 
 
 def test_bench_cable_models_pulls_both_kinds_of_cable():

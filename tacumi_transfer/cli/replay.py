@@ -6,7 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import COMPARE_BANDWIDTH_HZ, DEFAULT_ALPHA, DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
+from ..conventions import (
+    COMPARE_BANDWIDTH_HZ,
+    DEFAULT_ALPHA,
+    DEFAULT_PHYSICS_RATE_HZ,
+    DEFAULT_SOLVER_ITERATIONS,
+    ENGINES,
+)
 from ..errors import InputError
 from ..pipeline import CompareStage, ExportViewStage, ReplayStage, parse_latency
 from .common import (
@@ -36,6 +42,7 @@ def cmd_replay(args) -> int:
     from ..sim.sensors import CameraModel
 
     config = ReplayConfig(physics_rate_hz=args.physics_rate, solver_iterations=args.solver_iterations,
+                          engine=args.engine,
                           camera=CameraModel(rate_hz=args.camera_rate) if args.camera_rate > 0 else None,
                           nudge_m=args.nudge_um * 1e-6,
                           drop_grasps=tuple(_drop_grasp(d) for d in args.drop_grasp or ()))
@@ -211,7 +218,8 @@ def cmd_view(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("replay", help="replay a retimed demo on two simulated robots in the cable world (PyBullet)")
+    p = sub.add_parser("replay", help="replay a retimed demo on two simulated robots in the cable world "
+                                      "(PyBullet or MuJoCo)")
     p.add_argument("retimed", help="retimed episode from `tacumi-transfer retime`")
     p.add_argument("--out", required=True, type=Path, help="output robot episode; a folder for a dataset folder")
     add_dataset_args(p)
@@ -220,7 +228,9 @@ def register(sub) -> None:
                    help="physics = control rate in Hz (default 240, the demos' rate; 1000 follows every 1 kHz sample)")
     p.add_argument("--solver-iterations", type=number(1, 1000, integer=True),
                    default=DEFAULT_SOLVER_ITERATIONS,
-                   help="PyBullet constraint-solver iterations")
+                   help="constraint-solver iterations (PyBullet's; MuJoCo's Newton solver's most)")
+    p.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
+                   help="physics engine (default pybullet; mujoco needs the extra [mujoco], about 4x faster)")
     p.add_argument("--camera-rate", type=number(0.0, 240.0), default=0.0,
                    help="third-person camera rate in Hz (default 0: none)")
     p.add_argument("--nudge-um", type=number(-10000.0, 10000.0), default=0.0,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..conventions import ENGINES
 from .common import EXIT_OK, number, out_folder, print_json
 
 
@@ -11,7 +12,8 @@ def cmd_synth(args) -> int:
     from ..pipeline import SynthStage
 
     report = SynthStage(args.domain, Path(args.out), args.episodes, args.seed, not args.no_camera,
-                        args.workers, args.pairs, args.val_episodes, args.test_episodes).run(progress=not args.json)
+                        args.workers, args.pairs, args.val_episodes, args.test_episodes,
+                        args.engine).run(progress=not args.json)
     result = report.summary()
     if args.json:
         print_json(result)
@@ -30,9 +32,10 @@ def cmd_demo(args) -> int:
 
         with contextlib.redirect_stdout(sys.stderr):
             summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers,
-                               grid=args.grid)
+                               grid=args.grid, engine=args.engine)
     else:
-        summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers, grid=args.grid)
+        summary = run_demo(Path(args.out), seed=args.seed, full=args.full, workers=args.workers, grid=args.grid,
+                           engine=args.engine)
     if args.json:
         print_json(summary)
     return EXIT_OK
@@ -55,6 +58,8 @@ def register(sub) -> None:
     p.add_argument("--test-episodes", type=number(0, 10000, integer=True), default=None,
                    help="handheld: test episodes, the last ones (default ~10 %%; the paper-scale evaluation uses 6)")
     p.add_argument("--no-camera", action="store_true", help="skip the third-person camera stream (faster)")
+    p.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
+                   help="physics engine of the simulated world (default pybullet; mujoco needs the extra [mujoco])")
     p.add_argument("--pairs", type=number(3, 10000, integer=True), default=30,
                    help="calibration: hand-eye pose pairs (default 30)")
     p.add_argument("--json", action="store_true")
@@ -74,5 +79,8 @@ def register(sub) -> None:
     p.add_argument("--grid", action="store_true",
                    help="segmentation: train the paper's six modality sets, not only 'all four', so the report "
                         "carries the whole of Tables I and II (with --full: 73 min in all on 2 cores, 27 more)")
+    p.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
+                   help="physics engine of the simulated world and the replays (default pybullet; mujoco needs the "
+                        "extra [mujoco])")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_demo)

@@ -63,9 +63,15 @@ class Scene(_Record):
     clip_size: Vector3 = [0.02, 0.03, 0.035]
 
 
+Engine = Literal["pybullet", "mujoco"]
+"""The physics engine that simulated an episode (:mod:`tacumi_transfer.sim.engines`)."""
+
+
 class Recorded(_Record):
     stage: Literal["recorded"] = "recorded"
     generator: str | None = None
+    engine: Engine | None = None
+    """The simulator that made a synthetic demo; None for a real recording."""
     seed: int | None = None
     scene: Scene | None = None
     source: str | None = None
@@ -85,6 +91,7 @@ class Synchronised(_Record):
 class Teleop(_Record):
     stage: Literal["teleop"] = "teleop"
     generator: str | None = None
+    engine: Engine | None = None
     seed: int | None = None
     scene: Scene | None = None
     robot: str = "panda"
@@ -192,6 +199,7 @@ class Replayed(Retimed):
     retimed: str
     physics_rate_hz: Annotated[float, Field(gt=0)]
     solver_iterations: Annotated[int, Field(gt=0)]
+    engine: Engine = "pybullet"
     control: str = "position"
     nudge_m: Finite = 0.0
     clips_captured: list[int] = []

@@ -26,6 +26,7 @@ from ..conventions import (
     DEFAULT_PHYSICS_RATE_HZ,
     DEFAULT_SMOOTH_HZ,
     DEFAULT_SOLVER_ITERATIONS,
+    ENGINES,
     HANDS,
 )
 from ..episode.io import EpisodeSource, source_name
@@ -156,9 +157,11 @@ class SynthStage:
     pairs: int = 30
     val_episodes: int | None = None
     test_episodes: int | None = None
+    engine: str = "pybullet"
 
     def command(self) -> str:
         cmd = f"{PROG} synth --domain {self.domain} --out {_q(self.out)} --seed {self.seed}"
+        cmd += f" --engine {self.engine}" if self.engine != "pybullet" and self.domain != "calibration" else ""
         if self.domain == "calibration":
             return cmd + (f" --pairs {self.pairs}" if self.pairs != 30 else "")
         cmd += f" --episodes {self.episodes}"
@@ -188,8 +191,10 @@ class SynthStage:
             return SynthReport(self, {k: str(v) for k, v in files.items()}, time.perf_counter() - t0)
         from ..sim.dataset import write_dataset
 
+        if self.engine not in ENGINES:
+            raise InputError(f"--engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
         manifest = write_dataset(Path(self.out), self.domain, episodes=self.episodes, seed=self.seed,
-                                 camera=self.camera, workers=self.workers, progress=progress,
+                                 camera=self.camera, workers=self.workers, progress=progress, engine=self.engine,
                                  val_episodes=self.val_episodes, test_episodes=self.test_episodes)
         files = {"out": str(self.out), "episodes": [e.file for e in manifest.episodes],
                  "splits": {s: sum(e.split == s for e in manifest.episodes) for s in ("train", "val", "test")}}
@@ -383,6 +388,7 @@ class ReplayStage:
         cmd = f"{PROG} replay {_q(source_name(self.retimed))} --out {_q(self.out)}"
         cmd += f" --physics-rate {c.physics_rate_hz:g}" if c.physics_rate_hz != DEFAULT_PHYSICS_RATE_HZ else ""
         cmd += f" --solver-iterations {c.solver_iterations}" if c.solver_iterations != DEFAULT_SOLVER_ITERATIONS else ""
+        cmd += f" --engine {c.engine}" if c.engine != "pybullet" else ""
         cmd += f" --camera-rate {c.camera.rate_hz:g}" if c.camera is not None else ""
         cmd += f" --nudge-um {c.nudge_m * 1e6:g}" if c.nudge_m else ""
         cmd += "".join(f" --drop-grasp {a}:{k}" for a, k in c.drop_grasps)

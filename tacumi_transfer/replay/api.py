@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS, EVENT_CLASSES, TRIGGER_EVENTS
+from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS, ENGINES, EVENT_CLASSES, TRIGGER_EVENTS
+from ..conventions import HANDS as ARMS
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream
@@ -47,7 +48,7 @@ from ..episode.stages import (
 from ..errors import InputError
 from ..robots import load_robot
 from ..sim.board import BoardLayout, layout_from_dict
-from ..sim.franka import ARMS, FrankaPair
+from ..sim.engines import franka_pair
 from ..sim.recorder import RecorderConfig, SensorRecorder
 from ..sim.sensors import CameraModel, TactileModel
 from ..sim.world import TaskRules, TaskWorld
@@ -83,8 +84,12 @@ class ReplayConfig:
     step (the robot's control cycle does not start on the command's clock): at most one 1-ms cycle."""
     reflex: ReflexThresholds | None = field(default_factory=ReflexThresholds)
     """Franka's collision reflex (:mod:`.reflex`): the replay stops where a real arm would. None: off."""
+    engine: str = "pybullet"
+    """The physics engine (:mod:`tacumi_transfer.sim.engines`): ``pybullet`` or ``mujoco`` (extra ``[mujoco]``)."""
 
     def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
         if not (np.isfinite(self.physics_rate_hz) and 30.0 <= self.physics_rate_hz <= 10000.0):
             raise InputError(f"physics rate must lie within 30-10000 Hz, got {self.physics_rate_hz:g}")
         if not 1 <= self.solver_iterations <= 1000:
@@ -242,9 +247,9 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
     caught = []
     dropped = set(config.drop_grasps)
     wall0 = time.perf_counter()
-    body = FrankaPair(T_world_base, q0, record.robot)
+    body = franka_pair(config.engine, T_world_base, q0, record.robot)
     with TaskWorld(layout, body, rules=config.rules, physics_rate_hz=config.physics_rate_hz,
-                   solver_iterations=config.solver_iterations) as world:
+                   solver_iterations=config.solver_iterations, engine=config.engine) as world:
         recorder = SensorRecorder(world, RecorderConfig(tactile=config.tactile, camera=config.camera,
                                                         camera_phase_s=0.0), rng)
         contacts = ContactLog()
@@ -274,7 +279,7 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
                 k1, w = min(k0 + 1, n_traj - 1), x - k0
                 world.step({a: ((1 - w) * traj[a][0][k0] + w * traj[a][0][k1],
                                 (1 - w) * traj[a][1][k0] + w * traj[a][1][k1]) for a in ARMS})
-            contacts.add(world.t, *body.arm_contact())
+            contacts.add(world.t, *body.arm_contact())  # type: ignore[attr-defined]  # both engines' pairs
             recorder.record()
             if reflex is not None:
                 # the grasp wrench the recorder just logged for this step (not queried from the solver twice)
@@ -293,7 +298,8 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
                           contacts.intervals, reflexes)
     stage = Replayed(**(record.model_dump() | dict(
         stage="replayed", retimed=path, T_world_base={a: T.tolist() for a, T in T_world_base.items()},
-        physics_rate_hz=config.physics_rate_hz, solver_iterations=config.solver_iterations, nudge_m=config.nudge_m,
+        physics_rate_hz=config.physics_rate_hz, solver_iterations=config.solver_iterations, engine=config.engine,
+        nudge_m=config.nudge_m,
         clips_captured=clips, grasps=[GraspRecord(time=c[0], arm=c[1], caught=c[2]) for c in caught],
         events=task_events, arm_contacts=contacts.intervals, real_time_factor=result.real_time_factor,
         faults=[f"drop-grasp:{a}:{k}" for a, k in config.drop_grasps], reflexes=reflexes,

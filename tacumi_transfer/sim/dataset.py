@@ -45,12 +45,12 @@ TELEOP_SEED_OFFSET = 10_000
 """Teleop episode seeds are drawn apart from the handheld ones, so their layouts are new boards."""
 
 
-def default_config(domain: str, camera: bool = True):
+def default_config(domain: str, camera: bool = True, engine: str = "pybullet"):
     if domain == "handheld":
-        return HandheldConfig(render_camera=camera)
+        return HandheldConfig(render_camera=camera, engine=engine)
     from .teleop import quick_teleop_config
 
-    return quick_teleop_config(render_camera=camera)
+    return quick_teleop_config(render_camera=camera, engine=engine)
 
 
 def generate_dataset_episode(domain: str, index: int, seed: int, config=None):
@@ -82,7 +82,7 @@ def _generate_job(job: tuple[str, str, int, int, object]) -> str:
 
 def write_dataset(out: str | Path, domain: str, *, episodes: int, seed: int = 0, camera: bool = True, config=None,
                   workers: int = 1, progress: bool = True, indices=None, val_episodes: int | None = None,
-                  test_episodes: int | None = None) -> DatasetManifest:
+                  test_episodes: int | None = None, engine: str = "pybullet") -> DatasetManifest:
     """Generate ``episodes`` demonstrations of ``domain`` into ``out`` with a manifest, on ``workers`` processes.
 
     ``indices`` limits the work to some episodes (resuming); the manifest always lists all of them.
@@ -97,7 +97,7 @@ def write_dataset(out: str | Path, domain: str, *, episodes: int, seed: int = 0,
                          f"to train on")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    config = config if config is not None else default_config(domain, camera)
+    config = config if config is not None else default_config(domain, camera, engine)
     if not camera and hasattr(config, "render_camera"):
         config = replace(config, render_camera=False)
     todo = list(range(episodes)) if indices is None else list(indices)

@@ -7,6 +7,8 @@ teleoperated Franka pair and a replaying Franka pair
 client, tells the world where each hand's TCP is and which body a closed jaw ties the
 cable to, and turns commands into motion around the world's physics step:
 
+    embodiment.attach(world)    # once: add its bodies (MuJoCo: before the model is compiled)
+    embodiment.bind()           # once the world is complete
     embodiment.apply(command)   # before the step: velocities, motor targets
     world physics step
     embodiment.settle()         # after the step: e.g. kinematic hands snap onto their pose
@@ -17,9 +19,9 @@ replay obey the same rules by construction.
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Any
 
-from .scene import CableWorld
+import numpy as np
 
 
 class Embodiment:
@@ -29,9 +31,14 @@ class Embodiment:
     has_geometry: bool = False
     """True when the bodies are visible to the camera (robots); hands get visual stand-ins."""
 
-    def attach(self, world: CableWorld) -> None:
-        """Create the bodies in ``world`` (called once, after the cable has settled)."""
+    def attach(self, world: Any) -> None:
+        """Create the bodies in ``world``, the engine's cable world (called once): PyBullet's
+        :class:`~tacumi_transfer.sim.scene.CableWorld` after its cable has settled, MuJoCo's
+        :class:`~tacumi_transfer.sim.mujoco_scene.MujocoCableWorld` before its model is compiled."""
         raise NotImplementedError
+
+    def bind(self) -> None:
+        """After the world is complete (MuJoCo: compiled): resolve engine addresses (nothing by default)."""
 
     def T_world_tcp(self, hand: str) -> np.ndarray:
         """Where ``hand``'s TCP is now (4x4, world)."""

@@ -28,7 +28,7 @@ from ..sync.resample import zero_phase_lowpass
 from ..transforms import xyzquat_from_matrix
 from ..wrench import payload_wrench
 from .board import BoardLayout, default_T_vive_world, layout_to_dict, sample_board_layout
-from .hands import HumanHands
+from .engines import human_hands
 from .labels import LabelConfig, frame_labels, phase_ids
 from .recorder import RecorderConfig, SensorRecorder
 from .script import HANDS, LOCK, PHASES, RELEASE, OperatorConfig, TaskScript
@@ -54,6 +54,8 @@ class HandheldConfig:
     labels: LabelConfig = field(default_factory=LabelConfig)
     rules: TaskRules = field(default_factory=TaskRules)
     solver_iterations: int = DEFAULT_SOLVER_ITERATIONS
+    engine: str = "pybullet"
+    """The physics engine (:mod:`.engines`): ``pybullet`` or ``mujoco``."""
     wrench_bandwidth_hz: float = 30.0
     """Zero-phase low-pass on the simulated grasp wrenches: the gripper structure's bandwidth,
     which also removes the constraint solver's step-to-step chatter under high tension."""
@@ -80,7 +82,7 @@ def run_task(rng: np.random.Generator, layout: BoardLayout, config: HandheldConf
     The world is closed before returning; everything recorded stays in the recorder and script.
     """
     world = TaskWorld(layout, embodiment, rules=config.rules, physics_rate_hz=config.physics_rate_hz,
-                      solver_iterations=config.solver_iterations)
+                      solver_iterations=config.solver_iterations, engine=config.engine)
     try:
         recorder = SensorRecorder(world, config.recorder(rng), rng)
         script = script_class(rng, world, recorder, config.operator, **script_kwargs)
@@ -95,7 +97,7 @@ def generate_handheld_episode(seed: int, config: HandheldConfig = HandheldConfig
     """One handheld demonstration with its ground truth (deterministic for a seed)."""
     rng = np.random.default_rng(seed)
     layout = layout or sample_board_layout(rng)
-    script, world, recorder = run_task(rng, layout, config, HumanHands())
+    script, world, recorder = run_task(rng, layout, config, human_hands(config.engine))
     return _build_episode(script, world, recorder, config, rng, seed)
 
 
@@ -131,7 +133,7 @@ def _build_episode(script: TaskScript, world: TaskWorld, recorder: SensorRecorde
                                  calibration_ref="calibration/tacumi_default_tracker.yaml",
                                  episode_id=f"handheld_{seed:06d}",
                                  stage=Recorded(generator="tacumi_transfer.sim.handheld", seed=seed,
-                                                scene=layout_to_dict(layout))))
+                                                engine=cfg.engine, scene=layout_to_dict(layout))))
 
     # F/T at 1 kHz on the right TacUMI, in its sensor frame {G}.
     t_ft = np.arange(int(duration * cfg.ft_rate_hz)) / cfg.ft_rate_hz

@@ -42,8 +42,8 @@ from ..sync.episode_sync import interpolate_columns
 from ..sync.resample import interpolate_poses, zero_phase_lowpass
 from ..transforms import matrix_from_xyzquat
 from .board import layout_from_dict
+from .engines import human_hands
 from .handheld import HandheldConfig, events_truth
-from .hands import HumanHands
 from .script import HANDS
 from .world import TaskWorld
 
@@ -93,8 +93,10 @@ def reenact(demo: Episode, spec: ReenactSpec = ReenactSpec(), config: HandheldCo
     events = _jaw_events(gt["events"])
     layout = layout_from_dict(demo.metadata.stage.scene)
     rate = 1.0 / float(np.median(np.diff(t_phys)))
-    with TaskWorld(layout, HumanHands(), rules=config.rules, physics_rate_hz=rate,
-                   solver_iterations=config.solver_iterations) as world:
+    # The demo's own engine (its record says which made it): re-enacting it in another is the sim-to-sim gap.
+    engine = getattr(demo.metadata.stage, "engine", None) or config.engine
+    with TaskWorld(layout, human_hands(engine), rules=config.rules, physics_rate_hz=rate,
+                   solver_iterations=config.solver_iterations, engine=engine) as world:
         path = {h: matrix_from_xyzquat(np.asarray(pd[f"tcp_{h}"], float)) for h in HANDS}
         for h in HANDS:
             path[h][:, :3, 3] += offsets[h]

@@ -29,7 +29,7 @@ from ..episode.stages import TeleopStage
 from ..robots.placement import load_placement
 from ..sync.resample import zero_phase_lowpass
 from .board import BoardLayout, layout_to_dict, sample_board_layout
-from .franka import TeleoperatedFrankaPair
+from .engines import teleoperated_franka_pair
 from .handheld import HandheldConfig, events_truth, run_task
 from .labels import frame_labels, phase_ids
 from .motion import Tremor
@@ -87,7 +87,7 @@ def generate_teleop_episode(seed: int, config: TeleopConfig = TeleopConfig(), la
     rng = np.random.default_rng(seed)
     layout = layout or sample_board_layout(rng)
     T_world_base = T_world_base or load_placement()
-    body = TeleoperatedFrankaPair(T_world_base, home_tcp_poses(), config.robot)
+    body = teleoperated_franka_pair(config.task.engine, T_world_base, home_tcp_poses(), config.robot)
     script, world, recorder = run_task(rng, layout, config.task, body, TeleopScript, teleop=config)
     return _build_teleop_episode(script, world, recorder, config, T_world_base, rng, seed)
 
@@ -96,7 +96,8 @@ def _build_teleop_episode(script: TaskScript, world, recorder, config: TeleopCon
                           T_world_base: dict[str, np.ndarray], rng: np.random.Generator, seed: int) -> Episode:
     cfg = config.task
     rate = cfg.physics_rate_hz
-    stage = TeleopStage(generator="tacumi_transfer.sim.teleop", seed=seed, scene=layout_to_dict(world.layout),
+    stage = TeleopStage(generator="tacumi_transfer.sim.teleop", seed=seed, engine=cfg.engine,
+                        scene=layout_to_dict(world.layout),
                         robot=config.robot, T_world_base={a: T.tolist() for a, T in T_world_base.items()})
     ep = Episode(EpisodeMetadata(platform="teleop", task="cable_mounting", operator=f"synthetic-teleop-{seed}",
                                  calibration_ref="", episode_id=f"teleop_{seed:06d}", stage=stage))

@@ -24,6 +24,7 @@ Every grasp, release and clip capture is logged as a :class:`TaskEvent` with its
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,7 +32,11 @@ from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
 from ..robots.gripper import JawGeometry, default_jaw
 from .board import BoardLayout
 from .embodiment import Embodiment
+from .engines import check_engine
 from .scene import CableWorld
+
+if TYPE_CHECKING:
+    from .mujoco_scene import MujocoCableWorld
 
 
 @dataclass(frozen=True)
@@ -69,13 +74,24 @@ class TaskWorld:
 
     def __init__(self, layout: BoardLayout, embodiment: Embodiment, *, rules: TaskRules = TaskRules(),
                  physics_rate_hz: float = DEFAULT_PHYSICS_RATE_HZ,
-                 solver_iterations: int = DEFAULT_SOLVER_ITERATIONS) -> None:
+                 solver_iterations: int = DEFAULT_SOLVER_ITERATIONS, engine: str = "pybullet") -> None:
         self.rules = rules
         self.dt = 1.0 / physics_rate_hz
         self.physics_rate_hz = physics_rate_hz
-        self.cable = CableWorld(layout, time_step=self.dt, solver_iterations=solver_iterations)
+        self.engine = check_engine(engine)
+        self.cable: CableWorld | MujocoCableWorld
         self.body = embodiment
-        embodiment.attach(self.cable)
+        if engine == "pybullet":
+            self.cable = CableWorld(layout, time_step=self.dt, solver_iterations=solver_iterations)
+            embodiment.attach(self.cable)
+        else:
+            from .mujoco_scene import MujocoCableWorld
+
+            cable = MujocoCableWorld(layout, time_step=self.dt, solver_iterations=solver_iterations)
+            embodiment.attach(cable)
+            cable.finalize()  # a MuJoCo model is compiled once every body is in it
+            self.cable = cable
+        embodiment.bind()
         self.t = 0.0
         self.steps = 0
         self.events: list[TaskEvent] = []

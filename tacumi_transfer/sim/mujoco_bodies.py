@@ -1,0 +1,265 @@
+"""The task world's embodiments in MuJoCo: a human's two hands and a Franka pair with the TacUMI gripper.
+
+Same commands, same TCP and the same readings as their PyBullet counterparts
+(:class:`~tacumi_transfer.sim.hands.HumanHands`, :class:`~tacumi_transfer.sim.franka.FrankaPair`);
+only the engine calls differ.
+
+**Hands**: a collision-free 5 kg body per hand on a free joint, its weight cancelled
+(``gravcomp``), given before each step the velocity that carries it to the next pose and set
+exactly onto that pose after it, as in PyBullet: the constraint solver sees the hand's
+velocity, so a held cable does not trail it.
+
+**Arms**: the robot + gripper URDF (:func:`tacumi_transfer.robots.urdf.build_robot_urdf`) through
+MuJoCo's URDF compiler with fixed links kept as bodies (``fusestatic="false"``: ``handle`` and
+``tcp`` must exist), attached twice with the prefixes ``left/`` and ``right/``. Joint control
+is a PD law per joint, ``tau = kp (q* - q) + kv (dq* - dq)`` capped at the robot's ``tau_max``,
+written as MuJoCo's affine actuator ``kp (u - q) - kv dq`` with ``u = q* + (kv / kp) dq*``;
+its velocity term is integrated implicitly (``implicitfast``). The controller adds the
+arm's own gravity and Coriolis torques (``qfrc_bias`` of the previous step) and the inertial
+torque of the commanded acceleration (``M(q) ddq*``, ``ddq*`` the commanded velocity's
+difference over one step), as Franka's controller tracks its 1-kHz commands within a fraction of a
+millimetre, so the PD terms only correct errors (without the inertial term the TCP lagged by about
+a millimetre, and a jaw passing 2-3 mm above a clip's slot captured it there); the gripper's weight
+still flows through the flange, which the wrist sensor must see. The wrist F/T is MuJoCo's
+force and torque sensors at a site in ``handle`` = {R}: they report the interaction between
+``handle`` and its parent (the flange) in the site frame; the sign is chosen so the reading is
+what the tool puts on the flange, as the PyBullet arm's reading (checked against it on a
+static posture by the tests).
+
+Collisions: left-arm geoms collide with right-arm geoms only (contype/conaffinity bits), so
+neither arm touches itself, the board, the clips or the cable, as the PyBullet pair filters.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pinocchio as pin
+
+from ..conventions import HANDS
+from ..robots import IkSolver, load_robot
+from ..robots.urdf import build_robot_urdf
+from ..transforms import quat_wxyz_from_rotation
+from .embodiment import Embodiment
+from .mujoco_scene import MujocoCableWorld, mujoco
+
+ARMS = HANDS
+ARM_BITS = {"left": (4, 8), "right": (8, 4)}
+"""(contype, conaffinity) per arm: each collides with the other only."""
+KP = 4000.0
+"""Joint stiffness of the tracking PD law (N m/rad)."""
+KV = 120.0
+"""Joint damping of the tracking PD law (N m s/rad)."""
+ARMATURE = 0.1
+"""Reflected motor inertia per joint (kg m^2; MuJoCo Menagerie's Panda has 0.1). Without it the PD law's
+stiffness, explicit in the integrator, rings the light wrist at 240 Hz (F/T sd 3-15 N holding nothing)."""
+
+
+class MujocoHumanHands(Embodiment):
+    """Two kinematic hands in the MuJoCo world (see module docstring)."""
+
+    HAND_MASS_KG = 5.0
+    world: MujocoCableWorld
+
+    def __init__(self) -> None:
+        self.poses: dict[str, np.ndarray] = {}
+        self._next: dict[str, np.ndarray] = {}
+        self._adr: dict[str, tuple[int, int]] = {}
+
+    def attach(self, world: MujocoCableWorld) -> None:
+        self.world = world
+        for hand in self.hands:
+            world.add_free_holder(hand, self.HAND_MASS_KG)
+
+    def _addresses(self, hand: str) -> tuple[int, int]:
+        if hand not in self._adr:
+            m = self.world.model
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"holder_{hand}")
+            self._adr[hand] = (int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]))
+        return self._adr[hand]
+
+    def _place(self, hand: str, T: np.ndarray) -> None:
+        qadr, _ = self._addresses(hand)
+        position, quaternion = slice(qadr, qadr + 3), slice(qadr + 3, qadr + 3 + 4)  # a free joint's qpos
+        self.world.data.qpos[position] = T[:3, 3]
+        self.world.data.qpos[quaternion] = quat_wxyz_from_rotation(T[:3, :3])
+        self.poses[hand] = np.array(T, dtype=float)
+
+    def T_world_tcp(self, hand: str) -> np.ndarray:
+        return self.poses[hand]
+
+    def holder(self, hand: str) -> tuple[int, int]:
+        return -1, -1  # the MuJoCo world ties grasps to the holder body it made for ``hand``
+
+    def apply(self, command: dict[str, np.ndarray]) -> None:
+        dt, d = self.world.time_step, self.world.data
+        for hand in self.hands:
+            T1 = command[hand]
+            if hand not in self.poses:
+                self._place(hand, T1)  # appears at its first commanded pose
+            T0 = self.poses[hand]
+            _, vadr = self._addresses(hand)
+            d.qvel[vadr:vadr + 3] = (T1[:3, 3] - T0[:3, 3]) / dt
+            d.qvel[vadr + 3:vadr + 6] = pin.log3(T0[:3, :3].T @ T1[:3, :3]) / dt  # a free joint's: body axes
+        self._next = command
+
+    def settle(self) -> None:
+        for hand in self.hands:
+            self._place(hand, self._next[hand])
+        mujoco.mj_kinematics(self.world.model, self.world.data)
+
+
+@cache
+def _arm_urdf(robot: str) -> str:
+    text = build_robot_urdf(robot)
+    tag = ('<mujoco><compiler fusestatic="false" discardvisual="true" strippath="false" balanceinertia="true"/>'
+           '</mujoco>')
+    start = text.index(">", text.index("<robot")) + 1
+    return text[:start] + tag + text[start:]
+
+
+class MujocoFrankaPair(Embodiment):
+    """Two arms at ``T_world_base`` starting at ``q0``; command ``{arm: (q, dq)}`` joint targets."""
+
+    has_geometry = True
+    world: MujocoCableWorld
+
+    def __init__(self, T_world_base: dict[str, np.ndarray], q0: dict[str, np.ndarray], robot: str = "panda") -> None:
+        self.robot = robot
+        self.model_ = load_robot(robot)
+        self.T_world_base = {a: np.asarray(T, dtype=float) for a, T in T_world_base.items()}
+        self.q0 = {a: np.asarray(q, dtype=float) for a, q in q0.items()}
+
+    def attach(self, world: MujocoCableWorld) -> None:
+        self.world = world
+        spec = world.spec
+        for arm in ARMS:
+            child = mujoco.MjSpec.from_string(_arm_urdf(self.robot))
+            T = self.T_world_base[arm]
+            frame = spec.worldbody.add_frame(pos=T[:3, 3], quat=quat_wxyz_from_rotation(T[:3, :3]))
+            spec.attach(child, frame=frame, prefix=f"{arm}/")
+            contype, conaffinity = ARM_BITS[arm]
+            for body in spec.bodies:
+                if body.name.startswith(f"{arm}/"):
+                    for geom in body.geoms:
+                        geom.contype, geom.conaffinity = contype, conaffinity
+            handle = spec.body(f"{arm}/handle")
+            handle.add_site(name=f"{arm}/ft", pos=[0, 0, 0])
+            spec.add_sensor(name=f"{arm}/ft_force", type=mujoco.mjtSensor.mjSENS_FORCE,
+                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{arm}/ft")
+            spec.add_sensor(name=f"{arm}/ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE,
+                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{arm}/ft")
+            for name, tau in zip(self.model_.spec.arm_joints, self.model_.limits.tau_max, strict=True):
+                spec.joint(f"{arm}/{name}").armature = ARMATURE
+                spec.add_actuator(name=f"{arm}/{name}", target=f"{arm}/{name}",
+                                  trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                                  gaintype=mujoco.mjtGain.mjGAIN_FIXED, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+                                  gainprm=[KP] + [0.0] * 9, biasprm=[0.0, -KP, -KV] + [0.0] * 7,
+                                  forcelimited=True, forcerange=[-float(tau), float(tau)])
+            world.set_holder(arm, f"{arm}/tcp")
+
+    def bind(self) -> None:
+        """Resolve addresses once the world is compiled, and put the arms at ``q0``."""
+        m, d = self.world.model, self.world.data
+        joints = self.model_.spec.arm_joints
+        self._qadr = {a: np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{a}/{n}")]
+                                   for n in joints]) for a in ARMS}
+        self._vadr = {a: np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{a}/{n}")]
+                                   for n in joints]) for a in ARMS}
+        self._act = {a: np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{a}/{n}") for n in joints])
+                     for a in ARMS}
+        self._tcp = {a: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}/tcp") for a in ARMS}
+        self._ft = {a: (int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{a}/ft_force")]),
+                        int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{a}/ft_torque")]))
+                    for a in ARMS}
+        self._geom_arm = np.full(m.ngeom, "", dtype=object)
+        for g in range(m.ngeom):
+            for a in ARMS:
+                if m.geom_contype[g] == ARM_BITS[a][0] and m.geom_conaffinity[g] == ARM_BITS[a][1]:
+                    self._geom_arm[g] = a
+        for a in ARMS:
+            d.qpos[self._qadr[a]] = self.q0[a]
+            d.qvel[self._vadr[a]] = 0.0
+        mujoco.mj_forward(m, d)
+        self._qdd = np.zeros(m.nv)
+        self._tau_ff = np.zeros(m.nv)
+        self._dq_cmd: dict[str, np.ndarray] = {}
+        self.apply({a: (self.q0[a], np.zeros(len(joints))) for a in ARMS})
+
+    def T_world_tcp(self, hand: str) -> np.ndarray:
+        d, b = self.world.data, self._tcp[hand]
+        T = np.eye(4)
+        T[:3, :3] = d.xmat[b].reshape(3, 3)
+        T[:3, 3] = d.xpos[b]
+        return T
+
+    def holder(self, hand: str) -> tuple[int, int]:
+        return self._tcp[hand], -1
+
+    def apply(self, command: dict) -> None:
+        """``command``: ``{arm: (q, dq)}`` joint targets (rad, rad/s)."""
+        m, d = self.world.model, self.world.data
+        self._qdd[:] = 0.0
+        for arm, (q, dq) in command.items():
+            dq = np.asarray(dq, dtype=float)
+            d.ctrl[self._act[arm]] = np.asarray(q) + (KV / KP) * dq
+            self._qdd[self._vadr[arm]] = (dq - self._dq_cmd.get(arm, dq)) / self.world.time_step
+            self._dq_cmd[arm] = dq
+        mujoco.mj_mulM(m, d, self._tau_ff, self._qdd)  # M(q) qdd*: the arms' rows only (no inertia couples them)
+        for arm in command:
+            v = self._vadr[arm]
+            d.qfrc_applied[v] = d.qfrc_bias[v] + self._tau_ff[v]
+
+    def arm_contact(self) -> tuple[float, list[str]]:
+        """Total normal force (N) the two arms press on each other after the last step, and the touching links."""
+        m, d = self.world.model, self.world.data
+        total, links = 0.0, set()
+        force = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            a1, a2 = self._geom_arm[c.geom1], self._geom_arm[c.geom2]
+            if {a1, a2} != {"left", "right"}:
+                continue
+            mujoco.mj_contactForce(m, d, i, force)
+            total += float(force[0])
+            for g in (c.geom1, c.geom2):
+                links.add(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]))
+        return total, sorted(links)
+
+    def robot_readings(self):
+        d = self.world.data
+        out = {}
+        for a in ARMS:
+            f, t = self._ft[a]
+            # MuJoCo's sensor: the force the flange applies to the handle subtree; the tool puts its opposite on it.
+            ft = -np.concatenate([d.sensordata[f:f + 3], d.sensordata[t:t + 3]])
+            out[a] = (d.qpos[self._qadr[a]].copy(), d.qvel[self._vadr[a]].copy(),
+                      d.actuator_force[self._act[a]] + d.qfrc_applied[self._vadr[a]], ft)
+        return out
+
+
+class MujocoTeleoperatedFrankaPair(MujocoFrankaPair):
+    """The pair commanded by TCP poses (``{arm: T_world_tcp}``): warm-started IK each step (as
+    :class:`~tacumi_transfer.sim.franka.TeleoperatedFrankaPair`)."""
+
+    def __init__(self, T_world_base: dict[str, np.ndarray], start: dict[str, np.ndarray], robot: str = "panda") -> None:
+        model = load_robot(robot)
+        self.ik = IkSolver(model)
+        self.T_base_world = {a: np.linalg.inv(T) for a, T in T_world_base.items()}
+        q0 = {a: self.ik.solve(self.T_base_world[a] @ start[a], model.q_home)[0] for a in ARMS}
+        super().__init__(T_world_base, q0, robot)
+        self.q_cmd = dict(q0)
+
+    def apply(self, command: dict) -> None:
+        if not command or isinstance(next(iter(command.values())), tuple):
+            super().apply(command)
+            return
+        dt = self.world.time_step
+        targets = {}
+        for a in ARMS:
+            q = self.ik.solve(self.T_base_world[a] @ command[a], self.q_cmd[a])[0]
+            targets[a] = (q, (q - self.q_cmd[a]) / dt)
+            self.q_cmd[a] = q
+        super().apply(targets)
+
