@@ -49,6 +49,12 @@ from .board import BoardLayout
 from .scene import CABLE_COLOR, Grasp
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the package sets it on import too: mujoco reads it on its first import
+# torchvision imported after mujoco has rendered through Mesa's EGL segfaults inside its own import (measured: exit 139
+# when the demo's segmenter stage followed a MuJoCo replay in one process; torch alone first did not help); both
+# imported before mujoco, both work. They are core dependencies; the cost is their import time, once.
+import torch  # noqa: E402, F401
+import torchvision  # noqa: E402, F401
+
 mujoco = require("mujoco", "mujoco", purpose="the MuJoCo engine (--engine mujoco)")
 
 CABLE_GROUP = 1
