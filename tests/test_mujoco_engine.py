@@ -228,3 +228,16 @@ def test_an_unstable_mujoco_simulation_is_refused_not_reset(layout, tmp_path, mo
         with pytest.raises(InputError, match="went unstable"):
             world.cable.step()
     assert not list(tmp_path.iterdir())  # and no MUJOCO_LOG.TXT left in the working directory
+
+
+def test_the_mujoco_teleoperated_pair_holds_its_commanded_tcp_poses(layout):
+    from tacumi_transfer.sim.engines import teleoperated_franka_pair
+    from tacumi_transfer.sim.script import home_tcp_poses
+
+    start = home_tcp_poses()
+    body = teleoperated_franka_pair("mujoco", load_placement(), start)
+    with TaskWorld(layout, body, engine="mujoco") as world:
+        for _ in range(100):
+            world.step(start)
+        for arm, T in start.items():
+            assert np.linalg.norm(world.T_world_tcp(arm)[:3, 3] - T[:3, 3]) < 1e-4

@@ -173,24 +173,35 @@ class FrankaPair(Embodiment):
         return out
 
 
-class TeleoperatedFrankaPair(FrankaPair):
-    """The pair commanded by TCP poses (``{arm: T_world_tcp}``), as a haptic teleoperation
-    system does: warm-started IK (the mapping's solver) to joint targets each step, with the
-    finite-difference velocity as feed-forward."""
+class PoseCommand:
+    """TCP poses ``{arm: T_world_tcp}`` to joint targets, as a haptic teleoperation system does:
+    warm-started IK (the mapping's solver) each step, with the finite-difference velocity as
+    feed-forward. One per teleoperated pair, whichever engine runs it."""
 
     def __init__(self, T_world_base: dict[str, np.ndarray], start: dict[str, np.ndarray], robot: str = "panda") -> None:
         model = load_robot(robot)
         self.ik = IkSolver(model)
         self.T_base_world = {a: np.linalg.inv(T) for a, T in T_world_base.items()}
-        q0 = {a: self.ik.solve(self.T_base_world[a] @ start[a], model.q_home)[0] for a in ARMS}
-        super().__init__(T_world_base, q0, robot)
-        self.q_cmd = dict(q0)
+        self.q0 = {a: self.ik.solve(self.T_base_world[a] @ start[a], model.q_home)[0] for a in ARMS}
+        """The joints at the start poses."""
+        self.q_cmd = dict(self.q0)
 
-    def apply(self, command: dict[str, np.ndarray]) -> None:
-        dt = self.world.time_step
-        targets = {}
+    def targets(self, command: dict[str, np.ndarray], dt: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """``{arm: (q, dq)}`` for the next step of ``dt`` seconds."""
+        out = {}
         for a in ARMS:
             q = self.ik.solve(self.T_base_world[a] @ command[a], self.q_cmd[a])[0]
-            targets[a] = (q, (q - self.q_cmd[a]) / dt)
+            out[a] = (q, (q - self.q_cmd[a]) / dt)
             self.q_cmd[a] = q
-        super().apply(targets)
+        return out
+
+
+class TeleoperatedFrankaPair(FrankaPair):
+    """The pair commanded by TCP poses (``{arm: T_world_tcp}``) through a :class:`PoseCommand`."""
+
+    def __init__(self, T_world_base: dict[str, np.ndarray], start: dict[str, np.ndarray], robot: str = "panda") -> None:
+        self.pose = PoseCommand(T_world_base, start, robot)
+        super().__init__(T_world_base, self.pose.q0, robot)
+
+    def apply(self, command: dict[str, np.ndarray]) -> None:
+        super().apply(self.pose.targets(command, self.world.time_step))

@@ -38,10 +38,11 @@ import numpy as np
 import pinocchio as pin
 
 from ..conventions import HANDS
-from ..robots import IkSolver, load_robot
+from ..robots import load_robot
 from ..robots.urdf import build_robot_urdf
 from ..transforms import quat_wxyz_from_rotation
 from .embodiment import Embodiment
+from .franka import PoseCommand
 from .mujoco_scene import MujocoCableWorld, mujoco
 
 ARMS = HANDS
@@ -240,26 +241,15 @@ class MujocoFrankaPair(Embodiment):
 
 
 class MujocoTeleoperatedFrankaPair(MujocoFrankaPair):
-    """The pair commanded by TCP poses (``{arm: T_world_tcp}``): warm-started IK each step (as
-    :class:`~tacumi_transfer.sim.franka.TeleoperatedFrankaPair`)."""
+    """The pair commanded by TCP poses (``{arm: T_world_tcp}``) through a
+    :class:`~tacumi_transfer.sim.franka.PoseCommand`, as PyBullet's teleoperated pair."""
 
     def __init__(self, T_world_base: dict[str, np.ndarray], start: dict[str, np.ndarray], robot: str = "panda") -> None:
-        model = load_robot(robot)
-        self.ik = IkSolver(model)
-        self.T_base_world = {a: np.linalg.inv(T) for a, T in T_world_base.items()}
-        q0 = {a: self.ik.solve(self.T_base_world[a] @ start[a], model.q_home)[0] for a in ARMS}
-        super().__init__(T_world_base, q0, robot)
-        self.q_cmd = dict(q0)
+        self.pose = PoseCommand(T_world_base, start, robot)
+        super().__init__(T_world_base, self.pose.q0, robot)
 
     def apply(self, command: dict) -> None:
-        if not command or isinstance(next(iter(command.values())), tuple):
-            super().apply(command)
+        if command and isinstance(next(iter(command.values())), tuple):
+            super().apply(command)  # joint targets (bind's hold at q0)
             return
-        dt = self.world.time_step
-        targets = {}
-        for a in ARMS:
-            q = self.ik.solve(self.T_base_world[a] @ command[a], self.q_cmd[a])[0]
-            targets[a] = (q, (q - self.q_cmd[a]) / dt)
-            self.q_cmd[a] = q
-        super().apply(targets)
-
+        super().apply(self.pose.targets(command, self.world.time_step))

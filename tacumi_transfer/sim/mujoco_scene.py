@@ -46,7 +46,7 @@ from .._extras import require
 from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
 from ..errors import InputError
 from .board import BoardLayout
-from .scene import CABLE_COLOR, Grasp
+from .scene import CABLE_COLOR, Grasp, nearest_polyline_point
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the package sets it on import too: mujoco reads it on its first import
 # torchvision imported after mujoco has rendered through Mesa's EGL segfaults inside its own import (measured: exit 139
@@ -241,13 +241,7 @@ class MujocoCableWorld:
         return link, (s - link * L) / L
 
     def nearest_cable_point(self, point: np.ndarray) -> tuple[int, float, float]:
-        pts = self.cable_points()
-        a, b = pts[:-1], pts[1:]
-        ab = b - a
-        frac = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
-        dist = np.linalg.norm(a + frac[:, None] * ab - point, axis=1)
-        link = int(np.argmin(dist))
-        return link, float(frac[link]), float(dist[link])
+        return nearest_polyline_point(self.cable_points(), point)
 
     def body_pose(self, name: str) -> np.ndarray:
         """4x4 world pose of body ``name``'s frame."""

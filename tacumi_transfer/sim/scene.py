@@ -49,6 +49,17 @@ class Grasp:
     """Physics steps until the points reach ``target_tcp``."""
 
 
+def nearest_polyline_point(points: np.ndarray, point: np.ndarray) -> tuple[int, float, float]:
+    """``(segment, fraction, distance m)`` of the point of the polyline ``points`` ``(n + 1, 3)`` closest to
+    ``point``: segment ``j`` (= cable link ``j``) from ``points[j]`` to ``points[j + 1]``."""
+    a, b = points[:-1], points[1:]
+    ab = b - a
+    frac = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    dist = np.linalg.norm(a + frac[:, None] * ab - point, axis=1)
+    link = int(np.argmin(dist))
+    return link, float(frac[link]), float(dist[link])
+
+
 class CableWorld:
     """One PyBullet client holding the board, clips and cable (see module docstring)."""
 
@@ -238,13 +249,7 @@ class CableWorld:
 
     def nearest_cable_point(self, point: np.ndarray) -> tuple[int, float, float]:
         """``(link, fraction, distance m)`` of the cable point closest to ``point`` (world)."""
-        pts = self.cable_points()
-        a, b = pts[:-1], pts[1:]
-        ab = b - a
-        frac = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
-        dist = np.linalg.norm(a + frac[:, None] * ab - point, axis=1)
-        link = int(np.argmin(dist))
-        return link, float(frac[link]), float(dist[link])
+        return nearest_polyline_point(self.cable_points(), point)
 
     def move_grasp(self, name: str, T_world_tcp: np.ndarray) -> None:
         """Carry the held points with the hand's TCP for the next step (world-held grasps only)."""
