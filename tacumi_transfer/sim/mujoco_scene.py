@@ -49,12 +49,6 @@ from .board import BoardLayout
 from .scene import CABLE_COLOR, Grasp, nearest_polyline_point
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the package sets it on import too: mujoco reads it on its first import
-# torchvision imported after mujoco has rendered through Mesa's EGL segfaults inside its own import (measured: exit 139
-# when the demo's segmenter stage followed a MuJoCo replay in one process; torch alone first did not help); both
-# imported before mujoco, both work. They are core dependencies; the cost is their import time, once.
-import torch  # noqa: E402, F401
-import torchvision  # noqa: E402, F401
-
 mujoco = require("mujoco", "mujoco", purpose="the MuJoCo engine (--engine mujoco)")
 
 CABLE_GROUP = 1
@@ -363,6 +357,10 @@ class MujocoCableWorld:
         """RGB ``(height, width, 3)`` uint8 from MuJoCo's renderer (EGL off screen), through the camera whose
         OpenGL ``view`` matrix is given (the projection's field of view is read from ``projection``)."""
         if self._renderer is None or (self._renderer.width, self._renderer.height) != (width, height):
+            # torchvision imported after Mesa's EGL context exists segfaults inside its own import (exit 139: the
+            # demo's segmenter stage after a MuJoCo render); imported before the first context, both work. Here, not
+            # at module import: a run without the camera does not pay its 2-5 s.
+            import torchvision  # noqa: F401
             try:
                 self._renderer = mujoco.Renderer(self.model, height, width)
             except (mujoco.FatalError, RuntimeError, ImportError) as exc:
