@@ -27,8 +27,6 @@ import numpy as np
 from tqdm import tqdm
 
 from ._atomic import folder_lock
-from .conventions import ENGINES
-from .errors import InputError
 from .jsonio import to_jsonable
 from .pipeline import (
     CalibrateStage,
@@ -41,6 +39,7 @@ from .pipeline import (
     SynthStage,
     Workspace,
 )
+from .sim.engines import check_engine
 from .transforms import transform_errors
 
 
@@ -78,10 +77,9 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
     ``grid``: the segmentation stage trains the seed paper's six modality sets (not only "all four") for each
     of the size's paper architectures, so the report carries the whole of Tables I and II.
     """
+    engine = check_engine(engine)  # before the workspace exists: a refused demo leaves no folder
     ws = Workspace(Path(out))
     with folder_lock(ws.root):  # a second demo into the same folder is refused, not interleaved
-        if engine not in ENGINES:
-            raise InputError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
         return _run_demo(ws, seed, full, workers, grid, engine)
 
 

@@ -26,7 +26,6 @@ from ..conventions import (
     DEFAULT_PHYSICS_RATE_HZ,
     DEFAULT_SMOOTH_HZ,
     DEFAULT_SOLVER_ITERATIONS,
-    ENGINES,
     HANDS,
 )
 from ..episode.io import EpisodeSource, source_name
@@ -190,9 +189,9 @@ class SynthStage:
             files = write_calibration_sessions(Path(self.out), seed=self.seed, n_pairs=self.pairs)
             return SynthReport(self, {k: str(v) for k, v in files.items()}, time.perf_counter() - t0)
         from ..sim.dataset import write_dataset
+        from ..sim.engines import check_engine
 
-        if self.engine not in ENGINES:
-            raise InputError(f"--engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        check_engine(self.engine)
         manifest = write_dataset(Path(self.out), self.domain, episodes=self.episodes, seed=self.seed,
                                  camera=self.camera, workers=self.workers, progress=progress, engine=self.engine,
                                  val_episodes=self.val_episodes, test_episodes=self.test_episodes)

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS, ENGINES, EVENT_CLASSES, TRIGGER_EVENTS
+from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS, EVENT_CLASSES, TRIGGER_EVENTS
 from ..conventions import HANDS as ARMS
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name, write_episode
@@ -48,7 +48,7 @@ from ..episode.stages import (
 from ..errors import InputError
 from ..robots import load_robot
 from ..sim.board import BoardLayout, layout_from_dict
-from ..sim.engines import franka_pair
+from ..sim.engines import check_engine, franka_pair
 from ..sim.recorder import RecorderConfig, SensorRecorder
 from ..sim.sensors import CameraModel, TactileModel
 from ..sim.world import TaskRules, TaskWorld
@@ -88,8 +88,7 @@ class ReplayConfig:
     """The physics engine (:mod:`tacumi_transfer.sim.engines`): ``pybullet`` or ``mujoco`` (extra ``[mujoco]``)."""
 
     def __post_init__(self) -> None:
-        if self.engine not in ENGINES:
-            raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        check_engine(self.engine)
         if not (np.isfinite(self.physics_rate_hz) and 30.0 <= self.physics_rate_hz <= 10000.0):
             raise InputError(f"physics rate must lie within 30-10000 Hz, got {self.physics_rate_hz:g}")
         if not 1 <= self.solver_iterations <= 1000:

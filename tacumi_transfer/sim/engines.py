@@ -13,15 +13,16 @@ from typing import Literal
 import numpy as np
 
 from ..conventions import ENGINES
+from ..errors import InputError
 from .embodiment import Embodiment
 
 Engine = Literal["pybullet", "mujoco"]
 
 
 def check_engine(engine: str) -> Engine:
-    """``engine`` if it is known (a ``ValueError`` naming the choices otherwise)."""
+    """``engine`` if it is known (a one-line :class:`InputError` naming the choices otherwise)."""
     if engine not in ENGINES:
-        raise ValueError(f"unknown physics engine {engine!r} (one of: {', '.join(ENGINES)})")
+        raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     return engine  # type: ignore[return-value]
 
 
