@@ -39,7 +39,7 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from tacumi_transfer.sim.board import sample_board_layout
+from tacumi_transfer.sim.board import BOARD_CENTER, BOARD_HALF_EXTENTS, sample_board_layout
 from tacumi_transfer.sim.scene import CableWorld
 
 LAYOUT = sample_board_layout(np.random.default_rng(0))
@@ -64,8 +64,8 @@ def _client(iterations: int):
     bc.setGravity(0, 0, -9.81)
     bc.setTimeStep(1 / 240)
     bc.setPhysicsEngineParameter(numSolverIterations=iterations, deterministicOverlappingPairs=1)
-    board = bc.createMultiBody(0, bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.5, 0.25, 0.01]), -1,
-                               basePosition=[0.4, 0, -0.01])
+    board = bc.createMultiBody(0, bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(BOARD_HALF_EXTENTS)), -1,
+                               basePosition=list(BOARD_CENTER))
     bc.changeDynamics(board, -1, lateralFriction=0.4)
     return bc
 

@@ -11,6 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+BOARD_HALF_EXTENTS = (0.5, 0.25, 0.01)
+"""The board's box (m, half extents); its top face is the world's z = 0."""
+BOARD_CENTER = (0.4, 0.0, -0.01)
+
 
 @dataclass(frozen=True)
 class ClipPose:
@@ -44,6 +48,23 @@ class BoardLayout:
     @property
     def link_length(self) -> float:
         return self.cable_length / self.n_links
+
+    def clip_boxes(self) -> tuple[tuple[list[float], list[float]], ...]:
+        """A clip's three boxes, ``(half extents, centre)`` in the clip's frame (m): the base under the slot,
+        then the two posts either side of a slot four cable radii wide."""
+        along, across, height = self.clip_size
+        gap = 4 * self.cable_radius
+        post = [along / 2, (across - gap) / 4, height / 2]
+        base = [along / 2, across / 2, (self.slot_height - self.cable_radius) / 2]
+        offset_y = gap / 2 + post[1]
+        return (base, [0, 0, base[2]]), (post, [0, offset_y, post[2]]), (post, [0, -offset_y, post[2]])
+
+    def link_at_arclength(self, s: float) -> tuple[int, float]:
+        """(link index, fraction along it) of arclength ``s`` (m) from the anchor, clipped to the cable."""
+        L = self.link_length
+        s = float(np.clip(s, 0.0, self.cable_length - 1e-6))
+        link = int(s // L)
+        return link, (s - link * L) / L
 
     def route(self) -> np.ndarray:
         """Polyline of the mounted cable: anchor, then each clip's slot point."""

@@ -186,7 +186,7 @@ class MujocoFrankaPair(Embodiment):
         self._qdd = np.zeros(m.nv)
         self._tau_ff = np.zeros(m.nv)
         self._dq_cmd: dict[str, np.ndarray] = {}
-        self.apply({a: (self.q0[a], np.zeros(len(joints))) for a in ARMS})
+        self._drive({a: (self.q0[a], np.zeros(len(joints))) for a in ARMS})
 
     def T_world_tcp(self, hand: str) -> np.ndarray:
         d, b = self.world.data, self._tcp[hand]
@@ -200,6 +200,9 @@ class MujocoFrankaPair(Embodiment):
 
     def apply(self, command: dict) -> None:
         """``command``: ``{arm: (q, dq)}`` joint targets (rad, rad/s)."""
+        self._drive(command)
+
+    def _drive(self, command: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
         m, d = self.world.model, self.world.data
         self._qdd[:] = 0.0
         for arm, (q, dq) in command.items():
@@ -249,7 +252,5 @@ class MujocoTeleoperatedFrankaPair(MujocoFrankaPair):
         super().__init__(T_world_base, self.pose.q0, robot)
 
     def apply(self, command: dict) -> None:
-        if command and isinstance(next(iter(command.values())), tuple):
-            super().apply(command)  # joint targets (bind's hold at q0)
-            return
-        super().apply(self.pose.targets(command, self.world.time_step))
+        """``command``: ``{arm: T_world_tcp}``."""
+        self._drive(self.pose.targets(command, self.world.time_step))

@@ -45,7 +45,7 @@ import numpy as np
 from .._extras import require
 from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
 from ..errors import InputError
-from .board import BoardLayout
+from .board import BOARD_CENTER, BOARD_HALF_EXTENTS, BoardLayout
 from .scene import CABLE_COLOR, Grasp, nearest_polyline_point
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the package sets it on import too: mujoco reads it on its first import
@@ -83,8 +83,6 @@ class _Slots:
 
 class MujocoCableWorld:
     """The MuJoCo board, clips and cable (see module docstring); same surface as ``CableWorld``."""
-
-    engine = "mujoco"
 
     def __init__(self, layout: BoardLayout, *, time_step: float = 1.0 / DEFAULT_PHYSICS_RATE_HZ,
                  pad_span: float = 0.016, solver_iterations: int = DEFAULT_SOLVER_ITERATIONS,
@@ -131,18 +129,14 @@ class MujocoCableWorld:
         spec.visual.global_.offheight = 480
         world = spec.worldbody
         world.add_light(pos=[0.4, -0.3, 1.5], dir=[0, 0.2, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
-        world.add_geom(name="board", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5, 0.25, 0.01], pos=[0.4, 0.0, -0.01],
+        world.add_geom(name="board", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(BOARD_HALF_EXTENTS),
+                       pos=list(BOARD_CENTER),
                        rgba=[0.82, 0.75, 0.6, 1], contype=BOARD_GROUP, conaffinity=CABLE_GROUP,
                        friction=[CABLE_FRICTION, 0.005, 0.0001])
-        along, across, height = lay.clip_size
-        gap = 4 * lay.cable_radius
-        post = [along / 2, (across - gap) / 4, height / 2]
-        base = [along / 2, across / 2, (lay.slot_height - lay.cable_radius) / 2]
-        offset_y = gap / 2 + post[1]
         for k, clip in enumerate(lay.clips):
             body = world.add_body(name=f"clip{k}", pos=[clip.x, clip.y, 0.0],
                                   quat=[np.cos(clip.yaw / 2), 0, 0, np.sin(clip.yaw / 2)])
-            for size, pos in ((base, [0, 0, base[2]]), (post, [0, offset_y, post[2]]), (post, [0, -offset_y, post[2]])):
+            for size, pos in lay.clip_boxes():
                 body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos, rgba=[0.2, 0.2, 0.2, 1],
                               contype=0, conaffinity=0)
         n, L, r = lay.n_links, lay.link_length, lay.cable_radius
@@ -229,21 +223,10 @@ class MujocoCableWorld:
         return self.data.xmat[self._cable_bodies[link]].reshape(3, 3)[:, 0].copy()
 
     def link_at_arclength(self, s: float) -> tuple[int, float]:
-        L = self.layout.link_length
-        s = float(np.clip(s, 0.0, self.layout.cable_length - 1e-6))
-        link = int(s // L)
-        return link, (s - link * L) / L
+        return self.layout.link_at_arclength(s)
 
     def nearest_cable_point(self, point: np.ndarray) -> tuple[int, float, float]:
         return nearest_polyline_point(self.cable_points(), point)
-
-    def body_pose(self, name: str) -> np.ndarray:
-        """4x4 world pose of body ``name``'s frame."""
-        b = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
-        T = np.eye(4)
-        T[:3, :3] = self.data.xmat[b].reshape(3, 3)
-        T[:3, 3] = self.data.xpos[b]
-        return T
 
     # --- grasps and clips ---------------------------------------------------------------------
 
@@ -265,18 +248,14 @@ class MujocoCableWorld:
             self._activate(int(eq), link, float(f), p_tcp)
             points_tcp.append(p_tcp)
         grasp = Grasp((int(ids[0]), int(ids[1])), link, np.array(points_tcp), float(fraction), True)
-        grasp.fractions = fractions  # type: ignore[attr-defined]
         if center_steps > 0:
-            grasp.target_tcp = grasp.points_tcp - [grasp.points_tcp[:, 0].mean(), 0.0, 0.0]
-            grasp.steps_left = int(center_steps)
+            grasp.start_centering(center_steps)
         self.grasps[name] = grasp
 
     def close_jaws(self) -> None:
         for grasp in self.grasps.values():
-            if grasp.steps_left <= 0 or grasp.target_tcp is None:
+            if not grasp.close_step():
                 continue
-            grasp.points_tcp = grasp.points_tcp + (grasp.target_tcp - grasp.points_tcp) / grasp.steps_left
-            grasp.steps_left -= 1
             for eq, p_tcp in zip(grasp.constraints, grasp.points_tcp, strict=True):
                 self.model.eq_data[eq, 3:6] = p_tcp
 

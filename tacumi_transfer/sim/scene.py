@@ -21,7 +21,7 @@ import numpy as np
 
 from ..conventions import DEFAULT_PHYSICS_RATE_HZ, DEFAULT_SOLVER_ITERATIONS
 from ..transforms import quat_xyzw_from_rotation
-from .board import BoardLayout
+from .board import BOARD_CENTER, BOARD_HALF_EXTENTS, BoardLayout
 from .quiet import quiet_stdout
 
 with quiet_stdout():
@@ -47,6 +47,21 @@ class Grasp:
     """(2, 3) where the closing jaw brings the held points (TCP frame); None: they stay where they were caught."""
     steps_left: int = 0
     """Physics steps until the points reach ``target_tcp``."""
+
+    def start_centering(self, steps: int) -> None:
+        """The closing pads push the held segment as a whole across the jaw (along the TCP's x) until it is
+        centred between them, over ``steps`` physics steps; along y and z it stays where it was caught."""
+        self.target_tcp = self.points_tcp - [self.points_tcp[:, 0].mean(), 0.0, 0.0]
+        self.steps_left = int(steps)
+
+    def close_step(self) -> bool:
+        """One physics step of the closing jaw: the held points move a step towards ``target_tcp``; False once
+        there (nothing moved)."""
+        if self.steps_left <= 0 or self.target_tcp is None:
+            return False
+        self.points_tcp = self.points_tcp + (self.target_tcp - self.points_tcp) / self.steps_left
+        self.steps_left -= 1
+        return True
 
 
 def nearest_polyline_point(points: np.ndarray, point: np.ndarray) -> tuple[int, float, float]:
@@ -97,21 +112,16 @@ class CableWorld:
 
     def _make_board(self) -> int:
         bc = self.bc
-        half = [0.5, 0.25, 0.01]
+        half = list(BOARD_HALF_EXTENTS)
         col = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
         vis = bc.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[0.82, 0.75, 0.6, 1])
-        body = bc.createMultiBody(0, col, vis, basePosition=[0.4, 0.0, -0.01])
+        body = bc.createMultiBody(0, col, vis, basePosition=list(BOARD_CENTER))
         bc.changeDynamics(body, -1, lateralFriction=0.4)
         return body
 
     def _make_clip(self, clip) -> int:
         bc = self.bc
-        along, across, height = self.layout.clip_size
-        gap = 4 * self.layout.cable_radius
-        post = [along / 2, (across - gap) / 4, height / 2]
-        base = [along / 2, across / 2, (self.layout.slot_height - self.layout.cable_radius) / 2]
-        offset_y = gap / 2 + post[1]
-        shapes = [(base, [0, 0, base[2]]), (post, [0, offset_y, post[2]]), (post, [0, -offset_y, post[2]])]
+        shapes = self.layout.clip_boxes()
         cols = [bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=h) for h, _ in shapes]
         viss = [bc.createVisualShape(pybullet.GEOM_BOX, halfExtents=h, rgbaColor=[0.2, 0.2, 0.2, 1]) for h, _ in shapes]
         quat = bc.getQuaternionFromEuler([0, 0, clip.yaw])
@@ -190,10 +200,7 @@ class CableWorld:
 
     def link_at_arclength(self, s: float) -> tuple[int, float]:
         """(link index, fraction along it) of arclength ``s`` from the anchor."""
-        L = self.layout.link_length
-        s = float(np.clip(s, 0.0, self.layout.cable_length - 1e-6))
-        link = int(s // L)
-        return link, (s - link * L) / L
+        return self.layout.link_at_arclength(s)
 
     # --- grasps and clips ---------------------------------------------------------------------
 
@@ -232,18 +239,14 @@ class CableWorld:
             points_tcp.append(p_tcp)
         grasp = Grasp(tuple(cids), link, np.array(points_tcp), float(fraction), holder is not None)
         if center_steps > 0 and holder is not None:
-            # The pads push the held segment as a whole across the jaw until it is centred between them.
-            grasp.target_tcp = grasp.points_tcp - [grasp.points_tcp[:, 0].mean(), 0.0, 0.0]
-            grasp.steps_left = int(center_steps)
+            grasp.start_centering(center_steps)
         self.grasps[name] = grasp
 
     def close_jaws(self) -> None:
         """One step of every closing jaw: its held points move a step towards the jaw's centre plane."""
         for grasp in self.grasps.values():
-            if grasp.steps_left <= 0:
+            if not grasp.close_step():
                 continue
-            grasp.points_tcp = grasp.points_tcp + (grasp.target_tcp - grasp.points_tcp) / grasp.steps_left
-            grasp.steps_left -= 1
             for cid, p_tcp in zip(grasp.constraints, grasp.points_tcp, strict=True):
                 self.bc.changeConstraint(cid, jointChildPivot=p_tcp.tolist(), maxForce=self.grasp_max_force)
 

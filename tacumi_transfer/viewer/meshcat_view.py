@@ -28,6 +28,7 @@ from ..episode.io import EpisodeFile, EpisodeSource, open_source, source_name
 from ..episode.stages import base_poses
 from ..errors import InputError
 from ..robots import DEFAULT_ROBOT
+from ..sim.board import BOARD_CENTER, BOARD_HALF_EXTENTS
 from ..transforms import homogeneous, matrix_from_xyzquat
 
 ARMS = HANDS
@@ -141,8 +142,8 @@ class ReplayViewer:
         import meshcat.geometry as g
 
         vis = self.vis
-        vis["board"].set_object(g.Box([1.0, 0.5, 0.02]), g.MeshLambertMaterial(color=0xD1BF99))
-        vis["board"].set_transform(_translation([0.4, 0.0, -0.01]))
+        vis["board"].set_object(g.Box([2 * h for h in BOARD_HALF_EXTENTS]), g.MeshLambertMaterial(color=0xD1BF99))
+        vis["board"].set_transform(_translation(list(BOARD_CENTER)))
         scene = self.data.scene or {}
         for k, clip in enumerate(scene.get("clips", [])):
             vis[f"clips/{k}"].set_object(g.Box([0.02, 0.03, 0.035]), g.MeshLambertMaterial(color=0x333333))
