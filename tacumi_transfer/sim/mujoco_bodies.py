@@ -174,11 +174,10 @@ class MujocoFrankaPair(Embodiment):
         self._ft = {a: (int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{a}/ft_force")]),
                         int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{a}/ft_torque")]))
                     for a in ARMS}
-        self._geom_arm = np.full(m.ngeom, "", dtype=object)
-        for g in range(m.ngeom):
-            for a in ARMS:
-                if m.geom_contype[g] == ARM_BITS[a][0] and m.geom_conaffinity[g] == ARM_BITS[a][1]:
-                    self._geom_arm[g] = a
+        self._geom_arm = np.zeros(m.ngeom, dtype=np.int8)
+        """Per geom: 1 on the left arm, 2 on the right, 0 elsewhere."""
+        for k, a in enumerate(ARMS, start=1):
+            self._geom_arm[(m.geom_contype == ARM_BITS[a][0]) & (m.geom_conaffinity == ARM_BITS[a][1])] = k
         for a in ARMS:
             d.qpos[self._qadr[a]] = self.q0[a]
             d.qvel[self._vadr[a]] = 0.0
@@ -219,15 +218,16 @@ class MujocoFrankaPair(Embodiment):
         """Total normal force (N) the two arms press on each other after the last step, and the touching links."""
         m, d = self.world.model, self.world.data
         total, links = 0.0, set()
+        if d.ncon == 0:
+            return total, []
+        # Vectorised over the step's contacts (mostly the cable's on the board): a Python loop over them cost 78 us.
+        geom1, geom2 = d.contact.geom1, d.contact.geom2
+        between = np.flatnonzero(self._geom_arm[geom1] * self._geom_arm[geom2] == 2)  # one left, one right
         force = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            a1, a2 = self._geom_arm[c.geom1], self._geom_arm[c.geom2]
-            if {a1, a2} != {"left", "right"}:
-                continue
-            mujoco.mj_contactForce(m, d, i, force)
+        for i in between:
+            mujoco.mj_contactForce(m, d, int(i), force)
             total += float(force[0])
-            for g in (c.geom1, c.geom2):
+            for g in (geom1[i], geom2[i]):
                 links.add(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]))
         return total, sorted(links)
 
