@@ -87,3 +87,23 @@ def one_clip_demo(path: Path, seed: int) -> Path:
 
     layout = sample_board_layout(np.random.default_rng(seed), LayoutRanges(clips=1))
     return write_episode(path, generate_handheld_episode(seed, HandheldConfig(render_camera=False), layout))
+
+
+def held_cable_wrench_two_ways(log, arm_model, T_world_base: np.ndarray, grasp_wrench, dt: float,
+                               last: int = 120) -> tuple[np.ndarray, np.ndarray]:
+    """Two independent readings of the wrench a held cable puts on the right arm's tool over the log's ``last``
+    steps, both in {R} (``(last, 6)`` each): the wrist F/T after tare (``external_wrench_robot``) and minus the
+    grasp constraints' wrench (``grasp_wrench``: world axes, about the TCP, aligned with the log's end)."""
+    from tacumi_transfer.replay import external_wrench_robot
+    from tacumi_transfer.transforms import homogeneous
+    from tacumi_transfer.wrench import map_wrench
+
+    q_log = log.arrays("q", "right")
+    T_world_R = np.stack([T_world_base @ arm_model.fk(q, arm_model.flange_id) for q in q_log])
+    external = external_wrench_robot(log.arrays("ft_wrench", "right"), T_world_R, dt)
+    T_world_tcp = np.stack([T_world_base @ arm_model.fk(q) for q in q_log])
+    n, offset = len(q_log), len(q_log) - len(grasp_wrench)
+    # The grasp wrench is the hand's pull on the cable (world axes, about the TCP); the tool feels minus that.
+    T_R_tcp_point = [np.linalg.inv(T_world_R[i]) @ homogeneous(np.eye(3), T_world_tcp[i][:3, 3]) for i in range(n)]
+    cable_on_tool = np.stack([map_wrench(T_R_tcp_point[i], -grasp_wrench[i - offset]) for i in range(n - last, n)])
+    return external[n - last:], cable_on_tool

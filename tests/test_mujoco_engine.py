@@ -14,12 +14,12 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from helpers import held_cable_wrench_two_ways  # noqa: E402
 from test_replay import _tiny_retimed  # noqa: E402  (the tests folder is on the path)
 
 from tacumi_transfer.episode import validate_episode, write_episode  # noqa: E402
 from tacumi_transfer.replay import (  # noqa: E402
     ReplayConfig,
-    external_wrench_robot,
     replay_retimed,
     robot_tool_payload,
 )
@@ -30,7 +30,6 @@ from tacumi_transfer.sim import RecorderConfig, SensorRecorder, TaskWorld  # noq
 from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout  # noqa: E402
 from tacumi_transfer.sim.engines import franka_pair, human_hands  # noqa: E402
 from tacumi_transfer.transforms import homogeneous  # noqa: E402
-from tacumi_transfer.wrench import map_wrench  # noqa: E402
 
 ARM = load_robot("panda")
 Q_HOME = ARM.q_home
@@ -99,16 +98,10 @@ def test_mujoco_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the
             world.step(hold | {"right": (q_grasp + (3 * s ** 2 - 2 * s ** 3) * (q_lift - q_grasp), ZERO)})
             recorder.record()
             grasp_wrench.append(world.grasp_wrench_world("right"))
-        log = recorder.robot
-        q_log = log.arrays("q", "right")
-        T_world_R = np.stack([bases["right"] @ ARM.fk(q, ARM.flange_id) for q in q_log])
-        external = external_wrench_robot(log.arrays("ft_wrench", "right"), T_world_R, world.dt)
-        T_world_tcp = np.stack([bases["right"] @ ARM.fk(q) for q in q_log])
-        k = range(len(q_log) - 120, len(q_log))
-        T_R_tcp_point = [np.linalg.inv(T_world_R[i]) @ homogeneous(np.eye(3), T_world_tcp[i][:3, 3]) for i in k]
-        cable_on_tool = np.stack([map_wrench(T, -grasp_wrench[i - 60]) for T, i in zip(T_R_tcp_point, k, strict=True)])
+        external, cable_on_tool = held_cable_wrench_two_ways(recorder.robot, ARM, bases["right"], grasp_wrench,
+                                                             world.dt, last=120)
         assert np.linalg.norm(cable_on_tool[:, :3], axis=1).mean() > 0.1  # the lifted cable pulls down ...
-        np.testing.assert_allclose(external[list(k)].mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)
+        np.testing.assert_allclose(external.mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)
 
 
 def _lift_with_hands(engine: str, layout, rate: float = 240.0) -> tuple[np.ndarray, np.ndarray]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet
 import pytest
+from helpers import held_cable_wrench_two_ways
 from pybullet_utils import bullet_client
 
 from tacumi_transfer.episode import validate_episode, write_episode
@@ -22,8 +23,7 @@ from tacumi_transfer.robots.ik import IkSolver
 from tacumi_transfer.robots.placement import load_placement
 from tacumi_transfer.sim import FrankaPair, RecorderConfig, SensorRecorder, SimFranka, TaskWorld
 from tacumi_transfer.sim.board import layout_to_dict, sample_board_layout
-from tacumi_transfer.transforms import homogeneous
-from tacumi_transfer.wrench import map_wrench, point_force_wrench
+from tacumi_transfer.wrench import point_force_wrench
 
 Q_HOME = load_robot("panda").q_home
 
@@ -151,21 +151,10 @@ def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(
         for _ in range(240):
             step(hold | {"right": (q_lift, np.zeros(7))})
             grasp_wrench.append(world.grasp_wrench_world("right"))
-        log = recorder.robot
-        q_log = log.arrays("q", "right")
-        T_world_R = np.stack([bases["right"] @ arm.fk(q, arm.flange_id) for q in q_log])
-        external = external_wrench_robot(log.arrays("ft_wrench", "right"), T_world_R, world.dt)
-        # The grasp wrench is the hand's pull on the cable (world axes, about the TCP); the tool feels minus that.
-        T_world_tcp = np.stack([bases["right"] @ arm.fk(q) for q in q_log])
-        k = slice(-120, None)
-        cable_on_tool = np.stack(
-            [
-                map_wrench(np.linalg.inv(T_world_R[i]) @ homogeneous(np.eye(3), T_world_tcp[i][:3, 3]), -w)
-                for i, w in zip(range(len(q_log))[k], np.array(grasp_wrench)[k], strict=True)
-            ]
-        )
+        external, cable_on_tool = held_cable_wrench_two_ways(recorder.robot, arm, bases["right"], grasp_wrench,
+                                                             world.dt, last=120)
         assert np.linalg.norm(cable_on_tool[:, :3], axis=1).mean() > 0.1  # the lifted cable pulls down ...
-        assert np.allclose(external[k].mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)  # ... and reads so
+        assert np.allclose(external.mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)  # ... and reads so
 
 
 def _tiny_retimed(tmp_path, layout):
