@@ -104,6 +104,38 @@ def test_mujoco_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the
         np.testing.assert_allclose(external.mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)
 
 
+def test_mujoco_wrist_ft_tared_reads_no_contact_while_a_free_arm_swings(layout):
+    """Regression: MuJoCo's sensors see the forward pass's explicit acceleration, the implicit integrator moves
+    the joints with another, so the tared wrist kept the arm's 11-Hz servo ringing (0.13 N mean, 0.27 N p95
+    after the comparison's 4-Hz low-pass in a replay holding nothing; up to 10 N in this swing). Read by
+    inverse dynamics of each step at its mean velocity, the tared reading of this fast free swing stays within
+    0.03 N after the low-pass, 0.4 N raw where the commanded jerk jumps (the tare's differences span two steps)."""
+    from tacumi_transfer.replay import external_wrench_robot
+    from tacumi_transfer.sync.resample import zero_phase_lowpass
+
+    bases = load_placement()
+    q_to = Q_HOME + np.array([0.5, -0.4, 0.5, 0.6, -0.6, 0.5, -0.8])
+    body = franka_pair("mujoco", bases, {a: Q_HOME for a in bases})
+    with TaskWorld(layout, body, engine="mujoco") as world:
+        recorder = SensorRecorder(world, RecorderConfig(), np.random.default_rng(0))
+        n = int(0.5 / world.dt)
+        for k in range(n + 120):  # a 0.5-s minimum-jerk swing of every joint, then rest
+            s = min(k / n, 1.0)
+            q = Q_HOME + (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5) * (q_to - Q_HOME)
+            dq = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) * (q_to - Q_HOME) / 0.5 * (s < 1.0)
+            world.step({"left": (Q_HOME, ZERO), "right": (q, dq)})
+            recorder.record()
+    log = recorder.robot
+    T_world_R = np.stack([bases["right"] @ ARM.fk(q, ARM.flange_id) for q in log.arrays("q", "right")])
+    external = external_wrench_robot(log.arrays("ft_wrench", "right"), T_world_R, world.dt)[2:-2]
+    raw = log.arrays("ft_wrench", "right")[2:-2]
+    assert np.ptp(np.linalg.norm(raw[:, :3], axis=1)) > 1.0  # the swing does load the wrist dynamically
+    low = np.linalg.norm(zero_phase_lowpass(external, 1 / world.dt, 4.0)[:, :3], axis=1)
+    assert low.max() < 0.05
+    assert np.linalg.norm(external[:, :3], axis=1).max() < 0.6
+    assert np.all(np.diff(log.time) > 0) and log.time[0] == 0.0  # stamped at each step's start state
+
+
 def _lift_with_hands(engine: str, layout, rate: float = 240.0) -> tuple[np.ndarray, np.ndarray]:
     """A hand closes on the cable 0.6 m from the anchor, lifts it 15 cm while drawing it 20 cm back, holds:
     the grasp force at rest (N, world) and the cable's polyline."""

@@ -30,6 +30,9 @@ class Embodiment:
     hands: tuple[str, ...] = ("left", "right")
     has_geometry: bool = False
     """True when the bodies are visible to the camera (robots); hands get visual stand-ins."""
+    readings_lag_steps: int = 0
+    """:meth:`robot_readings` describe the state this many physics steps before the world's clock (the recorder
+    stamps them so): MuJoCo's arms read the step's start state, whose acceleration only the step reveals."""
 
     def attach(self, world: Any) -> None:
         """Create the bodies in ``world``, the engine's cable world (called once): PyBullet's

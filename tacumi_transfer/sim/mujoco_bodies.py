@@ -26,6 +26,23 @@ force and torque sensors at a site in ``handle`` = {R}: they report the interact
 what the tool puts on the flange, as the PyBullet arm's reading (checked against it on a
 static posture by the tests).
 
+**The wrist reading is evaluated by inverse dynamics of the step just taken.** MuJoCo computes
+its sensors in the step's forward pass, from the *explicit* acceleration; the implicit
+integrator then moves the joints with a different one, since the PD law's damping is
+integrated implicitly (``dt kv / I`` is about 4 at the wrist at 240 Hz). The tool's inertial
+force in the sensor then disagrees with the motion the poses record, and tared with the tool
+model the reading kept 1-2 N sd of the arm's 11-Hz servo ringing and 0.13 N mean (0.27 N p95)
+after the comparison's 4-Hz low-pass with nothing held (seed 5100's first one-clip demo); the
+robot ensemble's peak force in the first idle skill read 0.6-0.8 N above the hands'. So after
+each step the reading is MuJoCo's own sensor from ``mj_inverse`` at the step's start pose
+``q_k`` with the acceleration it realised, ``(v_k+1 - v_k) / dt``, and the step's mean velocity
+``(v_k + v_k+1) / 2`` (the velocity terms then agree to second order with the central differences
+a tare takes of the poses: at ``v_k`` a fast swing kept 0.4 N, at the mean 0.03 N). The same
+sensor, now consistent with the motion: nothing held, 0.001 N mean after the low-pass; held, the
+tared reading's |f| equals the grasp constraints' own force to 0.1 %; a fast free swing of every
+joint, 0.03 N after the low-pass (10 N before; PyBullet's reading 4.5 N). These readings describe
+the state one step before the world's clock, and are stamped so (``readings_lag_steps``).
+
 Collisions: left-arm geoms collide with right-arm geoms only (contype/conaffinity bits), so
 neither arm touches itself, the board, the clips or the cable, as the PyBullet pair filters.
 """
@@ -124,6 +141,8 @@ class MujocoFrankaPair(Embodiment):
     """Two arms at ``T_world_base`` starting at ``q0``; command ``{arm: (q, dq)}`` joint targets."""
 
     has_geometry = True
+    readings_lag_steps = 1
+    """:meth:`robot_readings` describe the step's start state (module docstring)."""
     world: MujocoCableWorld
 
     def __init__(self, T_world_base: dict[str, np.ndarray], q0: dict[str, np.ndarray], robot: str = "panda") -> None:
@@ -185,6 +204,8 @@ class MujocoFrankaPair(Embodiment):
         self._qdd = np.zeros(m.nv)
         self._tau_ff = np.zeros(m.nv)
         self._dq_cmd: dict[str, np.ndarray] = {}
+        self._inverse = mujoco.MjData(m)
+        """Scratch data for the wrist readings' inverse dynamics (module docstring)."""
         self._drive({a: (self.q0[a], np.zeros(len(joints))) for a in ARMS})
 
     def T_world_tcp(self, hand: str) -> np.ndarray:
@@ -209,6 +230,7 @@ class MujocoFrankaPair(Embodiment):
             d.ctrl[self._act[arm]] = np.asarray(q) + (KV / KP) * dq
             self._qdd[self._vadr[arm]] = (dq - self._dq_cmd.get(arm, dq)) / self.world.time_step
             self._dq_cmd[arm] = dq
+        self._start = (d.qpos.copy(), d.qvel.copy(), d.eq_active.copy())  # the next step's start state
         mujoco.mj_mulM(m, d, self._tau_ff, self._qdd)  # M(q) qdd*: the arms' rows only (no inertia couples them)
         for arm in command:
             v = self._vadr[arm]
@@ -232,13 +254,20 @@ class MujocoFrankaPair(Embodiment):
         return total, sorted(links)
 
     def robot_readings(self):
-        d = self.world.data
+        """Per arm ``(q, dq, tau, F/T)`` at the last step's start state, the F/T by inverse dynamics of the
+        acceleration the step realised at its mean velocity (module docstring)."""
+        m, d, inv = self.world.model, self.world.data, self._inverse
+        q, dq, eq_active = self._start
+        inv.qpos[:], inv.qvel[:], inv.eq_active[:] = q, 0.5 * (dq + d.qvel), eq_active
+        inv.qacc[:] = (d.qvel - dq) / self.world.time_step
+        mujoco.mj_inverse(m, inv)
         out = {}
         for a in ARMS:
             f, t = self._ft[a]
             # MuJoCo's sensor: the force the flange applies to the handle subtree; the tool puts its opposite on it.
-            ft = -np.concatenate([d.sensordata[f:f + 3], d.sensordata[t:t + 3]])
-            out[a] = (d.qpos[self._qadr[a]].copy(), d.qvel[self._vadr[a]].copy(),
+            ft = -np.concatenate([inv.sensordata[f:f + 3], inv.sensordata[t:t + 3]])
+            # tau: the step's forward pass computed the motor torques at the same start state
+            out[a] = (q[self._qadr[a]].copy(), dq[self._vadr[a]].copy(),
                       d.actuator_force[self._act[a]] + d.qfrc_applied[self._vadr[a]], ft)
         return out
 

@@ -127,7 +127,7 @@ class SensorRecorder:
             log.wrench[h].append(wrench[h])
             log.grasped[h].append(world.is_grasped(h))
         if self.robot is not None:
-            self.robot.time.append(t)
+            self.robot.time.append(t - world.body.readings_lag_steps * world.dt)
             for arm, (q, dq, tau, ft) in (world.body.robot_readings() or {}).items():
                 self.robot.q[arm].append(q)
                 self.robot.dq[arm].append(dq)
