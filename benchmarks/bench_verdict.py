@@ -1,6 +1,6 @@
 """The transfer verdict's error rates: correct transfers rated ``transfers``, injected faults flagged and named.
 
-    python benchmarks/bench_verdict.py --seed 5100 --episodes 3 --members 4 [--clips 1] [--workers 2]
+    python benchmarks/bench_verdict.py --seed 5100 --episodes 3 --members 4 [--clips 1] [--workers 2] [--engine mujoco]
 
 Each of ``--episodes`` simulated handheld demos of ``--seed`` (``--clips`` clips, no camera) is
 mapped and retimed with the simulator's true calibration, replayed, replayed ``--members`` times
@@ -38,6 +38,7 @@ import numpy as np
 from helpers import true_rig
 
 from tacumi_transfer.compare.api import Ensembles, Faults, compare_episodes
+from tacumi_transfer.conventions import ENGINES
 from tacumi_transfer.episode import write_episode
 from tacumi_transfer.mapping import map_episode
 from tacumi_transfer.replay import ReplayConfig, replay_retimed
@@ -65,23 +66,25 @@ def _verdict(comparison) -> dict[str, Any]:
 
 
 def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, workers: int,
-             sizes: dict[str, tuple[float, ...]]) -> dict[str, Any]:
+             sizes: dict[str, tuple[float, ...]], engine: str = "pybullet") -> dict[str, Any]:
     t0 = time.perf_counter()
     s = episode_seed(seed, index)
     layout = sample_board_layout(np.random.default_rng(s), LayoutRanges(clips=clips))
-    demo = write_episode(folder / "demo.h5", generate_handheld_episode(s, HandheldConfig(render_camera=False), layout))
+    config = HandheldConfig(render_camera=False, engine=engine)
+    demo = write_episode(folder / "demo.h5", generate_handheld_episode(s, config, layout))
     rig = true_rig(demo)
     _, retimed = retime_mapped(map_episode(demo, rig).episode())
     retimed_path = write_episode(folder / "retimed.h5", retimed)
-    replayed = write_episode(folder / "replayed.h5", replay_retimed(retimed_path, ReplayConfig())[1])
-    robot = replay_ensemble(retimed_path, replayed, EnsembleSpec(members=members), workers=workers)
+    replayed = write_episode(folder / "replayed.h5", replay_retimed(retimed_path, ReplayConfig(engine=engine))[1])
+    robot = replay_ensemble(retimed_path, replayed, EnsembleSpec(members=members), ReplayConfig(engine=engine),
+                           workers=workers)
     hands = hand_ensemble(demo, ensemble_dir(replayed), members, workers=workers)
     ensembles = Ensembles(robot=robot, reference=hands)
     calibrated = compare_episodes(demo, replayed, rig, ensembles=ensembles)["calibrated"]
     estimate = calibrated.calibration_estimate
     faults: dict[str, dict[str, Any]] = {}
     row: dict[str, Any] = {
-           "seed": seed, "episode": index, "demo_s": float(calibrated.demo_time.max()),
+           "seed": seed, "episode": index, "engine": engine, "demo_s": float(calibrated.demo_time.max()),
            "events_ok": not any(e.failed for e in calibrated.events),
            "true": _verdict(calibrated),
            "mount_estimate_deg": None if estimate is None else estimate.rotation_deg,
@@ -96,7 +99,7 @@ def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, work
             v = compare_episodes(demo, replayed, rig, faults=faults_of(kind, size), ensembles=ensembles)["injected"]
             faults[f"{kind}:{size:g}"] = _verdict(v)
     dropped = write_episode(folder / "dropped.h5",
-                            replay_retimed(retimed_path, ReplayConfig(drop_grasps=(("left", 0),)))[1])
+                            replay_retimed(retimed_path, ReplayConfig(drop_grasps=(("left", 0),), engine=engine))[1])
     v = compare_episodes(demo, dropped, rig)["calibrated"]
     faults["dropped_grasp:1"] = _verdict(v)
     row["wall_s"] = time.perf_counter() - t0
@@ -131,6 +134,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--members", type=int, default=4)
     ap.add_argument("--clips", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--engine", choices=ENGINES, default="pybullet",
+                    help="the physics engine of the demos, replays and both ensembles")
     ap.add_argument("--sizes", choices=("all", "one"), default="all",
                     help="every fault size (default) or one per fault (the smoke test)")
     args = ap.parse_args(argv)
@@ -138,11 +143,11 @@ def main(argv: list[str] | None = None) -> dict:
     rows = []
     for index in range(args.first, args.first + args.episodes):
         with tempfile.TemporaryDirectory() as folder:
-            row = one_demo(Path(folder), args.seed, index, args.members, args.clips, args.workers, sizes)
+            row = one_demo(Path(folder), args.seed, index, args.members, args.clips, args.workers, sizes, args.engine)
         print(json.dumps(row), flush=True)
         rows.append(row)
     result = {"benchmark": "verdict", "seed": args.seed, "first": args.first, "episodes": args.episodes,
-              "members": args.members, "clips": args.clips, "summary": summary(rows)}
+              "members": args.members, "clips": args.clips, "engine": args.engine, "summary": summary(rows)}
     print(json.dumps(result), flush=True)
     return result
 

@@ -159,3 +159,36 @@ def test_ensembles_too_small_for_any_p_value_below_alpha_leave_the_forces_untest
     assert test.permutations == 10 and test.min_p == pytest.approx(0.1)
     verdict = ensemble_verdict([], test=test)
     assert verdict.overall == "marginal" and "underpowered" in verdict.faults and "untested" in verdict.reasons[-1]
+
+
+def _shared_reference_error(skills, error_tcp, n_robot: int = 5):
+    """Every reference run reads ``error_tcp`` (6,) more: one sensor error that all re-enactments share."""
+    for s in skills:
+        s.wrench_tcp[n_robot:] += error_tcp
+    return skills
+
+
+def test_a_sensor_error_every_reference_run_shares_is_not_called_a_force_scale_fault_once_its_size_is_given():
+    """Regression: MuJoCo's runs barely differ, so the demo's own measurement error (shared by every
+    re-enactment) alone set the force scale at 0.88 (0.87-0.90) on a demo whose robot felt the true force to 1 %.
+    Given the error's size, the interval widens to cover a harmless scale; without it, the alarm stands."""
+    rng = np.random.default_rng(11)
+    error = np.array([0.0, -0.25, 0.0, 0.0, 0.0, 0.0])  # 0.25 N along the pull, in every reference run
+    skills = _shared_reference_error(_runs(rng, 9), error)
+    stated = (np.array([0.15, 0.15, 0.15, 0.005, 0.005, 0.005]), np.eye(4))
+    bare = ensemble_test(skills, 5, reference="hand_ensemble")
+    given = ensemble_test(skills, 5, reference="hand_ensemble", reference_error=stated)
+    assert "force_scale" in [e.feature for e in bare.flagged_calibration]
+    assert "force_scale" not in [e.feature for e in given.flagged_calibration]
+    scale = {e.feature: e for e in given.calibration}["force_scale"]
+    assert scale.ci[0] < 1.1 < scale.value  # 1.5 N against 1.25 N; the interval now reaches a harmless scale
+
+
+def test_a_robot_side_gain_of_1_3_is_still_flagged_with_the_reference_measurement_error_given():
+    rng = np.random.default_rng(12)
+    skills = _shared_reference_error(_runs(rng, 9, gain=1.3), np.array([0.0, -0.1, 0.05, 0.0, 0.0, 0.0]))
+    test = ensemble_test(skills, 5, reference="hand_ensemble",
+                         reference_error=(np.array([0.1, 0.1, 0.1, 0.004, 0.004, 0.004]), np.eye(4)))
+    scale = {e.feature: e for e in test.calibration}["force_scale"]
+    assert "force_scale" in [e.feature for e in test.flagged_calibration]
+    assert scale.ci[0] > 1.1 and scale.value == pytest.approx(1.3 * 1.5 / 1.4, abs=0.08)  # gain, then the error

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tacumi_transfer.compare.ft_tare import drift_bias, free_windows
+from tacumi_transfer.compare.ft_tare import drift_bias, drift_gap_error, free_windows
 
 
 def _drifting_reading(seed: int = 0):
@@ -42,3 +42,25 @@ def test_drift_bias_without_free_windows_falls_back_to_the_rest_tare():
     t, reading, _, _ = _drifting_reading()
     estimate = drift_bias(t, reading, np.zeros(len(t), dtype=bool), rest_s=0.5)
     np.testing.assert_allclose(estimate, np.broadcast_to(reading[t < 0.5].mean(axis=0), reading.shape))
+
+
+def test_the_drift_gap_error_sizes_the_chords_error_across_a_long_hold():
+    """A 25-s demo's drift (0.15 N, period 1.5x the demo) across a 15-s hold: the chord between the tares
+    misses the truth by about a tenth of a newton, and the quadratic through the knots says so (within 2x); a
+    drift that does not curve leaves no such error and none is claimed."""
+    rng = np.random.default_rng(1)
+    t = np.arange(2500) / 100.0
+    held = (t >= 6) & (t < 21)
+    for amplitude, rms_range in ((0.15, (0.02, 0.2)), (0.0, (0.0, 0.005))):
+        bias = np.stack([amplitude * np.sin(2 * np.pi * t / 37.5 + p) for p in rng.uniform(0, 2 * np.pi, 6)], axis=1)
+        bias += np.linspace(0.0, 0.05, len(t))[:, None]  # a linear creep the chord follows exactly
+        reading = bias + rng.normal(0, 0.02, (len(t), 6))
+        chord_error = drift_bias(t, reading, ~held) - bias
+        claimed = drift_gap_error(t, reading, ~held)
+        true_rms = np.sqrt(np.mean(chord_error[held] ** 2))
+        claimed_rms = np.sqrt(np.mean(claimed[held] ** 2))
+        assert rms_range[0] <= true_rms <= rms_range[1]
+        if amplitude:
+            assert 0.5 * true_rms <= claimed_rms <= 2.0 * true_rms
+        else:
+            assert claimed_rms < 0.01

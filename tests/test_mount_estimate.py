@@ -113,3 +113,22 @@ def test_an_offset_across_a_pull_through_the_tcp_reads_as_a_tilt_of_the_sensor_a
     assert apart[:3].max() < 0.01  # of a 0.75-2.25 N pull: neither moves a force along y
     est = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G @ offset, T_TCP_R, t), FAST)
     assert est.offset_mm[0] is None and est.rotation_deg[1] is None and "offset along x" in est.note
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_a_demo_side_bias_within_its_stated_error_is_not_read_as_a_mount_rotation(seed):
+    """Regression: a MuJoCo demo whose physics the robot re-enacts to 0.3 deg asked for a +4.7 deg correction
+    (interval +4.3 to +5.4) with the true mount: its sensor chain's 0.1 N error across a 1 N pull reads as a
+    rotation. Given the error's size, the interval covers zero; without it, the same samples raise the alarm."""
+    rng = np.random.default_rng(seed)
+    w, t = _contact(rng, n=500, spread=0.25, along=(0.0, -1.0, 0.2))
+    demo_G, replay_R = _readings(w, rng)
+    sd = np.array([0.1, 0.1, 0.1, 0.004, 0.004, 0.004])
+    demo_G = demo_G + np.array([0.1, 0.0, -0.1, 0.0, 0.0, 0.0])  # one slowly varying error over the pull
+    exact = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G, T_TCP_R, t), FAST)
+    stated = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G, T_TCP_R, t, demo_bias_sd_G=sd), FAST)
+    def excludes_zero(est):
+        return any(lo is not None and (lo > 1.0 or hi < -1.0) for lo, hi in est.rotation_ci_deg)
+    assert excludes_zero(exact)
+    assert not excludes_zero(stated)
+    assert stated.rotation_deg_raw == pytest.approx(exact.rotation_deg_raw)  # the estimate itself is unchanged

@@ -184,3 +184,54 @@ def test_compare_tests_the_robot_ensemble_against_the_hands_and_reuses_the_store
     stamps = [os.stat(p).st_mtime_ns for p in hands]
     assert len(hands) == 2 and main(argv[:-1] + ["--reference", "hands"]) == 0  # reuses the stored runs
     assert [os.stat(p).st_mtime_ns for p in hands] == stamps
+
+
+def test_an_ensemble_in_another_engine_than_its_replay_is_refused_before_it_is_simulated(demo_and_replays):
+    """Regression: a benchmark replayed in MuJoCo with its robot members in PyBullet (the default) read a 1.67x
+    force scale against the hands; the difference was the engines', not the cell's."""
+    from tacumi_transfer.errors import InputError
+    from tacumi_transfer.replay.ensemble import EnsembleSpec, replay_ensemble
+
+    root, _, _, retimed, replayed, _ = demo_and_replays
+    other = root / "other_engine" / "replayed.h5"
+    other.parent.mkdir()
+    other.write_bytes(replayed.read_bytes())
+    with pytest.raises(InputError, match="engine 'mujoco', the replay was with 'pybullet'") as info:
+        replay_ensemble(retimed, other, EnsembleSpec(members=1), ReplayConfig(engine="mujoco"))
+    assert info.value.file == str(other)
+    assert sorted(p.name for p in other.parent.iterdir()) == ["replayed.h5"]  # no ensemble folder, no member
+
+
+@pytest.mark.parametrize("key, value", [("engine", "mujoco"), ("physics_rate_hz", 1000.0), ("solver_iterations", 50)])
+def test_compare_refuses_a_robot_member_simulated_unlike_its_replay(demo_and_replays, key, value):
+    from dataclasses import replace
+
+    from tacumi_transfer.compare.api import _same_cell, replay_wrench
+    from tacumi_transfer.errors import InputError
+
+    _, _, _, _, replayed, _ = demo_and_replays
+    run = replay_wrench(replayed)
+    _same_cell(run, run, replayed)  # the replay agrees with itself
+    member = replace(run, record=run.record.model_copy(update={key: value}))
+    with pytest.raises(InputError, match=f"simulated with {key} {value!r}"):
+        _same_cell(run, member, "robot_01.h5")
+
+
+def test_a_payload_mass_error_survives_the_re_tares_only_along_the_tared_gravity(demo_and_replays):
+    """Every re-tare takes a wrong payload's weight for bias, so what a mass error leaves in the demo's contact
+    wrench is (m_believed - m_true) times gravity minus its tared part, not times gravity (MuJoCo, seed 5100's
+    first one-clip demo: a 1.5x mass moved the fitted load along the full gravity by 0.00 kg, along the tared
+    gravity by 0.34 kg)."""
+    from tacumi_transfer.compare.api import Faults
+    from tacumi_transfer.compare.demo_wrench import mapped_demo_wrench
+    from tacumi_transfer.sync.resample import zero_phase_lowpass
+
+    _, demo, rig, _, _, _ = demo_and_replays
+    right = mapped_demo_wrench(demo, rig)
+    heavy = mapped_demo_wrench(demo, Faults(mass_scale=1.5).rig(rig))
+    change = zero_phase_lowpass(heavy.wrench_G - right.wrench_G, right.rate_hz, 2.0)[:, :3].ravel()
+    mass = rig.require_payload().mass
+    g = zero_phase_lowpass(right.tared_gravity_G, right.rate_hz, 2.0).ravel()
+    fitted = float(g @ change / (g @ g))
+    assert fitted == pytest.approx(-0.5 * mass, rel=0.25)
+    assert np.sqrt(np.mean((change - fitted * g) ** 2)) < 0.5 * np.sqrt(np.mean(change ** 2))

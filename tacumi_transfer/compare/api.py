@@ -287,6 +287,8 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     if reflex_t:
         checks = stopped_at(checks, min(reflex_t))
     robot_runs = [replay] + [replay_wrench(p) for p in ensembles.robot]
+    for p, run in zip(ensembles.robot, robot_runs[1:], strict=True):
+        _same_cell(replay, run, p)
     member_failures = _member_failures(expected, robot_runs[1:], checks)
     variants = {"calibrated": Faults()} | ({"injected": faults} if faults else {})
     out: dict[str, WrenchComparison] = {}
@@ -303,13 +305,16 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
         elif len(robot) >= 2:
             refs = [demo_w]
         if refs is not None:
-            traces = ensemble_traces(robot, refs, replay, replayed, bandwidth_hz)
+            traces = ensemble_traces(robot, refs, replay, replayed, bandwidth_hz, T_tcp_G=rigs[name].T_tcp_G)
             if traces:
                 kind = ensembles.reference_kind if ensembles.reference else "robot_ensemble"
+                error = None if demo_w.free_sd_G is None else (demo_w.free_sd_G, rigs[name].T_tcp_G)
                 out[name].test = ensemble_test(traces, len(robot), reference=kind, alpha=ensembles.alpha,
-                                               seed=ensembles.seed)
+                                               seed=ensembles.seed, reference_error=error)
                 if ensembles.reference:
-                    out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(traces, len(robot), rigs[name])
+                    out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(
+                        traces, len(robot), rigs[name], demo_w.measurement_sd_G)
+        out[name].extra["demo_measurement_sd_G"] = demo_w.measurement_sd_G
     if "injected" in out and faults.mount_error is not None:
         out["injected"].extra["error"] = {"deg": faults.mount_error[0], "offset_m": faults.mount_error[1],
                                           "axis": faults.mount_error[2]}
@@ -334,14 +339,28 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
         keep = re_enacted_samples(comparison, checks, limits)
         comparison.extra["re_enactable"] = re_enactable(comparison, keep, thresholds)
         ensemble_samples = comparison.extra.pop("ensemble_mount_samples", None)
+        residual_sd = comparison.extra.pop("demo_measurement_sd_G", None)
         comparison.mount_samples = (ensemble_samples if ensemble_samples is not None else
-                                    comparison_mount_samples(comparison, rigs[name], keep))
+                                    comparison_mount_samples(comparison, rigs[name], keep, residual_sd))
         comparison.calibration_estimate = estimate_mount(comparison.mount_samples, mount)
         comparison.verdict = ensemble_verdict(
             checks, reflexes=reflexes, reflex_demo_t=reflex_t,
             limits_reason=limits_reason(limits, len(limited)), member_failures=member_failures,
             mount_estimate=comparison.calibration_estimate, test=comparison.test, options=verdict_options)
     return out
+
+
+def _same_cell(replay: ReplayWrench, member: ReplayWrench, source: EpisodeSource) -> None:
+    """Refuse a robot ensemble member simulated unlike the replay it perturbs (another engine, physics rate or
+    solver): its differences would be the simulator's, not the cell's. Regression: a benchmark replayed in
+    MuJoCo with its members in PyBullet read a 1.67x force scale against the hands."""
+    if replay.record is None or member.record is None:
+        return
+    for key in ("engine", "physics_rate_hz", "solver_iterations"):
+        mine, theirs = getattr(replay.record, key, None), getattr(member.record, key, None)
+        if mine != theirs:
+            raise InputError(f"this robot ensemble member was simulated with {key} {theirs!r}, the replay with "
+                             f"{mine!r}; re-run replay --ensemble with the replay's settings", file=source_name(source))
 
 
 def _member_failures(expected: list[ExpectedEvent], members: list[ReplayWrench],
@@ -377,17 +396,32 @@ def _gravity_tcp(replayed: EpisodeSource, hand: str = "right") -> tuple[np.ndarr
 
 def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base: ReplayWrench,
                     base_source: EpisodeSource, bandwidth_hz: float = COMPARE_BANDWIDTH_HZ,
-                    hand: str = "right") -> list[SkillTrace]:
+                    hand: str = "right", T_tcp_G: np.ndarray | None = None) -> list[SkillTrace]:
     """Every run's contact wrench in the TCP frame on one demo-time grid per skill (``GRID_HZ``), robot runs
     first; a grid point is kept only where every run has a comparable sample (no trigger interval, no move
-    without a demo counterpart, before any run's end)."""
+    without a demo counterpart, before any run's end) outside each run's first and last ``1 / bandwidth_hz``
+    seconds, and for the reference as far from its trigger intervals (the filter smears what the replacement
+    there leaves: a release trigger's spike read 0.49 N of peak force in the last idle skill of seed 8100's
+    second MuJoCo demo, 10 ms before the interval). The gravity regressor of each skill is the reference's tared gravity
+    (:attr:`.demo_wrench.DemoWrench.tared_gravity_G`, through the believed ``T_tcp_G``) where it has one: a
+    payload-mass error of the demo survives its re-tares only along that (else the robot's gravity in its TCP
+    frame). Regression: the zero-phase filter's edge keeps a run's first sample, and a replay starts with
+    the arm accelerating at up to 20 rad/s^2 from rest, where the tare's one-sided differences leave 3-9 N for
+    a few steps (both engines): the robot ensemble's peak force in the first idle skill read 0.6-0.8 N above
+    the hands' on every MuJoCo demo of seed 5100 measured."""
     from ..replay.wrench import ROBOT_SENSOR_FRAME
     from ..robots import default_gripper
 
     T_tcp_R = default_gripper().T("tcp", ROBOT_SENSOR_FRAME)
     t_g, g = _gravity_tcp(base_source, hand)
+    first = reference[0] if reference else None
+    tared_gravity = None  # the reference's tared gravity in the TCP frame, on its own clock
+    if first is not None and first.tared_gravity_G is not None and T_tcp_G is not None:
+        tared_gravity = first.tared_gravity_G @ np.asarray(T_tcp_G, float)[:3, :3].T
     robot_f = [zero_phase_lowpass(r.wrench_R, r.rate_hz, bandwidth_hz) for r in robot]
     ref_f = [zero_phase_lowpass(d.wrench_R, d.rate_hz, bandwidth_hz) for d in reference]
+    edge_s = 1.0 / bandwidth_hz
+    near_trigger = [_dilate(d.time, d.excluded, edge_s) for d in reference]
     out = []
     for i, skill in enumerate(base.skills):
         grid = np.arange(skill.demo_start, skill.demo_end, 1.0 / GRID_HZ)
@@ -401,23 +435,42 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
             k = np.minimum(k, len(r.demo_time) - 1)
             if r.unmapped is not None:
                 keep &= ~r.unmapped[k]
+            keep &= (r.time[k] >= r.time[0] + edge_s) & (r.time[k] <= r.time[-1] - edge_s)
             rows.append(w[k])
-        for d, w in zip(reference, ref_f, strict=True):
+        for d, w, near in zip(reference, ref_f, near_trigger, strict=True):
             k = np.clip(np.searchsorted(d.time, grid), 0, len(d.time) - 1)
-            keep &= ~d.excluded[k] & (grid >= d.time[0]) & (grid <= d.time[-1])
+            keep &= ~near[k] & (grid >= d.time[0] + edge_s) & (grid <= d.time[-1] - edge_s)
             rows.append(np.stack([np.interp(grid, d.time, w[:, a]) for a in range(6)], axis=1))
         if keep.sum() < 10:
             continue
         k_base = np.minimum(np.searchsorted(base.demo_time, grid[keep]), len(base.demo_time) - 1)
-        gravity = np.stack([np.interp(base.time[k_base], t_g, g[:, a]) for a in range(3)], axis=1)
+        if tared_gravity is not None:  # what of a demo-side payload error survives its re-tares
+            gravity = np.stack([np.interp(grid[keep], reference[0].time, tared_gravity[:, a]) for a in range(3)],
+                               axis=1)
+        else:
+            gravity = np.stack([np.interp(base.time[k_base], t_g, g[:, a]) for a in range(3)], axis=1)
         W = map_wrench(T_tcp_R, np.stack([r[keep] for r in rows]).reshape(-1, 6)).reshape(len(rows), -1, 6)
-        out.append(SkillTrace(i, skill.class_name, skill.demo_start, skill.demo_end, grid[keep], W, gravity))
+        bow = None
+        if first is not None and first.drift_gap_G is not None:
+            bow = np.stack([np.interp(grid[keep], first.time, first.drift_gap_G[:, a]) for a in range(6)], axis=1)
+        out.append(SkillTrace(i, skill.class_name, skill.demo_start, skill.demo_end, grid[keep], W, gravity, bow))
     return out
 
 
-def ensemble_mount_samples(traces: list[SkillTrace], n_robot: int, rig: RigCalibration) -> MountSamples:
+def _dilate(t: np.ndarray, mask: np.ndarray, by_s: float) -> np.ndarray:
+    """``mask`` (on times ``t``) grown by ``by_s`` seconds on both sides of each of its runs."""
+    out = mask.copy()
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    for start, end in zip(edges[::2], edges[1::2], strict=True):
+        out |= (t >= t[start] - by_s) & (t <= t[end - 1] + by_s)
+    return out
+
+
+def ensemble_mount_samples(traces: list[SkillTrace], n_robot: int, rig: RigCalibration,
+                           demo_bias_sd_G: np.ndarray | None = None) -> MountSamples:
     """The mount estimate's pairs from the two ensembles' mean wrenches (chaos averaged out by each ensemble):
-    the reference's in {G} through the believed mount, the robot's in the TCP frame."""
+    the reference's in {G} through the believed mount, the robot's in the TCP frame. The reference members share
+    the demo's measurement (:mod:`tacumi_transfer.sim.reenact`), so its error ``demo_bias_sd_G`` is theirs."""
     from ..replay.wrench import ROBOT_SENSOR_FRAME
     from ..robots import default_gripper
 
@@ -426,7 +479,7 @@ def ensemble_mount_samples(traces: list[SkillTrace], n_robot: int, rig: RigCalib
     reference_G = map_wrench(np.linalg.inv(rig.T_R_G) @ T_R_tcp,
                              np.concatenate([s.wrench_tcp[n_robot:].mean(0) for s in traces]))
     return mount_samples(reference_G, robot_R, rig.T_tcp_G, np.linalg.inv(T_R_tcp),
-                         np.concatenate([s.demo_time for s in traces]))
+                         np.concatenate([s.demo_time for s in traces]), demo_bias_sd_G)
 
 
 def re_enacted_samples(comparison: WrenchComparison, checks: list[EventCheck],
@@ -456,7 +509,8 @@ def re_enactable(comparison: WrenchComparison, keep: np.ndarray, thresholds: Ver
     return out
 
 
-def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, keep: np.ndarray) -> MountSamples:
+def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, keep: np.ndarray,
+                             demo_bias_sd_G: np.ndarray | None = None) -> MountSamples:
     """The comparison's paired samples ``keep`` for the mount estimate (:func:`re_enacted_samples`: up to the
     first failed task event, outside the robot cell's limits, :mod:`.embodiment`)."""
     from ..replay.wrench import ROBOT_SENSOR_FRAME
@@ -466,7 +520,7 @@ def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, 
     if comparison.demo_G is None:
         raise ValueError("the comparison kept no demo wrench in the sensor frame (demo_G) for the mount estimate")
     return mount_samples(comparison.demo_G[keep], comparison.replay[keep], rig.T_tcp_G, T_tcp_R,
-                         comparison.demo_time[keep])
+                         comparison.demo_time[keep], demo_bias_sd_G)
 
 
 def expected_events(demo: EpisodeSource) -> list[ExpectedEvent]:

@@ -30,7 +30,7 @@ from ..errors import InputError
 from ..stats import spread
 from .mount import MountOptions, MountSamples, pooled_mount_estimate
 
-SAMPLE_FIELDS = ("demo_tcp", "replay_tcp", "time", "T_tcp_G")
+SAMPLE_FIELDS = ("demo_tcp", "replay_tcp", "time", "T_tcp_G", "demo_bias_sd_G")
 
 
 def save_mount_samples(path: str | Path, samples: dict[str, MountSamples]) -> None:
@@ -46,7 +46,9 @@ def load_mount_samples(path: str | Path) -> dict[str, MountSamples]:
     try:
         with np.load(path, allow_pickle=False) as data:
             names = sorted({k.split(".")[0] for k in data.files})
-            out = {n: MountSamples(*(np.asarray(data[f"{n}.{f}"]) for f in SAMPLE_FIELDS)) for n in names}
+            # files written before demo_bias_sd_G existed load with an exact demo side (zeros)
+            out = {n: MountSamples(*(np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else np.zeros(6)
+                                     for f in SAMPLE_FIELDS)) for n in names}
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"unreadable mount samples: {exc}", file=str(path)) from None
     for name, s in out.items():

@@ -27,15 +27,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..calibration.rig import RigCalibration
+from ..conventions import COMPARE_BANDWIDTH_HZ
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source
 from ..errors import InputError
 from ..mapping.tcp import tcp_trajectory, tracker_span
 from ..sync.gripper_state import free_mask
-from ..sync.resample import zero_phase_lowpass_poses
+from ..sync.resample import zero_phase_lowpass, zero_phase_lowpass_poses
 from ..sync.triggers import filter_trigger_intervals, trigger_intervals_from_state
 from ..wrench import GRAVITY_WORLD, map_wrench, payload_wrench
-from .ft_tare import drift_bias
+from .ft_tare import drift_bias, drift_gap_error
 
 
 @dataclass
@@ -49,6 +50,20 @@ class DemoWrench:
     rate_hz: float
     wrench_G: np.ndarray | None = None
     """(N, 6) the same contact wrench in the demo sensor's own frame {G} (before the mount map)."""
+    measurement_sd_G: np.ndarray | None = None
+    """(6,) per {G} axis, the size of the measurement's own slowly varying error (N, N m), in quadrature: the RMS
+    of the contact wrench low-passed at the comparison's bandwidth where the tool holds nothing (what payload
+    compensation and tare leave where the truth is zero) and the RMS over the other samples of the drift
+    interpolation's uncertainty (:func:`.ft_tare.drift_gap_error`); None with under ``MIN_FREE_S`` free."""
+    free_sd_G: np.ndarray | None = None
+    """(6,) the first of those two parts alone (the error that does not follow the drift's bow)."""
+    drift_gap_G: np.ndarray | None = None
+    """(N, 6) the drift interpolation's uncertainty per sample (:func:`.ft_tare.drift_gap_error`): the bow a
+    curving drift leaves across a hold, whose shape a mass error's tared gravity shares."""
+    tared_gravity_G: np.ndarray | None = None
+    """(N, 3) gravity in {G} (m/s^2) minus what the re-tare absorbs of it (the same :func:`.ft_tare.drift_bias`
+    over the same free windows): the only part of a payload-mass error that survives in the contact wrench is
+    ``(m_believed - m_true)`` times this (plus inertia), since every re-tare takes the error's weight as bias."""
 
 
 @dataclass(frozen=True)
@@ -94,4 +109,25 @@ def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: Demo
     bias = drift_bias(t, compensated, free & ~excluded if options.retare_free else np.zeros(len(t), dtype=bool),
                       rest_s=options.rest_s)
     external_G = compensated - bias
-    return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G)
+    tared = free & ~excluded if options.retare_free else np.zeros(len(t), dtype=bool)
+    g_G = np.einsum("nji,j->ni", T_world_sensor[:, :3, :3], np.asarray(GRAVITY_WORLD, float))
+    gap = drift_gap_error(t, compensated, tared)
+    free_sd = measurement_sd(external_G, rate, free & ~excluded, np.zeros_like(gap))
+    return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G,
+                      measurement_sd(external_G, rate, free & ~excluded, gap),
+                      free_sd, gap, g_G - drift_bias(t, g_G, tared, rest_s=options.rest_s))
+
+
+MIN_FREE_S = 1.0
+
+
+def measurement_sd(external_G: np.ndarray, rate_hz: float, free: np.ndarray,
+                   gap_error: np.ndarray) -> np.ndarray | None:
+    """:attr:`DemoWrench.measurement_sd_G` from the contact wrench, its free samples and the drift
+    interpolation's uncertainty per sample."""
+    if free.sum() < MIN_FREE_S * rate_hz:
+        return None
+    low = zero_phase_lowpass(external_G, rate_hz, COMPARE_BANDWIDTH_HZ)
+    held = ~free
+    gap = np.sqrt(np.mean(gap_error[held] ** 2, axis=0)) if held.any() else np.zeros(external_G.shape[1])
+    return np.sqrt(np.mean(low[free] ** 2, axis=0) + gap ** 2)

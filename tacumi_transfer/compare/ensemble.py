@@ -33,12 +33,28 @@ splits whose *largest* |t| over the whole demo reaches its |t|. The family-wise 
 then at most alpha whatever the dependence between skills. The smallest possible p-value is
 1 / C(n_A + n_B, n_A) (1/126 for 5 against 4 runs).
 
+**The reference's own measurement error.** A re-enactment keeps every imperfection of the demo's
+measurement (:mod:`tacumi_transfer.sim.reenact`), so the reference runs share one slowly varying
+sensor error (drift between re-tares, payload compensation), which no permutation sees: with a
+simulator whose runs barely differ (MuJoCo) it alone set the force scale at 0.88 (interval
+0.87-0.90) on a demo whose robot felt the true contact force to 1 % (seed 7300, episode 0: the
+demo's measured force 9 % above its truth). Given that error's size per sensor axis
+(``reference_error``: :attr:`.demo_wrench.DemoWrench.measurement_sd_G` and the sensor's pose in
+the TCP frame), the whole-demo statistics are recomputed under ``MEASUREMENT_DRAWS`` draws of one
+error added to every reference run alike, and the spread of the reference's mean joins the Welch
+interval in quadrature. The error drawn is a constant (the free-space part) plus the drift's bow
+across each hold (:func:`.ft_tare.drift_gap_error`) scaled by a standard normal per axis: the
+bow shares its shape with the tared gravity a mass error leaves, so a constant alone let the
+bow read as 0.18 kg of load with the true calibration (seed 5100's first one-clip demo).
+
 **Practical significance.** With the runs from two embodiments the null is never exactly true,
 so a statistic is *flagged* only when its adjusted p-value is below alpha **and** its effect
 (mean_A - mean_B, with a Welch 95 % interval) exceeds the statistic's tolerance: the larger of an
 absolute resolution (0.3 N, 0.02 N m, 0.25 s) and 15 % of the reference's level. A skill is
 flagged when any of its statistics is; its effect is the flagged statistic furthest beyond its
-tolerance (else the one with the smallest p-value).
+tolerance (else the one with the smallest p-value). A whole-demo statistic (force scale, load
+along gravity) is flagged only when its whole interval, measurement error included, lies beyond
+its tolerance: a calibration fault is named when the data exclude a harmless one.
 """
 
 from __future__ import annotations
@@ -52,6 +68,14 @@ from scipy import stats as sps
 
 from ..conventions import DEFAULT_ALPHA
 
+MEASUREMENT_DRAWS = 200
+"""Draws of the reference's measurement error for the whole-demo statistics' intervals (module docstring)."""
+GRAVITY_LOAD_TOL_KG = 0.3
+"""The load along gravity a demo may show before it is called a payload fault. The statistic fits the tared
+gravity (the only part of a mass error the re-tares leave), which changes by a fraction of g over a demo, so
+the demo's own sensor error reads as tenths of a kilogram: with the true calibration it read +0.25, +0.11,
+-0.41 and -0.07 kg on the four MuJoCo demos it was developed on (seeds 5100, 7300, 8100). A payload-mass
+error moves it by 0.08 kg per tenth of the 0.8-kg payload, so only errors of about 1.4x and more are named."""
 GRID_HZ = 50.0
 """Rate of the common demo-time grid the runs are read on (the wrenches are low-passed at 4 Hz)."""
 ONSET_N = 0.5
@@ -96,7 +120,7 @@ FEATURES = (
 TRACE = len(FEATURES) - 1
 GLOBAL_FEATURES = (
     Feature("force_scale", "force scale", "x", 0.01, 0.1, 0.0),
-    Feature("gravity_load", "load along gravity", "kg", 0.003, 0.03, 0.0),
+    Feature("gravity_load", "load along gravity", "kg", 0.003, GRAVITY_LOAD_TOL_KG, 0.0),
 )
 
 
@@ -112,6 +136,9 @@ class SkillTrace:
     demo_time: np.ndarray
     wrench_tcp: np.ndarray
     gravity_tcp: np.ndarray
+    reference_bow_G: np.ndarray | None = None
+    """(T, 6) the reference measurement's drift-interpolation uncertainty on the grid, in {G}
+    (:attr:`.demo_wrench.DemoWrench.drift_gap_G`), or None."""
 
 
 @dataclass
@@ -281,9 +308,44 @@ def _beyond(e: Effect) -> float:
     return value / e.tolerance - 1.0
 
 
+def _measurement_spread(skills: list[SkillTrace], n_robot: int, reference_error: tuple[np.ndarray, np.ndarray],
+                        rng: np.random.Generator) -> np.ndarray:
+    """(2,) sd of the reference runs' mean force scale and load along gravity under draws of one sensor error
+    shared by every reference run (module docstring): a constant with ``reference_error = (sd_G (6,), T_tcp_G
+    (4, 4))`` per {G} axis plus, where the traces carry it, the drift's bow scaled by ``N(0, 1)`` per axis."""
+    from ..wrench import map_wrench
+
+    sd_G, T_tcp_G = reference_error
+    T = np.asarray(T_tcp_G, float)
+    draws = map_wrench(T, rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6)) * np.asarray(sd_G))
+    bows = rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6))  # the drift's bow, scaled per sensor axis
+    means = []
+    for e, zeta in zip(draws, bows, strict=True):
+        shifted = []
+        for s in skills:
+            W = s.wrench_tcp.copy()
+            W[n_robot:] += e
+            if s.reference_bow_G is not None:
+                W[n_robot:] += map_wrench(T, s.reference_bow_G * zeta)
+            shifted.append(SkillTrace(s.index, s.class_name, s.demo_start, s.demo_end, s.demo_time, W,
+                                      s.gravity_tcp))
+        means.append(calibration_features(shifted)[n_robot:].mean(axis=0))
+    return np.nanstd(np.array(means), axis=0)
+
+
+def _interval_beyond(e: Effect) -> bool:
+    """The effect's whole interval lies beyond its tolerance (a ratio's around 1, a difference's around 0)."""
+    if e.ci is None:
+        return _beyond(e) > 0
+    centre = 1.0 if e.unit == "x" else 0.0
+    return e.ci[0] > centre + e.tolerance or e.ci[1] < centre - e.tolerance
+
+
 def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alpha: float = DEFAULT_ALPHA,
-                  max_permutations: int = 5000, seed: int = 0) -> EnsembleTest:
-    """The test of the module docstring; in every :class:`SkillTrace` the first ``n_robot`` runs are the robot's."""
+                  max_permutations: int = 5000, seed: int = 0,
+                  reference_error: tuple[np.ndarray, np.ndarray] | None = None) -> EnsembleTest:
+    """The test of the module docstring; in every :class:`SkillTrace` the first ``n_robot`` runs are the robot's.
+    ``reference_error``: the reference's measurement error ``(sd per sensor axis (6,), T_tcp_G)``, or None."""
     n = skills[0].wrench_tcp.shape[0] if skills else 0
     n_ref = n - n_robot
     if n_robot < 1 or n_ref < 1 or n < 3:
@@ -343,16 +405,21 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
         tests.append(SkillTest(s.index, s.class_name, s.demo_start, s.demo_end, len(s.demo_time), top.p_value, top,
                                bool(hits), effects, bands))
     calibration = []
+    spread = (_measurement_spread(skills, n_robot, reference_error, rng) if has_cal and reference_error is not None
+              else np.zeros(len(GLOBAL_FEATURES)))
     if has_cal:
         for j, feat in enumerate(GLOBAL_FEATURES):
             p = adjusted(T_cal[0, j])
             e = _effect(feat, C[ia, j], C[ib, j], p)
+            if e.ci is not None and spread[j] > 0:  # the measurement error joins the Welch half-width
+                half = math.hypot((e.ci[1] - e.ci[0]) / 2, 1.96 * float(spread[j]))
+                e.ci = [e.value - half, e.value + half]
             if feat.unit == "x":  # report the force scale as a ratio robot / reference
                 ref = float(np.mean(C[ib, j]))
                 e.value = float(np.mean(C[ia, j]) / ref)
                 e.ci = None if e.ci is None else [1.0 + v / ref for v in e.ci]
             calibration.append(e)
-    flagged_cal = [e for e in calibration if e.p_value < alpha and _beyond(e) > 0]
+    flagged_cal = [e for e in calibration if e.p_value < alpha and _interval_beyond(e)]
     band_time = np.concatenate([s.demo_time for s in skills]) if skills else None
     trace_bands = {}
     for side, m in (("robot", ia), ("reference", ib)):

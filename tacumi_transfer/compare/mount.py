@@ -21,10 +21,19 @@ both equations (force in N, torque scaled by ``torque_scale_m``) by Gauss-Newton
 difference is inconsistent from skill to skill; a mount error is the same everywhere).
 
 Uncertainty: a block bootstrap over time (blocks of ``block_s`` seconds keep the
-correlation of neighbouring samples) gives a 95 % interval per component. A component is
-**not identifiable** when its interval is wider than ``max_ci_deg`` / ``max_ci_mm`` (the
-forces never leave one direction, say: then the rotation about it and the offset along it
-are unobservable); the estimate then says so instead of giving a number.
+correlation of neighbouring samples) gives a 95 % interval per component. The bootstrap alone
+treats the demo's wrench as exact, yet what its sensor chain leaves (payload compensation from
+tracked poses, drift between re-tares) is a slowly varying error that a rotation absorbs: at the
+cable's 1 N, 0.1 N across the pull reads as 6 deg. Measured on a MuJoCo demo whose physics the
+robot re-enacts to 0.3 deg (seed 5100, episode 0): the demo's measured force 7.9 deg from its own
+truth, and the estimate asked for +4.7 deg (interval +4.3 to +5.4) with the true calibration.
+So where the demo gives its error's size (``demo_bias_sd_G``:
+:attr:`.demo_wrench.DemoWrench.measurement_sd_G`), each bootstrap replicate
+also adds to the demo side one constant error per contiguous stretch of samples, drawn with that
+sd per {G} axis: a parametric bootstrap of the measurement's own error. A component is
+**not identifiable** when its interval from the samples alone is wider than ``max_ci_deg`` /
+``max_ci_mm`` (the forces never leave one direction, say: then the rotation about it and the
+offset along it are unobservable); the estimate then says so instead of giving a number.
 
 In the cable task the pull runs along the pads (y) through the TCP, so besides the rotation
 about y and the offset along y, the sensor's offset along x cannot be told either: {G} sits
@@ -71,6 +80,9 @@ class MountSamples:
     """(N,) demo time (s), for the bootstrap blocks (pooled demos are offset so blocks never straddle two)."""
 
     T_tcp_G: np.ndarray = field(default_factory=lambda: np.eye(4))
+    demo_bias_sd_G: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    """(6,) sd per {G} axis of the demo side's slowly varying measurement error (N, N m; zeros: exact), drawn
+    into every bootstrap replicate (module docstring)."""
 
     def usable(self, options: MountOptions) -> np.ndarray:
         n_d = np.linalg.norm(self.demo_tcp[:, :3], axis=1)
@@ -85,7 +97,8 @@ class MountSamples:
             times.append(p.time - p.time.min() + offset)
             offset = times[-1].max() + 10.0
         return MountSamples(np.concatenate([p.demo_tcp for p in parts]), np.concatenate([p.replay_tcp for p in parts]),
-                            np.concatenate(times), parts[0].T_tcp_G)
+                            np.concatenate(times), parts[0].T_tcp_G,
+                            np.sqrt(np.mean([np.asarray(p.demo_bias_sd_G) ** 2 for p in parts], axis=0)))
 
 
 @dataclass
@@ -123,11 +136,12 @@ def components_text(values: list[float | None]) -> str:
 
 
 def mount_samples(demo_G: np.ndarray, replay_R: np.ndarray, T_tcp_G: np.ndarray, T_tcp_R: np.ndarray,
-                  time: np.ndarray) -> MountSamples:
+                  time: np.ndarray, demo_bias_sd_G: np.ndarray | None = None) -> MountSamples:
     """Pair the demo's wrench in {G} (through the believed ``T_tcp_G``) with the replay's in {R} (through the
     exact ``T_tcp_R``), both in the TCP frame, torque about the TCP."""
     return MountSamples(map_wrench(T_tcp_G, demo_G), map_wrench(T_tcp_R, replay_R), np.asarray(time, float),
-                        np.asarray(T_tcp_G, float))
+                        np.asarray(T_tcp_G, float),
+                        np.zeros(6) if demo_bias_sd_G is None else np.asarray(demo_bias_sd_G, float))
 
 
 def _to_sensor_frame(theta: np.ndarray, p: np.ndarray, T_tcp_G: np.ndarray) -> np.ndarray:
@@ -200,17 +214,28 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     blocks = np.floor((t - t.min()) / options.block_s).astype(int)
     ids = np.unique(blocks)
     rng = np.random.default_rng(options.seed)
-    boot_list = []
+    boot_list, sampling_list = [], []
     members = [np.flatnonzero(blocks == b) for b in ids]
+    sd = np.asarray(samples.demo_bias_sd_G, float)
+    # contiguous stretches of usable samples (a gap longer than a block starts a new one): one error draw each
+    stretch = np.concatenate([[0], np.cumsum(np.diff(t) > options.block_s)])
     for _ in range(options.bootstrap):
         pick = rng.integers(0, len(ids), len(ids))
         idx = np.concatenate([members[k] for k in pick])
-        th_b, p_b = _fit(d[idx], r[idx], w[idx], MountOptions(**{**options.__dict__, "iterations": 6}))
-        boot_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
-    boot = np.array(boot_list)
+        quick = MountOptions(**{**options.__dict__, "iterations": 6})
+        th_b, p_b = _fit(d[idx], r[idx], w[idx], quick)
+        sampling_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
+        if np.any(sd > 0):
+            error_G = rng.normal(0.0, 1.0, (stretch[-1] + 1, 6)) * sd
+            th_b, p_b = _fit(d[idx] + map_wrench(samples.T_tcp_G, error_G)[stretch[idx]], r[idx], w[idx], quick)
+            boot_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
+    sampling = np.array(sampling_list)
+    boot = np.array(boot_list) if boot_list else sampling
     lo, hi = np.percentile(boot, 2.5, axis=0), np.percentile(boot, 97.5, axis=0)
     rot, off = estimate[:3], estimate[3:]
-    widths = hi - lo
+    # Identifiability is the samples' geometry (the sampling bootstrap alone); the interval carries the
+    # measurement error too, so an imprecise but clearly non-zero correction is still named.
+    widths = np.percentile(sampling, 97.5, axis=0) - np.percentile(sampling, 2.5, axis=0)
     ok_rot = widths[:3] <= options.max_ci_deg
     ok_off = widths[3:] <= options.max_ci_mm
     axes = "xyz"

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..episode.io import write_episode
+from ..episode.io import open_episode, write_episode
 from ..errors import InputError
 from ..sim.reenact import run_jobs
 from .api import ReplayConfig, replay_retimed
@@ -83,7 +83,15 @@ def replay_ensemble(retimed: str | os.PathLike, replayed_out: str | os.PathLike,
                     base: ReplayConfig = ReplayConfig(), *, workers: int = 1, progress: bool = False) -> list[Path]:
     """Write the K perturbed members of ``retimed``'s replay beside ``replayed_out``; returns their paths.
 
-    Members already written are kept (each file is written atomically, so one that exists is whole)."""
+    Members already written are kept (each file is written atomically, so one that exists is whole). Where the
+    plain replay exists at ``replayed_out``, ``base`` must share its engine, physics rate and solver."""
+    if Path(replayed_out).is_file():
+        with open_episode(replayed_out) as ep:
+            record = ep.metadata.stage
+        for key in ("engine", "physics_rate_hz", "solver_iterations"):
+            if hasattr(record, key) and getattr(record, key) != getattr(base, key):
+                raise InputError(f"the ensemble would be simulated with {key} {getattr(base, key)!r}, the replay "
+                                 f"was with {getattr(record, key)!r}", file=str(replayed_out))
     folder = ensemble_dir(replayed_out)
     folder.mkdir(parents=True, exist_ok=True)
     paths = [member_path(folder, "robot", j) for j in range(1, spec.members + 1)]
