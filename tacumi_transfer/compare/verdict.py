@@ -63,24 +63,22 @@ class TransferVerdict:
 
 
 def mount_fault(estimate, options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> str | None:
-    """The reason naming the mount correction when a component's 95 % interval (the demo's measurement error
-    included, :mod:`.mount`) lies beyond its tolerance (None otherwise). A component the samples alone leave
-    imprecise (not identifiable) is still named when even its wide interval excludes a harmless mount, marked
-    ``imprecise``: a 15-deg error about the sensor's z on a one-clip demo reads -14.5 deg (-22.5 to -6.9)."""
+    """The reason naming the mount correction when an identifiable component's 95 % interval (the demo's
+    measurement error included, :mod:`.mount`) lies beyond its tolerance (None otherwise). Components the samples
+    leave unidentifiable are never named: their bootstrap intervals are not to be trusted (on a fresh MuJoCo
+    demo, seed 8200's second, the unobservable offset along y read -25.9 mm, interval -67.9 to -5.8, with the
+    true mount)."""
     if estimate is None:
         return None
     parts = []
-    raw_rot = estimate.rotation_deg_raw or [None] * 3
-    raw_off = estimate.offset_mm_raw or [None] * 3
-    for what, values, raw, cis, tol, unit in (("rotation", estimate.rotation_deg, raw_rot, estimate.rotation_ci_deg,
-                                               options.mount_rotation_tol_deg, "deg"),
-                                              ("offset", estimate.offset_mm, raw_off, estimate.offset_ci_mm,
-                                               options.mount_offset_tol_mm, "mm")):
-        for axis, v, v_raw, ci in zip("xyz", values, raw, cis, strict=True):
-            value = v if v is not None else v_raw
-            if value is not None and ci[0] is not None and (ci[0] > tol or ci[1] < -tol):
-                parts.append(f"{what} {'about' if what == 'rotation' else 'along'} {axis} {value:+.2f} {unit} "
-                             f"({'imprecise, ' if v is None else ''}95 % interval {ci[0]:+.2f} to {ci[1]:+.2f})")
+    for what, values, cis, tol, unit in (("rotation", estimate.rotation_deg, estimate.rotation_ci_deg,
+                                          options.mount_rotation_tol_deg, "deg"),
+                                         ("offset", estimate.offset_mm, estimate.offset_ci_mm,
+                                          options.mount_offset_tol_mm, "mm")):
+        for axis, v, ci in zip("xyz", values, cis, strict=True):
+            if v is not None and ci[0] is not None and (ci[0] > tol or ci[1] < -tol):
+                parts.append(f"{what} {'about' if what == 'rotation' else 'along'} {axis} {v:+.2f} {unit} "
+                             f"(95 % interval {ci[0]:+.2f} to {ci[1]:+.2f})")
     if not parts:
         return None
     return ("the F/T mount calibration looks off: the wrenches ask for a correction of " + ", ".join(parts) +
