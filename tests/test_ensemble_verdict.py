@@ -63,10 +63,12 @@ def test_a_robot_side_gain_of_1_3_is_flagged_as_a_force_scale_near_1_3():
     assert verdict.overall != "transfers" and verdict.faults[0] == "force_scale" and "scale" in verdict.reasons[0]
 
 
-def test_a_load_along_gravity_is_estimated_in_kilograms():
-    test = ensemble_test(_runs(np.random.default_rng(3), 9, load_kg=0.1), 5, reference="hand_ensemble")
+@pytest.mark.parametrize("load_kg, named", [(0.1, False), (0.5, True)])
+def test_a_load_along_gravity_is_estimated_in_kilograms_and_named_beyond_its_tolerance(load_kg, named):
+    test = ensemble_test(_runs(np.random.default_rng(3), 9, load_kg=load_kg), 5, reference="hand_ensemble")
     load = next(e for e in test.calibration if e.feature == "gravity_load")
-    assert load.value == pytest.approx(0.1, abs=0.02) and load in test.flagged_calibration
+    assert load.value == pytest.approx(load_kg, abs=0.02)
+    assert (load in test.flagged_calibration) == named  # the tolerance is 0.3 kg (ensemble.GRAVITY_LOAD_TOL_KG)
 
 
 def test_runs_from_one_distribution_give_transfers_with_the_test_named():
