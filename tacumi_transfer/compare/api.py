@@ -28,6 +28,7 @@ from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name
 from ..episode.stages import Replayed, SkillRecord, require_stage
 from ..errors import InputError
+from ..replay.api import cell_mismatch
 from ..replay.wrench import robot_contact_wrench
 from ..sync.resample import zero_phase_lowpass
 from ..wrench import map_wrench
@@ -293,6 +294,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     variants = {"calibrated": Faults()} | ({"injected": faults} if faults else {})
     out: dict[str, WrenchComparison] = {}
     rigs = {}
+    measurement_sd: dict[str, np.ndarray | None] = {}
     for name, fault in variants.items():
         rigs[name] = fault.rig(rig)
         demo_w = mapped_demo_wrench(demo, rigs[name], options)
@@ -314,7 +316,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                 if ensembles.reference:
                     out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(
                         traces, len(robot), rigs[name], demo_w.measurement_sd_G)
-        out[name].extra["demo_measurement_sd_G"] = demo_w.measurement_sd_G
+        measurement_sd[name] = demo_w.measurement_sd_G
     if "injected" in out and faults.mount_error is not None:
         out["injected"].extra["error"] = {"deg": faults.mount_error[0], "offset_m": faults.mount_error[1],
                                           "axis": faults.mount_error[2]}
@@ -339,9 +341,8 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
         keep = re_enacted_samples(comparison, checks, limits)
         comparison.extra["re_enactable"] = re_enactable(comparison, keep, thresholds)
         ensemble_samples = comparison.extra.pop("ensemble_mount_samples", None)
-        residual_sd = comparison.extra.pop("demo_measurement_sd_G", None)
         comparison.mount_samples = (ensemble_samples if ensemble_samples is not None else
-                                    comparison_mount_samples(comparison, rigs[name], keep, residual_sd))
+                                    comparison_mount_samples(comparison, rigs[name], keep, measurement_sd[name]))
         comparison.calibration_estimate = estimate_mount(comparison.mount_samples, mount)
         comparison.verdict = ensemble_verdict(
             checks, reflexes=reflexes, reflex_demo_t=reflex_t,
@@ -356,11 +357,10 @@ def _same_cell(replay: ReplayWrench, member: ReplayWrench, source: EpisodeSource
     MuJoCo with its members in PyBullet read a 1.67x force scale against the hands."""
     if replay.record is None or member.record is None:
         return
-    for key in ("engine", "physics_rate_hz", "solver_iterations"):
-        mine, theirs = getattr(replay.record, key, None), getattr(member.record, key, None)
-        if mine != theirs:
-            raise InputError(f"this robot ensemble member was simulated with {key} {theirs!r}, the replay with "
-                             f"{mine!r}; re-run replay --ensemble with the replay's settings", file=source_name(source))
+    if (mismatch := cell_mismatch(replay.record, member.record)) is not None:
+        key, mine, theirs = mismatch
+        raise InputError(f"this robot ensemble member was simulated with {key} {theirs!r}, the replay with "
+                         f"{mine!r}; re-run replay --ensemble with the replay's settings", file=source_name(source))
 
 
 def _member_failures(expected: list[ExpectedEvent], members: list[ReplayWrench],
@@ -400,15 +400,18 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
     """Every run's contact wrench in the TCP frame on one demo-time grid per skill (``GRID_HZ``), robot runs
     first; a grid point is kept only where every run has a comparable sample (no trigger interval, no move
     without a demo counterpart, before any run's end) outside each run's first and last ``1 / bandwidth_hz``
-    seconds, and for the reference as far from its trigger intervals (the filter smears what the replacement
-    there leaves: a release trigger's spike read 0.49 N of peak force in the last idle skill of seed 8100's
-    second MuJoCo demo, 10 ms before the interval). The gravity regressor of each skill is the reference's tared gravity
+    seconds, and for the reference as far from its trigger intervals. Regressions: the zero-phase filter's edge
+    keeps a run's first sample, and a replay starts with the arm accelerating at up to 20 rad/s^2 from rest,
+    where the tare's one-sided differences leave 3-9 N for a few steps (both engines): the robot ensemble's peak
+    force in the first idle skill read 0.6-0.8 N above the hands' on every MuJoCo demo of seed 5100 measured;
+    and the filter smears what the trigger replacement leaves: a release trigger's spike read 0.49 N of peak
+    force in the last idle skill of seed 8100's second MuJoCo demo, 10 ms before the interval.
+
+    The gravity regressor of each skill is the reference's tared gravity
     (:attr:`.demo_wrench.DemoWrench.tared_gravity_G`, through the believed ``T_tcp_G``) where it has one: a
     payload-mass error of the demo survives its re-tares only along that (else the robot's gravity in its TCP
-    frame). Regression: the zero-phase filter's edge keeps a run's first sample, and a replay starts with
-    the arm accelerating at up to 20 rad/s^2 from rest, where the tare's one-sided differences leave 3-9 N for
-    a few steps (both engines): the robot ensemble's peak force in the first idle skill read 0.6-0.8 N above
-    the hands' on every MuJoCo demo of seed 5100 measured."""
+    frame). The reference runs share one measurement (:mod:`tacumi_transfer.sim.reenact`), so the first one's
+    tared gravity and drift bow serve them all."""
     from ..replay.wrench import ROBOT_SENSOR_FRAME
     from ..robots import default_gripper
 

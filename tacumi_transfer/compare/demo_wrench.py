@@ -106,28 +106,26 @@ def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: Demo
         excluded |= (t >= start) & (t < end + options.pad_s)
     compensated = filtered - load
     # Without free windows drift_bias is the single tare on the first rest_s seconds.
-    bias = drift_bias(t, compensated, free & ~excluded if options.retare_free else np.zeros(len(t), dtype=bool),
-                      rest_s=options.rest_s)
-    external_G = compensated - bias
     tared = free & ~excluded if options.retare_free else np.zeros(len(t), dtype=bool)
+    external_G = compensated - drift_bias(t, compensated, tared, rest_s=options.rest_s)
     g_G = np.einsum("nji,j->ni", T_world_sensor[:, :3, :3], np.asarray(GRAVITY_WORLD, float))
     gap = drift_gap_error(t, compensated, tared)
-    free_sd = measurement_sd(external_G, rate, free & ~excluded, np.zeros_like(gap))
-    return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G,
-                      measurement_sd(external_G, rate, free & ~excluded, gap),
-                      free_sd, gap, g_G - drift_bias(t, g_G, tared, rest_s=options.rest_s))
+    free_sd, total_sd = measurement_sd(external_G, rate, free & ~excluded, gap)
+    return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G, total_sd, free_sd, gap,
+                      g_G - drift_bias(t, g_G, tared, rest_s=options.rest_s))
 
 
 MIN_FREE_S = 1.0
 
 
 def measurement_sd(external_G: np.ndarray, rate_hz: float, free: np.ndarray,
-                   gap_error: np.ndarray) -> np.ndarray | None:
-    """:attr:`DemoWrench.measurement_sd_G` from the contact wrench, its free samples and the drift
-    interpolation's uncertainty per sample."""
+                   gap_error: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """:attr:`DemoWrench.free_sd_G` and :attr:`DemoWrench.measurement_sd_G` from the contact wrench, its free
+    samples and the drift interpolation's uncertainty per sample (both None with too few free samples)."""
     if free.sum() < MIN_FREE_S * rate_hz:
-        return None
+        return None, None
     low = zero_phase_lowpass(external_G, rate_hz, COMPARE_BANDWIDTH_HZ)
+    free_sd = np.sqrt(np.mean(low[free] ** 2, axis=0))
     held = ~free
     gap = np.sqrt(np.mean(gap_error[held] ** 2, axis=0)) if held.any() else np.zeros(external_G.shape[1])
-    return np.sqrt(np.mean(low[free] ** 2, axis=0) + gap ** 2)
+    return free_sd, np.sqrt(free_sd ** 2 + gap ** 2)

@@ -219,10 +219,10 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     sd = np.asarray(samples.demo_bias_sd_G, float)
     # contiguous stretches of usable samples (a gap longer than a block starts a new one): one error draw each
     stretch = np.concatenate([[0], np.cumsum(np.diff(t) > options.block_s)])
+    quick = MountOptions(**{**options.__dict__, "iterations": 6})
     for _ in range(options.bootstrap):
         pick = rng.integers(0, len(ids), len(ids))
         idx = np.concatenate([members[k] for k in pick])
-        quick = MountOptions(**{**options.__dict__, "iterations": 6})
         th_b, p_b = _fit(d[idx], r[idx], w[idx], quick)
         sampling_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
         if np.any(sd > 0):
@@ -234,7 +234,7 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     lo, hi = np.percentile(boot, 2.5, axis=0), np.percentile(boot, 97.5, axis=0)
     rot, off = estimate[:3], estimate[3:]
     # Identifiability is the samples' geometry (the sampling bootstrap alone); the interval carries the
-    # measurement error too, so an imprecise but clearly non-zero correction is still named.
+    # measurement error too, so a wide interval of an identifiable component still keeps its number.
     widths = np.percentile(sampling, 97.5, axis=0) - np.percentile(sampling, 2.5, axis=0)
     ok_rot = widths[:3] <= options.max_ci_deg
     ok_off = widths[3:] <= options.max_ci_mm

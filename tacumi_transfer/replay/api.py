@@ -325,6 +325,20 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
     return result, episode
 
 
+CELL_SETTINGS = ("engine", "physics_rate_hz", "solver_iterations")
+"""What a robot ensemble member must share with the replay it perturbs: its differences are then the cell's,
+not the simulator's."""
+
+
+def cell_mismatch(one, other) -> tuple[str, object, object] | None:
+    """The first of :data:`CELL_SETTINGS` on which ``one`` and ``other`` (replay configs or stage records)
+    differ, as ``(setting, one's, other's)``; settings either lacks are skipped. None where they agree."""
+    for key in CELL_SETTINGS:
+        if hasattr(one, key) and hasattr(other, key) and getattr(one, key) != getattr(other, key):
+            return key, getattr(one, key), getattr(other, key)
+    return None
+
+
 def perturbation_record(config: ReplayConfig) -> dict:
     """An ensemble member's perturbation as the stage record keeps it (empty for a plain replay)."""
     if config.base_offsets_m is None and not config.command_jitter_s:

@@ -27,7 +27,7 @@ import numpy as np
 from ..episode.io import open_episode, write_episode
 from ..errors import InputError
 from ..sim.reenact import run_jobs
-from .api import ReplayConfig, replay_retimed
+from .api import ReplayConfig, cell_mismatch, replay_retimed
 
 MAX_MEMBERS = 64
 
@@ -88,10 +88,10 @@ def replay_ensemble(retimed: str | os.PathLike, replayed_out: str | os.PathLike,
     if Path(replayed_out).is_file():
         with open_episode(replayed_out) as ep:
             record = ep.metadata.stage
-        for key in ("engine", "physics_rate_hz", "solver_iterations"):
-            if hasattr(record, key) and getattr(record, key) != getattr(base, key):
-                raise InputError(f"the ensemble would be simulated with {key} {getattr(base, key)!r}, the replay "
-                                 f"was with {getattr(record, key)!r}", file=str(replayed_out))
+        if (mismatch := cell_mismatch(base, record)) is not None:
+            key, ours, theirs = mismatch
+            raise InputError(f"the ensemble would be simulated with {key} {ours!r}, the replay was with {theirs!r}",
+                             file=str(replayed_out))
     folder = ensemble_dir(replayed_out)
     folder.mkdir(parents=True, exist_ok=True)
     paths = [member_path(folder, "robot", j) for j in range(1, spec.members + 1)]
