@@ -8,7 +8,9 @@ more with perturbations (``replay --ensemble``) and re-enacted ``--members`` tim
 (``compare --ensemble``). Then ``compare_episodes`` rates it with the true calibration and under
 each injected fault at several sizes:
 
-- ``mount``: the F/T mount believed rotated DEG about the sensor's z (an axis the task identifies);
+- ``mount``: the F/T mount believed rotated DEG about the sensor's x, the axis the one-clip demos identify
+  (on most of them the mount estimate calls the rotations about y and z not identifiable); ``mount_z``: the
+  same about z;
 - ``ft_gain``: the robot's wrist contact wrench reads G times the truth;
 - ``mass_scale``: the demo's payload compensation uses S times the mass;
 - ``dropped_grasp``: the replay skips the left jaw's first closing (a separate replay).
@@ -49,14 +51,16 @@ from tacumi_transfer.sim.dataset import episode_seed
 from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
 from tacumi_transfer.sim.reenact import hand_ensemble
 
-SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "ft_gain": (1.1, 1.2, 1.3, 1.5),
+SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "mount_z": (5.0, 10.0, 15.0),
+                                       "ft_gain": (1.1, 1.2, 1.3, 1.5),
                                        "mass_scale": (1.1, 1.2, 1.5, 2.0)}
-NAMES = {"mount": "mount", "ft_gain": "force_scale", "mass_scale": "gravity_load", "dropped_grasp": "event"}
+NAMES = {"mount": "mount", "mount_z": "mount", "ft_gain": "force_scale", "mass_scale": "gravity_load",
+         "dropped_grasp": "event"}
 
 
 def faults_of(kind: str, size: float) -> Faults:
-    if kind == "mount":
-        return Faults(mount_error=(size, 0.0, "z"))
+    if kind in ("mount", "mount_z"):
+        return Faults(mount_error=(size, 0.0, "x" if kind == "mount" else "z"))
     return Faults(ft_gain=size) if kind == "ft_gain" else Faults(mass_scale=size)
 
 
@@ -88,7 +92,8 @@ def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, work
            "events_ok": not any(e.failed for e in calibrated.events),
            "true": _verdict(calibrated),
            "mount_estimate_deg": None if estimate is None else estimate.rotation_deg,
-           "calibration_effects": {e.feature: {"value": e.value, "ci": e.ci, "p": e.p_value}
+           "calibration_effects": {e.feature: {"value": e.value, "ci": e.ci, "p": e.p_value,
+                                                  "measurement_sd": e.measurement_sd, "identifiable": e.identifiable}
                                    for e in calibrated.test.calibration} if calibrated.test else None,
            "flagged_skills": [{"index": t.index, "class": t.class_name, "feature": t.effect.feature,
                                "value": t.effect.value, "p": t.p_value} for t in calibrated.test.flagged]

@@ -194,3 +194,43 @@ def test_a_robot_side_gain_of_1_3_is_still_flagged_with_the_reference_measuremen
     scale = {e.feature: e for e in test.calibration}["force_scale"]
     assert "force_scale" in [e.feature for e in test.flagged_calibration]
     assert scale.ci[0] > 1.1 and scale.value == pytest.approx(1.3 * 1.5 / 1.4, abs=0.08)  # gain, then the error
+
+
+def test_a_skill_difference_within_the_reference_measurement_error_is_not_flagged():
+    """Regression: the per-skill statistics ignored the demo's own measurement error, which every re-enactment
+    shares, so 0.3-0.4 N of sensor drift in one skill read as a force mismatch (7 of 13 wrongly rejected fresh
+    MuJoCo demos). Given the error's size, the skill is no longer flagged; a real 1.5-N difference still is."""
+    rng = np.random.default_rng(21)
+    skills = _runs(rng, 9, n_skills=3)
+    skills[1].wrench_tcp[5:, :, 1] += 0.45  # along the pull, in every reference run: the sensor, not the robot
+    stated = (np.array([0.2, 0.2, 0.2, 0.005, 0.005, 0.005]), np.eye(4))
+    bare = ensemble_test(skills, 5, reference="hand_ensemble")
+    given = ensemble_test(skills, 5, reference="hand_ensemble", reference_error=stated)
+    assert [s.index for s in bare.flagged] == [1]
+    assert given.flagged == []
+    effect = {e.feature: e for e in given.skills[1].effects}["fy_mean"]
+    assert effect.measurement_sd == pytest.approx(0.2, rel=0.25)  # the drawn error's sd along the pull
+    assert effect.ci[0] < 0.0 < effect.ci[1] or abs(effect.value) - 1.96 * effect.measurement_sd < effect.tolerance
+    skills[2].wrench_tcp[:5, :, 1] += 1.5  # the robot pulls 1.5 N harder in skill 2
+    real = ensemble_test(skills, 5, reference="hand_ensemble", reference_error=stated)
+    assert [s.index for s in real.flagged] == [2] and real.skills[2].effect.value > 1.0
+
+
+def test_a_load_along_gravity_the_measurement_error_swamps_is_not_identifiable_and_not_named():
+    """Regression: a demo that barely tilts its sensor between re-tares (tared gravity at most 0.2 m/s^2) read its
+    own 0.1-N error as 1.24 kg of load (interval 0.44-2.04) with the true calibration. Where the reference's
+    measurement error alone spreads the load beyond its tolerance, it is reported, not identifiable, never named."""
+    rng = np.random.default_rng(22)
+    skills = _runs(rng, 9, load_kg=1.2)
+    for s in skills:
+        s.gravity_tcp = s.gravity_tcp * 0.015  # 0.15 m/s^2 left after the re-tares
+        s.wrench_tcp[:5, :, :3] -= 1.2 * G * (1 - 0.015)  # the load acts on the tared gravity only
+    stated = (np.array([0.1, 0.1, 0.1, 0.004, 0.004, 0.004]), np.eye(4))
+    test = ensemble_test(skills, 5, reference="hand_ensemble", reference_error=stated)
+    load = {e.feature: e for e in test.calibration}["gravity_load"]
+    assert load.value == pytest.approx(1.2, abs=0.3)
+    assert not load.identifiable and 1.96 * load.measurement_sd > load.tolerance
+    assert "gravity_load" not in [e.feature for e in test.flagged_calibration]
+    full = ensemble_test(_runs(np.random.default_rng(22), 9, load_kg=1.2), 5, reference="hand_ensemble",
+                         reference_error=stated)  # the whole of gravity: identifiable, named
+    assert "gravity_load" in [e.feature for e in full.flagged_calibration]

@@ -132,3 +132,41 @@ def test_a_demo_side_bias_within_its_stated_error_is_not_read_as_a_mount_rotatio
     assert excludes_zero(exact)
     assert not excludes_zero(stated)
     assert stated.rotation_deg_raw == pytest.approx(exact.rotation_deg_raw)  # the estimate itself is unchanged
+
+
+def test_the_interval_of_a_six_block_demo_covers_the_true_mount_as_often_as_it_claims():
+    """Regression: a percentile block bootstrap over the 6 one-second blocks of a one-clip demo's usable samples
+    gives the plug-in variance with 5 degrees of freedom, so its 95 % interval is too narrow (two MuJoCo demos
+    with the true mount: -6.0 deg, interval -9.9 to -1.5, and -7.3 deg). Each block here carries its own
+    slowly varying error; the widened intervals cover the true (zero) rotation in at least 90 % of 120 (40 demos,
+    3 axes; measured: 92.5 %, and 83 % unwidened)."""
+    covered = 0
+    for seed in range(40):
+        rng = np.random.default_rng(100 + seed)
+        w, t = _contact(rng, n=300, spread=0.4, along=(0.0, -1.2, 0.3))
+        t = t * 2.0  # 6 s: six blocks
+        demo_G, replay_R = _readings(w, rng)
+        block_error = rng.normal(0.0, 0.08, (6, 6)) * np.array([1, 1, 1, 0.03, 0.03, 0.03])
+        demo_G = demo_G + block_error[np.minimum((t // 1.0).astype(int), 5)]
+        est = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G, T_TCP_R, t), FAST)
+        covered += sum(lo <= 0.0 <= hi for lo, hi in est.rotation_ci_deg)
+    assert covered >= 108
+
+
+def test_a_demo_side_drift_bow_within_its_stated_size_is_not_read_as_a_mount_rotation():
+    """Regression: the mount's error draws held one constant per stretch, but the drift between re-tares bows
+    across a hold (:func:`.ft_tare.drift_gap_error`), and a bow the constant misses read as 7 deg (seed 8200,
+    episode 4, true mount; -0.3 deg with an exact sensor). Given the bow, the interval covers zero."""
+    rng = np.random.default_rng(7)
+    w, t = _contact(rng, n=800, spread=0.25, along=(0.0, -1.0, 0.2))
+    demo_G, replay_R = _readings(w, rng)
+    shape = np.sin(np.pi * (t - t[0]) / (t[-1] - t[0]))[:, None]
+    bow = shape * np.array([0.2, 0.0, -0.2, 0.0, 0.0, 0.0])
+    demo_G = demo_G + bow
+    sd = np.array([0.02, 0.02, 0.02, 0.001, 0.001, 0.001])
+    bare = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G, T_TCP_R, t, demo_bias_sd_G=sd), FAST)
+    given = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G, T_TCP_R, t, demo_bias_sd_G=sd,
+                                         demo_bow_G=bow), FAST)
+    def excludes_zero(est):
+        return any(lo is not None and (lo > 1.0 or hi < -1.0) for lo, hi in est.rotation_ci_deg)
+    assert excludes_zero(bare) and not excludes_zero(given)

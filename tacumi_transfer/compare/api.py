@@ -481,8 +481,10 @@ def ensemble_mount_samples(traces: list[SkillTrace], n_robot: int, rig: RigCalib
     robot_R = map_wrench(T_R_tcp, np.concatenate([s.wrench_tcp[:n_robot].mean(0) for s in traces]))
     reference_G = map_wrench(np.linalg.inv(rig.T_R_G) @ T_R_tcp,
                              np.concatenate([s.wrench_tcp[n_robot:].mean(0) for s in traces]))
+    bows = [s.reference_bow_G for s in traces if s.reference_bow_G is not None]
     return mount_samples(reference_G, robot_R, rig.T_tcp_G, np.linalg.inv(T_R_tcp),
-                         np.concatenate([s.demo_time for s in traces]), demo_bias_sd_G)
+                         np.concatenate([s.demo_time for s in traces]), demo_bias_sd_G,
+                         np.concatenate(bows) if bows and len(bows) == len(traces) else None)
 
 
 def re_enacted_samples(comparison: WrenchComparison, checks: list[EventCheck],

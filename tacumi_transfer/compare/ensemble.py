@@ -38,23 +38,33 @@ measurement (:mod:`tacumi_transfer.sim.reenact`), so the reference runs share on
 sensor error (drift between re-tares, payload compensation), which no permutation sees: with a
 simulator whose runs barely differ (MuJoCo) it alone set the force scale at 0.88 (interval
 0.87-0.90) on a demo whose robot felt the true contact force to 1 % (seed 7300, episode 0: the
-demo's measured force 9 % above its truth). Given that error's size per sensor axis
+demo's measured force 9 % above its truth), and moved single skills' mean and peak forces by
+0.3-0.4 N (7 of 13 wrongly rejected fresh demos). Given that error's size per sensor axis
 (``reference_error``: :attr:`.demo_wrench.DemoWrench.measurement_sd_G` and the sensor's pose in
-the TCP frame), the whole-demo statistics are recomputed under ``MEASUREMENT_DRAWS`` draws of one
-error added to every reference run alike, and the spread of the reference's mean joins the Welch
-interval in quadrature. The error drawn is a constant (the free-space part) plus the drift's bow
-across each hold (:func:`.ft_tare.drift_gap_error`) scaled by a standard normal per axis: the
-bow shares its shape with the tared gravity a mass error leaves, so a constant alone let the
-bow read as 0.18 kg of load with the true calibration (seed 5100's first one-clip demo).
+the TCP frame), every statistic, per skill and whole-demo, is recomputed under
+``MEASUREMENT_DRAWS`` draws of one error added to every reference run alike; the sd of the
+reference's mean under those draws (``Effect.measurement_sd``) joins the Welch interval in
+quadrature. The error drawn is a constant (the free-space part) plus the drift's bow across each
+hold (:func:`.ft_tare.drift_gap_error`) scaled by a standard normal per axis: the bow shares its
+shape with the tared gravity a mass error leaves, so a constant alone let the bow read as 0.18 kg
+of load with the true calibration (seed 5100's first one-clip demo).
 
 **Practical significance.** With the runs from two embodiments the null is never exactly true,
 so a statistic is *flagged* only when its adjusted p-value is below alpha **and** its effect
-(mean_A - mean_B, with a Welch 95 % interval) exceeds the statistic's tolerance: the larger of an
-absolute resolution (0.3 N, 0.02 N m, 0.25 s) and 15 % of the reference's level. A skill is
-flagged when any of its statistics is; its effect is the flagged statistic furthest beyond its
-tolerance (else the one with the smallest p-value). A whole-demo statistic (force scale, load
-along gravity) is flagged only when its whole interval, measurement error included, lies beyond
-its tolerance: a calibration fault is named when the data exclude a harmless one.
+(mean_A - mean_B) exceeds the statistic's tolerance by more than the reference's measurement
+error could move it (``|effect| - 1.96 measurement_sd > tolerance``). The tolerance is the
+larger of an absolute resolution (0.3 N, 0.05 N m, 0.5 s) and 15 % of the reference's level. A
+skill is flagged when any of its statistics is; its effect is the flagged statistic furthest
+beyond its tolerance (else the one with the smallest p-value). A whole-demo statistic (force
+scale, load along gravity) is flagged only when its whole interval, measurement error included,
+lies beyond its tolerance. The load along gravity is besides only named where it is
+**identifiable**: where the measurement error alone spreads it no further than its tolerance
+(``1.96 measurement_sd <= tolerance``). Its regressor is the tared gravity, which all but vanishes
+in a demo whose sensor barely tilts between re-tares (seed 5100's second one-clip demo: at most
+0.2 m/s^2, and its 0.1-N error read as 1.24 kg, interval 0.44-2.04); then the load is reported
+but never named. The force scale's regressor is the mean force itself, never small where it is
+fitted, so it needs no such gate (with it, a gain of 1.3 read 1.37, interval 1.25-1.49, and went
+unnamed).
 """
 
 from __future__ import annotations
@@ -154,11 +164,17 @@ class Effect:
     reference_mean: float
     tolerance: float
     p_value: float
+    measurement_sd: float = 0.0
+    """sd of ``value`` that the reference's shared measurement error alone gives (:func:`_measurement_spread`);
+    it is in ``ci`` already."""
+    identifiable: bool = True
+    """For the load along gravity: False where the reference's measurement error alone spreads it beyond its
+    tolerance (``1.96 measurement_sd > tolerance``); such an effect is never flagged."""
 
     def as_dict(self) -> dict:
         return {"feature": self.feature, "text": self.text, "unit": self.unit, "value": self.value, "ci": self.ci,
                 "robot_mean": self.robot_mean, "reference_mean": self.reference_mean, "tolerance": self.tolerance,
-                "p_value": self.p_value}
+                "p_value": self.p_value, "measurement_sd": self.measurement_sd, "identifiable": self.identifiable}
 
     def sentence(self) -> str:
         if self.unit == "x":
@@ -236,12 +252,17 @@ def skill_features(W: np.ndarray, t: np.ndarray) -> np.ndarray:
                            tn.max(1)[:, None], (tn * dt).sum(1)[:, None], onset[:, None]], axis=1)
 
 
-def calibration_features(skills: list[SkillTrace], min_force_n: float = 0.3) -> np.ndarray:
-    """(n, 2) each run's force scale ``a`` and load along gravity ``b`` (kg) against the mean of all runs."""
+def _calibration_samples(skills: list[SkillTrace], min_force_n: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The whole demo's forces (n, M, 3), tared gravity (M, 3) and the samples the fit uses (M,)."""
     f = np.concatenate([s.wrench_tcp[..., :3] for s in skills], axis=1)  # (n, M, 3)
     g = np.concatenate([s.gravity_tcp for s in skills], axis=0)  # (M, 3)
+    return f, g, np.linalg.norm(f.mean(0), axis=1) > min_force_n
+
+
+def calibration_features(skills: list[SkillTrace], min_force_n: float = 0.3) -> np.ndarray:
+    """(n, 2) each run's force scale ``a`` and load along gravity ``b`` (kg) against the mean of all runs."""
+    f, g, use = _calibration_samples(skills, min_force_n)
     mean = f.mean(0)
-    use = np.linalg.norm(mean, axis=1) > min_force_n
     if use.sum() < 10:
         return np.full((len(f), 2), np.nan)
     X = np.stack([mean[use].ravel(), g[use].ravel()], axis=1)
@@ -303,34 +324,50 @@ def _effect(feature: Feature, xa: np.ndarray, xb: np.ndarray, p: float, duration
 
 
 def _beyond(e: Effect) -> float:
-    """How far an effect lies beyond its tolerance, in tolerances (negative: within)."""
+    """How far an effect lies beyond its tolerance, in tolerances (negative: within), once the reference's
+    measurement error could have moved it by its 95 % bound towards zero."""
     value = abs(e.value - 1.0) if e.unit == "x" else abs(e.value)
-    return value / e.tolerance - 1.0
+    return (value - 1.96 * e.measurement_sd) / e.tolerance - 1.0
 
 
 def _measurement_spread(skills: list[SkillTrace], n_robot: int, reference_error: tuple[np.ndarray, np.ndarray],
-                        rng: np.random.Generator) -> np.ndarray:
-    """(2,) sd of the reference runs' mean force scale and load along gravity under draws of one sensor error
-    shared by every reference run (module docstring): a constant with ``reference_error = (sd_G (6,), T_tcp_G
-    (4, 4))`` per {G} axis plus, where the traces carry it, the drift's bow scaled by ``N(0, 1)`` per axis."""
+                        rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The sd of the reference runs' mean statistics under draws of one sensor error shared by every reference
+    run (module docstring): ``(S, J)`` per skill and :data:`FEATURES` entry (the trace distance's is that of the
+    distance between the two groups' mean traces) and ``(2,)`` for the force scale and load along gravity. The
+    error is a constant with ``reference_error = (sd_G (6,), T_tcp_G (4, 4))`` per {G} axis plus, where the
+    traces carry it, the drift's bow scaled by ``N(0, 1)`` per axis."""
     from ..wrench import map_wrench
 
     sd_G, T_tcp_G = reference_error
     T = np.asarray(T_tcp_G, float)
     draws = map_wrench(T, rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6)) * np.asarray(sd_G))
     bows = rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6))  # the drift's bow, scaled per sensor axis
-    means = []
+    robot_trace = [s.wrench_tcp[:n_robot, :, :3].mean(0) for s in skills]
+    cal, feat = [], []
     for e, zeta in zip(draws, bows, strict=True):
-        shifted = []
-        for s in skills:
+        shifted, per_skill = [], []
+        for s, mean_a in zip(skills, robot_trace, strict=True):
             W = s.wrench_tcp.copy()
             W[n_robot:] += e
             if s.reference_bow_G is not None:
                 W[n_robot:] += map_wrench(T, s.reference_bow_G * zeta)
             shifted.append(SkillTrace(s.index, s.class_name, s.demo_start, s.demo_end, s.demo_time, W,
                                       s.gravity_tcp))
-        means.append(calibration_features(shifted)[n_robot:].mean(axis=0))
-    return np.nanstd(np.array(means), axis=0)
+            d = np.sqrt(np.mean(np.sum((mean_a - W[n_robot:, :, :3].mean(0)) ** 2, axis=1)))
+            per_skill.append(np.append(skill_features(W[n_robot:], s.demo_time).mean(0), d))
+        cal.append(calibration_features(shifted)[n_robot:].mean(axis=0))
+        feat.append(per_skill)
+    C = np.array(cal)
+    return np.std(np.array(feat), axis=0), (np.nanstd(C, axis=0) if np.isfinite(C).any() else np.zeros(C.shape[1]))
+
+
+def _add_measurement(e: Effect, sd: float) -> None:
+    """Widen ``e``'s interval by the reference's measurement error (its sd ``sd``) in quadrature."""
+    e.measurement_sd = sd
+    if e.ci is not None and sd > 0:
+        half = math.hypot((e.ci[1] - e.ci[0]) / 2, 1.96 * sd)
+        e.ci = [e.value - half, e.value + half]
 
 
 def _interval_beyond(e: Effect) -> bool:
@@ -384,6 +421,10 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
         return float(np.mean(max_t >= t_obs - 1e-9))
 
     ia, ib = np.arange(n) < n_robot, np.arange(n) >= n_robot
+    if reference_error is not None:
+        skill_spread, spread = _measurement_spread(skills, n_robot, reference_error, rng)
+    else:
+        skill_spread, spread = np.zeros((len(skills), len(FEATURES))), np.zeros(len(GLOBAL_FEATURES))
     tests = []
     for k, s in enumerate(skills):
         effects = []
@@ -396,6 +437,7 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
                                       float(d_trace[k][0]), chance, max(feat.tolerance, feat.relative * ref), p))
             else:
                 effects.append(_effect(feat, X[ia, k, j], X[ib, k, j], p, float(s.demo_time[-1] - s.demo_time[0])))
+            _add_measurement(effects[-1], float(skill_spread[k, j]))
         hits = [e for e in effects if e.p_value < alpha and _beyond(e) > 0]
         top = max(hits, key=_beyond) if hits else min(effects, key=lambda e: (e.p_value, -_beyond(e)))
         fn = np.linalg.norm(s.wrench_tcp[..., :3], axis=2)
@@ -405,21 +447,20 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
         tests.append(SkillTest(s.index, s.class_name, s.demo_start, s.demo_end, len(s.demo_time), top.p_value, top,
                                bool(hits), effects, bands))
     calibration = []
-    spread = (_measurement_spread(skills, n_robot, reference_error, rng) if has_cal and reference_error is not None
-              else np.zeros(len(GLOBAL_FEATURES)))
     if has_cal:
         for j, feat in enumerate(GLOBAL_FEATURES):
             p = adjusted(T_cal[0, j])
             e = _effect(feat, C[ia, j], C[ib, j], p)
-            if e.ci is not None and spread[j] > 0:  # the measurement error joins the Welch half-width
-                half = math.hypot((e.ci[1] - e.ci[0]) / 2, 1.96 * float(spread[j]))
-                e.ci = [e.value - half, e.value + half]
+            _add_measurement(e, float(spread[j]) if np.isfinite(spread[j]) else 0.0)
             if feat.unit == "x":  # report the force scale as a ratio robot / reference
                 ref = float(np.mean(C[ib, j]))
                 e.value = float(np.mean(C[ia, j]) / ref)
                 e.ci = None if e.ci is None else [1.0 + v / ref for v in e.ci]
+                e.measurement_sd /= abs(ref)
+            if feat.name == "gravity_load":  # its regressor, the tared gravity, can all but vanish (docstring)
+                e.identifiable = 1.96 * e.measurement_sd <= e.tolerance
             calibration.append(e)
-    flagged_cal = [e for e in calibration if e.p_value < alpha and _interval_beyond(e)]
+    flagged_cal = [e for e in calibration if e.identifiable and e.p_value < alpha and _interval_beyond(e)]
     band_time = np.concatenate([s.demo_time for s in skills]) if skills else None
     trace_bands = {}
     for side, m in (("robot", ia), ("reference", ib)):

@@ -21,7 +21,8 @@ both equations (force in N, torque scaled by ``torque_scale_m``) by Gauss-Newton
 difference is inconsistent from skill to skill; a mount error is the same everywhere).
 
 Uncertainty: a block bootstrap over time (blocks of ``block_s`` seconds keep the
-correlation of neighbouring samples) gives a 95 % interval per component. The bootstrap alone
+correlation of neighbouring samples) gives a 95 % interval per component, widened for the
+few blocks a short demo has (:func:`small_sample_widening`). The bootstrap alone
 treats the demo's wrench as exact, yet what its sensor chain leaves (payload compensation from
 tracked poses, drift between re-tares) is a slowly varying error that a rotation absorbs: at the
 cable's 1 N, 0.1 N across the pull reads as 6 deg. Measured on a MuJoCo demo whose physics the
@@ -30,7 +31,10 @@ truth, and the estimate asked for +4.7 deg (interval +4.3 to +5.4) with the true
 So where the demo gives its error's size (``demo_bias_sd_G``:
 :attr:`.demo_wrench.DemoWrench.measurement_sd_G`), each bootstrap replicate
 also adds to the demo side one constant error per contiguous stretch of samples, drawn with that
-sd per {G} axis: a parametric bootstrap of the measurement's own error. A component is
+sd per {G} axis, and, where given (``demo_bow_G``), the drift's bow between re-tares scaled by one
+standard normal per axis: a parametric bootstrap of the measurement's own error. Without the bow,
+a demo with the true mount read -7.3 deg about x (seed 8200, episode 4; -0.3 deg from the same
+demo with an exact sensor). A component is
 **not identifiable** when its interval from the samples alone is wider than ``max_ci_deg`` /
 ``max_ci_mm`` (the forces never leave one direction, say: then the rotation about it and the
 offset along it are unobservable); the estimate then says so instead of giving a number.
@@ -47,6 +51,7 @@ serves every demo of a rig.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,6 +88,9 @@ class MountSamples:
     demo_bias_sd_G: np.ndarray = field(default_factory=lambda: np.zeros(6))
     """(6,) sd per {G} axis of the demo side's slowly varying measurement error (N, N m; zeros: exact), drawn
     into every bootstrap replicate (module docstring)."""
+    demo_bow_G: np.ndarray | None = None
+    """(N, 6) the demo side's drift-interpolation uncertainty per sample in {G}
+    (:attr:`.demo_wrench.DemoWrench.drift_gap_G`), scaled by one ``N(0, 1)`` per axis in every replicate; or None."""
 
     def usable(self, options: MountOptions) -> np.ndarray:
         n_d = np.linalg.norm(self.demo_tcp[:, :3], axis=1)
@@ -96,9 +104,10 @@ class MountSamples:
         for p in parts:
             times.append(p.time - p.time.min() + offset)
             offset = times[-1].max() + 10.0
+        bows = None if any(p.demo_bow_G is None for p in parts) else np.concatenate([p.demo_bow_G for p in parts])
         return MountSamples(np.concatenate([p.demo_tcp for p in parts]), np.concatenate([p.replay_tcp for p in parts]),
                             np.concatenate(times), parts[0].T_tcp_G,
-                            np.sqrt(np.mean([np.asarray(p.demo_bias_sd_G) ** 2 for p in parts], axis=0)))
+                            np.sqrt(np.mean([np.asarray(p.demo_bias_sd_G) ** 2 for p in parts], axis=0)), bows)
 
 
 @dataclass
@@ -136,12 +145,14 @@ def components_text(values: list[float | None]) -> str:
 
 
 def mount_samples(demo_G: np.ndarray, replay_R: np.ndarray, T_tcp_G: np.ndarray, T_tcp_R: np.ndarray,
-                  time: np.ndarray, demo_bias_sd_G: np.ndarray | None = None) -> MountSamples:
+                  time: np.ndarray, demo_bias_sd_G: np.ndarray | None = None,
+                  demo_bow_G: np.ndarray | None = None) -> MountSamples:
     """Pair the demo's wrench in {G} (through the believed ``T_tcp_G``) with the replay's in {R} (through the
     exact ``T_tcp_R``), both in the TCP frame, torque about the TCP."""
     return MountSamples(map_wrench(T_tcp_G, demo_G), map_wrench(T_tcp_R, replay_R), np.asarray(time, float),
                         np.asarray(T_tcp_G, float),
-                        np.zeros(6) if demo_bias_sd_G is None else np.asarray(demo_bias_sd_G, float))
+                        np.zeros(6) if demo_bias_sd_G is None else np.asarray(demo_bias_sd_G, float),
+                        None if demo_bow_G is None else np.asarray(demo_bow_G, float))
 
 
 def _to_sensor_frame(theta: np.ndarray, p: np.ndarray, T_tcp_G: np.ndarray) -> np.ndarray:
@@ -198,6 +209,25 @@ def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> 
     return theta, p
 
 
+def small_sample_widening(blocks: int) -> float:
+    """How much wider than its percentiles a block bootstrap's 95 % interval must be with ``blocks`` blocks:
+    resampling B blocks gives the plug-in variance, (B - 1) / B of the unbiased one, and an estimate from B
+    blocks has B - 1 degrees of freedom, so ``t_{0.975, B-1} / z_{0.975} sqrt(B / (B - 1))`` (1.44 for 6 blocks,
+    1.06 for 30). Without it, two one-clip MuJoCo demos with the true calibration (seed 8200, episodes 2 and 4:
+    6 blocks each) read a mount rotation about x of -6.0 deg (interval -9.9 to -1.5) and -7.3 deg."""
+    from ..stats import student_t
+
+    if blocks < 2:
+        return float("inf")
+    return student_t(0.95, blocks - 1) / 1.959964 * math.sqrt(blocks / (blocks - 1))
+
+
+def _widened(boot: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 2.5 and 97.5 percentiles of ``boot`` (R, P), each moved ``k`` times as far from the median."""
+    lo, mid, hi = np.percentile(boot, [2.5, 50.0, 97.5], axis=0)
+    return mid - k * (mid - lo), mid + k * (hi - mid)
+
+
 def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()) -> MountEstimate:
     """The mount correction from paired samples (module docstring)."""
     use = samples.usable(options)
@@ -208,6 +238,7 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
                              f"not identifiable: {n} usable samples (need {options.min_samples}) where the replay's "
                              "force agrees with the demo's in magnitude")
     d, r, t = samples.demo_tcp[use], samples.replay_tcp[use], samples.time[use]
+    bow = None if samples.demo_bow_G is None else samples.demo_bow_G[use]
     w = np.ones(n)
     theta, p = _fit(d, r, w, options)
     estimate = _to_sensor_frame(theta, p, samples.T_tcp_G)
@@ -225,17 +256,21 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
         idx = np.concatenate([members[k] for k in pick])
         th_b, p_b = _fit(d[idx], r[idx], w[idx], quick)
         sampling_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
-        if np.any(sd > 0):
-            error_G = rng.normal(0.0, 1.0, (stretch[-1] + 1, 6)) * sd
-            th_b, p_b = _fit(d[idx] + map_wrench(samples.T_tcp_G, error_G)[stretch[idx]], r[idx], w[idx], quick)
+        if np.any(sd > 0) or bow is not None:
+            error_G = (rng.normal(0.0, 1.0, (stretch[-1] + 1, 6)) * sd)[stretch[idx]]
+            if bow is not None:  # the drift's bow across each hold, one scale per axis for the whole demo
+                error_G = error_G + bow[idx] * rng.normal(0.0, 1.0, 6)
+            th_b, p_b = _fit(d[idx] + map_wrench(samples.T_tcp_G, error_G), r[idx], w[idx], quick)
             boot_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
     sampling = np.array(sampling_list)
     boot = np.array(boot_list) if boot_list else sampling
-    lo, hi = np.percentile(boot, 2.5, axis=0), np.percentile(boot, 97.5, axis=0)
+    k = small_sample_widening(len(ids))
+    lo, hi = _widened(boot, k)
     rot, off = estimate[:3], estimate[3:]
     # Identifiability is the samples' geometry (the sampling bootstrap alone); the interval carries the
     # measurement error too, so a wide interval of an identifiable component still keeps its number.
-    widths = np.percentile(sampling, 97.5, axis=0) - np.percentile(sampling, 2.5, axis=0)
+    s_lo, s_hi = _widened(sampling, k)
+    widths = s_hi - s_lo
     ok_rot = widths[:3] <= options.max_ci_deg
     ok_off = widths[3:] <= options.max_ci_mm
     axes = "xyz"

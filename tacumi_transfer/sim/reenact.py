@@ -51,7 +51,12 @@ from .world import TaskWorld
 @dataclass(frozen=True)
 class ReenactSpec:
     offset_sd_m: float = 1e-6
+    """sd of each hand's constant path shift per world axis (m)."""
     seed: int = 0
+
+    def key(self) -> str:
+        """What a stored member must have been made with to be reused (its seed is its member number's)."""
+        return f"{self.offset_sd_m:g},{self.seed}"
 
 
 @dataclass
@@ -170,12 +175,17 @@ def demo_digest(demo) -> str:
     return h.hexdigest()[:16]
 
 
-def _member_job(job: tuple[str, str, int, str]) -> str:
+def member_digest(demo, spec: ReenactSpec = ReenactSpec()) -> str:
+    """What a stored re-enactment must carry to be reused: its demo's fingerprint and the spec it was made with."""
+    return f"{demo_digest(demo)}-{spec.key()}"
+
+
+def _member_job(job: tuple[str, str, int, str, ReenactSpec]) -> str:
     from ..episode.io import read_episode, write_episode
 
-    demo_path, out, member, digest = job
+    demo_path, out, member, digest, spec = job
     demo = read_episode(demo_path, ground_truth=True)
-    run = reenact(demo, ReenactSpec(seed=member), name=demo_path)
+    run = reenact(demo, replace(spec, seed=spec.seed + member), name=demo_path)
     episode = reenacted_demo(demo, run, member, name=demo_path)
     episode.metadata.extra["reenactment"]["demo_digest"] = digest
     write_episode(out, episode)
@@ -192,9 +202,10 @@ def stored_member_matches(path, digest: str) -> bool:
         return False
 
 
-def hand_ensemble(demo_path, folder, members: int, *, workers: int = 1, progress: bool = False) -> list:
+def hand_ensemble(demo_path, folder, members: int, *, workers: int = 1, progress: bool = False,
+                  spec: ReenactSpec = ReenactSpec()) -> list:
     """``members`` re-enactments of the simulated demo at ``demo_path`` as ``folder/hands_JJ.h5`` (JJ from 1);
-    members stored there for the same demo (:func:`demo_digest`) are reused. Returns their paths."""
+    members stored there for the same demo and spec (:func:`member_digest`) are reused. Returns their paths."""
     from pathlib import Path
 
     from ..episode.io import read_episode
@@ -202,10 +213,10 @@ def hand_ensemble(demo_path, folder, members: int, *, workers: int = 1, progress
     folder = Path(folder)
     demo = read_episode(demo_path, ground_truth=True)
     require_simulated(demo, str(demo_path))
-    digest = demo_digest(demo)
+    digest = member_digest(demo, spec)
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / f"hands_{j:02d}.h5" for j in range(1, members + 1)]
-    todo = [(str(demo_path), str(p), j, digest) for j, p in enumerate(paths, 1)
+    todo = [(str(demo_path), str(p), j, digest, spec) for j, p in enumerate(paths, 1)
             if not (p.exists() and stored_member_matches(p, digest))]
     run_jobs(_member_job, todo, workers, "hand ensemble", progress)
     return paths
