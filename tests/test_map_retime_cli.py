@@ -286,3 +286,36 @@ def test_regression_a_ray_address_with_no_cluster_is_one_line_not_a_hang():
         server.bind(("127.0.0.1", 0))
         server.listen()
         _check_ray_address(f"ray://127.0.0.1:{server.getsockname()[1]}")
+
+
+def test_map_and_retime_warn_where_an_arm_cannot_reach_the_demo(setup, tmp_path, capsys):
+    """Regression: ``map --robot fr3`` reached 69 % of the right arm's frames (1 287 out of reach, worst 26 mm) and
+    neither ``map`` nor ``retime`` said so. A right base 0.6 m further from the board leaves frames out of reach:
+    both commands now warn on stderr, and ``--json`` carries the same lines."""
+    root, demo = setup
+    placement = tmp_path / "far.yaml"
+    placement.write_text("arms:\n  left:  {xyz: [-0.10, 0.45, 0.0], yaw: 0.0}\n"
+                         "  right: {xyz: [0.80, -1.20, 0.0], yaw: 1.5708}\n")
+    mapped = tmp_path / "far_mapped.h5"
+    capsys.readouterr()
+    assert main(["map", str(demo), "--calibration", str(root / "tracker.yaml"), "--calibration",
+                 str(root / "board.yaml"), "--placement", str(placement), "--out", str(mapped), "--json"]) == 0
+    out = capsys.readouterr()
+    report = json.loads(out.out)
+    right = report["arms"]["right"]
+    assert right["unreachable_frames"] > 0
+    line = [w for w in report["warnings"] if w.startswith("right arm")][0]
+    assert f"{right['unreachable_frames']} of {right['frames']} frames" in line and "out of reach" in line
+    assert f"warning: {line}" in out.err
+    assert not [w for w in report["warnings"] if w.startswith("left arm") and "out of reach" in w]
+    assert main(["retime", str(mapped), "--out", str(tmp_path / "far_retimed.h5"), "--json"]) == 0
+    out = capsys.readouterr()
+    assert line in json.loads(out.out)["warnings"] and f"warning: {line} (from the mapping)" in out.err
+
+
+def test_a_mapping_the_arms_follow_everywhere_gives_no_warning(mapped):
+    from tacumi_transfer.mapping.api import mapping_warnings
+
+    with open_episode(mapped) as ep:
+        report = ep.metadata.stage.report
+    assert report["warnings"] == [] and mapping_warnings(report) == []

@@ -42,6 +42,8 @@ def cmd_map(args) -> int:
     report = stage.run()
     report_latencies(report.latencies)
     summary = report.summary()
+    for line in summary["warnings"]:
+        note(f"warning: {line}")
     if args.json:
         print_json(summary)
         return EXIT_OK
@@ -66,6 +68,8 @@ def cmd_retime(args) -> int:
     check_single_out(args.out)
     report = RetimeStage(args.mapped, args.out, args.tolerance_mm, args.speed, args.stop_at_skills).run()
     summary = report.summary()
+    for line in summary["warnings"]:
+        note(f"warning: {line} (from the mapping)")
     if args.json:
         print_json(summary)
         return EXIT_OK

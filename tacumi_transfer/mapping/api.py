@@ -108,11 +108,12 @@ class MappingResult:
     def report(self) -> dict:
         arm = load_robot(self.robot)
         t = self.arms["left"].time
-        return {"source": self.source, "robot": self.robot, "rate_hz": self.rate_hz,
-                "arms": {h: m.report(arm.q_min, arm.q_max) for h, m in self.arms.items()},
-                "arm_arm_collision_frames": len(self.arm_arm_collision_frames),
-                "arm_arm_collision_times_s": [float(t[i]) for i in self.arm_arm_collision_frames if i < len(t)],
-                "tracker_latency_ms": {h: v * 1e3 for h, v in self.latency_s.items()}, "smooth_hz": self.smooth_hz}
+        out = {"source": self.source, "robot": self.robot, "rate_hz": self.rate_hz,
+               "arms": {h: m.report(arm.q_min, arm.q_max) for h, m in self.arms.items()},
+               "arm_arm_collision_frames": len(self.arm_arm_collision_frames),
+               "arm_arm_collision_times_s": [float(t[i]) for i in self.arm_arm_collision_frames if i < len(t)],
+               "tracker_latency_ms": {h: v * 1e3 for h, v in self.latency_s.items()}, "smooth_hz": self.smooth_hz}
+        return out | {"warnings": mapping_warnings(out)}
 
     def episode(self) -> Episode:
         """The mapping as an episode: per arm ``joint_position`` and ``tcp_pose`` (``T_base_tcp``), demo labels."""
@@ -129,6 +130,28 @@ class MappingResult:
             episode.add(Stream(hand, "joint_position", m.time, m.ik.q, self.rate_hz))
             episode.add(Stream(hand, "tcp_pose", m.time, xyzquat_from_matrix(m.T_base_tcp), self.rate_hz))
         return episode
+
+
+def mapping_warnings(report: dict) -> list[str]:
+    """One line per way the robot cannot follow the demo, from a mapping report (:meth:`MappingResult.report`):
+    frames out of reach, reconfigurations, self- and arm-arm collisions. ``map`` and ``retime`` print them; a
+    replay of such a mapping re-enacts another motion than the demo's there."""
+    lines = []
+    robot = report.get("robot", "robot")
+    for hand, r in report.get("arms", {}).items():
+        if r["unreachable_frames"]:
+            lines.append(f"{hand} arm of the {robot}: {r['unreachable_frames']} of {r['frames']} frames "
+                         f"({100 * (1 - r['reached_fraction']):.0f} %) out of reach, worst "
+                         f"{r['worst_position_residual_mm']:.1f} mm / {r['worst_rotation_residual_deg']:.1f} deg off "
+                         "the demo's TCP pose")
+        if r["joint_jumps"]:
+            lines.append(f"{hand} arm of the {robot}: {len(r['joint_jumps'])} reconfiguration(s) (a joint jump the "
+                         "hand never made)")
+        if r["self_collision_frames"]:
+            lines.append(f"{hand} arm of the {robot}: {r['self_collision_frames']} frames in self-collision")
+    if report.get("arm_arm_collision_frames"):
+        lines.append(f"the two arms collide in {report['arm_arm_collision_frames']} frames")
+    return lines
 
 
 def map_episode(source: EpisodeSource, rig: RigCalibration, *, placement: dict[str, np.ndarray] | None = None,

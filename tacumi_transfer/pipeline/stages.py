@@ -337,7 +337,17 @@ class RetimeStage:
         wall = time.perf_counter() - t0
         if self.out:
             write_retimed(self.out, episode)
-        return RetimeReport(self, traj, episode, wall)
+        return RetimeReport(self, traj, episode, wall, _mapping_warnings(self.mapped))
+
+
+def _mapping_warnings(mapped: EpisodeSource) -> list[str]:
+    """The mapping's warnings (:func:`~tacumi_transfer.mapping.api.mapping_warnings`) from its stored report."""
+    from ..episode.io import open_source
+    from ..mapping.api import mapping_warnings
+
+    with open_source(mapped) as ep:
+        report = getattr(ep.metadata.stage, "report", None)
+    return mapping_warnings(report) if isinstance(report, dict) else []
 
 
 @dataclass
@@ -345,6 +355,8 @@ class RetimeReport(StageReport):
     trajectory: Any
     episode: Any
     wall_s: float
+    warnings: list[str] = field(default_factory=list)
+    """What the mapping could not follow (:func:`_mapping_warnings`), carried on so the retime says it too."""
 
     def summary(self) -> dict:
         from ..retiming import check_limits
@@ -353,7 +365,7 @@ class RetimeReport(StageReport):
         traj = self.trajectory
         limits = load_robot(self.episode.metadata.stage.robot).limits
         errors = [max(s.max_tcp_error_mm.values()) for s in traj.skills]
-        return {"out": None if self.stage.out is None else str(self.stage.out),
+        return {"out": None if self.stage.out is None else str(self.stage.out), "warnings": self.warnings,
                 "speed": self.stage.speed, "stop_at_skills": self.stage.stop_at_skills,
                 "demo_duration_s": float(traj.demo_time[-1] - traj.demo_time[0]),
                 "robot_duration_s": float(traj.robot_time[-1]),
@@ -537,9 +549,9 @@ def _compare_ensembles(stage: CompareStage):
         else:
             reference = sorted(folder.glob("hands_[0-9][0-9].h5")) or None
             if reference is not None:
-                from ..sim.reenact import demo_digest, stored_member_matches
+                from ..sim.reenact import member_digest, stored_member_matches
 
-                digest = demo_digest(stage.demo)
+                digest = member_digest(stage.demo)
                 stale = [p for p in reference if not stored_member_matches(p, digest)]
                 if stale:
                     raise InputError("a stored re-enactment is of another demo; rerun with --ensemble K to make "
