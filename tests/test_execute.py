@@ -18,6 +18,7 @@ from helpers import calibration_files, one_clip_demo, true_rig
 
 from tacumi_transfer.cli.main import main
 from tacumi_transfer.episode import read_episode
+from tacumi_transfer.retiming import check_limits
 from tacumi_transfer.robots import load_robot
 
 pytest.importorskip("pylibfranka", reason="the [franka] extra is not installed")
@@ -144,14 +145,21 @@ def test_execute_streams_a_retimed_fr3_skill_and_records_the_robot(fr3_retimed, 
     s = planned.metadata.stage.skills[skill]
     traj = planned.streams["right/joint_position"]
     keep = (traj.timestamps >= s.robot_start - 1e-9) & (traj.timestamps <= s.robot_end + 1e-9)
-    np.testing.assert_array_equal(ep.streams["right/joint_position_command"].data, traj.data[keep])
+    commands = ep.streams["right/joint_position_command"].data
+    lead_in, lead_out = record.lead_in_commands, record.lead_out_commands
+    assert len(commands) == lead_in + keep.sum() + lead_out
+    np.testing.assert_array_equal(commands[lead_in:lead_in + keep.sum()], traj.data[keep])  # the skill, as planned
+    check = check_limits(commands, 1e-3, load_robot("fr3").limits)  # the junctions included
+    assert max(check.velocity, check.acceleration, check.jerk) <= 1.0 + 1e-6, check
+    assert np.abs(commands[0] - ep.streams["right/joint_position"].data[0]).max() < 1e-3  # from where it stood
+    np.testing.assert_allclose(ep.streams["right/joint_position"].timestamps[lead_in], s.robot_start, atol=1e-9)
     q = ep.streams["right/joint_position"].data
     err = ep.streams["right/joint_position_command"].data - q
     np.testing.assert_allclose(ep.streams["right/joint_tracking_error"].data, err)
     # joint impedance tracking of the commanded path on franky-sim's MuJoCo FR3 (figure in the closing note)
     assert np.abs(err).max() == pytest.approx(summary["tracking_error_rad"]["max_rad"])
     assert summary["tracking_error_rad"]["max_rad"] < 0.02
-    assert np.abs(q_end - traj.data[keep][-1]).max() < 0.01  # the arm ended where the skill ends
+    assert np.abs(q_end - commands[-1]).max() < 0.01  # the arm ended where its stop after the skill left it
     periods = ep.streams["right/control_period"].data
     assert np.median(periods) == pytest.approx(1e-3)
     # regression: `export mcap` of an executed recording ended in a traceback (its external-wrench estimates went
@@ -326,7 +334,7 @@ def test_a_ctrl_c_during_streaming_is_read_as_a_flag_and_the_recorded_stop_ends_
     writeOnce): raised there, the loop would not have counted that command and the stop would start one cycle
     back. Held as a flag read between cycles, the stop continues from the command really sent, ramps down,
     holds until the arm is still and ends the motion."""
-    from tacumi_transfer.execution import execute, plan_from_retimed
+    from tacumi_transfer.execution import execute, join_to_arm, plan_from_retimed
 
     record = read_episode(fr3_retimed).metadata.stage
     skill = int(np.argmax([s.robot_end - s.robot_start for s in record.skills]))
@@ -335,6 +343,7 @@ def test_a_ctrl_c_during_streaming_is_read_as_a_flag_and_the_recorded_stop_ends_
     with pytest.raises(KeyboardInterrupt) as caught:
         execute(plan, arm)
     result = caught.value.result
+    plan = join_to_arm(plan, plan.q[0], load_robot("fr3").limits)  # what was sent: the skill and its lead-in
     stage = result.record
     assert stage.stopped == "interrupted" and not stage.completed
     assert stage.commands_sent == 700  # the flag is read at the next cycle
@@ -364,3 +373,38 @@ def test_a_libfranka_error_mid_run_is_one_line_and_keeps_the_partial_recording(f
     ep = read_episode(out)
     assert ep.metadata.stage.stopped.startswith("libfranka") and not ep.metadata.stage.completed
     assert 0 < ep.metadata.stage.commands_sent < ep.metadata.stage.commands_planned
+
+
+@pytest.mark.parametrize("gap_rad", [0.0, 0.04])
+def test_a_skill_that_starts_and_ends_moving_is_joined_to_the_arm_from_rest_to_rest_within_the_limits(
+        fr3_retimed, gap_rad):
+    """Regression: 18 of 19 skills start or end moving (up to 0.72 rad/s); ``execute --skill K`` commanded the jump
+    from rest to that speed in 1 ms (72x the acceleration limit), a 0.04 rad start gap became a 40 rad/s first
+    step, and ``motion_finished`` went out while the arm moved. Now a ruckig lead-in brings the arm from rest where
+    it stands into the skill's first state, a ruckig stop ends it at rest, and every command sent, junctions
+    included, keeps the FR3's limits by libfranka's 1-ms differences."""
+    from tacumi_transfer.execution import execute, plan_from_retimed
+
+    record = read_episode(fr3_retimed).metadata.stage
+    plan0 = plan_from_retimed(fr3_retimed, "right")
+    moving = [k for k, s in enumerate(record.skills) if 0.3 < s.robot_end - s.robot_start < 3.0
+              and np.abs(np.diff(plan_from_retimed(fr3_retimed, "right", skill=k).q[:2], axis=0)).max() > 5e-5
+              and np.abs(np.diff(plan_from_retimed(fr3_retimed, "right", skill=k).q[-2:], axis=0)).max() > 5e-5]
+    assert moving, "no skill of this demo starts and ends moving"
+    plan = plan_from_retimed(fr3_retimed, "right", skill=moving[0])
+    assert len(plan0.q) > len(plan.q)
+    q_arm = plan.q[0].copy()
+    q_arm[3] += gap_rad
+    arm = LaggingArm(q_arm, press_at=-1)
+    result = execute(plan, arm)
+    stage = result.record
+    commands = result.episode.streams["right/joint_position_command"].data
+    limits = load_robot("fr3").limits
+    assert stage.completed and stage.lead_in_commands > 0 and stage.lead_out_commands > 0
+    np.testing.assert_array_equal(commands[stage.lead_in_commands:stage.lead_in_commands + len(plan.q)], plan.q)
+    sent = np.vstack([q_arm, q_arm, q_arm, commands, commands[-1:], commands[-1:], commands[-1:]])  # rest at both ends
+    check = check_limits(sent, 1e-3, limits)
+    assert max(check.velocity, check.acceleration, check.jerk) <= 1.0 + 1e-6, check
+    assert np.abs(commands[-1] - commands[-2]).max() < 1e-6  # the last command is at rest (< 1 mrad/s) ...
+    assert arm.finished.count(True) == 1 and arm.finished[-1]  # ... and carries motion_finished
+    assert stage.commands_planned == len(commands) == stage.commands_sent

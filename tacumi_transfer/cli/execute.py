@@ -13,7 +13,7 @@ def cmd_execute(args) -> int:
         PylibfrankaClient,
         execute,
         plan_from_retimed,
-        preflight,
+        prepare,
     )
 
     if not args.dry_run and args.out is None:
@@ -22,14 +22,16 @@ def cmd_execute(args) -> int:
     client = PylibfrankaClient(args.robot_ip, realtime=args.realtime)
     if args.dry_run:
         info = client.info()
-        preflight(plan, info, start_tolerance_rad=args.start_tolerance_rad)
+        _, joined = prepare(plan, info, start_tolerance_rad=args.start_tolerance_rad)
         client.close()
         summary = {"dry_run": True, "preflight": "passed", "arm": plan.arm, "robot": plan.robot,
-                   "commands": len(plan.q), "duration_s": len(plan.q) * 1e-3,
+                   "commands": len(joined.q), "duration_s": len(joined.q) * 1e-3,
+                   "lead_in_commands": joined.lead_in, "lead_out_commands": joined.lead_out,
                    "start_gap_rad": float(abs(info.q - plan.q[0]).max())}
         print_json(summary) if args.json else print(
-            f"pre-flight passed: {len(plan.q)} commands "
-            f"({len(plan.q) * 1e-3:.3f} s) for the {plan.arm} arm; nothing sent"
+            f"pre-flight passed: {len(joined.q)} commands ({len(joined.q) * 1e-3:.3f} s, of which a "
+            f"{joined.lead_in * 1e-3:.3f}-s lead-in and a {joined.lead_out * 1e-3:.3f}-s stop) for the {plan.arm} "
+            "arm; nothing sent"
         )
         return EXIT_OK
     try:
@@ -40,9 +42,9 @@ def cmd_execute(args) -> int:
             start_tolerance_rad=args.start_tolerance_rad,
             progress=not args.json,
             on_start=lambda: note(
-                f"pre-flight passed; streaming {len(plan.q)} commands "
-                f"({len(plan.q) * 1e-3:.3f} s) to the {plan.arm} arm at {args.robot_ip}; "
-                "Ctrl-C stops the arm"
+                f"pre-flight passed; streaming {len(plan.q)} planned commands "
+                f"({len(plan.q) * 1e-3:.3f} s, with a lead-in from where the arm stands and a stop at rest) to "
+                f"the {plan.arm} arm at {args.robot_ip}; Ctrl-C stops the arm"
             ),
         )
     except KeyboardInterrupt as exc:

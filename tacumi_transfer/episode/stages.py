@@ -243,6 +243,11 @@ class Executed(Retimed):
     recording's streams, at 1 kHz after the ``commands_sent`` plan commands."""
     stopped: str | None = None
     """Why the run ended early: ``interrupted`` (Ctrl-C) or the libfranka error line."""
+    lead_in_commands: Annotated[int, Field(ge=0)] = 0
+    """The first planned commands: the ruckig move from rest where the arm stood into the plan's first state
+    (timestamps before the retimed clock's first)."""
+    lead_out_commands: Annotated[int, Field(ge=0)] = 0
+    """The last planned commands: the ruckig stop from the plan's last state to rest."""
     tracking: TrackingStats | None = None
     lost_cycles: Annotated[int, Field(ge=0)] = 0
     real_time_factor: Finite = 0.0

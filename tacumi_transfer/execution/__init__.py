@@ -8,9 +8,11 @@ from .franka import (
                      PylibfrankaClient,
                      RobotInfo,
                      execute,
+                     join_to_arm,
                      plan_from_retimed,
                      preflight,
+                     prepare,
 )
 
 __all__ = ["ExecutionPlan", "ExecutionResult", "ExecutionStopped", "FrankaClient", "PylibfrankaClient", "RobotInfo",
-           "execute", "plan_from_retimed", "preflight"]
+           "execute", "join_to_arm", "plan_from_retimed", "preflight", "prepare"]

@@ -10,8 +10,12 @@ The path from ``retime`` to the arm (``execute``):
    lie within that robot's limits by finite differences at 1 ms (position, velocity, acceleration,
    jerk: neither libfranka's ``writeOnce`` nor a simulator rejects a step beyond them, the real
    controller answers with a reflex); the measured start posture must lie within
-   ``start_tolerance_rad`` of the trajectory's first sample on every joint (nothing moves the arm
-   there first).
+   ``start_tolerance_rad`` of the trajectory's first sample on every joint.
+   **Junctions** (:func:`join_to_arm`): a ruckig lead-in from rest where the arm stands into the
+   plan's first state (position, velocity, acceleration: a skill cut from a whole trajectory
+   starts moving), and a ruckig stop where the plan ends moving, so every motion starts and ends
+   at rest where the arm really is; the limits are checked on the commands as sent, junctions
+   included.
 3. **Stream** (:func:`execute`): joint positions in libfranka's joint-impedance mode, one per
    control cycle (``readOnce`` blocks until the robot's next state, so the loop runs at the robot's
    1 kHz); the last command carries ``motion_finished``. Recorded each cycle: q, dq, q_d, tau_J,
@@ -63,6 +67,11 @@ class ExecutionPlan:
     q: np.ndarray
     record: Retimed
     skill: int | None = None
+    lead_in: int = 0
+    """The first ``lead_in`` commands bring the arm from rest where it stands into the plan's first state
+    (:func:`join_to_arm`); their ``t`` lies before the retimed clock's."""
+    lead_out: int = 0
+    """The last ``lead_out`` commands bring the arm from the plan's last state to rest."""
 
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -112,8 +121,55 @@ class RobotInfo:
     q: np.ndarray
 
 
+REST_TOLERANCE_RAD_S = 1e-3
+"""A plan starting or ending slower than this on every joint (by 1-ms differences) starts or ends at rest."""
+
+
+def _end_state(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(q, dq, ddq)`` of the first row of ``q`` (4+, dof), by second-order forward differences at 1 ms."""
+    dq = (-3 * q[0] + 4 * q[1] - q[2]) / (2 * DT)
+    ddq = (2 * q[0] - 5 * q[1] + 4 * q[2] - q[3]) / DT ** 2
+    return q[0], dq, ddq
+
+
+def join_to_arm(plan: ExecutionPlan, q_measured: np.ndarray, limits: JointLimits) -> ExecutionPlan:
+    """``plan`` with the moves that join it to the arm: a lead-in from rest at ``q_measured`` into the plan's first
+    state where the arm stands elsewhere or the plan starts moving (a skill cut from a whole trajectory), and a
+    stop to rest where the plan ends moving (:func:`~tacumi_transfer.retiming.guard.move_from_rest`,
+    :func:`~tacumi_transfer.retiming.guard.stop_from`: ruckig, jerk-limited). Without them, a skill that starts at
+    0.72 rad/s was commanded from rest in one 1-ms step (72x the acceleration limit) and ended with
+    ``motion_finished`` while the arm still moved; a 0.04 rad start gap became a 40 rad/s first step."""
+    from ..retiming.guard import move_from_rest, stop_from
+
+    q = plan.q
+    if len(q) < 4:
+        raise InputError(f"the {plan.arm} arm's plan has {len(q)} samples; a motion needs at least 4",
+                         file=plan.source)
+    q0, dq0, ddq0 = _end_state(q)
+    q1, dq1, ddq1 = _end_state(q[::-1])
+    dq1, ddq1 = -dq1, ddq1  # read backwards: the velocity changes sign, the acceleration does not
+    moving_start = np.abs(dq0).max() > REST_TOLERANCE_RAD_S
+    gap = np.abs(np.asarray(q_measured, float) - q0).max() > 1e-6
+    lead_in = (move_from_rest(limits, np.asarray(q_measured, float), q0, dq0, ddq0, DT)[:-1]
+               if moving_start or gap else np.zeros((0, q.shape[1])))
+    lead_out = stop_from(limits, q1, dq1, ddq1, DT) if np.abs(dq1).max() > REST_TOLERANCE_RAD_S else \
+        np.zeros((0, q.shape[1]))
+    t = np.concatenate([plan.t[0] - DT * np.arange(len(lead_in), 0, -1), plan.t,
+                        plan.t[-1] + DT * np.arange(1, len(lead_out) + 1)])
+    return ExecutionPlan(plan.source, plan.arm, plan.robot, t, np.vstack([lead_in, q, lead_out]), plan.record,
+                         plan.skill, len(lead_in), len(lead_out))
+
+
 def preflight(plan: ExecutionPlan, robot: RobotInfo, *, start_tolerance_rad: float = 0.05) -> RobotModel:
     """Refuse, in one line, a plan the connected robot must not run; returns the plan's robot model."""
+    return prepare(plan, robot, start_tolerance_rad=start_tolerance_rad)[0]
+
+
+def prepare(plan: ExecutionPlan, robot: RobotInfo, *,
+            start_tolerance_rad: float = 0.05) -> tuple[RobotModel, ExecutionPlan]:
+    """The pre-flight: refuse, in one line, a plan the connected robot must not run; else the plan's robot model
+    and the commands to send, ``plan`` joined to the arm (:func:`join_to_arm`). The limits are checked on those
+    commands, the lead-in and lead-out included."""
     from packaging.specifiers import InvalidSpecifier, SpecifierSet
 
     model = load_robot(plan.robot)
@@ -130,13 +186,6 @@ def preflight(plan: ExecutionPlan, robot: RobotInfo, *, start_tolerance_rad: flo
     if not supported:
         raise InputError(f"{plan.robot} needs libfranka {lf.versions}; this is libfranka {robot.libfranka_version}",
                          file=plan.source)
-    check = check_limits(plan.q, DT, model.limits)
-    for name in ("position", "velocity", "acceleration", "jerk"):
-        ratio = getattr(check, name)
-        if not np.isfinite(ratio) or ratio > 1.0 + LIMIT_TOLERANCE:
-            raise InputError(f"the {plan.arm} arm's trajectory exceeds {plan.robot}'s {name} limit "
-                             f"({ratio:.3f} x the limit by finite differences at 1 ms); nothing was sent",
-                             file=plan.source, stream=f"{plan.arm}/joint_position")
     q_measured = np.asarray(robot.q, dtype=float)
     if q_measured.shape != plan.q[0].shape:
         raise InputError(f"the robot reports {q_measured.size} joints, the trajectory has {plan.q.shape[1]}",
@@ -147,7 +196,21 @@ def preflight(plan: ExecutionPlan, robot: RobotInfo, *, start_tolerance_rad: flo
         raise InputError(f"the robot stands {gap[worst]:.3f} rad from the trajectory's start on joint {worst + 1} "
                          f"(tolerance {start_tolerance_rad:g} rad); move it to the start posture first; nothing was "
                          "sent", file=plan.source, stream=f"{plan.arm}/joint_position", index=0)
-    return model
+    if not np.all(np.isfinite(plan.q)):
+        raise InputError(f"the {plan.arm} arm's trajectory holds a non-finite joint position; nothing was sent",
+                         file=plan.source, stream=f"{plan.arm}/joint_position")
+    interior = check_limits(plan.q, DT, model.limits)
+    joined = join_to_arm(plan, q_measured, model.limits)
+    check = check_limits(joined.q, DT, model.limits)
+    for name in ("position", "velocity", "acceleration", "jerk"):
+        ratio = getattr(check, name)
+        if not np.isfinite(ratio) or ratio > 1.0 + LIMIT_TOLERANCE:
+            where = "trajectory" if getattr(interior, name) > 1.0 + LIMIT_TOLERANCE else \
+                "lead-in or stop joining its trajectory to the arm"
+            raise InputError(f"the {plan.arm} arm's {where} exceeds {plan.robot}'s {name} limit "
+                             f"({ratio:.3f} x the limit by finite differences at 1 ms); nothing was sent",
+                             file=plan.source, stream=f"{plan.arm}/joint_position")
+    return model, joined
 
 
 class FrankaClient:
@@ -258,7 +321,7 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     has passed, just before the first command.
     """
     info = client.info()
-    model = preflight(plan, info, start_tolerance_rad=start_tolerance_rad)
+    model, plan = prepare(plan, info, start_tolerance_rad=start_tolerance_rad)
     if on_start is not None:
         on_start()
     n = len(plan.q)
@@ -382,6 +445,7 @@ def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped:
     record = Executed(**base, retimed=plan.source, arm=plan.arm, robot_ip=robot_ip,
                       libfranka_version=info.libfranka_version, skill=plan.skill, commands_planned=n,
                       commands_sent=sent, stop_commands=stop_sent, completed=stopped is None and sent == n,
+                      lead_in_commands=plan.lead_in, lead_out_commands=plan.lead_out,
                       stopped=stopped, tracking=tracking,
                       lost_cycles=lost, real_time_factor=float(sent * DT / wall) if wall > 0 else 0.0)
     meta = EpisodeMetadata(platform="sim", task="cable_mounting", episode_id=f"{Path(plan.source).stem}_executed",

@@ -59,6 +59,36 @@ def state_to_state(limits: JointLimits, q0, q1, dt: float = 1e-3) -> tuple[np.nd
     return _planned_samples(inp, dt, "move")
 
 
+def move_from_rest(limits: JointLimits, q0, q1, dq1, ddq1, dt: float = 1e-3, *, margin: float = 0.6) -> np.ndarray:
+    """Positions ``(M, dof)`` every ``dt`` from rest at ``q0`` into the moving state ``(q1, dq1, ddq1)``, under the
+    velocity limit and ``margin`` x the acceleration and jerk limits (as :func:`stop_from`); the first row is the
+    first step after ``q0``, the last is ``q1``.
+
+    Its duration is a whole number of ``dt`` (ruckig's ``minimum_duration``, set to the time-optimal duration
+    rounded up): a shorter last step, streamed at ``dt`` into a moving state, would be a velocity step (a move
+    into 0.7 rad/s ending 0.4 ms early reads as 280 rad/s^2 by libfranka's finite differences)."""
+    n = len(q0)
+    inp = franka_input(limits, arms=n // limits.dof)
+    inp.max_acceleration = (np.asarray(inp.max_acceleration) * margin).tolist()
+    inp.max_jerk = (np.asarray(inp.max_jerk) * margin).tolist()
+    ddq1 = np.clip(ddq1, -np.asarray(inp.max_acceleration), inp.max_acceleration)
+    inp.current_position, inp.target_position = list(q0), list(q1)
+    inp.current_velocity = inp.current_acceleration = [0.0] * n
+    inp.target_velocity, inp.target_acceleration = list(dq1), list(ddq1)
+    traj = ruckig.Trajectory(n)
+    result = checked_calculate(ruckig.Ruckig(n), inp, traj)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise RuntimeError(f"ruckig could not plan the lead-in: {result}")
+    steps = max(1, int(np.ceil(traj.duration / dt - 1e-9)))
+    inp.minimum_duration = steps * dt
+    result = checked_calculate(ruckig.Ruckig(n), inp, traj)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise RuntimeError(f"ruckig could not plan the lead-in: {result}")
+    q = np.array([traj.at_time(min(k * dt, traj.duration))[0] for k in range(1, steps + 1)])
+    q[-1] = q1  # ruckig reaches it to ~1e-12
+    return q
+
+
 def _planned_samples(inp: ruckig.InputParameter, dt: float, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ruckig's offline trajectory for ``inp`` sampled every ``dt`` from 0 to its end (both included):
     ``(q, dq, ddq)``; a ``RuntimeError`` naming ``what`` when ruckig cannot plan it."""
