@@ -17,7 +17,8 @@ Hand = Literal["left", "right"]
 """A hand of the handheld rig, or the arm that stands in for it."""
 HANDS: tuple[str, ...] = ("left", "right")
 
-PLATFORMS: tuple[str, ...] = ("handheld", "teleop", "sim")
+PLATFORMS: tuple[str, ...] = ("handheld", "teleop", "sim", "robot")
+"""Where an episode was recorded; ``robot``: a real arm (``execute`` on an FCI address)."""
 
 IDLE = EVENT_CLASSES.index("idle")
 

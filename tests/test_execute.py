@@ -279,7 +279,9 @@ def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_reti
     stop = ep.metadata.stage.stop_commands
     commands = ep.streams["right/joint_position_command"]
     assert stop > 0 and len(commands.timestamps) == ep.metadata.stage.commands_sent + stop  # the stop is recorded
-    assert np.allclose(np.diff(commands.timestamps[-stop - 1:]), 1e-3)
+    periods = ep.streams["right/control_period"].data
+    # stamped by the robot's clock: one reported period apart (1 ms, more where franky-sim lost cycles)
+    assert np.allclose(np.diff(commands.timestamps[-stop - 1:]), periods[-stop:], atol=1e-6)
     assert np.abs(commands.data[-1] - commands.data[-2]).max() < 1e-6  # the stop's last command is at rest
     q = ep.streams["right/joint_position"].data
     assert np.abs(q[-1] - q[-11]).max() < 1e-4  # the recording ends with the arm still (< 0.01 rad/s) ...
@@ -290,10 +292,12 @@ def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_reti
 
 class LaggingArm:
     """A FrankaClient whose joints follow the command through a first-order lag (time constant 5 ms);
-    on cycle ``press_at`` it sends this process a SIGINT, as a Ctrl-C on the terminal does."""
+    on cycle ``press_at`` it sends this process a SIGINT, as a Ctrl-C on the terminal does. ``lost`` maps a
+    cycle to the control cycles lost before it (libfranka then reports a longer period)."""
 
-    def __init__(self, q0: np.ndarray, press_at: int) -> None:
+    def __init__(self, q0: np.ndarray, press_at: int, lost: dict[int, int] | None = None) -> None:
         self.q, self.dq, self.press_at, self.cycle, self.finished = q0.copy(), np.zeros(7), press_at, 0, []
+        self.lost, self.time_ms = lost or {}, 0
 
     def info(self):
         from tacumi_transfer.execution.franka import RobotInfo
@@ -303,10 +307,14 @@ class LaggingArm:
     def start(self) -> None:
         pass
 
-    def step(self, q_command, finished):
+    def step(self, command):
         import os
         import signal
 
+        skipped = self.lost.get(self.cycle, 0)
+        period = 0.0 if self.cycle == 0 else 1e-3 * (1 + skipped)
+        self.time_ms += 0 if self.cycle == 0 else 1 + skipped
+        q_command, finished = command(period)
         state = {
             "q": self.q.copy(),
             "dq": self.dq.copy(),
@@ -314,8 +322,8 @@ class LaggingArm:
             "tau_J": np.zeros(7),
             "O_F_ext_hat_K": np.zeros(6),
             "K_F_ext_hat_K": np.zeros(6),
-            "period_s": 1e-3,
-            "time_s": self.cycle * 1e-3,
+            "period_s": period,
+            "time_s": 100.0 + self.time_ms * 1e-3,  # the robot's own clock, not the plan's
         }
         q_next = self.q + (np.asarray(q_command) - self.q) * 0.2  # 1 ms steps, tau = 5 ms
         self.dq, self.q = (q_next - self.q) / 1e-3, q_next
@@ -323,7 +331,7 @@ class LaggingArm:
         self.cycle += 1
         if self.cycle == self.press_at:
             os.kill(os.getpid(), signal.SIGINT)
-        return state
+        return state, np.asarray(q_command, float)
 
     def close(self) -> None:
         pass
@@ -408,3 +416,33 @@ def test_a_skill_that_starts_and_ends_moving_is_joined_to_the_arm_from_rest_to_r
     assert np.abs(commands[-1] - commands[-2]).max() < 1e-6  # the last command is at rest (< 1 mrad/s) ...
     assert arm.finished.count(True) == 1 and arm.finished[-1]  # ... and carries motion_finished
     assert stage.commands_planned == len(commands) == stage.commands_sent
+
+
+def test_after_lost_cycles_the_command_and_the_recording_follow_the_robots_clock(fr3_retimed):
+    """Regression: one plan sample went out per control cycle whatever period libfranka reported, and the
+    recording was stamped with the plan's times, so after 176 lost cycles the arm ran 0.176 s behind the plan and
+    the recording did not show the stall. Now each cycle sends the plan's sample at the robot's time and the
+    recording is stamped by the robot's clock: a stall of 82 ms shows as an 83-ms gap, the arm stays on the plan."""
+    from tacumi_transfer.execution import execute, join_to_arm, plan_from_retimed
+    from tacumi_transfer.execution.franka import executed_platform
+
+    record = read_episode(fr3_retimed).metadata.stage
+    skill = int(np.argmax([s.robot_end - s.robot_start for s in record.skills]))
+    plan = plan_from_retimed(fr3_retimed, "right", skill=skill)
+    arm = LaggingArm(plan.q[0], press_at=-1, lost={300: 82, 900: 3})
+    result = execute(plan, arm)
+    joined = join_to_arm(plan, plan.q[0], load_robot("fr3").limits)
+    stage, streams = result.record, result.episode.streams
+    t = streams["right/joint_position"].timestamps
+    commands = streams["right/joint_position_command"].data
+    assert stage.completed and stage.lost_cycles == 85 and stage.samples_skipped == 85
+    assert stage.commands_sent == len(joined.q) - 85 == len(t)
+    gaps = np.diff(t)
+    assert np.isclose(gaps, 0.083).sum() == 1 and np.isclose(gaps, 0.004).sum() == 1
+    assert np.allclose(np.delete(gaps, np.flatnonzero(~np.isclose(gaps, 1e-3))), 1e-3)
+    # each command is the plan's sample at the robot's time: no lag behind the plan after the stall
+    index = np.round((t - joined.t[0]) / 1e-3).astype(int)
+    np.testing.assert_array_equal(commands, joined.q[index])
+    assert np.isclose(t[-1] - t[0], joined.t[-1] - joined.t[0])
+    assert result.episode.metadata.platform == "sim"
+    assert executed_platform("172.16.0.2") == "robot" and executed_platform("127.4.5.6") == "sim"

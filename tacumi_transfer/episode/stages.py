@@ -243,6 +243,9 @@ class Executed(Retimed):
     recording's streams, at 1 kHz after the ``commands_sent`` plan commands."""
     stopped: str | None = None
     """Why the run ended early: ``interrupted`` (Ctrl-C) or the libfranka error line."""
+    samples_skipped: Annotated[int, Field(ge=0)] = 0
+    """Plan samples never sent because cycles were lost: each command is the plan's sample at the robot's time
+    (libfranka's period summed), so the arm stays on the plan's clock."""
     lead_in_commands: Annotated[int, Field(ge=0)] = 0
     """The first planned commands: the ruckig move from rest where the arm stood into the plan's first state
     (timestamps before the retimed clock's first)."""

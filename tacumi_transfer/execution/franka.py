@@ -18,9 +18,13 @@ The path from ``retime`` to the arm (``execute``):
    included.
 3. **Stream** (:func:`execute`): joint positions in libfranka's joint-impedance mode, one per
    control cycle (``readOnce`` blocks until the robot's next state, so the loop runs at the robot's
-   1 kHz); the last command carries ``motion_finished``. Recorded each cycle: q, dq, q_d, tau_J,
-   both external wrench estimates (``O_F_ext_hat_K``, ``K_F_ext_hat_K``), the command sent, the
-   tracking error (command minus q) and the control period libfranka reports (> 1 ms: lost cycles).
+   1 kHz), each the plan's sample at the robot's time (libfranka's reported periods summed: after
+   lost cycles the command skips ahead with the arm); the last command carries ``motion_finished``.
+   Recorded each cycle, stamped by the robot's clock (``RobotState.time``: a stall shows as a gap):
+   q, dq, q_d, tau_J, both external wrench estimates (``O_F_ext_hat_K``, ``K_F_ext_hat_K``), the
+   command sent, the tracking error (command minus q) and the control period libfranka reports
+   (> 1 ms: lost cycles). The episode's platform is ``robot`` unless the address is loopback
+   (franky-sim: ``sim``).
 4. **Stop**: Ctrl-C brings the arm to rest from the last command's velocity and acceleration
    along a jerk-limited ruckig stop (:func:`stop_commands`; holding the last posture while moving
    is a velocity step), ends the motion with ``motion_finished`` and keeps the recording, the stop's
@@ -36,6 +40,7 @@ from __future__ import annotations
 
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -223,8 +228,10 @@ class FrankaClient:
         """Enter joint-impedance joint-position control."""
         raise NotImplementedError
 
-    def step(self, q_command: np.ndarray, finished: bool) -> dict:
-        """Wait for the next cycle's state, send ``q_command``; returns the state read (see :data:`STATE_KEYS`)."""
+    def step(self, command: Command) -> tuple[dict, np.ndarray]:
+        """Wait for the next cycle's state, then send ``command(period_s)``: the joint positions for this cycle and
+        whether they end the motion, given the time since the last cycle libfranka reports (> 1 ms where cycles
+        were lost). Returns the state read (see :data:`STATE_KEYS`) and the positions sent."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -232,6 +239,8 @@ class FrankaClient:
 
 
 STATE_KEYS = ("q", "dq", "q_d", "tau_J", "O_F_ext_hat_K", "K_F_ext_hat_K", "period_s", "time_s")
+Command = Callable[[float], tuple[np.ndarray, bool]]
+"""What a client asks each cycle, given the period: the joint positions to send and whether they end the motion."""
 
 
 class PylibfrankaClient(FrankaClient):
@@ -264,14 +273,15 @@ class PylibfrankaClient(FrankaClient):
     def start(self) -> None:
         self.control = self.robot.start_joint_position_control(self.pf.ControllerMode.JointImpedance)
 
-    def step(self, q_command: np.ndarray, finished: bool) -> dict:
+    def step(self, command: Command) -> tuple[dict, np.ndarray]:
         state, period = self.control.readOnce()
-        command = self.pf.JointPositions([float(x) for x in q_command])
-        command.motion_finished = bool(finished)
-        self.control.writeOnce(command)
+        q_command, finished = command(period.to_sec())
+        positions = self.pf.JointPositions([float(x) for x in q_command])
+        positions.motion_finished = bool(finished)
+        self.control.writeOnce(positions)
         return {"q": state.q, "dq": state.dq, "q_d": state.q_d, "tau_J": state.tau_J,
                 "O_F_ext_hat_K": state.O_F_ext_hat_K, "K_F_ext_hat_K": state.K_F_ext_hat_K,
-                "period_s": period.to_sec(), "time_s": state.time.to_sec()}
+                "period_s": period.to_sec(), "time_s": state.time.to_sec()}, np.asarray(q_command, float)
 
     def errors(self) -> tuple[type[BaseException], ...]:
         """libfranka's exceptions; pybind11 does not derive them from one base (NetworkException is no
@@ -295,7 +305,9 @@ class ExecutionResult:
     def summary(self) -> dict:
         r = self.record
         return {"arm": r.arm, "robot": r.robot, "skill": r.skill, "commands_planned": r.commands_planned,
-                "commands_sent": r.commands_sent, "completed": r.completed, "stopped": r.stopped,
+                "commands_sent": r.commands_sent, "samples_skipped": r.samples_skipped,
+                "lead_in_commands": r.lead_in_commands, "lead_out_commands": r.lead_out_commands,
+                "completed": r.completed, "stopped": r.stopped,
                 "tracking_error_rad": None if r.tracking is None else r.tracking.model_dump(),
                 "lost_cycles": r.lost_cycles, "real_time_factor": r.real_time_factor, "wall_s": self.wall_s}
 
@@ -337,15 +349,15 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", st
     interrupted = None
     # Ctrl-C, SIGTERM and SIGHUP set a flag the loop reads between cycles (see the docstring)
     with deferred_sigint(also=STOP_SIGNALS) as pressed:
-        stopped, sent, stop_sent = _stream(plan, client, model, log, errors, pressed, bar)
+        stopped, reached, sent, stop_sent = _stream(plan, client, model, log, errors, pressed, bar)
     if isinstance(stopped, KeyboardInterrupt):
         interrupted, stopped = stopped, "interrupted"
     wall = time.perf_counter() - t0
-    result = _result(plan, info, log, sent, stopped, robot_ip, wall, stop_sent)
+    result = _result(plan, info, log, reached, sent, stopped, robot_ip, wall, stop_sent)
     if interrupted is not None:
         raise InterruptedExecution(result, pressed[1] if len(pressed) > 1 else signal.SIGINT) from interrupted
     if stopped is not None:
-        raise ExecutionStopped(f"execution stopped after {sent} of {n} commands: {stopped}", result)
+        raise ExecutionStopped(f"execution stopped after {reached} of {n} commands: {stopped}", result)
     return result
 
 
@@ -367,47 +379,66 @@ def _at_rest(q_log: list) -> bool:
     return moved < REST_RAD_S * REST_WINDOW * DT
 
 
-def _stream(plan: ExecutionPlan, client: FrankaClient, model: RobotModel, log: dict, errors: tuple,
-            pressed: list, bar) -> tuple[str | KeyboardInterrupt | None, int, int]:
-    """The control loop: ``(why it stopped, plan commands sent, stop commands sent)``, ``log`` filled.
+def _cycles(period_s: float) -> int:
+    """Control cycles a reported period spans (the first read reports 0: it spans none)."""
+    return max(1, int(round(period_s / DT))) if period_s > 0 else 1
 
-    ``pressed[0]`` is the held Ctrl-C (or SIGTERM/SIGHUP), read every cycle; a ``KeyboardInterrupt`` raised
-    anyway (SIGINT not held: not the main thread, a user's own handler) takes the same path.
+
+def _stream(plan: ExecutionPlan, client: FrankaClient, model: RobotModel, log: dict, errors: tuple,
+            pressed: list, bar) -> tuple[str | KeyboardInterrupt | None, int, int, int]:
+    """The control loop: ``(why it stopped, plan samples reached, plan cycles, stop cycles)``, ``log`` filled.
+
+    Each cycle sends the plan's sample at the robot's time (libfranka's period summed), so after lost cycles
+    the command skips ahead with the robot instead of falling behind it, as libfranka's examples advance their
+    time by the period: 176 lost cycles had left the arm 0.176 s behind the plan. ``pressed[0]`` is the held
+    Ctrl-C (or SIGTERM/SIGHUP), read every cycle; a ``KeyboardInterrupt`` raised anyway (SIGINT not held: not
+    the main thread, a user's own handler) takes the same path.
     """
     n = len(plan.q)
-    sent, stop_sent = 0, 0
+    k = -1  # the plan sample last sent
+    cycles, stop_cycles = 0, 0
 
     def record(state: dict, q_command: np.ndarray) -> None:
         for key in STATE_KEYS:
             log[key].append(state[key])
         log["command"].append(q_command)
 
+    def plan_command(period_s: float) -> tuple[np.ndarray, bool]:
+        nonlocal k
+        k = 0 if k < 0 else min(n - 1, k + _cycles(period_s))
+        return plan.q[k], k == n - 1
+
     try:
         try:
             client.start()
-            for k in range(n):
+            while k < n - 1:
                 if pressed[0]:
                     raise KeyboardInterrupt
-                record(client.step(plan.q[k], finished=k == n - 1), plan.q[k])
-                sent += 1
+                before = k
+                record(*client.step(plan_command))
+                cycles += 1
                 if bar is not None:
-                    bar.update(1)
-            return None, sent, 0
+                    bar.update(k - before)
+            return None, k + 1, cycles, 0
         except KeyboardInterrupt as exc:
             try:  # bring the arm to rest under its limits from the last command, then end the motion
-                ramp = stop_commands(plan, sent, model.limits)
-                for k in range(len(ramp) + SETTLE_CYCLES):
-                    q_k = ramp[min(k, len(ramp) - 1)]
-                    last = (k >= len(ramp) - 1 and _at_rest(log["q"])) or k == len(ramp) + SETTLE_CYCLES - 1
-                    record(client.step(q_k, finished=last), q_k)  # the stop is recorded: the arm really ends there
-                    stop_sent += 1
-                    if last:
-                        break
+                ramp = stop_commands(plan, k + 1, model.limits)
+                j, done = -1, False
+
+                def stop_command(period_s: float) -> tuple[np.ndarray, bool]:
+                    nonlocal j, done
+                    j = 0 if j < 0 else j + _cycles(period_s)
+                    done = (j >= len(ramp) - 1 and _at_rest(log["q"])) or j >= len(ramp) + SETTLE_CYCLES - 1
+                    return ramp[min(j, len(ramp) - 1)], done
+
+                while not done:
+                    record(*client.step(stop_command))  # the stop is recorded: the arm really ends there
+                    stop_cycles += 1
             except BaseException:  # the robot may already have stopped; the recording matters more
                 pass
-            return exc, sent, stop_sent
+            return exc, k + 1, cycles, stop_cycles
         except errors as exc:
-            return f"libfranka: {describe(exc)}", sent, 0
+            return f"libfranka: {describe(exc)}", k + 1, cycles, 0
     finally:
         if bar is not None:
             bar.close()
@@ -427,14 +458,12 @@ def stop_commands(plan: ExecutionPlan, sent: int, limits: JointLimits) -> np.nda
     return stop_from(limits, q[0], dq, ddq, DT)
 
 
-def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped: str | None, robot_ip: str,
-            wall: float, stop_sent: int = 0) -> ExecutionResult:
+def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, reached: int, sent: int, stopped: str | None,
+            robot_ip: str, wall: float, stop_sent: int = 0) -> ExecutionResult:
     n = len(plan.q)
     arrays = {k: np.asarray(v, dtype=float) for k, v in log.items()}
     tracking, lost = None, 0
-    # the stop's commands follow the plan's last sent one at the control period
-    ep_t = np.concatenate([np.asarray(plan.t[:sent], dtype=float),
-                           (plan.t[sent - 1] if sent else 0.0) + DT * np.arange(1, stop_sent + 1)])
+    ep_t = _robot_clock(plan, arrays)
     if sent:
         err = arrays["command"] - arrays["q"]
         tracking = TrackingStats(max_rad=float(np.abs(err).max()), rms_rad=float(np.sqrt(np.mean(err ** 2))),
@@ -444,12 +473,14 @@ def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped:
     base = plan.record.model_dump(exclude={"stage"})
     record = Executed(**base, retimed=plan.source, arm=plan.arm, robot_ip=robot_ip,
                       libfranka_version=info.libfranka_version, skill=plan.skill, commands_planned=n,
-                      commands_sent=sent, stop_commands=stop_sent, completed=stopped is None and sent == n,
+                      commands_sent=sent, stop_commands=stop_sent, completed=stopped is None and reached == n,
+                      samples_skipped=max(reached - sent, 0),
                       lead_in_commands=plan.lead_in, lead_out_commands=plan.lead_out,
                       stopped=stopped, tracking=tracking,
-                      lost_cycles=lost, real_time_factor=float(sent * DT / wall) if wall > 0 else 0.0)
-    meta = EpisodeMetadata(platform="sim", task="cable_mounting", episode_id=f"{Path(plan.source).stem}_executed",
-                           extra={"executed_on": robot_ip}, stage=record)
+                      lost_cycles=lost, real_time_factor=float(reached * DT / wall) if wall > 0 else 0.0)
+    meta = EpisodeMetadata(platform=executed_platform(robot_ip), task="cable_mounting",
+                           episode_id=f"{Path(plan.source).stem}_executed", extra={"executed_on": robot_ip},
+                           stage=record)
     episode = Episode(meta)
     if sent:
         a = plan.arm
@@ -462,6 +493,32 @@ def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, sent: int, stopped:
         model = load_robot(plan.robot)
         episode.add(Stream(a, "tcp_pose", ep_t, _poses(model, arrays["q"])))
     return ExecutionResult(episode, record, wall, arrays)
+
+
+def _robot_clock(plan: ExecutionPlan, arrays: dict) -> np.ndarray:
+    """(M,) each recorded cycle's time on the plan's clock, read from the robot's own clock (libfranka's
+    ``RobotState.time``): the first command went out at ``plan.t[0]``; lost cycles show as gaps. Where a client
+    reports no increasing time, the periods' sum stands in."""
+    t = arrays.get("time_s", np.zeros(0))
+    if len(t) == 0:
+        return np.zeros(0)
+    if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+        periods = np.where(np.isfinite(arrays["period_s"]) & (arrays["period_s"] > 0), arrays["period_s"], DT)
+        t = np.concatenate([[0.0], np.cumsum(periods[1:])])
+    return float(plan.t[0]) + (t - t[0])
+
+
+def executed_platform(robot_ip: str) -> str:
+    """``sim`` for a robot on a loopback address (franky-sim, a test) or none, ``robot`` for any other (an FCI
+    address): a run on a real arm must not be recorded as simulated."""
+    import ipaddress
+
+    if not robot_ip:
+        return "sim"
+    try:
+        return "sim" if ipaddress.ip_address(robot_ip).is_loopback else "robot"
+    except ValueError:  # a host name
+        return "sim" if robot_ip == "localhost" else "robot"
 
 
 def _poses(model: RobotModel, q: np.ndarray) -> np.ndarray:
