@@ -319,3 +319,24 @@ def test_a_mapping_the_arms_follow_everywhere_gives_no_warning(mapped):
     with open_episode(mapped) as ep:
         report = ep.metadata.stage.report
     assert report["warnings"] == [] and mapping_warnings(report) == []
+
+
+def test_validate_refuses_a_retimed_path_with_a_step_execute_would_refuse(mapped, tmp_path, capsys):
+    """Regression: ``validate`` passed a retimed file with a 20 rad/s step in its joint positions (the stored
+    velocities untouched) that ``execute``'s pre-flight refuses; both now read the same finite differences."""
+    import h5py
+
+    out = tmp_path / "retimed.h5"
+    assert main(["retime", str(mapped), "--out", str(out), "--json"]) == 0
+    assert main(["validate", str(out)]) == 0
+    stepped = tmp_path / "stepped.h5"
+    stepped.write_bytes(out.read_bytes())
+    with h5py.File(stepped, "r+") as f:
+        d = f["streams/right/joint_position/data"][()]
+        d[500:, 1] += 0.02  # 0.02 rad in 1 ms: 20 rad/s on joint 2
+        f["streams/right/joint_position/data"][...] = d
+    capsys.readouterr()
+    assert main(["validate", str(stepped)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "right/joint_position" in err and "joint 2's velocity" in err
+    assert "500" in err and str(stepped) in err
