@@ -29,3 +29,15 @@ def student_t(level: float, dof: int) -> float:
     from scipy import stats
 
     return float(stats.t.ppf(0.5 + level / 2, dof))
+
+
+def small_sample_widening(blocks: int) -> float:
+    """How much wider than its percentiles a block bootstrap's 95 % interval must be with ``blocks`` blocks:
+    resampling B blocks gives the plug-in variance, (B - 1) / B of the unbiased one, and an estimate from B
+    blocks has B - 1 degrees of freedom, so ``t_{0.975, B-1} / z_{0.975} sqrt(B / (B - 1))`` (1.44 for 6 blocks,
+    1.06 for 30; infinite below 2)."""
+    import math
+
+    if blocks < 2:
+        return float("inf")
+    return student_t(0.95, blocks - 1) / 1.959964 * math.sqrt(blocks / (blocks - 1))

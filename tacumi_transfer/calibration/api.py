@@ -19,6 +19,7 @@ from .files import (
     PivotCalibration,
     PivotUncertainty,
     TrackerCalibration,
+    TrackerLatency,
     TransformUncertainty,
 )
 from .ft_payload import identify_mount_rotation, identify_payload
@@ -34,8 +35,12 @@ def _attributed(fn, path):
         raise exc.with_file(str(path)) from None
 
 
-def calibrate_tracker(path: str | os.PathLike, options: HandEyeOptions = HandEyeOptions()) -> TrackerCalibration:
-    """Robot-world-hand-eye from pose pairs, then ``T_tracker_tcp = X^-1 T_flange_tcp`` (gripper URDF)."""
+def calibrate_tracker(path: str | os.PathLike, options: HandEyeOptions = HandEyeOptions(),
+                      motion: str | os.PathLike | None = None) -> TrackerCalibration:
+    """Robot-world-hand-eye from pose pairs, then ``T_tracker_tcp = X^-1 T_flange_tcp`` (gripper URDF); with
+    ``motion`` (an episode of the robot moving each tracker: ``HAND/flange_pose`` on the robot's clock and
+    ``HAND/tracker_pose`` on the tracker's), each tracker's latency (:mod:`.latency`)."""
+    latency = tracker_latencies(motion) if motion is not None else None
     A, B = load_hand_eye_pairs(path)
     result = _attributed(lambda: solve_hand_eye(A, B, options), path)
     T_flange_tcp = default_gripper().T("handle", "tcp")  # handle is flange-shaped: handle == flange
@@ -46,7 +51,30 @@ def calibrate_tracker(path: str | os.PathLike, options: HandEyeOptions = HandEye
         residual_rms_deg=result.rms_rot_deg, n_samples=len(A), n_inliers=int(result.inliers.sum()),
         source_files=[str(path)],
         uncertainty={key: TransformUncertainty(level=0.95, **iv) for key, iv in result.correction_intervals().items()}
-        or None)
+        or None, latency=latency)
+
+
+def tracker_latencies(path: str | os.PathLike) -> dict:
+    """Per hand in the motion episode at ``path``, its tracker's latency (:func:`.latency.estimate_latency`)."""
+    from ..episode.checks import load_stream
+    from ..episode.io import EpisodeFile
+    from ..transforms import matrix_from_xyzquat
+    from .latency import estimate_latency
+
+    out = {}
+    with EpisodeFile(path) as ep:
+        for hand in ("left", "right"):
+            if not (ep.has_stream(f"{hand}/flange_pose") and ep.has_stream(f"{hand}/tracker_pose")):
+                continue
+            t, flange = load_stream(ep, f"{hand}/flange_pose")
+            s, tracker = load_stream(ep, f"{hand}/tracker_pose")
+            fit = estimate_latency(t, matrix_from_xyzquat(flange)[:, :3, :3], s,
+                                   matrix_from_xyzquat(tracker)[:, :3, :3], file=str(path),
+                                   stream=f"{hand}/tracker_pose")
+            out[hand] = TrackerLatency(**fit.as_dict(), source=str(path))
+    if not out:
+        raise InputError("a latency motion needs HAND/flange_pose and HAND/tracker_pose for a hand", file=str(path))
+    return out
 
 
 def calibrate_pivot(path: str | os.PathLike) -> PivotCalibration:

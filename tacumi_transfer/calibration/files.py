@@ -53,6 +53,17 @@ class TransformUncertainty(BaseModel):
     identifiable: Annotated[list[bool], Field(min_length=6, max_length=6)]
 
 
+class TrackerLatency(BaseModel):
+    """A tracker's latency behind the robot's clock, measured from a robot motion (:mod:`.latency`)."""
+
+    latency_ms: float = Field(ge=-1000.0, le=1000.0)
+    ci_ms: Interval
+    """95 % interval."""
+    correlation: float
+    intervals: int
+    source: str = ""
+
+
 class TrackerCalibration(_Common):
     kind: Literal["tracker"] = "tracker"
     hand: Literal["left", "right"] | None = None
@@ -64,6 +75,9 @@ class TrackerCalibration(_Common):
     residual_rms_deg: float
     uncertainty: dict[str, TransformUncertainty] | None = None
     """By transform key (``T_flange_tracker``, ``T_base_world``); None in older files."""
+    latency: dict[Literal["left", "right"], TrackerLatency] | None = None
+    """Per hand, its tracker's latency from a robot motion (``calibrate tracker --motion``); ``map`` removes it
+    where no other value is given. None: not measured."""
 
     _check = field_validator("T_flange_tracker", "T_base_world", "T_tracker_tcp")(_rigid)
 

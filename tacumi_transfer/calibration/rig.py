@@ -9,7 +9,8 @@
   handle, which bolts to the flange) and ``T_tcp_G`` ({G} relative to the TCP), from the
   gripper URDF unless a calibration moved them (:meth:`with_mount_correction`);
 - ``latency_s[hand]``: each tracker's latency behind the F/T clock (s), removed from its
-  timestamps; a hand missing here has no known latency (0 is used).
+  timestamps; a hand missing here has no known latency (0 is used). Tracker calibration files
+  measured with ``calibrate tracker --motion`` fill it.
 
 With it, a TCP pose is ``T_world_tcp = T_vive_world^-1 @ T_vive_tracker @ T_tracker_tcp[hand]``
 and the demo's wrench maps to {R} as ``w_R = T_R_G.act(w_G)``.
@@ -53,11 +54,14 @@ class RigCalibration:
     def from_calibrations(cls, trackers: list[TrackerCalibration], board: BoardCalibration,
                           ft: FtCalibration | None = None) -> RigCalibration:
         T_tracker_tcp: dict[str, np.ndarray] = {}
+        latency_s: dict[str, float] = {}
         for cal in sorted(trackers, key=lambda c: c.hand is not None):  # hand-specific files win
             for hand in (HANDS if cal.hand is None else (cal.hand,)):
                 T_tracker_tcp[hand] = np.array(cal.T_tracker_tcp, dtype=float)
+                if cal.latency and hand in cal.latency:
+                    latency_s[hand] = cal.latency[hand].latency_ms * 1e-3
         return cls(T_tracker_tcp, np.array(board.T_vive_world, dtype=float),
-                   None if ft is None else ft.payload())
+                   None if ft is None else ft.payload(), latency_s=latency_s)
 
     @classmethod
     def from_files(cls, paths: Sequence[str | os.PathLike] | None, *, need: tuple[str, ...] = ("tracker", "board"),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .common import EXIT_OK, fmt_matrix, out_file, print_json
@@ -10,7 +12,7 @@ from .common import EXIT_OK, fmt_matrix, out_file, print_json
 def cmd_calibrate(args) -> int:
     from ..pipeline import CalibrateStage
 
-    report = CalibrateStage(args.which, args.input, args.out).run()
+    report = CalibrateStage(args.which, args.input, args.out, getattr(args, "motion", None)).run()
     cal = report.calibration
     if args.json:
         print_json(cal.model_dump())
@@ -20,6 +22,9 @@ def cmd_calibrate(args) -> int:
               f"residual RMS {cal.residual_rms_mm:.3f} mm, {cal.residual_rms_deg:.4f} deg")
         print("T_flange_tracker =\n" + fmt_matrix(cal.T_flange_tracker) + "\nT_base_world =\n"
               + fmt_matrix(cal.T_base_world))
+        for hand, lat in (cal.latency or {}).items():
+            print(f"{hand} tracker latency {lat.latency_ms:.2f} ms (95 % interval {lat.ci_ms[0]:.2f}-"
+                  f"{lat.ci_ms[1]:.2f} ms, correlation {lat.correlation:.3f}, {lat.intervals} tracker intervals)")
     elif cal.kind == "board":
         print(f"board registration from {cal.n_samples} points: residual RMS {cal.residual_rms_mm:.3f} mm")
         print("T_vive_world =\n" + fmt_matrix(cal.T_vive_world))
@@ -49,5 +54,10 @@ def register(sub) -> None:
         c = csub.add_parser(kind, help=text, description=text)
         c.add_argument("input", help="JSON samples or a calibration-session episode (.h5)")
         c.add_argument("--out", type=out_file, help="write the calibration YAML here")
+        if kind == "tracker":
+            c.add_argument("--motion", type=Path, metavar="EPISODE",
+                           help="an episode of the robot moving each tracker (HAND/flange_pose on the robot's clock, "
+                                "HAND/tracker_pose on the tracker's): each tracker's latency, stored in the file "
+                                "and used by map where no other value is given")
         c.add_argument("--json", action="store_true", help="print the result as JSON")
         c.set_defaults(func=cmd_calibrate)

@@ -97,9 +97,10 @@ def register(sub) -> None:
     p.add_argument("--search-base", action="store_true", help="search each base pose for reachability")
     p.add_argument("--rate", type=number(1.0, 1000.0), default=60.0, help="mapping clock in Hz (default 60)")
     p.add_argument("--robot", default="panda", choices=robot_names() or ["panda"], help="robot model (default panda)")
-    p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto|left=..,right=..",
+    p.add_argument("--tracker-latency-ms", default=None, metavar="MS|auto|left=..,right=..",
                    help="each tracker's latency, removed from its timestamps: milliseconds, or 'auto' to estimate "
-                        "it from that hand's F/T sensor; per hand as left=MS|auto,right=MS|auto (default 0)")
+                        "it from that hand's F/T sensor; per hand as left=MS|auto,right=MS|auto (default: the "
+                        "tracker calibration's latency from `calibrate tracker --motion` where it has one, else 0)")
     p.add_argument("--smooth-hz", type=number(0.0, 500.0), default=DEFAULT_SMOOTH_HZ,
                    help="zero-phase low-pass of the TCP paths before IK, removing the tracker's jitter (default 12; "
                         "0: raw)")

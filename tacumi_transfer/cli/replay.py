@@ -278,8 +278,9 @@ def register(sub) -> None:
                    help="a second replay of the same retimed file with `replay --nudge-um`: the simulator's own "
                         "repeatability, reported per skill beside the mismatch (a folder of them, named like the "
                         "demos, with a folder of demos)")
-    p.add_argument("--tracker-latency-ms", default="0", metavar="MS|auto|left=..,right=..",
-                   help="the trackers' latencies, as given to `map` (default 0)")
+    p.add_argument("--tracker-latency-ms", default=None, metavar="MS|auto|left=..,right=..",
+                   help="the trackers' latencies, as given to `map` (default: the tracker calibration's measured "
+                        "latency where it has one, else 0)")
     p.add_argument("--plots", metavar="DIR", type=out_folder, help="write overlay and per-skill plots (PNG) here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_compare)

@@ -22,7 +22,7 @@ difference is inconsistent from skill to skill; a mount error is the same everyw
 
 Uncertainty: a block bootstrap over time (blocks of ``block_s`` seconds keep the
 correlation of neighbouring samples) gives a 95 % interval per component, widened for the
-few blocks a short demo has (:func:`small_sample_widening`). The bootstrap alone
+few blocks a short demo has (:func:`tacumi_transfer.stats.small_sample_widening`). The bootstrap alone
 treats the demo's wrench as exact, yet what its sensor chain leaves (payload compensation from
 tracked poses, drift between re-tares) is a slowly varying error that a rotation absorbs: at the
 cable's 1 N, 0.1 N across the pull reads as 6 deg. Measured on a MuJoCo demo whose physics the
@@ -51,12 +51,12 @@ serves every demo of a rig.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..stats import small_sample_widening
 from ..wrench import map_wrench
 
 
@@ -209,19 +209,6 @@ def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> 
     return theta, p
 
 
-def small_sample_widening(blocks: int) -> float:
-    """How much wider than its percentiles a block bootstrap's 95 % interval must be with ``blocks`` blocks:
-    resampling B blocks gives the plug-in variance, (B - 1) / B of the unbiased one, and an estimate from B
-    blocks has B - 1 degrees of freedom, so ``t_{0.975, B-1} / z_{0.975} sqrt(B / (B - 1))`` (1.44 for 6 blocks,
-    1.06 for 30). Without it, two one-clip MuJoCo demos with the true calibration (seed 8200, episodes 2 and 4:
-    6 blocks each) read a mount rotation about x of -6.0 deg (interval -9.9 to -1.5) and -7.3 deg."""
-    from ..stats import student_t
-
-    if blocks < 2:
-        return float("inf")
-    return student_t(0.95, blocks - 1) / 1.959964 * math.sqrt(blocks / (blocks - 1))
-
-
 def _widened(boot: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
     """The 2.5 and 97.5 percentiles of ``boot`` (R, P), each moved ``k`` times as far from the median."""
     lo, mid, hi = np.percentile(boot, [2.5, 50.0, 97.5], axis=0)
@@ -264,7 +251,8 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
             boot_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
     sampling = np.array(sampling_list)
     boot = np.array(boot_list) if boot_list else sampling
-    k = small_sample_widening(len(ids))
+    k = small_sample_widening(len(ids))  # 1.44 for 6 blocks: without it, two one-clip MuJoCo demos with the
+    # true mount (seed 8200, episodes 2 and 4) read a rotation about x of -6.0 deg (interval -9.9 to -1.5), -7.3 deg
     lo, hi = _widened(boot, k)
     rot, off = estimate[:3], estimate[3:]
     # Identifiability is the samples' geometry (the sampling bootstrap alone); the interval carries the

@@ -82,7 +82,8 @@ class LatencyEstimate:
     latency_s: float
     """The latency removed from this tracker's timestamps (s)."""
     source: str
-    """``measured`` (from this hand's own F/T signal), ``given`` (the user's value) or ``none``."""
+    """``measured`` (from this hand's own F/T signal), ``given`` (the user's value), ``calibrated`` (the tracker
+    calibration's, from a robot motion) or ``none``."""
     correlation: float | None = None
     note: str = ""
 
@@ -95,25 +96,36 @@ def resolve_latencies(
     spec: dict[str, float | str], source: EpisodeSource, rig: RigCalibration
 ) -> dict[str, LatencyEstimate]:
     """Each hand's latency from a per-hand spec: seconds, or ``"auto"`` (estimated from that hand's
-    own F/T sensor; a hand without one, or whose correlation is under :data:`MIN_CORRELATION`,
-    says so and gets 0). Hands missing from ``spec`` get 0."""
+    own F/T sensor). A hand missing from ``spec``, or whose ``auto`` finds no F/T sensor or no usable
+    signal (correlation under :data:`MIN_CORRELATION`), gets the tracker calibration's latency where it
+    has one (``calibrate tracker --motion``: ``calibrated``), else 0 and says so."""
     out = {}
+
+    def fallback(hand: str, why: str, correlation: float | None = None) -> LatencyEstimate:
+        if hand in rig.latency_s:
+            return LatencyEstimate(hand, rig.latency(hand), "calibrated", correlation,
+                                   f"{why + '; ' if why else ''}using the tracker calibration's "
+                                   f"{rig.latency(hand) * 1e3:.1f} ms")
+        return LatencyEstimate(hand, 0.0, "none", correlation, f"{why}; using 0 ms" if why else "")
+
     with open_source(source) as ep:
         for hand in HANDS:
-            value = spec.get(hand, 0.0)
+            if hand not in spec:
+                out[hand] = fallback(hand, "")
+                continue
+            value = spec[hand]
             if value != "auto":
                 out[hand] = LatencyEstimate(hand, float(value), "given" if value else "none")
                 continue
             if not ep.has_stream(f"{hand}/ft_wrench"):
-                out[hand] = LatencyEstimate(hand, 0.0, "none", None,
-                                            f"no F/T sensor on the {hand} hand: its tracker latency cannot be "
-                                            f"measured; give it with --tracker-latency-ms {hand}=MS (using 0 ms)")
+                out[hand] = fallback(hand, f"no F/T sensor on the {hand} hand: its tracker latency cannot be "
+                                           f"measured from the demo (give it with --tracker-latency-ms {hand}=MS, "
+                                           "or calibrate tracker --motion)")
                 continue
             est = estimate_tracker_latency(ep, rig, hand=hand)
             if est.correlation < MIN_CORRELATION:
-                out[hand] = LatencyEstimate(hand, 0.0, "none", est.correlation,
-                                            f"no usable tremor signal on the {hand} hand (correlation "
-                                            f"{est.correlation:.2f}); using 0 ms")
+                out[hand] = fallback(hand, f"no usable tremor signal on the {hand} hand (correlation "
+                                           f"{est.correlation:.2f})", est.correlation)
             else:
                 out[hand] = LatencyEstimate(hand, est.offset_s, "measured", est.correlation,
                                             f"estimated from the {hand} F/T sensor")

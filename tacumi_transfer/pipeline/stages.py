@@ -83,10 +83,9 @@ def format_latency(spec: dict[str, float | str]) -> str | None:
     def one(v):
         return "auto" if v == "auto" else f"{float(v) * 1e3:g}"
 
-    values = {h: spec.get(h, 0.0) for h in HANDS}
-    if values["left"] == values["right"]:
-        return one(values["left"])
-    return ",".join(f"{h}={one(values[h])}" for h in HANDS)
+    if set(spec) == set(HANDS) and spec["left"] == spec["right"]:
+        return one(spec["left"])
+    return ",".join(f"{h}={one(spec[h])}" for h in HANDS if h in spec)
 
 
 def _check_out(path: Path | None, *, what: str = "--out") -> None:
@@ -118,9 +117,13 @@ class CalibrateStage:
     kind: str
     input: Path
     out: Path | None = None
+    motion: Path | None = None
+    """``tracker`` only: an episode of the robot moving each tracker, for their latencies."""
 
     def command(self) -> str:
-        return f"{PROG} calibrate {self.kind} {_q(self.input)}" + (f" --out {_q(self.out)}" if self.out else "")
+        cmd = f"{PROG} calibrate {self.kind} {_q(self.input)}"
+        cmd += f" --motion {_q(self.motion)}" if self.motion else ""
+        return cmd + (f" --out {_q(self.out)}" if self.out else "")
 
     def run(self) -> CalibrateReport:
         from ..calibration import calibrate_board, calibrate_ft, calibrate_pivot, calibrate_tracker, save_calibration
@@ -128,8 +131,10 @@ class CalibrateStage:
         _check_out(self.out)
         runs: dict[str, Callable[..., Any]] = {"tracker": calibrate_tracker, "pivot": calibrate_pivot,
                                                "ft": calibrate_ft, "board": calibrate_board}
-        run = runs[self.kind]
-        cal = run(self.input)
+        if self.motion is not None and self.kind != "tracker":
+            raise InputError(f"--motion measures tracker latencies: it is for calibrate tracker, not {self.kind}")
+        cal = (calibrate_tracker(self.input, motion=self.motion) if self.kind == "tracker"
+               else runs[self.kind](self.input))
         if self.out:
             save_calibration(self.out, cal)
         return CalibrateReport(self, cal)

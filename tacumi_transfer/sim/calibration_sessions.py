@@ -184,6 +184,75 @@ def _board_points(rng: np.random.Generator, noise_m: float = 5e-4) -> dict:
     return {"points": [{"world": w.tolist(), "vive": v.tolist()} for w, v in zip(BOARD_FIDUCIALS, vive, strict=True)]}
 
 
+@dataclass
+class LatencySession:
+    """Per hand: the flange's poses ``T_base_flange`` (N, 4, 4) at robot times ``t_robot`` (N,), and its tracker's
+    poses ``T_world_tracker`` (M, 4, 4) at the tracker's timestamps ``s_tracker`` (M,), which run ``latency_s``
+    behind the robot's clock."""
+
+    t_robot: dict[str, np.ndarray]
+    T_base_flange: dict[str, np.ndarray]
+    s_tracker: dict[str, np.ndarray]
+    T_world_tracker: dict[str, np.ndarray]
+    latency_s: dict[str, float]
+
+
+def synthetic_latency_session(seed: int = 0, *, duration_s: float = 20.0, robot_rate_hz: float = 1000.0,
+                              tracker=None, hands: tuple[str, ...] = ("left", "right")) -> LatencySession:
+    """The robot moves each hand's gripper (its tracker on it) through a smooth motion: every joint a sum of two
+    sines (0.1-0.25 rad, 0.15-0.6 Hz) around the home posture; the tracker reports at its rate with its pose
+    jitter, timestamp jitter and a latency drawn from its range (:class:`.sensors.TrackerNoiseModel`), stamped
+    ``s = t + latency``."""
+    from .sensors import TrackerNoiseModel
+
+    tracker = tracker or TrackerNoiseModel()
+    rng = np.random.default_rng(seed)
+    arm = load_robot("panda")
+    X = default_gripper().T("handle", "tracker")
+    Y = default_T_base_world(rng)
+    out = LatencySession({}, {}, {}, {}, {})
+    for hand in hands:
+        t = np.arange(int(duration_s * robot_rate_hz)) / robot_rate_hz
+        amp = rng.uniform(0.1, 0.25, (2, arm.dof))
+        freq = rng.uniform(0.15, 0.6, (2, arm.dof))
+        phase = rng.uniform(0, 2 * np.pi, (2, arm.dof))
+        q = arm.q_home + sum(amp[k] * np.sin(2 * np.pi * freq[k] * t[:, None] + phase[k]) for k in range(2))
+        q = np.clip(q, arm.q_min + 0.05, arm.q_max - 0.05)
+        T_bf = arm.fk_many(q)
+        latency = float(rng.uniform(*tracker.latency_s))
+        n = int(duration_s * tracker.rate_hz)
+        t_true = np.arange(n) / tracker.rate_hz + rng.normal(0, tracker.timestamp_jitter_s, n)
+        t_true = np.clip(np.maximum.accumulate(t_true + 1e-6 * np.arange(n)), 0.0, t[-1])
+        # the tracker's pose at the instant it samples: the flange's then, interpolated on the robot's clock
+        from ..sync.resample import interpolate_poses
+        from ..transforms import matrix_from_xyzquat, xyzquat_from_matrix
+
+        T_bf_at = matrix_from_xyzquat(interpolate_poses(t, xyzquat_from_matrix(T_bf), t_true))
+        T_wt = np.linalg.inv(Y) @ T_bf_at @ X
+        T_wt = np.stack([perturb_pose(T, rng, tracker.jitter_m, tracker.jitter_rad) for T in T_wt])
+        out.t_robot[hand], out.T_base_flange[hand] = t, T_bf
+        out.s_tracker[hand], out.T_world_tracker[hand] = t_true + latency, T_wt
+        out.latency_s[hand] = latency
+    return out
+
+
+def latency_session_episode(session: LatencySession):
+    """The session as an episode: per hand ``flange_pose`` (robot clock) and ``tracker_pose`` (tracker clock)."""
+    from ..episode.model import Episode, EpisodeMetadata, Stream
+    from ..transforms import xyzquat_from_matrix
+
+    ep = Episode(EpisodeMetadata(platform="sim", task="calibration_tracker_latency", operator="synthetic"),
+                 ground_truth={"latency_s": {h: v for h, v in session.latency_s.items()}})
+    for hand in session.t_robot:
+        t = session.t_robot[hand]
+        ep.add(Stream(hand, "flange_pose", t, xyzquat_from_matrix(session.T_base_flange[hand]),
+                      1.0 / float(np.median(np.diff(t)))))
+        s = session.s_tracker[hand]
+        ep.add(Stream(hand, "tracker_pose", s, xyzquat_from_matrix(session.T_world_tracker[hand]),
+                      1.0 / float(np.median(np.diff(s)))))
+    return ep
+
+
 def _matrix_json(T: np.ndarray) -> list:
     return np.asarray(T).tolist()
 
@@ -205,9 +274,11 @@ def write_calibration_sessions(out, *, seed: int = 0, n_pairs: int = 30, n_outli
     he = synthetic_hand_eye_session(n_pairs, seed, n_outliers=n_outliers)
     ft = synthetic_ft_session(24, seed + 1)
     pv = synthetic_pivot_session(40, seed + 2)
+    lat = synthetic_latency_session(seed + 4)
     files = {
         "hand_eye_episode": write_episode(out / "hand_eye_session.h5", hand_eye_session_episode(he)),
         "ft_episode": write_episode(out / "ft_session.h5", ft_session_episode(ft)),
+        "latency_motion_episode": write_episode(out / "latency_motion.h5", latency_session_episode(lat)),
     }
     docs = {
         "hand_eye_json": (
@@ -246,6 +317,7 @@ def write_calibration_sessions(out, *, seed: int = 0, n_pairs: int = 30, n_outli
                 "com": ft.payload.com.tolist(),
                 "force_bias": ft.force_bias.tolist(),
                 "torque_bias": ft.torque_bias.tolist(),
+                "tracker_latency_s": lat.latency_s,
             },
         ),
     }
