@@ -72,7 +72,8 @@ def test_calibrate_tracker_with_a_motion_stores_each_latency_and_map_uses_it_whe
     doc = json.loads(capsys.readouterr().out)
     for hand in ("left", "right"):
         lat = doc["latency"][hand]
-        assert abs(lat["latency_ms"] - truth[hand] * 1e3) < 0.5 and lat["ci_ms"][0] < lat["latency_ms"] < lat["ci_ms"][1]
+        assert abs(lat["latency_ms"] - truth[hand] * 1e3) < 0.5
+        assert lat["ci_ms"][0] < lat["latency_ms"] < lat["ci_ms"][1]
     assert yaml.safe_load(out.read_text())["latency"]["left"]["latency_ms"] == pytest.approx(doc["latency"]["left"]
                                                                                               ["latency_ms"])
     assert main(["calibrate", "board", str(files["board_json"]), "--out", str(root / "board.yaml")]) == 0
