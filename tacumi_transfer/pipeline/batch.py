@@ -23,6 +23,10 @@ files (outputs are atomic).
   interruption finishes the rest.
 - **Failures**: an episode that fails (bad input, or any error inside the stage) is reported with its
   one-line reason; the others run on. The command then exits 2, after writing the summary.
+- **Lost workers**: a worker process that dies (killed, out of memory, a crash in a C extension) takes
+  no other episode with it: its jobs run again (:data:`WORKER_RETRIES` times; in a process pool the
+  jobs the broken pool took down too, the last try one job per process), and an episode whose
+  worker dies in every try is reported failed with that reason while the batch finishes the rest.
 - **Summary**: ``OUT/batch_<stage>.json`` (strict JSON, atomic): each episode's status, reason, wall
   time and the stage's own summary, and the counts.
 """
@@ -32,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -119,6 +124,41 @@ def _run_job(job: tuple) -> EpisodeOutcome:
         return EpisodeOutcome(name, str(source), str(output), "failed", describe(exc), time.perf_counter() - t0)
 
 
+WORKER_RETRIES = 2
+"""A job whose worker process dies (killed, out of memory, a crash in a C extension) is run again this many
+times; then it alone is reported failed and the batch finishes the others."""
+
+
+def _lost(job: tuple, why: str) -> EpisodeOutcome:
+    stage, _, name, fields, output = job
+    return EpisodeOutcome(name, str(fields.get(INPUT_FIELD.get(stage, "demo"))), str(output), "failed", why)
+
+
+def _pool_results(jobs: list[tuple], workers: int):
+    """Each job in a process pool of ``workers``, results as they finish. A worker that dies breaks the whole
+    pool (every job still running in it fails with ``BrokenProcessPool``, which job killed it is unknown), so the
+    jobs it broke run again in a fresh pool, up to :data:`WORKER_RETRIES` times, the last try one job per
+    process: only a job that dies on its own then fails, and it fails alone."""
+    todo = list(jobs)
+    for attempt in range(WORKER_RETRIES + 1):
+        alone = attempt == WORKER_RETRIES
+        broken = []
+        groups = [[j] for j in todo] if alone else [todo]
+        for group in groups:
+            with ProcessPoolExecutor(max_workers=1 if alone else workers) as pool:
+                futures = {pool.submit(_run_job, j): j for j in group}
+                for fut in as_completed(futures):
+                    try:
+                        yield fut.result()
+                    except BrokenProcessPool:
+                        broken.append(futures[fut])
+        if not broken:
+            return
+        todo = broken
+    for job in todo:
+        yield _lost(job, f"its worker process died in {WORKER_RETRIES + 1} tries (killed or crashed)")
+
+
 def _check_ray_address(address: str, timeout_s: float = 5.0) -> None:
     """Refuse a ``host:port`` (or ``ray://host:port``) where nothing listens, in one line: ``ray.init`` itself
     waits on such an address without end (measured: still waiting after 120 s)."""
@@ -153,11 +193,16 @@ def _ray_results(jobs: list[tuple], address: str, workers: int):
                 raise InputError(f"cannot join the Ray cluster at {address}: {str(exc).splitlines()[0]}") from None
         started = True
     try:
-        task = ray.remote(num_cpus=1)(_run_job)
-        pending = [task.remote(j) for j in jobs]
+        task = ray.remote(num_cpus=1, max_retries=WORKER_RETRIES)(_run_job)
+        refs = {task.remote(j): j for j in jobs}
+        pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
+            try:
+                yield ray.get(done[0])
+            except ray.exceptions.RayError as exc:  # its worker died in every try: that episode fails alone
+                yield _lost(refs[done[0]], f"its Ray worker was lost in {WORKER_RETRIES + 1} tries "
+                                           f"({type(exc).__name__})")
     finally:
         if started:
             ray.shutdown()
@@ -256,10 +301,9 @@ def _execute(report: BatchReport, jobs: list[tuple], workers: int, progress: boo
                 report.episodes.append(outcome)
                 bar.update()
         elif workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                for fut in as_completed([pool.submit(_run_job, j) for j in jobs]):
-                    report.episodes.append(fut.result())
-                    bar.update()
+            for outcome in _pool_results(jobs, workers):
+                report.episodes.append(outcome)
+                bar.update()
         else:
             for job in jobs:
                 report.episodes.append(_run_job(job))
