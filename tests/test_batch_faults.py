@@ -32,8 +32,9 @@ class _DyingStage:
 
 
 def _jobs(tmp_path: Path, kinds: dict[str, str]) -> list[tuple]:
-    return [("compare", _DyingStage(dies=dies), name, {"demo": tmp_path / f"{name}.h5", "out": tmp_path / f"{name}.out"},
-             tmp_path / f"{name}.out") for name, dies in kinds.items()]
+    return [("compare", _DyingStage(dies=dies), name,
+             {"demo": tmp_path / f"{name}.h5", "out": tmp_path / f"{name}.out"}, tmp_path / f"{name}.out")
+            for name, dies in kinds.items()]
 
 
 KINDS = {"a_dies_always": "always", "b_dies_once": "once", "c": "never", "d": "never", "e": "never"}
