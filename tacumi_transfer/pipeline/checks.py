@@ -7,7 +7,8 @@ so that ``validate`` refuses, for example, a retimed path 5 rad beyond a joint l
 Commanded paths (mapped, retimed) must lie inside the limits to 1e-6 rad, and a retimed
 path's velocities inside ``dq_max`` and its finite differences (velocity, acceleration, jerk) inside
 the limits as ``execute``'s pre-flight reads them; measured joints (teleop, replay) get 0.02 rad of slack
-for the simulator's joint-limit compliance -- far below any unit or format error.
+for the simulator's joint-limit compliance -- far below any unit or format error; an executed recording's
+joints are measured too (a real arm's measured positions are no commanded path).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeFile
-from ..episode.stages import Mapped, Replayed, Retimed, Teleop
+from ..episode.stages import Executed, Mapped, Replayed, Retimed, Teleop
 from ..errors import InputError
 from ..robots import JointLimits, load_robot
 
@@ -33,7 +34,7 @@ def check_robot_limits(path: str | os.PathLike) -> list[str]:
         if not isinstance(record, (Mapped, Teleop)):
             return checked
         limits = load_robot(record.robot).limits
-        measured = isinstance(record, (Replayed, Teleop))
+        measured = isinstance(record, (Replayed, Teleop, Executed))  # joints the robot reported, not commands
         for arm in ("left", "right"):
             key = f"{arm}/joint_position"
             if ep.has_stream(key):
