@@ -241,15 +241,19 @@ class EnsembleTest:
 
 def skill_features(W: np.ndarray, t: np.ndarray) -> np.ndarray:
     """The statistics of :data:`FEATURES` but the trace distance, for runs ``W`` (n, T, 6) on grid ``t`` (T,)."""
+    return _skill_features_batched(W[None], t)[0]
+
+
+def _skill_features_batched(W: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """:func:`skill_features` of ``D`` groups of runs at once: ``W`` (D, n, T, 6) -> (D, n, J - 1); a group's
+    contact onset is zero unless every run of that group peaks above ``2 ONSET_N``."""
     dt = np.gradient(t) if len(t) > 1 else np.ones(len(t))
     f, tau = W[..., :3], W[..., 3:]
-    fn, tn = np.linalg.norm(f, axis=-1), np.linalg.norm(tau, axis=-1)
-    if np.all(fn.max(1) > 2 * ONSET_N):
-        onset = np.array([t[np.argmax(r > ONSET_N)] - t[0] for r in fn])
-    else:  # no clear contact in some run: the onset says nothing
-        onset = np.zeros(len(fn))
-    return np.concatenate([f.mean(1), fn.max(1)[:, None], (fn * dt).sum(1)[:, None], tau.mean(1),
-                           tn.max(1)[:, None], (tn * dt).sum(1)[:, None], onset[:, None]], axis=1)
+    fn, tn = np.linalg.norm(f, axis=-1), np.linalg.norm(tau, axis=-1)  # (D, n, T)
+    clear = np.all(fn.max(-1) > 2 * ONSET_N, axis=-1)  # (D,): no clear contact in some run: onset says nothing
+    onset = np.where(clear[:, None], t[np.argmax(fn > ONSET_N, axis=-1)] - t[0], 0.0)
+    return np.concatenate([f.mean(-2), fn.max(-1)[..., None], (fn * dt).sum(-1)[..., None], tau.mean(-2),
+                           tn.max(-1)[..., None], (tn * dt).sum(-1)[..., None], onset[..., None]], axis=-1)
 
 
 def _calibration_samples(skills: list[SkillTrace], min_force_n: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -341,25 +345,32 @@ def _measurement_spread(skills: list[SkillTrace], n_robot: int, reference_error:
 
     sd_G, T_tcp_G = reference_error
     T = np.asarray(T_tcp_G, float)
-    draws = map_wrench(T, rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6)) * np.asarray(sd_G))
+    draws = map_wrench(T, rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6)) * np.asarray(sd_G))  # (D, 6) in the TCP
     bows = rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6))  # the drift's bow, scaled per sensor axis
-    robot_trace = [s.wrench_tcp[:n_robot, :, :3].mean(0) for s in skills]
-    cal, feat = [], []
-    for e, zeta in zip(draws, bows, strict=True):
-        shifted, per_skill = [], []
-        for s, mean_a in zip(skills, robot_trace, strict=True):
+    shifts = []  # per skill (D, T, 6): each draw's error on the grid, in the TCP frame
+    for s in skills:
+        shift = np.repeat(draws[:, None, :], len(s.demo_time), axis=1)
+        if s.reference_bow_G is not None:  # the map is linear: map each sensor axis's bow once
+            basis = np.stack([map_wrench(T, s.reference_bow_G * e) for e in np.eye(6)])  # (6, T, 6)
+            shift += np.einsum("dk,ktj->dtj", bows, basis)
+        shifts.append(shift)
+    feat = np.empty((MEASUREMENT_DRAWS, len(skills), len(FEATURES)))
+    for k, (s, shift) in enumerate(zip(skills, shifts, strict=True)):
+        ref = s.wrench_tcp[n_robot:][None] + shift[:, None]  # (D, n_ref, T, 6)
+        feat[:, k, :TRACE] = _skill_features_batched(ref, s.demo_time).mean(axis=1)
+        mean_a = s.wrench_tcp[:n_robot, :, :3].mean(0)
+        feat[:, k, TRACE] = np.sqrt(np.mean(np.sum((mean_a - ref[..., :3].mean(1)) ** 2, axis=-1), axis=-1))
+    cal = []
+    for d in range(MEASUREMENT_DRAWS):
+        shifted = []
+        for s, shift in zip(skills, shifts, strict=True):
             W = s.wrench_tcp.copy()
-            W[n_robot:] += e
-            if s.reference_bow_G is not None:
-                W[n_robot:] += map_wrench(T, s.reference_bow_G * zeta)
+            W[n_robot:] += shift[d]
             shifted.append(SkillTrace(s.index, s.class_name, s.demo_start, s.demo_end, s.demo_time, W,
                                       s.gravity_tcp))
-            d = np.sqrt(np.mean(np.sum((mean_a - W[n_robot:, :, :3].mean(0)) ** 2, axis=1)))
-            per_skill.append(np.append(skill_features(W[n_robot:], s.demo_time).mean(0), d))
         cal.append(calibration_features(shifted)[n_robot:].mean(axis=0))
-        feat.append(per_skill)
     C = np.array(cal)
-    return np.std(np.array(feat), axis=0), (np.nanstd(C, axis=0) if np.isfinite(C).any() else np.zeros(C.shape[1]))
+    return np.std(feat, axis=0), (np.nanstd(C, axis=0) if np.isfinite(C).any() else np.zeros(C.shape[1]))
 
 
 def _add_measurement(e: Effect, sd: float) -> None:
