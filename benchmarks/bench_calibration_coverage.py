@@ -1,12 +1,15 @@
 """How often each calibration's 95 % interval holds the simulator's truth, over fresh synthetic sessions.
 
     python benchmarks/bench_calibration_coverage.py [--first 10000] [--sessions 300] [--kinds ft,pivot,board,tracker]
+    python benchmarks/bench_calibration_coverage.py --first 20000 --sessions 20 --kinds latency
 
 Per kind and parameter, the share of ``--sessions`` sessions (seeds ``--first`` on) whose interval holds the
 truth: F/T payload (mass, centre of mass, biases), pivot (TCP in the tracker, pivot point), board registration
 and robot-world-hand-eye (the corrections C = T_est^-1 T_true: rotation vector, translation), the hand-eye
 with 0 and with 2 outlier pairs, and the F/T mount's rotation from the gravity sweep (mounts up to 6 deg
-off). Target (issue 34): 92-98 % for every parameter.
+off). Target (issue 34): 92-98 % for every parameter. ``latency`` (not in the default kinds: 1-2 s a tracker):
+each tracker's latency from a 20-s robot motion (``calibrate tracker --motion``), per hand, with its largest
+error (ms).
 """
 
 from __future__ import annotations
@@ -24,12 +27,14 @@ import pinocchio as pin  # noqa: E402
 from tacumi_transfer.calibration.board import register_board  # noqa: E402
 from tacumi_transfer.calibration.ft_payload import identify_payload  # noqa: E402
 from tacumi_transfer.calibration.hand_eye import solve_hand_eye  # noqa: E402
+from tacumi_transfer.calibration.latency import estimate_latency  # noqa: E402
 from tacumi_transfer.calibration.pivot import solve_pivot  # noqa: E402
 from tacumi_transfer.sim.board import default_T_vive_world  # noqa: E402
 from tacumi_transfer.sim.calibration_sessions import (  # noqa: E402
     _board_points,
     synthetic_ft_session,
     synthetic_hand_eye_session,
+    synthetic_latency_session,
     synthetic_pivot_session,
 )
 
@@ -87,7 +92,21 @@ def tracker(seed: int, outliers: int) -> list[bool]:
     return out
 
 
-NAMES = {"ft_mount": ["rx", "ry", "rz"],
+LATENCY_ERRORS_MS: list[float] = []
+
+
+def latency(seed: int) -> list[bool]:
+    s = synthetic_latency_session(seed)
+    out = []
+    for hand in ("left", "right"):
+        fit = estimate_latency(s.t_robot[hand], s.T_base_flange[hand][:, :3, :3], s.s_tracker[hand],
+                               s.T_world_tracker[hand][:, :3, :3])
+        LATENCY_ERRORS_MS.append(abs(fit.latency_s - s.latency_s[hand]) * 1e3)
+        out += _inside([fit.ci_s], [s.latency_s[hand]])
+    return out
+
+
+NAMES = {"latency": ["left", "right"], "ft_mount": ["rx", "ry", "rz"],
          "ft": ["mass", "com_x", "com_y", "com_z", "fb_x", "fb_y", "fb_z", "tb_x", "tb_y", "tb_z"],
          "pivot": ["tcp_x", "tcp_y", "tcp_z", "pivot_x", "pivot_y", "pivot_z"],
          "board": ["rx", "ry", "rz", "tx", "ty", "tz"],
@@ -101,7 +120,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--kinds", default="ft,pivot,board,tracker")
     args = ap.parse_args(argv)
     runs = {"ft": ft, "ft_mount": ft_mount, "pivot": pivot, "board": board, "tracker": lambda s: tracker(s, 0),
-            "tracker_2_outliers": lambda s: tracker(s, 2)}
+            "tracker_2_outliers": lambda s: tracker(s, 2), "latency": latency}
     kinds = args.kinds.split(",")
     if "tracker" in kinds:
         kinds.append("tracker_2_outliers")
@@ -117,6 +136,9 @@ def main(argv: list[str] | None = None) -> dict:
             "coverage_pct": {n: round(float(c) * 100, 1) for n, c in zip(names, cover, strict=True)},
             "min_pct": round(float(cover.min()) * 100, 1), "max_pct": round(float(cover.max()) * 100, 1),
             "wall_s": time.perf_counter() - t0}
+        if kind == "latency":
+            out["kinds"][kind]["max_error_ms"] = float(max(LATENCY_ERRORS_MS))
+            out["kinds"][kind]["median_error_ms"] = float(np.median(LATENCY_ERRORS_MS))
         print(json.dumps({kind: out["kinds"][kind]}), flush=True)
     print(json.dumps(out))
     return out

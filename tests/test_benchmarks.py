@@ -141,3 +141,9 @@ def test_bench_calibration_coverage_reports_every_parameter_of_every_kind():
     assert set(kinds) == {"ft", "ft_mount", "pivot", "board", "tracker", "tracker_2_outliers"}
     assert len(kinds["ft"]["coverage_pct"]) == 10 and len(kinds["tracker"]["coverage_pct"]) == 12
     assert all(0.0 <= k["min_pct"] <= k["max_pct"] <= 100.0 for k in kinds.values())
+
+
+def test_bench_calibration_coverage_measures_the_tracker_latency_of_both_hands():
+    kinds = bench("bench_calibration_coverage").main(["--first", "3", "--sessions", "1", "--kinds", "latency"])["kinds"]
+    assert set(kinds) == {"latency"} and set(kinds["latency"]["coverage_pct"]) == {"left", "right"}
+    assert 0.0 <= kinds["latency"]["median_error_ms"] <= kinds["latency"]["max_error_ms"] < 2.0
