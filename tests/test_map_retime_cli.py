@@ -299,7 +299,8 @@ def test_map_and_retime_warn_where_an_arm_cannot_reach_the_demo(setup, tmp_path,
     mapped = tmp_path / "far_mapped.h5"
     capsys.readouterr()
     assert main(["map", str(demo), "--calibration", str(root / "tracker.yaml"), "--calibration",
-                 str(root / "board.yaml"), "--placement", str(placement), "--out", str(mapped), "--json"]) == 0
+                 str(root / "board.yaml"), "--placement", str(placement), "--rate", "30", "--out", str(mapped),
+                 "--json"]) == 0  # 30 Hz: the IK of frames out of reach is what costs
     out = capsys.readouterr()
     report = json.loads(out.out)
     right = report["arms"]["right"]
