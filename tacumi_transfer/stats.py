@@ -41,3 +41,10 @@ def small_sample_widening(blocks: int) -> float:
     if blocks < 2:
         return float("inf")
     return student_t(0.95, blocks - 1) / 1.959964 * math.sqrt(blocks / (blocks - 1))
+
+
+def widened_percentiles(boot: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 2.5 and 97.5 percentiles of bootstrap replicates ``boot`` (R, ...) over axis 0, each moved ``k`` times
+    as far from the median (:func:`small_sample_widening`)."""
+    lo, mid, hi = np.percentile(boot, [2.5, 50.0, 97.5], axis=0)
+    return mid - k * (mid - lo), mid + k * (hi - mid)

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from ..errors import InputError
-from ..stats import small_sample_widening
+from ..stats import small_sample_widening, widened_percentiles
 
 MIN_CORRELATION = 0.8
 """Below this peak correlation the motion does not tell the latency (too little change of angular speed)."""
@@ -109,10 +109,8 @@ def estimate_latency(t_robot: np.ndarray, R_base_flange: np.ndarray, s_tracker: 
         w = np.bincount(rng.integers(0, n_blocks, n_blocks), minlength=n_blocks).astype(float)
         rho_r = _pearson(np.tensordot(w, sums, axes=1))
         boot[r] = _refine(shifts, rho_r, int(np.argmax(rho_r)))
-    widen = small_sample_widening(n_blocks)
-    lo, mid, hi = np.percentile(boot, [2.5, 50.0, 97.5])
-    ci = (float(mid - widen * (mid - lo)), float(mid + widen * (hi - mid)))
-    return LatencyFit(float(estimate), ci, float(rho[g0]), int(inside.sum()))
+    lo, hi = widened_percentiles(boot, small_sample_widening(n_blocks))
+    return LatencyFit(float(estimate), (float(lo), float(hi)), float(rho[g0]), int(inside.sum()))
 
 
 def _pearson(S: np.ndarray) -> np.ndarray:

@@ -256,17 +256,12 @@ def _skill_features_batched(W: np.ndarray, t: np.ndarray) -> np.ndarray:
                            tn.max(-1)[..., None], (tn * dt).sum(-1)[..., None], onset[..., None]], axis=-1)
 
 
-def _calibration_samples(skills: list[SkillTrace], min_force_n: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The whole demo's forces (n, M, 3), tared gravity (M, 3) and the samples the fit uses (M,)."""
-    f = np.concatenate([s.wrench_tcp[..., :3] for s in skills], axis=1)  # (n, M, 3)
-    g = np.concatenate([s.gravity_tcp for s in skills], axis=0)  # (M, 3)
-    return f, g, np.linalg.norm(f.mean(0), axis=1) > min_force_n
-
-
 def calibration_features(skills: list[SkillTrace], min_force_n: float = 0.3) -> np.ndarray:
     """(n, 2) each run's force scale ``a`` and load along gravity ``b`` (kg) against the mean of all runs."""
-    f, g, use = _calibration_samples(skills, min_force_n)
+    f = np.concatenate([s.wrench_tcp[..., :3] for s in skills], axis=1)  # (n, M, 3)
+    g = np.concatenate([s.gravity_tcp for s in skills], axis=0)  # (M, 3)
     mean = f.mean(0)
+    use = np.linalg.norm(mean, axis=1) > min_force_n
     if use.sum() < 10:
         return np.full((len(f), 2), np.nan)
     X = np.stack([mean[use].ravel(), g[use].ravel()], axis=1)

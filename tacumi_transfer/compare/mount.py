@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..stats import small_sample_widening
+from ..stats import small_sample_widening, widened_percentiles
 from ..wrench import map_wrench
 
 
@@ -209,12 +209,6 @@ def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> 
     return theta, p
 
 
-def _widened(boot: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
-    """The 2.5 and 97.5 percentiles of ``boot`` (R, P), each moved ``k`` times as far from the median."""
-    lo, mid, hi = np.percentile(boot, [2.5, 50.0, 97.5], axis=0)
-    return mid - k * (mid - lo), mid + k * (hi - mid)
-
-
 def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()) -> MountEstimate:
     """The mount correction from paired samples (module docstring)."""
     use = samples.usable(options)
@@ -253,11 +247,11 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     boot = np.array(boot_list) if boot_list else sampling
     k = small_sample_widening(len(ids))  # 1.44 for 6 blocks: without it, two one-clip MuJoCo demos with the
     # true mount (seed 8200, episodes 2 and 4) read a rotation about x of -6.0 deg (interval -9.9 to -1.5), -7.3 deg
-    lo, hi = _widened(boot, k)
+    lo, hi = widened_percentiles(boot, k)
     rot, off = estimate[:3], estimate[3:]
     # Identifiability is the samples' geometry (the sampling bootstrap alone); the interval carries the
     # measurement error too, so a wide interval of an identifiable component still keeps its number.
-    s_lo, s_hi = _widened(sampling, k)
+    s_lo, s_hi = widened_percentiles(sampling, k)
     widths = s_hi - s_lo
     ok_rot = widths[:3] <= options.max_ci_deg
     ok_off = widths[3:] <= options.max_ci_mm

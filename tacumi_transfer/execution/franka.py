@@ -131,7 +131,8 @@ REST_TOLERANCE_RAD_S = 1e-3
 
 
 def _end_state(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(q, dq, ddq)`` of the first row of ``q`` (4+, dof), by second-order forward differences at 1 ms."""
+    """``(q, dq, ddq)`` of the first row of ``q`` (4+, dof), by second-order forward differences at 1 ms (rows in
+    reverse time give the last sample's state with ``dq`` negated)."""
     dq = (-3 * q[0] + 4 * q[1] - q[2]) / (2 * DT)
     ddq = (2 * q[0] - 5 * q[1] + 4 * q[2] - q[3]) / DT ** 2
     return q[0], dq, ddq
@@ -151,8 +152,8 @@ def join_to_arm(plan: ExecutionPlan, q_measured: np.ndarray, limits: JointLimits
         raise InputError(f"the {plan.arm} arm's plan has {len(q)} samples; a motion needs at least 4",
                          file=plan.source)
     q0, dq0, ddq0 = _end_state(q)
-    q1, dq1, ddq1 = _end_state(q[::-1])
-    dq1, ddq1 = -dq1, ddq1  # read backwards: the velocity changes sign, the acceleration does not
+    q1, dq1_back, ddq1 = _end_state(q[::-1])
+    dq1 = -dq1_back  # read backwards: the velocity changes sign, the acceleration does not
     moving_start = np.abs(dq0).max() > REST_TOLERANCE_RAD_S
     gap = np.abs(np.asarray(q_measured, float) - q0).max() > 1e-6
     lead_in = (move_from_rest(limits, np.asarray(q_measured, float), q0, dq0, ddq0, DT)[:-1]
@@ -452,10 +453,8 @@ def stop_commands(plan: ExecutionPlan, sent: int, limits: JointLimits) -> np.nda
     from ..retiming.guard import stop_from
 
     k = max(sent - 1, 0)
-    q = plan.q[[max(k - i, 0) for i in range(4)]]  # q_k, q_k-1, q_k-2, q_k-3 (the start repeats: at rest)
-    dq = (3 * q[0] - 4 * q[1] + q[2]) / (2 * DT)
-    ddq = (2 * q[0] - 5 * q[1] + 4 * q[2] - q[3]) / DT ** 2
-    return stop_from(limits, q[0], dq, ddq, DT)
+    q_k, dq_back, ddq = _end_state(plan.q[[max(k - i, 0) for i in range(4)]])  # q_k, q_k-1, ... (start repeats)
+    return stop_from(limits, q_k, -dq_back, ddq, DT)
 
 
 def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, reached: int, sent: int, stopped: str | None,

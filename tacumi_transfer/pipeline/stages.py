@@ -133,8 +133,7 @@ class CalibrateStage:
                                                "ft": calibrate_ft, "board": calibrate_board}
         if self.motion is not None and self.kind != "tracker":
             raise InputError(f"--motion measures tracker latencies: it is for calibrate tracker, not {self.kind}")
-        cal = (calibrate_tracker(self.input, motion=self.motion) if self.kind == "tracker"
-               else runs[self.kind](self.input))
+        cal = runs[self.kind](self.input, **({"motion": self.motion} if self.motion is not None else {}))
         if self.out:
             save_calibration(self.out, cal)
         return CalibrateReport(self, cal)
@@ -342,17 +341,7 @@ class RetimeStage:
         wall = time.perf_counter() - t0
         if self.out:
             write_retimed(self.out, episode)
-        return RetimeReport(self, traj, episode, wall, _mapping_warnings(self.mapped))
-
-
-def _mapping_warnings(mapped: EpisodeSource) -> list[str]:
-    """The mapping's warnings (:func:`~tacumi_transfer.mapping.api.mapping_warnings`) from its stored report."""
-    from ..episode.io import open_source
-    from ..mapping.api import mapping_warnings
-
-    with open_source(mapped) as ep:
-        report = getattr(ep.metadata.stage, "report", None)
-    return mapping_warnings(report) if isinstance(report, dict) else []
+        return RetimeReport(self, traj, episode, wall)
 
 
 @dataclass
@@ -360,17 +349,18 @@ class RetimeReport(StageReport):
     trajectory: Any
     episode: Any
     wall_s: float
-    warnings: list[str] = field(default_factory=list)
-    """What the mapping could not follow (:func:`_mapping_warnings`), carried on so the retime says it too."""
 
     def summary(self) -> dict:
+        from ..mapping.api import mapping_warnings
         from ..retiming import check_limits
         from ..robots import load_robot
 
         traj = self.trajectory
         limits = load_robot(self.episode.metadata.stage.robot).limits
         errors = [max(s.max_tcp_error_mm.values()) for s in traj.skills]
-        return {"out": None if self.stage.out is None else str(self.stage.out), "warnings": self.warnings,
+        # what the mapping could not follow: the retimed record carries the mapping's report
+        warnings = mapping_warnings(self.episode.metadata.stage.report)
+        return {"out": None if self.stage.out is None else str(self.stage.out), "warnings": warnings,
                 "speed": self.stage.speed, "stop_at_skills": self.stage.stop_at_skills,
                 "demo_duration_s": float(traj.demo_time[-1] - traj.demo_time[0]),
                 "robot_duration_s": float(traj.robot_time[-1]),

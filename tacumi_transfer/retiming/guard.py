@@ -68,35 +68,41 @@ def move_from_rest(limits: JointLimits, q0, q1, dq1, ddq1, dt: float = 1e-3, *, 
     rounded up): a shorter last step, streamed at ``dt`` into a moving state, would be a velocity step (a move
     into 0.7 rad/s ending 0.4 ms early reads as 280 rad/s^2 by libfranka's finite differences)."""
     n = len(q0)
-    inp = franka_input(limits, arms=n // limits.dof)
-    inp.max_acceleration = (np.asarray(inp.max_acceleration) * margin).tolist()
-    inp.max_jerk = (np.asarray(inp.max_jerk) * margin).tolist()
+    inp = _margin_input(limits, n, margin)
     ddq1 = np.clip(ddq1, -np.asarray(inp.max_acceleration), inp.max_acceleration)
     inp.current_position, inp.target_position = list(q0), list(q1)
     inp.current_velocity = inp.current_acceleration = [0.0] * n
     inp.target_velocity, inp.target_acceleration = list(dq1), list(ddq1)
-    traj = ruckig.Trajectory(n)
-    result = checked_calculate(ruckig.Ruckig(n), inp, traj)
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise RuntimeError(f"ruckig could not plan the lead-in: {result}")
-    steps = max(1, int(np.ceil(traj.duration / dt - 1e-9)))
+    steps = max(1, int(np.ceil(_calculated(inp, "lead-in").duration / dt - 1e-9)))
     inp.minimum_duration = steps * dt
-    result = checked_calculate(ruckig.Ruckig(n), inp, traj)
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise RuntimeError(f"ruckig could not plan the lead-in: {result}")
+    traj = _calculated(inp, "lead-in")
     q = np.array([traj.at_time(min(k * dt, traj.duration))[0] for k in range(1, steps + 1)])
     q[-1] = q1  # ruckig reaches it to ~1e-12
     return q
 
 
-def _planned_samples(inp: ruckig.InputParameter, dt: float, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ruckig's offline trajectory for ``inp`` sampled every ``dt`` from 0 to its end (both included):
-    ``(q, dq, ddq)``; a ``RuntimeError`` naming ``what`` when ruckig cannot plan it."""
+def _margin_input(limits: JointLimits, n: int, margin: float) -> ruckig.InputParameter:
+    """:func:`franka_input` for ``n`` joints with ``margin`` x the acceleration and jerk limits."""
+    inp = franka_input(limits, arms=n // limits.dof)
+    inp.max_acceleration = (np.asarray(inp.max_acceleration) * margin).tolist()
+    inp.max_jerk = (np.asarray(inp.max_jerk) * margin).tolist()
+    return inp
+
+
+def _calculated(inp: ruckig.InputParameter, what: str) -> ruckig.Trajectory:
+    """ruckig's offline trajectory for ``inp``; a ``RuntimeError`` naming ``what`` when ruckig cannot plan it."""
     n = inp.degrees_of_freedom
     traj = ruckig.Trajectory(n)
     result = checked_calculate(ruckig.Ruckig(n), inp, traj)
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise RuntimeError(f"ruckig could not plan the {what}: {result}")
+    return traj
+
+
+def _planned_samples(inp: ruckig.InputParameter, dt: float, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ruckig's offline trajectory for ``inp`` sampled every ``dt`` from 0 to its end (both included):
+    ``(q, dq, ddq)``; a ``RuntimeError`` naming ``what`` when ruckig cannot plan it."""
+    traj = _calculated(inp, what)
     samples = [traj.at_time(min(k * dt, traj.duration)) for k in range(int(np.ceil(traj.duration / dt)) + 1)]
     q, dq, ddq = (np.array([s[i] for s in samples]) for i in range(3))
     return q, dq, ddq
@@ -116,9 +122,7 @@ def stop_from(limits: JointLimits, q, dq, ddq, dt: float = 1e-3, *, margin: floa
     0.7 and stayed within with 0.6.
     """
     n = len(q)
-    inp = franka_input(limits, arms=n // limits.dof)
-    inp.max_acceleration = (np.asarray(inp.max_acceleration) * margin).tolist()
-    inp.max_jerk = (np.asarray(inp.max_jerk) * margin).tolist()
+    inp = _margin_input(limits, n, margin)
     inp.control_interface = ruckig.ControlInterface.Velocity
     ddq = np.clip(ddq, -np.asarray(inp.max_acceleration), inp.max_acceleration)
     inp.current_position, inp.current_velocity, inp.current_acceleration = list(q), list(dq), list(ddq)
