@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before any test imports mujoco (the package sets it too, on import)
@@ -11,6 +12,10 @@ import pytest
 from helpers import make_episode
 
 from tacumi_transfer.episode import Episode, write_episode
+
+# pytest-xdist starts its workers with SIGINT ignored, and an ignored signal stays ignored in every subprocess
+# they start. The Ctrl-C tests need what a terminal gives: Python's handler here, the default disposition there.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -204,8 +205,6 @@ def test_bad_episode_gives_one_line_error_and_exit_2(tmp_path, episode_path, cap
     digest = file_digest(bad)
     commands = [["info", str(bad), "--json"], ["validate", str(bad)],
                 ["sync", str(bad), "--out", str(tmp_path / "synced.h5")]]
-    if case == "gap":  # info and sync report gaps (dropped frames, frame age) instead of refusing them
-        commands = commands[1:2]
     for command in commands:
         code, err = _run(capsys, *command)
         assert code == 2, command
@@ -241,11 +240,31 @@ def test_missing_file(tmp_path, capsys):
     assert code == 2 and "no such file" in err
 
 
-def test_gap_limit_is_configurable(tmp_path, episode_path, capsys):
+@pytest.mark.parametrize("limit", ["40", "inf"])
+def test_info_validate_and_sync_accept_a_gap_within_the_limit_they_are_given(tmp_path, episode_path, capsys, limit):
+    bad = tmp_path / "gappy.h5"
+    shutil.copy(episode_path, bad)
+    _edit(bad, _gap)  # a 31-period gap: refused by all three at the default (test above)
+    out = tmp_path / "synced.h5"
+    assert main(["validate", str(bad), "--max-gap-frames", limit]) == 0
+    assert main(["info", str(bad), "--max-gap-frames", limit]) == 0
+    capsys.readouterr()
+    assert main(["sync", str(bad), "--out", str(out), "--max-gap-frames", limit, "--json"]) == 0
+    streams = {s["key"]: s for s in json.loads(capsys.readouterr().out)["streams"]}
+    assert streams["right/tracker_pose"]["longest_gap_s"] > 0.5  # reported, as the user allowed it
+
+
+def test_a_gap_just_over_the_limit_is_refused_and_one_just_under_is_not(tmp_path, episode_path, capsys):
     bad = tmp_path / "gappy.h5"
     shutil.copy(episode_path, bad)
     _edit(bad, _gap)
-    assert main(["validate", str(bad), "--max-gap-frames", "40"]) == 0
+    with h5py.File(bad) as f:
+        gap = float(np.diff(f["streams/right/tracker_pose/timestamps"][()]).max())
+        rate = float(f["streams/right/tracker_pose"].attrs.get("rate_hz", 60.0))
+    frames = gap * rate
+    assert main(["sync", str(bad), "--out", str(tmp_path / "a.h5"), "--max-gap-frames", f"{frames * 0.99:.6f}"]) == 2
+    assert main(["sync", str(bad), "--out", str(tmp_path / "b.h5"), "--max-gap-frames", f"{frames * 1.01:.6f}"]) == 0
+    assert not (tmp_path / "a.h5").exists() and (tmp_path / "b.h5").exists()
 
 
 def test_sync_refuses_bad_input_and_writes_nothing(tmp_path, episode_path, capsys):

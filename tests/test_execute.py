@@ -17,7 +17,7 @@ import pytest
 from helpers import calibration_files, one_clip_demo, true_rig
 
 from tacumi_transfer.cli.main import main
-from tacumi_transfer.episode import read_episode
+from tacumi_transfer.episode import read_episode, write_episode
 from tacumi_transfer.retiming import check_limits
 from tacumi_transfer.robots import load_robot
 
@@ -451,3 +451,15 @@ def test_after_lost_cycles_the_command_and_the_recording_follow_the_robots_clock
     assert np.isclose(t[-1] - t[0], joined.t[-1] - joined.t[0])
     assert result.episode.metadata.platform == "sim"
     assert executed_platform("172.16.0.2") == "robot" and executed_platform("127.4.5.6") == "sim"
+
+
+def test_the_rehearsal_a_plan_passed_is_recorded_with_its_execution(fr3_retimed, tmp_path):
+    from tacumi_transfer.execution import execute, plan_from_retimed
+
+    record = read_episode(fr3_retimed).metadata.stage
+    skill = int(np.argmin([s.robot_end - s.robot_start for s in record.skills]))
+    plan = plan_from_retimed(fr3_retimed, "right", skill=skill)
+    plan.rehearsed = "rehearsal.h5"  # what execute --rehearsed sets once check_rehearsal passed
+    result = execute(plan, LaggingArm(plan.q[0], press_at=-1))
+    written = write_episode(tmp_path / "executed.h5", result.episode)
+    assert read_episode(written).metadata.stage.rehearsed == "rehearsal.h5"

@@ -32,7 +32,8 @@ def test_compare_flags_default_to_the_compare_stage(flag, field):
     assert getattr(_defaults("compare", "d.h5", "r.h5"), flag) == getattr(stage, field)
 
 
-@pytest.mark.parametrize(("flag", "field"), [("rate", "rate_hz"), ("method", "method")])
+@pytest.mark.parametrize(("flag", "field"), [("rate", "rate_hz"), ("method", "method"),
+                                             ("max_gap_frames", "max_gap_frames")])
 def test_sync_flags_default_to_the_sync_stage(flag, field):
     assert getattr(_defaults("sync", "e.h5", "--out", "o.h5"), flag) == getattr(SyncStage(Path("e.h5")), field)
 
@@ -43,7 +44,7 @@ def test_a_stage_at_its_defaults_writes_no_default_flag():
     sync = SyncStage(Path("e.h5"), Path("o.h5")).command()
     assert "--physics-rate" not in replay and "--solver-iterations" not in replay
     assert "--bandwidth" not in compare and "--alpha" not in compare
-    assert "--rate" not in sync and "--method" not in sync
+    assert "--rate" not in sync and "--method" not in sync and "--max-gap-frames" not in sync
 
 
 def test_the_demos_the_replay_and_the_task_world_share_one_physics_rate_and_solver():

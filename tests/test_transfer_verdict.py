@@ -235,3 +235,46 @@ def test_a_payload_mass_error_survives_the_re_tares_only_along_the_tared_gravity
     fitted = float(g @ change / (g @ g))
     assert fitted == pytest.approx(-0.5 * mass, rel=0.25)
     assert np.sqrt(np.mean((change - fitted * g) ** 2)) < 0.5 * np.sqrt(np.mean(change ** 2))
+
+
+def test_a_clean_replay_of_the_same_trajectory_is_a_rehearsal_and_one_of_an_edited_trajectory_is_not(
+        demo_and_replays, tmp_path):
+    import shutil
+
+    import h5py
+
+    from tacumi_transfer.pipeline.checks import check_rehearsal
+
+    _, _, _, retimed, replayed, _ = demo_and_replays
+    clean = check_rehearsal(retimed, replayed)
+    assert clean.ok and clean.engine == "pybullet", clean.problems
+    edited = tmp_path / "edited.h5"
+    shutil.copy(retimed, edited)
+    with h5py.File(edited, "r+") as f:  # one joint moved by a nanoradian: no longer the rehearsed path
+        f["streams/right/joint_position/data"][100, 0] += 1e-9
+    assert check_rehearsal(edited, replayed).problems == (f"it replayed another trajectory than {edited}",)
+
+
+def test_a_replay_stopped_early_rehearses_the_skills_it_ran_and_not_the_whole_trajectory(demo_and_replays):
+    from tacumi_transfer.episode.io import read_episode
+    from tacumi_transfer.pipeline.checks import check_rehearsal
+
+    root, _, _, retimed, _, _ = demo_and_replays
+    first = read_episode(retimed).metadata.stage.skills[0]
+    stopped = write_episode(root / "stopped.h5", replay_retimed(retimed, ReplayConfig(),
+                                                                max_robot_s=first.robot_end + 0.5)[1])
+    whole = check_rehearsal(retimed, stopped)
+    assert not whole.ok and "it stopped at robot" in whole.problems[0]
+    assert any(": missed" in p or ": not_" in p for p in whole.problems)  # the events it never reached
+    assert check_rehearsal(retimed, stopped, skill=0).ok
+
+
+def test_execute_rehearsed_refuses_a_replay_that_missed_a_grasp_before_it_connects(demo_and_replays, capsys):
+    _, _, _, retimed, _, dropped = demo_and_replays
+    capsys.readouterr()
+    # nothing listens at this address: a refusal after connecting would read differently
+    code = main(["execute", str(retimed), "--robot-ip", "127.0.0.1", "--dry-run", "--rehearsed", str(dropped)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert str(dropped) in err and "not a clean rehearsal" in err
+    assert "injected faults (drop-grasp:left:0)" in err and "more" in err  # first the fault, then the miss

@@ -24,15 +24,17 @@ def note(text: str) -> None:
     print(text, file=sys.stderr)
 
 
-def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False, lo_open: bool = False):
-    """An argparse type: a finite number within ``[lo, hi]`` (``lo`` exclusive with ``lo_open``)."""
+def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False, lo_open: bool = False,
+           allow_inf: bool = False):
+    """An argparse type: a finite number within ``[lo, hi]`` (``lo`` exclusive with ``lo_open``; ``+inf`` too
+    with ``allow_inf``)."""
 
     def parse(text: str):
         try:
             value = int(text) if integer else float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"not a{'n integer' if integer else ' number'}: {text!r}") from None
-        if not math.isfinite(value):
+        if not math.isfinite(value) and not (allow_inf and value == math.inf):
             raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         if lo is not None and (value <= lo if lo_open else value < lo):
             raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo:g}, got {text}")

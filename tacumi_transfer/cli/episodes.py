@@ -8,6 +8,7 @@ from dataclasses import asdict
 import numpy as np
 
 from ..conventions import DEFAULT_COMMON_RATE_HZ
+from ..episode.checks import DEFAULT_MAX_GAP_FRAMES
 from ..errors import InputError
 from .common import EXIT_OK, episode_paths, number, out_file, print_json
 
@@ -15,7 +16,7 @@ from .common import EXIT_OK, episode_paths, number, out_file, print_json
 def cmd_info(args) -> int:
     from ..episode.validate import validate_episode
 
-    report = validate_episode(args.path, max_gap_frames=float("inf"))
+    report = validate_episode(args.path, max_gap_frames=args.max_gap_frames)
     if args.json:
         print_json(asdict(report))
         return EXIT_OK
@@ -62,7 +63,7 @@ def cmd_sync(args) -> int:
     with EpisodeFile(args.path) as ep:
         if args.align:
             offsets.update(_estimate_alignment(ep, args.align))
-        report = SyncStage(ep, args.out, args.rate, args.method, offsets).run()
+        report = SyncStage(ep, args.out, args.rate, args.method, offsets, args.max_gap_frames).run()
     summary = report.summary()
     if args.json:
         print_json(summary)
@@ -101,16 +102,23 @@ def _estimate_alignment(ep, spec: str) -> dict[str, float]:
     return {keys[1]: est.offset_s}
 
 
+def _max_gap_frames(p) -> None:
+    """The one gap rule of ``info``, ``validate`` and ``sync`` (its default: :data:`DEFAULT_MAX_GAP_FRAMES`)."""
+    p.add_argument("--max-gap-frames", type=number(0, lo_open=True, allow_inf=True), default=DEFAULT_MAX_GAP_FRAMES,
+                   help=f"largest allowed gap between samples, in nominal sample periods (default "
+                        f"{DEFAULT_MAX_GAP_FRAMES:g}; inf accepts any gap)")
+
+
 def register(sub) -> None:
     p = sub.add_parser("info", help="streams, rates, durations and labels of an episode")
     p.add_argument("path", help="episode file (.h5)")
+    _max_gap_frames(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("validate", help="check an episode (or a folder of episodes) against the schema")
     p.add_argument("path", help="episode file or folder of .h5 files")
-    p.add_argument("--max-gap-frames", type=number(0, lo_open=True), default=10.0,
-                   help="largest allowed gap, in nominal sample periods (default 10)")
+    _max_gap_frames(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_validate)
 
@@ -124,5 +132,6 @@ def register(sub) -> None:
     p.add_argument("--offset", action="append", metavar="STREAM=SECONDS",
                    help="subtract a known clock offset from a stream (repeatable)")
     p.add_argument("--align", metavar="A,B", help="estimate B's offset against A by cross-correlation and apply it")
+    _max_gap_frames(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sync)

@@ -19,6 +19,7 @@ def cmd_execute(args) -> int:
     if not args.dry_run and args.out is None:
         raise InputError("--out is required unless --dry-run (the executed robot episode is written there)")
     plan = plan_from_retimed(args.retimed, args.arm, skill=args.skill)
+    plan.rehearsed = _rehearsal(args)
     client = PylibfrankaClient(args.robot_ip, realtime=args.realtime)
     if args.dry_run:
         info = client.info()
@@ -71,6 +72,27 @@ def cmd_execute(args) -> int:
     return EXIT_OK
 
 
+def _rehearsal(args) -> str | None:
+    """``--rehearsed REPLAYED``: refuse, before connecting, a trajectory whose rehearsal in simulation met
+    what the arm must not (:func:`~tacumi_transfer.pipeline.checks.check_rehearsal`); without it, a real arm
+    (an FCI address) gets a warning that nothing was rehearsed."""
+    from ..execution.franka import executed_platform
+    from ..pipeline.checks import check_rehearsal
+
+    if args.rehearsed is None:
+        if executed_platform(args.robot_ip) == "robot":
+            note("warning: no --rehearsed REPLAYED: this trajectory's replay in simulation is not checked")
+        return None
+    rehearsal = check_rehearsal(args.retimed, args.rehearsed, skill=args.skill)
+    if not rehearsal.ok:
+        more = len(rehearsal.problems) - 1
+        raise InputError(f"--rehearsed: not a clean rehearsal of {args.retimed}: {rehearsal.problems[0]}"
+                         + (f" (and {more} more)" if more else ""), file=str(args.rehearsed))
+    note(f"rehearsed: {args.rehearsed} ran this trajectory in {rehearsal.engine} with every task event, no "
+         "reflex and no contact between the arms")
+    return str(args.rehearsed)
+
+
 def register(sub) -> None:
     p = sub.add_parser("execute", help="stream a retimed trajectory to a Franka (libfranka, joint impedance)")
     p.add_argument("retimed", help="retimed episode (tacumi-transfer retime)")
@@ -79,6 +101,9 @@ def register(sub) -> None:
     p.add_argument("--skill", type=number(0, None, integer=True), help="execute only this skill (index in the record)")
     p.add_argument("--start-tolerance-rad", type=number(0, 1, lo_open=True), default=0.05,
                    help="largest joint gap between the robot and the trajectory's start (default 0.05 rad)")
+    p.add_argument("--rehearsed", metavar="REPLAYED",
+                   help="a replay of the same retimed file (tacumi-transfer replay): refuse unless it ran to its "
+                        "end with every task event, no collision reflex and no contact between the arms")
     p.add_argument("--dry-run", action="store_true", help="connect, read the robot and run the pre-flight; no motion")
     p.add_argument(
         "--realtime", action="store_true", help="require a real-time kernel (libfranka kEnforce; real robots)"

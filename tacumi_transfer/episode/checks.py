@@ -68,6 +68,26 @@ def check_timestamps(ts: np.ndarray, *, file: str, stream: str) -> np.ndarray:
     return ts
 
 
+DEFAULT_MAX_GAP_FRAMES = 10.0
+"""A gap longer than this many nominal sample periods is an error (``validate``, ``info``, ``sync``)."""
+
+
+def check_gaps(ts: np.ndarray, *, file: str, stream: str, rate_hz: float, max_gap_frames: float) -> None:
+    """Refuse a gap between samples longer than ``max_gap_frames`` nominal periods (``inf``: none refused).
+
+    ``validate``, ``info`` and ``sync`` refuse the same gaps: a stage that interpolates across a
+    dropout would otherwise hand on a path the sensor never measured.
+    """
+    if not rate_hz or not np.isfinite(max_gap_frames):
+        return
+    dt = np.diff(np.asarray(ts, dtype=np.float64))
+    bad = np.flatnonzero(dt > max_gap_frames / rate_hz)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise InputError(f"gap of {dt[bad[0]] * 1e3:.1f} ms exceeds {max_gap_frames:g} frames at {rate_hz:g} Hz "
+                         "(--max-gap-frames)", file=file, stream=stream, index=i)
+
+
 def _first(mask: np.ndarray) -> int | None:
     bad = np.flatnonzero(mask)
     return int(bad[0]) if bad.size else None

@@ -213,6 +213,9 @@ class Replayed(Retimed):
     """Franka's collision reflex: the replay stopped at the first (a real arm would have)."""
     perturbation: dict[str, Finite | list[Finite]] = {}
     """An ensemble member's perturbation (``replay --ensemble``): base offsets (m), command jitter (s), seed."""
+    trajectory_sha256: str | None = None
+    """SHA-256 of the joint path replayed (:func:`tacumi_transfer.replay.api.trajectory_digest`), so
+    ``execute --rehearsed`` can tell a rehearsal of this very trajectory; None in replays made before it."""
 
 
 class TrackingStats(_Record):
@@ -235,6 +238,8 @@ class Executed(Retimed):
     control: str = "joint_impedance"
     skill: int | None = None
     """The executed skill's index in ``skills`` (None: the whole trajectory)."""
+    rehearsed: str | None = None
+    """The replay that rehearsed this trajectory in simulation (``execute --rehearsed``); None: not checked."""
     commands_planned: Annotated[int, Field(ge=0)]
     commands_sent: Annotated[int, Field(ge=0)]
     completed: bool

@@ -13,12 +13,16 @@ import numpy as np
 
 from ..conventions import EVENT_CLASSES, PLATFORMS
 from ..errors import InputError
-from .checks import check_dataset, check_label_span, check_values_chunked
+from .checks import (
+    DEFAULT_MAX_GAP_FRAMES,
+    check_dataset,
+    check_gaps,
+    check_label_span,
+    check_timestamps,
+    check_values_chunked,
+)
 from .io import EpisodeFile
 from .schema import OWNERS, STREAM_SPECS
-
-DEFAULT_MAX_GAP_FRAMES = 10.0
-"""A gap longer than this many nominal sample periods is an error."""
 
 _CHUNK = 65536
 
@@ -45,30 +49,6 @@ class ValidationReport:
     streams: list[StreamSummary] = field(default_factory=list)
     label_counts: dict[str, int] = field(default_factory=dict)
     segments: int = 0
-
-
-def check_timestamps(timestamps: np.ndarray, *, file: str, stream: str,
-                     rate_hz: float | None = None, max_gap_frames: float | None = None,
-                     offset: int = 0) -> None:
-    """Finite, strictly increasing timestamps, with no gap over ``max_gap_frames`` periods."""
-    ts = np.asarray(timestamps, dtype=np.float64)
-    bad = np.flatnonzero(~np.isfinite(ts))
-    if bad.size:
-        raise InputError("timestamp is NaN or inf", file=file, stream=stream, index=offset + int(bad[0]))
-    dt = np.diff(ts)
-    bad = np.flatnonzero(dt <= 0)
-    if bad.size:
-        i = int(bad[0]) + 1
-        what = "duplicated" if dt[bad[0]] == 0 else "non-monotonic"
-        raise InputError(f"{what} timestamp ({ts[i]:.6f} s after {ts[i - 1]:.6f} s)",
-                         file=file, stream=stream, index=offset + i)
-    if rate_hz and max_gap_frames and np.isfinite(max_gap_frames):
-        limit = max_gap_frames / rate_hz
-        bad = np.flatnonzero(dt > limit)
-        if bad.size:
-            i = int(bad[0]) + 1
-            raise InputError(f"gap of {dt[bad[0]] * 1e3:.1f} ms exceeds {max_gap_frames:g} frames "
-                             f"at {rate_hz:g} Hz", file=file, stream=stream, index=offset + i)
 
 
 def gap_statistics(timestamps: np.ndarray, rate_hz: float) -> tuple[int, float]:
@@ -124,10 +104,8 @@ def _validate_stream(ep: EpisodeFile, key: str, file: str, max_gap_frames: float
     if len(ts_ds) == 0:
         raise InputError("stream is empty", file=file, stream=key)
     rate = stream.rate_hz or spec.nominal_rate_hz
-    ts = np.asarray(ts_ds[()])
-    if not np.issubdtype(ts.dtype, np.number):
-        raise InputError(f"timestamps are {ts.dtype}, not numbers", file=file, stream=key)
-    check_timestamps(ts, file=file, stream=key, rate_hz=rate, max_gap_frames=max_gap_frames)
+    ts = check_timestamps(np.asarray(ts_ds[()]), file=file, stream=key)
+    check_gaps(ts, file=file, stream=key, rate_hz=rate, max_gap_frames=max_gap_frames)
     if spec.kind == "image":
         if len(data_ds):
             data_ds[-1]  # decompress one chunk: a cut-off file fails here, not in a later stage

@@ -41,7 +41,7 @@ from __future__ import annotations
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +77,9 @@ class ExecutionPlan:
     (:func:`join_to_arm`); their ``t`` lies before the retimed clock's."""
     lead_out: int = 0
     """The last ``lead_out`` commands bring the arm from the plan's last state to rest."""
+    rehearsed: str | None = None
+    """The replay that rehearsed this trajectory cleanly in simulation (``execute --rehearsed``; checked by
+    :func:`tacumi_transfer.pipeline.checks.check_rehearsal`), recorded with the execution."""
 
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -162,8 +165,7 @@ def join_to_arm(plan: ExecutionPlan, q_measured: np.ndarray, limits: JointLimits
         np.zeros((0, q.shape[1]))
     t = np.concatenate([plan.t[0] - DT * np.arange(len(lead_in), 0, -1), plan.t,
                         plan.t[-1] + DT * np.arange(1, len(lead_out) + 1)])
-    return ExecutionPlan(plan.source, plan.arm, plan.robot, t, np.vstack([lead_in, q, lead_out]), plan.record,
-                         plan.skill, len(lead_in), len(lead_out))
+    return replace(plan, t=t, q=np.vstack([lead_in, q, lead_out]), lead_in=len(lead_in), lead_out=len(lead_out))
 
 
 def preflight(plan: ExecutionPlan, robot: RobotInfo, *, start_tolerance_rad: float = 0.05) -> RobotModel:
@@ -472,7 +474,8 @@ def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, reached: int, sent:
     base = plan.record.model_dump(exclude={"stage"})
     record = Executed(**base, retimed=plan.source, arm=plan.arm, robot_ip=robot_ip,
                       libfranka_version=info.libfranka_version, skill=plan.skill, commands_planned=n,
-                      commands_sent=sent, stop_commands=stop_sent, completed=stopped is None and reached == n,
+                      commands_sent=sent, stop_commands=stop_sent, rehearsed=plan.rehearsed,
+                      completed=stopped is None and reached == n,
                       samples_skipped=max(reached - sent, 0),
                       lead_in_commands=plan.lead_in, lead_out_commands=plan.lead_out,
                       stopped=stopped, tracking=tracking,

@@ -9,11 +9,16 @@ path's velocities inside ``dq_max`` and its finite differences (velocity, accele
 the limits as ``execute``'s pre-flight reads them; measured joints (teleop, replay) get 0.02 rad of slack
 for the simulator's joint-limit compliance -- far below any unit or format error; an executed recording's
 joints are measured too (a real arm's measured positions are no commanded path).
+
+:func:`check_rehearsal` joins a retimed file and its replay: whether the simulator ran that very
+trajectory without a failed task event, a collision reflex or the arms touching, before
+``execute --rehearsed`` lets a real arm run it.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -70,3 +75,72 @@ def check_finite_differences(q: np.ndarray, t: np.ndarray, limits: JointLimits, 
             raise InputError(f"joint {j + 1}'s {name} by finite differences at {dt * 1e3:.3g} ms is "
                              f"{abs(d[i, j]) / bound[j]:.2f} x its limit; execute would refuse it",
                              file=file, stream=stream, index=i + 1)
+
+
+# --- rehearsal ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Rehearsal:
+    """Whether a replay rehearsed a retimed trajectory cleanly (``execute --rehearsed``)."""
+
+    replayed: str
+    engine: str
+    problems: tuple[str, ...]
+    """What happened in simulation that must not happen on the arm, earliest first; empty: a clean rehearsal."""
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def check_rehearsal(retimed: str | os.PathLike, replayed: str | os.PathLike, *,
+                    skill: int | None = None) -> Rehearsal:
+    """Was ``retimed`` replayed in simulation (``replayed``) without anything a real arm must not meet?
+
+    The replay must have run this very joint path (its recorded digest against the file's, so an edited or
+    re-made retimed file is not covered by an old rehearsal), without injected faults, to its end, with every
+    task event of the demo re-enacted (:mod:`tacumi_transfer.compare.events`: a missed grasp, a release with
+    nothing held, a clip not captured), no collision reflex and the arms never touching. With ``skill``,
+    only what happened up to that skill's end counts: a skill executed alone never meets what follows it.
+    """
+    from ..compare.api import expected_events
+    from ..compare.events import check_events
+    from ..episode.stages import require_stage
+    from ..replay.api import retimed_digest
+
+    file = str(replayed)
+    with EpisodeFile(replayed) as ep:
+        record = require_stage(ep.metadata.stage, Replayed, file=file)
+        t_run = load_stream(ep, "right/joint_position")[0]
+    with EpisodeFile(retimed) as ep:
+        plan = require_stage(ep.metadata.stage, Retimed, file=str(retimed))
+    if skill is not None and not 0 <= skill < len(plan.skills):
+        raise InputError(f"--skill {skill} is out of range: the trajectory has {len(plan.skills)} skills",
+                         file=str(retimed))
+    end = plan.skills[skill].robot_end if skill is not None else float("inf")
+    problems: list[tuple[float, str]] = []  # (robot time, what)
+    if record.trajectory_sha256 is None:
+        problems.append((-1.0, "it records no digest of the trajectory it ran (a replay made before execute "
+                               "could check one): replay the retimed file again"))
+    elif record.trajectory_sha256 != retimed_digest(retimed):
+        problems.append((-1.0, f"it replayed another trajectory than {retimed}"))
+    if record.faults:
+        problems.append((-1.0, f"it ran with injected faults ({', '.join(record.faults)})"))
+    planned_end = max(s.robot_end for s in plan.skills)
+    if t_run[-1] < min(planned_end, end) - 2.0 / record.physics_rate_hz and not record.reflexes:
+        problems.append((float(t_run[-1]), f"it stopped at robot {t_run[-1]:.2f} s of the trajectory's "
+                                           f"{planned_end:.2f} s"))
+    # the retimed file's labels are on the robot's clock, as the replay's events are: matched on that clock
+    for check in check_events(expected_events(retimed), record.events, t_run, t_run):
+        if check.failed and check.demo_t <= end:
+            problems.append((check.demo_t, f"the {check.hand} {check.kind} at robot {check.demo_t:.2f} s: "
+                                           f"{check.status}" + (f" ({check.note})" if check.note else "")))
+    for r in record.reflexes:
+        if r.time <= end:
+            problems.append((r.time, f"Franka's collision reflex would have stopped the {r.arm} arm at robot "
+                                     f"{r.time:.2f} s ({r.quantity} {r.value:.1f})"))
+    for c in record.arm_contacts:
+        if c.start <= end:
+            problems.append((c.start, f"the arms touched at robot {c.start:.2f}-{c.end:.2f} s "
+                                      f"({c.max_force_n:.1f} N)"))
+    return Rehearsal(file, record.engine, tuple(text for _, text in sorted(problems, key=lambda p: p[0])))

@@ -28,6 +28,7 @@ from ..conventions import (
     DEFAULT_SOLVER_ITERATIONS,
     HANDS,
 )
+from ..episode.checks import DEFAULT_MAX_GAP_FRAMES
 from ..episode.io import EpisodeSource, source_name
 from ..errors import InputError
 from ..jsonio import dumps
@@ -222,6 +223,8 @@ class SyncStage:
     rate_hz: float = DEFAULT_COMMON_RATE_HZ
     method: str = "bin_mean"
     offsets_s: dict[str, float] = field(default_factory=dict)
+    max_gap_frames: float = DEFAULT_MAX_GAP_FRAMES
+    """A gap longer than this many native periods is refused, as ``validate`` refuses it (``inf``: none)."""
 
     def command(self) -> str:
         cmd = f"{PROG} sync {_q(source_name(self.episode))} --out {_q(self.out)}"
@@ -229,6 +232,8 @@ class SyncStage:
             cmd += f" --rate {self.rate_hz:g}"
         if self.method != "bin_mean":
             cmd += f" --method {self.method}"
+        if self.max_gap_frames != DEFAULT_MAX_GAP_FRAMES:
+            cmd += f" --max-gap-frames {self.max_gap_frames:g}"
         return cmd + "".join(f" --offset {_q(f'{k}={v:g}')}" for k, v in self.offsets_s.items())
 
     def run(self) -> SyncReport:
@@ -237,7 +242,8 @@ class SyncStage:
 
         _check_out(self.out)
         with open_source(self.episode) as ep:
-            synced, report = synchronise(ep, rate_hz=self.rate_hz, offsets_s=self.offsets_s, method=self.method)
+            synced, report = synchronise(ep, rate_hz=self.rate_hz, offsets_s=self.offsets_s, method=self.method,
+                                         max_gap_frames=self.max_gap_frames)
         if self.out:
             write_episode(self.out, synced)
         return SyncReport(self, synced, report)

@@ -183,6 +183,24 @@ def scene_layout(record, path: str, scene: BoardLayout | None) -> BoardLayout:
         raise InputError(f"bad scene description: {exc}", file=path, stream="metadata/stage/scene") from None
 
 
+def trajectory_digest(robot: str, traj: dict[str, tuple[np.ndarray, np.ndarray]]) -> str:
+    """SHA-256 over the robot's name and each arm's joint positions and velocities ``(N, dof)`` as replayed."""
+    import hashlib
+
+    h = hashlib.sha256(robot.encode())
+    for arm in ARMS:
+        h.update(arm.encode())
+        for a in traj[arm]:
+            h.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
+    return h.hexdigest()
+
+
+def retimed_digest(source: EpisodeSource) -> str:
+    """:func:`trajectory_digest` of a retimed episode, read and checked as :func:`replay_retimed` reads it."""
+    _, record, traj, _, _ = _load_retimed(source)
+    return trajectory_digest(record.robot, traj)
+
+
 def _load_retimed(source: EpisodeSource):
     path = source_name(source)
     with open_source(source) as ep:
@@ -302,7 +320,7 @@ def replay_retimed(source: EpisodeSource, config: ReplayConfig = ReplayConfig(),
         clips_captured=clips, grasps=[GraspRecord(time=c[0], arm=c[1], caught=c[2]) for c in caught],
         events=task_events, arm_contacts=contacts.intervals, real_time_factor=result.real_time_factor,
         faults=[f"drop-grasp:{a}:{k}" for a, k in config.drop_grasps], reflexes=reflexes,
-        perturbation=perturbation_record(config))))
+        perturbation=perturbation_record(config), trajectory_sha256=trajectory_digest(record.robot, traj))))
     episode = Episode(EpisodeMetadata(
         platform="sim", task=meta.task, operator=meta.operator, calibration_ref=meta.calibration_ref,
         episode_id=meta.episode_id.replace("_retimed", "") + "_replayed", extra=dict(meta.extra), stage=stage))

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..conventions import DEFAULT_COMMON_RATE_HZ, EVENT_CLASSES
-from ..episode.checks import check_label_span, load_stream
+from ..episode.checks import check_gaps, check_label_span, load_stream
 from ..episode.io import EpisodeFile
 from ..episode.model import Episode, Labels, Stream
 from ..episode.schema import STREAM_SPECS
@@ -44,12 +44,16 @@ class SyncReport:
 
 
 def synchronise(ep: EpisodeFile | Episode, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
-                offsets_s: dict[str, float] | None = None, method: str = "bin_mean") -> tuple[Episode, SyncReport]:
+                offsets_s: dict[str, float] | None = None, method: str = "bin_mean",
+                max_gap_frames: float = float("inf")) -> tuple[Episode, SyncReport]:
     """Resample every stream of ``ep`` onto ``rate_hz`` ticks over the streams' common span.
 
     ``offsets_s`` maps a stream key to a clock offset (s) subtracted from its
     timestamps first (see :mod:`tacumi_transfer.sync.offset`). ``method`` selects
-    the decimation of fast vector streams: ``bin_mean`` or ``lowpass``.
+    the decimation of fast vector streams: ``bin_mean`` or ``lowpass``. A gap longer than
+    ``max_gap_frames`` native periods is refused (the ``sync`` command passes ``validate``'s
+    :data:`~tacumi_transfer.episode.checks.DEFAULT_MAX_GAP_FRAMES`); by default every gap is
+    bridged and reported (the segmentation features, the LeRobot export).
     """
     if method not in ("bin_mean", "lowpass"):
         raise InputError(f"method must be 'bin_mean' or 'lowpass', got {method!r}")
@@ -66,6 +70,10 @@ def synchronise(ep: EpisodeFile | Episode, *, rate_hz: float = DEFAULT_COMMON_RA
     if not keys:
         raise InputError("episode has no streams to synchronise", file=str(ep.path))
     loaded = {k: load_stream(ep, k) for k in keys}  # every stream checked before any resampling
+    for k in keys:
+        stream = ep.stream(k)
+        check_gaps(loaded[k][0], file=str(ep.path), stream=k, max_gap_frames=max_gap_frames,
+                   rate_hz=stream.rate_hz or STREAM_SPECS[stream.name].nominal_rate_hz)
     times = {k: loaded[k][0] - offsets_s.get(k, 0.0) for k in keys}
     t_start = max(t[0] for t in times.values())
     t_end = min(t[-1] for t in times.values())
