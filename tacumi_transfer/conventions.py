@@ -34,6 +34,12 @@ DEFAULT_SOLVER_ITERATIONS = 30
 DEFAULT_ALPHA = 0.05
 """The verdict's family-wise error rate over a demo's skills."""
 
+ENSEMBLE_BASE_SD_M = 5e-6
+"""A robot ensemble member's base shift, sd per axis (m): a real cell's repeatability scale (``replay --ensemble``)."""
+
+ENSEMBLE_JITTER_S = 1e-3
+"""A robot ensemble member's command timing jitter, within one 1-ms control cycle (s)."""
+
 COMPARE_BANDWIDTH_HZ = 4.0
 """The comparison's zero-phase low-pass on both wrenches, in Hz: contact forces, not the cable's chatter."""
 

@@ -159,7 +159,9 @@ class _StageClock:
 # --- stages -----------------------------------------------------------------------------------
 
 def _calibrate(ws: Workspace, seed: int, stages: dict, commands: list) -> None:
-    sessions = SynthStage("calibration", ws.sessions, seed=seed).run(progress=False)
+    from .calibration.files import BoardCalibration, FtCalibration, PivotCalibration, TrackerCalibration
+
+    sessions = SynthStage(ws.sessions, domain="calibration", seed=seed).run(progress=False)
     files = {k: Path(v) for k, v in sessions.files.items()}
     commands.append(sessions.command())
     truth = json.loads(files["ground_truth"].read_text())
@@ -171,6 +173,8 @@ def _calibrate(ws: Workspace, seed: int, stages: dict, commands: list) -> None:
         cals[kind] = report.calibration
         commands.append(report.command())
     tracker, pivot, ft, board = cals["tracker"], cals["pivot"], cals["ft"], cals["board"]
+    assert isinstance(tracker, TrackerCalibration) and isinstance(pivot, PivotCalibration)  # by their kinds
+    assert isinstance(ft, FtCalibration) and isinstance(board, BoardCalibration)
     ex = transform_errors(np.array(tracker.T_flange_tracker), np.array(truth["T_flange_tracker"]))
     ey = transform_errors(np.array(tracker.T_base_world), np.array(truth["T_base_world"]))
     stages["calibrate_tracker"] = {
@@ -194,7 +198,7 @@ def _datasets(ws: Workspace, seed: int, size: DemoSize, workers: int, stages: di
     # Teleop episodes run ~4x longer: they go first so the pool finishes together.
     for domain, n in (("teleop", size.teleop), ("handheld", size.handheld)):
         handheld = domain == "handheld"
-        report = SynthStage(domain, ws.dataset(domain), n, seed, workers=workers,
+        report = SynthStage(ws.dataset(domain), domain=domain, episodes=n, seed=seed, workers=workers,
                             val_episodes=size.val_episodes if handheld else None,
                             test_episodes=size.test_episodes if handheld else None,
                             engine=engine).run(progress=False)
@@ -348,17 +352,19 @@ def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: d
     too and only reaches the report's Tables I/II.
     """
     from .conventions import EVENT_CLASSES
+    from .pipeline.segmentation import AblateStage
     from .report.figures import confusion_png, per_class_f1_png, timelines_png
-    from .segmentation.ablation import MODALITY_SETS, OURS, run_ablation
+    from .segmentation.ablation import MODALITY_SETS, OURS
     from .segmentation.data import read_label_file
     from .segmentation.features import FeatureConfig
 
     hand_ds, robot_ds = ws.dataset("handheld"), ws.dataset("teleop")
     out = ws.root / "segmentation"
     paper_archs = tuple(a for a in size.archs if a != OURS.arch)
-    result = run_ablation(hand_ds, robot_ds, epochs=size.epochs, seeds=size.seeds(seed), feature_seed=seed,
-                          archs=paper_archs, sets=None if grid else ("all four",), ours=OURS.arch in size.archs,
-                          out=out, progress=False, save_pred=True)
+    ablate = AblateStage(hand_ds, robot_ds, out, epochs=size.epochs, seeds=tuple(size.seeds(seed)), feature_seed=seed,
+                         archs=paper_archs, sets=None if grid else ("all four",), ours=OURS.arch in size.archs,
+                         save_pred=True)
+    result = ablate.run(progress=False).table
     rows, timeline_rows, confusions = [], [], {}
     for r in result["rows"]:
         if r["modalities"] not in ("all four", OURS.name):
@@ -390,11 +396,7 @@ def _segmenter(ws: Workspace, size: DemoSize, seed: int, stages: dict, images: d
         [(f"{r['arch']} / {d}", r[d]["per_class_f1"]) for r in rows for d in ("hand", "robot")])
     images["confusion"] = confusion_png(dict(list(confusions.items())[:4]))
     images["timelines"] = timelines_png(timeline_rows, FeatureConfig().rate_hz)
-    archs = ",".join(paper_archs)
-    sets = "" if grid else "--sets 'all four' "
-    commands.append(f"tacumi-transfer ablate {hand_ds} --cross {robot_ds} {sets}--archs {archs} "
-                    f"--epochs {size.epochs} --seeds {','.join(map(str, size.seeds(seed)))} --feature-seed {seed} "
-                    f"--out {out} --save-pred")
+    commands.append(ablate.command())
 
 
 def _headline(stages: dict) -> dict:

@@ -29,11 +29,13 @@ def _subpackage_graph() -> dict[str, set[str]]:
     return edges
 
 
-def test_import_linter_layer_contract_is_kept():
+def test_import_linter_contracts_are_kept():
     result = subprocess.run([sys.executable, "-c", "from importlinter.cli import lint_imports_command; "
                              "lint_imports_command()"], cwd=PACKAGE.parent, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
-    assert "1 kept, 0 broken" in result.stdout
+    assert "2 kept, 0 broken" in result.stdout
+    assert "pipeline layers KEPT" in result.stdout
+    assert "commands reach the segmenter through the pipeline KEPT" in result.stdout
 
 
 def test_no_import_cycle_between_subpackages_counting_imports_inside_functions():

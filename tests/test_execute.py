@@ -14,7 +14,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from helpers import calibration_files, one_clip_demo, true_rig
+from helpers import calibration_files, file_digest, one_clip_demo, true_rig
 
 from tacumi_transfer.cli.main import main
 from tacumi_transfer.episode import read_episode, write_episode
@@ -463,3 +463,121 @@ def test_the_rehearsal_a_plan_passed_is_recorded_with_its_execution(fr3_retimed,
     result = execute(plan, LaggingArm(plan.q[0], press_at=-1))
     written = write_episode(tmp_path / "executed.h5", result.episode)
     assert read_episode(written).metadata.stage.rehearsed == "rehearsal.h5"
+
+
+class PressingArm(LaggingArm):
+    """A LaggingArm whose libfranka reports a known external wrench estimate: ``O_F_ext_hat_K`` (base axes)."""
+
+    def __init__(self, q0: np.ndarray, wrench_base: np.ndarray) -> None:
+        super().__init__(q0, press_at=-1)
+        self.wrench_base = np.asarray(wrench_base, float)
+
+    def step(self, command):
+        state, q = super().step(command)
+        state["O_F_ext_hat_K"] = self.wrench_base.copy()
+        return state, q
+
+
+@pytest.fixture(scope="module")
+def executed_whole(fr3_retimed, tmp_path_factory):
+    """The right arm's whole retimed trajectory executed on a lagging arm that reports a constant external
+    wrench estimate, and that recording."""
+    from tacumi_transfer.execution import execute, plan_from_retimed
+
+    plan = plan_from_retimed(fr3_retimed, "right")
+    wrench_base = np.array([0.5, -1.0, 2.0, 0.05, 0.0, -0.1])
+    result = execute(plan, PressingArm(plan.q[0], wrench_base))
+    path = write_episode(tmp_path_factory.mktemp("executed") / "executed.h5", result.episode)
+    return path, wrench_base
+
+
+def test_an_executed_run_lies_on_the_demo_clock_of_its_retimed_file(fr3_retimed, executed_whole):
+    path, _ = executed_whole
+    executed, retimed = read_episode(path), read_episode(fr3_retimed)
+    stage = executed.metadata.stage
+    t, demo_t = (executed.streams["right/demo_time"].timestamps, executed.streams["right/demo_time"].data)
+    plan_t, plan_demo = (retimed.streams["right/demo_time"].timestamps, retimed.streams["right/demo_time"].data)
+    inside = (t >= plan_t[0]) & (t <= plan_t[-1])
+    np.testing.assert_allclose(demo_t[inside], np.interp(t[inside], plan_t, plan_demo), atol=1e-9)
+    assert stage.lead_in_commands == 0 or np.all(demo_t[t < plan_t[0]] == plan_demo[0])  # held through the lead-in
+    flange = executed.streams["right/flange_pose"].data
+    tcp = executed.streams["right/tcp_pose"].data
+    offset = np.linalg.norm(flange[:, :3] - tcp[:, :3], axis=1)
+    assert np.allclose(offset, offset[0], atol=1e-9) and 0.05 < offset[0] < 0.5  # the gripper's length
+
+
+def test_compare_reads_an_executed_run_through_franka_s_estimate_in_the_sensor_frame_and_names_unseen_events(
+        fr3_retimed, executed_whole):
+    from tacumi_transfer.compare import compare_episodes
+    from tacumi_transfer.compare.api import FRANKA_ESTIMATE, replay_wrench
+    from tacumi_transfer.transforms import matrix_from_xyzquat
+
+    path, wrench_base = executed_whole
+    run = replay_wrench(path)
+    R = matrix_from_xyzquat(read_episode(path).streams["right/flange_pose"].data)[:, :3, :3]
+    np.testing.assert_allclose(run.wrench_R[:, :3], np.einsum("nji,j->ni", R, wrench_base[:3]), atol=1e-9)
+    np.testing.assert_allclose(run.wrench_R[:, 3:], np.einsum("nji,j->ni", R, wrench_base[3:]), atol=1e-9)
+    assert run.sensing == FRANKA_ESTIMATE and not run.observes_events
+    demo = fr3_retimed.parent / "demo.h5"
+    result = compare_episodes(demo, path, true_rig(demo))["calibrated"]
+    assert result.events == [] and result.extra["robot_wrench"] == FRANKA_ESTIMATE
+    assert result.verdict.overall != "transfers" and "events_unobserved" in result.verdict.faults
+    assert any("task events not observed" in r and "O_F_ext_hat_K" in r for r in result.verdict.reasons)
+    assert len(result.skills) == len(read_episode(fr3_retimed).metadata.stage.skills)
+
+
+def test_a_wrist_ft_bag_merged_into_an_execution_finds_its_clock_offset_and_compare_reads_its_contact(
+        fr3_retimed, executed_whole, tmp_path, capsys):
+    """Ground truth: a bag whose WrenchStamped is the tool's predicted weight and inertia at the recorded flange
+    poses, a sensor bias, noise and a 3-N press, on a clock 1.0 s before the robot's start."""
+    from bag_builders import EPOCH_NS, NS, Msgs, ros2_types, write_ros2_bag
+
+    from tacumi_transfer.compare.api import MERGED_FT, replay_wrench
+    from tacumi_transfer.episode.stages import base_poses
+    from tacumi_transfer.replay.wrench import robot_tool_payload
+    from tacumi_transfer.transforms import matrix_from_xyzquat
+    from tacumi_transfer.wrench import GRAVITY_WORLD, payload_wrench
+
+    path, _ = executed_whole
+    executed = read_episode(path)
+    t = executed.streams["right/flange_pose"].timestamps
+    T_world_R = base_poses(executed.metadata.stage)["right"] @ matrix_from_xyzquat(
+        executed.streams["right/flange_pose"].data)
+    weight = payload_wrench(robot_tool_payload(), T_world_R, 1e-3, GRAVITY_WORLD)
+    press = np.zeros((len(t), 6))
+    middle = (t > t[0] + 0.4 * (t[-1] - t[0])) & (t < t[0] + 0.5 * (t[-1] - t[0]))
+    press[middle, 2] = 3.0  # 3 N along the sensor's z
+    bias = np.array([0.8, -0.4, 1.5, 0.02, -0.01, 0.03])
+    rng = np.random.default_rng(0)
+    reading = weight + press + bias + rng.normal(0, [0.02] * 3 + [0.001] * 3, (len(t), 6))
+    # the sensor's clock: it started 1.0 s before the robot's recording and runs 1.0 s past it, at 1 kHz
+    t_ft = np.arange(t[0] - 1.0, t[-1] + 1.0, 1e-3)
+    rows = np.stack([np.interp(t_ft, t, reading[:, j]) for j in range(6)], axis=1)
+    msgs = Msgs(ros2_types())
+    stamps = [EPOCH_NS + int(round((x - t_ft[0]) * NS)) for x in t_ft]
+    bag = write_ros2_bag(tmp_path / "wrist", {"/ft": ("geometry_msgs/msg/WrenchStamped",
+                                                      [(ns, msgs.wrench(ns, w)) for ns, w in zip(stamps, rows,
+                                                                                                 strict=True)])})
+    (tmp_path / "topics.yaml").write_text("stamp: header\nplatform: robot\n"
+                                          "streams:\n  right/ft_wrench: {topic: /ft}\n")
+    merged = tmp_path / "merged.h5"
+    digest = file_digest(path)
+    capsys.readouterr()
+    assert main(["import", "rosbag", str(bag), "--topics", str(tmp_path / "topics.yaml"), "--into", str(path),
+                 "--out", str(merged), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert abs(report["offset_s"] - t_ft[0]) < 2e-3, report  # bag time 0 is robot time t_ft[0]
+    assert report["correlation"] > 0.7  # the press and the noise are what the prediction lacks
+    np.testing.assert_allclose(report["bias"], bias, atol=0.02)
+    assert file_digest(path) == digest  # the input recording is not modified
+    run = replay_wrench(merged)
+    assert run.sensing == MERGED_FT
+    err = run.wrench_R[:, :3] - press[:, :3]
+    assert np.sqrt(np.mean(err ** 2)) < 0.1 and abs(np.median(run.wrench_R[middle, 2]) - 3.0) < 0.1
+    demo = fr3_retimed.parent / "demo.h5"  # compare DEMO MERGED, as a user runs it
+    rig = true_rig(demo)
+    latency = ",".join(f"{h}={rig.latency_s[h] * 1e3:.3f}" for h in ("left", "right"))
+    assert main(["compare", str(demo), str(merged), *calibration_files(rig, tmp_path), "--tracker-latency-ms",
+                 latency, "--json"]) == 0
+    verdict = json.loads(capsys.readouterr().out)["calibrated"]
+    assert verdict["robot_wrench"] == MERGED_FT and "events_unobserved" in verdict["verdict"]["faults"]

@@ -348,7 +348,7 @@ def test_pace_augmentation_carries_a_model_to_a_three_times_slower_operator():
 
 
 def test_cli_architecture_names_are_the_models_registry():
-    from tacumi_transfer.cli.learning import ARCH_CHOICES
+    from tacumi_transfer.pipeline.segmentation import ARCH_CHOICES
     from tacumi_transfer.segmentation.models import ARCHITECTURES
 
     assert ARCH_CHOICES == tuple(ARCHITECTURES)

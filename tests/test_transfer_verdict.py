@@ -278,3 +278,52 @@ def test_execute_rehearsed_refuses_a_replay_that_missed_a_grasp_before_it_connec
     assert code == 2 and len(err.splitlines()) == 1, err
     assert str(dropped) in err and "not a clean rehearsal" in err
     assert "injected faults (drop-grasp:left:0)" in err and "more" in err  # first the fault, then the miss
+
+
+def test_a_dataset_compare_killed_mid_batch_resumes_to_what_an_uninterrupted_run_gives(demo_and_replays, tmp_path,
+                                                                                       capsys):
+    """SIGKILL of the whole batch after its first demo's report: the rerun of the same command skips what was
+    done and its reports and pooled summary equal an uninterrupted run's; nothing half-written is taken for done."""
+    import os
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    _, demo, rig, _, replayed, dropped = demo_and_replays
+    files = _calibration_files(rig, tmp_path)
+    latency = ",".join(f"{h}={rig.latency_s[h] * 1e3:.3f}" for h in ("left", "right"))
+    demos, replays = tmp_path / "demos", tmp_path / "replays"
+    demos.mkdir()
+    replays.mkdir()
+    for name, replay in (("a", replayed), ("b", dropped), ("c", replayed)):
+        shutil.copy(demo, demos / f"{name}.h5")
+        shutil.copy(replay, replays / f"{name}.h5")
+
+    def args(out):
+        return ["compare", str(demos), str(replays), *files, "--tracker-latency-ms", latency, "--out", str(out),
+                "--workers", "1", "--json"]
+
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "tacumi_transfer", *args(killed)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1])))
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None and not list(killed.glob("[abc].json")):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    done_before = sorted(p.stem for p in killed.glob("[abc].json"))
+    assert proc.returncode == -signal.SIGKILL and 1 <= len(done_before) < 3, done_before
+    capsys.readouterr()
+    assert main(args(killed)) == 0
+    resumed = json.loads(capsys.readouterr().out)
+    assert sorted(e["name"] for e in resumed["per_episode"] if e["status"] == "skipped") == done_before
+    assert main(args(tmp_path / "whole")) == 0
+    whole = json.loads(capsys.readouterr().out)
+    for name in "abc":
+        assert json.loads((killed / f"{name}.json").read_text()) == json.loads(
+            (tmp_path / "whole" / f"{name}.json").read_text())
+    assert resumed["dataset"] == whole["dataset"]
+    assert not list(killed.glob(".*.part")) and not list(killed.glob("*.part"))

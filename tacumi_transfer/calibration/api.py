@@ -6,6 +6,8 @@ These are what the CLI runs; scripts can call them directly.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 
@@ -27,8 +29,10 @@ from .hand_eye import HandEyeOptions, solve_hand_eye
 from .inputs import load_board_points, load_ft_samples, load_hand_eye_pairs, load_pivot_poses
 from .pivot import solve_pivot
 
+T = TypeVar("T")
 
-def _attributed(fn, path):
+
+def _attributed(fn: Callable[[], T], path: str | os.PathLike) -> T:
     try:
         return fn()
     except InputError as exc:

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
+from ..pipeline import CalibrateStage
+from ..pipeline.options import add_options, options_from_args
 from .common import EXIT_OK, fmt_matrix, out_file, print_json
 
 
 def cmd_calibrate(args) -> int:
-    from ..pipeline import CalibrateStage
-
-    report = CalibrateStage(args.which, args.input, args.out, getattr(args, "motion", None)).run()
+    report = CalibrateStage(args.which, args.input, args.out,
+                            **options_from_args(CalibrateStage, args, exclude=_not_for(args.which))).run()
     cal = report.calibration
     if args.json:
         print_json(cal.model_dump())
@@ -44,6 +43,11 @@ def cmd_calibrate(args) -> int:
     return EXIT_OK
 
 
+def _not_for(kind: str) -> tuple[str, ...]:
+    """The options a calibration kind does not take (``--motion`` measures the trackers' latencies)."""
+    return () if kind == "tracker" else ("motion",)
+
+
 def register(sub) -> None:
     p = sub.add_parser("calibrate", help="tracker-to-TCP, pivot or F/T payload calibration")
     csub = p.add_subparsers(dest="which", required=True, metavar="KIND")
@@ -54,10 +58,6 @@ def register(sub) -> None:
         c = csub.add_parser(kind, help=text, description=text)
         c.add_argument("input", help="JSON samples or a calibration-session episode (.h5)")
         c.add_argument("--out", type=out_file, help="write the calibration YAML here")
-        if kind == "tracker":
-            c.add_argument("--motion", type=Path, metavar="EPISODE",
-                           help="an episode of the robot moving each tracker (HAND/flange_pose on the robot's clock, "
-                                "HAND/tracker_pose on the tracker's): each tracker's latency, stored in the file "
-                                "and used by map where no other value is given")
+        add_options(c, CalibrateStage, exclude=_not_for(kind))
         c.add_argument("--json", action="store_true", help="print the result as JSON")
         c.set_defaults(func=cmd_calibrate)

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
 from .._atomic import output_problem
 from ..errors import InputError
 from ..jsonio import dumps
+from ..pipeline.options import number as number  # the commands' argument type, declared beside the stage options
 
 EXIT_OK, EXIT_USAGE, EXIT_INTERRUPTED = 0, 2, 130
 
@@ -22,27 +22,6 @@ def print_json(obj) -> None:
 def note(text: str) -> None:
     """A human-readable line on stderr (stdout stays machine-readable under ``--json``)."""
     print(text, file=sys.stderr)
-
-
-def number(lo: float | None = None, hi: float | None = None, *, integer: bool = False, lo_open: bool = False,
-           allow_inf: bool = False):
-    """An argparse type: a finite number within ``[lo, hi]`` (``lo`` exclusive with ``lo_open``; ``+inf`` too
-    with ``allow_inf``)."""
-
-    def parse(text: str):
-        try:
-            value = int(text) if integer else float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a{'n integer' if integer else ' number'}: {text!r}") from None
-        if not math.isfinite(value) and not (allow_inf and value == math.inf):
-            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-        if lo is not None and (value <= lo if lo_open else value < lo):
-            raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo:g}, got {text}")
-        if hi is not None and value > hi:
-            raise argparse.ArgumentTypeError(f"must be <= {hi:g}, got {text}")
-        return value
-
-    return parse
 
 
 def out_file(text: str) -> Path:

@@ -7,10 +7,10 @@ from dataclasses import asdict
 
 import numpy as np
 
-from ..conventions import DEFAULT_COMMON_RATE_HZ
-from ..episode.checks import DEFAULT_MAX_GAP_FRAMES
 from ..errors import InputError
-from .common import EXIT_OK, episode_paths, number, out_file, print_json
+from ..pipeline import SyncStage
+from ..pipeline.options import add_options, option_fields, options_from_args
+from .common import EXIT_OK, episode_paths, out_file, print_json
 
 
 def cmd_info(args) -> int:
@@ -49,7 +49,6 @@ def cmd_validate(args) -> int:
 
 def cmd_sync(args) -> int:
     from ..episode.io import EpisodeFile
-    from ..pipeline import SyncStage
 
     offsets = {}
     for item in args.offset or []:
@@ -63,7 +62,7 @@ def cmd_sync(args) -> int:
     with EpisodeFile(args.path) as ep:
         if args.align:
             offsets.update(_estimate_alignment(ep, args.align))
-        report = SyncStage(ep, args.out, args.rate, args.method, offsets, args.max_gap_frames).run()
+        report = SyncStage(ep, args.out, offsets_s=offsets, **options_from_args(SyncStage, args)).run()
     summary = report.summary()
     if args.json:
         print_json(summary)
@@ -103,10 +102,8 @@ def _estimate_alignment(ep, spec: str) -> dict[str, float]:
 
 
 def _max_gap_frames(p) -> None:
-    """The one gap rule of ``info``, ``validate`` and ``sync`` (its default: :data:`DEFAULT_MAX_GAP_FRAMES`)."""
-    p.add_argument("--max-gap-frames", type=number(0, lo_open=True, allow_inf=True), default=DEFAULT_MAX_GAP_FRAMES,
-                   help=f"largest allowed gap between samples, in nominal sample periods (default "
-                        f"{DEFAULT_MAX_GAP_FRAMES:g}; inf accepts any gap)")
+    """The one gap rule of ``info``, ``validate`` and ``sync`` (``sync``'s own option, shared)."""
+    add_options(p, SyncStage, exclude=[n for n, _, _ in option_fields(SyncStage) if n != "max_gap_frames"])
 
 
 def register(sub) -> None:
@@ -124,14 +121,10 @@ def register(sub) -> None:
 
     p = sub.add_parser("sync", help="resample every stream onto one common clock")
     p.add_argument("path", help="episode file (.h5)")
-    p.add_argument("--rate", type=number(0.1, 10000.0), default=DEFAULT_COMMON_RATE_HZ,
-                   help="common clock rate in Hz (default 16.67)")
     p.add_argument("--out", required=True, type=out_file, help="output episode file")
-    p.add_argument("--method", choices=("bin_mean", "lowpass"), default="bin_mean",
-                   help="anti-alias rule for fast streams (default bin_mean)")
+    add_options(p, SyncStage)
     p.add_argument("--offset", action="append", metavar="STREAM=SECONDS",
                    help="subtract a known clock offset from a stream (repeatable)")
     p.add_argument("--align", metavar="A,B", help="estimate B's offset against A by cross-correlation and apply it")
-    _max_gap_frames(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sync)

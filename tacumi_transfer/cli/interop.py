@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ..errors import InputError
+from ..pipeline.options import add_options, options_from_args
+from ..pipeline.segmentation import SegmentStage
 from .common import (
     EXIT_OK,
     episode_paths,
@@ -43,6 +47,8 @@ def cmd_import_rosbag(args) -> int:
 
     topic_map = read_topic_map(args.topics)
     scene = read_scene_file(args.scene) if args.scene else None
+    if args.into:
+        return _merge_into(args, topic_map)
     t0 = time.perf_counter()
     _, report = import_rosbag(args.bag, topic_map, args.out, scene=scene, progress=not args.json)
     result = report.as_dict() | {"wall_s": time.perf_counter() - t0}
@@ -55,6 +61,28 @@ def cmd_import_rosbag(args) -> int:
         offset = "" if s.header_minus_receive_ms is None else f", header-receive {s.header_minus_receive_ms:+.2f} ms"
         rate = "-" if s.rate_hz is None else f"{s.rate_hz:.2f} Hz"
         print(f"  {s.key:24s} <- {s.topic:36s} {s.samples:7d} samples {rate:>12s} ({s.stamp}{offset})")
+    return EXIT_OK
+
+
+def _merge_into(args, topic_map) -> int:
+    """``import rosbag BAG --into EXECUTED``: the bag's wrist F/T merged into an executed recording."""
+    from ..episode.io import write_episode
+    from ..interop.merge import merge_wrist_ft
+    from ..interop.rosbag import import_rosbag
+
+    if args.scene:
+        raise InputError("--scene is for a new episode; --into merges a wrist F/T into an executed recording")
+    imported, _ = import_rosbag(args.bag, topic_map, None, progress=False)
+    merged, report = merge_wrist_ft(args.into, imported, offset_s=args.ft_offset_s, max_lag_s=args.max_lag_s)
+    write_episode(args.out, merged)
+    result = report.as_dict() | {"out": str(args.out), "into": str(args.into)}
+    if args.json:
+        print_json(result)
+    else:
+        how = ("given" if report.correlation is None else
+               f"measured from the tool's weight as the wrist turned, correlation {report.correlation:.3f}")
+        print(f"wrote {args.out}: {args.into} with {report.stream} from {args.bag} ({report.samples} samples; the "
+              f"F/T clock {report.offset_s:+.4f} s from the robot's, {how})")
     return EXIT_OK
 
 
@@ -118,9 +146,8 @@ def cmd_export_lerobot(args) -> int:
 
 
 def cmd_segment(args) -> int:
-    from ..segmentation.apply import segment_episode
-
-    result = segment_episode(args.episode, args.model, args.out, trigger_model=args.trigger_model, cache_dir=args.cache)
+    result = SegmentStage(Path(args.episode), Path(args.model), args.out,
+                          **options_from_args(SegmentStage, args)).run().result
     if args.json:
         print_json(result.as_dict())
     else:
@@ -144,6 +171,14 @@ def register(sub) -> None:
     q.add_argument("--topics", required=True, help="topic map YAML (stream: {topic: ..., child_frame: ...})")
     q.add_argument("--out", required=True, type=out_file, help="episode file (.h5)")
     q.add_argument("--scene", help="board layout YAML (clips, anchor, cable) for the replay; a bag has none")
+    q.add_argument("--into", metavar="EXECUTED",
+                   help="merge the bag's wrist F/T (the topic map's ARM/ft_wrench) into this executed recording on "
+                        "the robot's clock, the clocks' offset measured from the tool's weight; --out is the merged "
+                        "recording (compare DEMO MERGED reads it)")
+    q.add_argument("--ft-offset-s", type=number(-1e6, 1e6), metavar="S",
+                   help="with --into: the known offset added to the F/T's timestamps (default: measured)")
+    q.add_argument("--max-lag-s", type=number(0.01, 600.0), default=5.0,
+                   help="with --into: search the offset this far either way of the starts lined up (default 5)")
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=cmd_import_rosbag)
     q = kinds.add_parser("umi-zarr", help="a UMI replay buffer (zarr folder or .zarr.zip): one episode per demo")
@@ -178,9 +213,8 @@ def register(sub) -> None:
     p = sub.add_parser("segment", help="label a recording with a trained segmenter (labels marked as predicted)")
     p.add_argument("episode")
     p.add_argument("--model", required=True, help="event segmenter checkpoint (.safetensors)")
-    p.add_argument("--trigger-model", help="trigger-artefact checkpoint: predicts the right hand's trigger intervals")
     p.add_argument("--out", required=True, type=out_file, help="new episode file with the predicted labels")
-    p.add_argument("--cache", help="feature cache folder (default: none)")
+    add_options(p, SegmentStage)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_segment)
 

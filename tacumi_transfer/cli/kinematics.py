@@ -4,15 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..conventions import DEFAULT_SMOOTH_HZ
 from ..pipeline import MapStage, RetimeStage, parse_latency
+from ..pipeline.options import add_options, options_from_args
 from .common import (
     EXIT_OK,
     add_dataset_args,
     check_single_out,
     is_dataset,
     note,
-    number,
     print_json,
     run_dataset,
 )
@@ -33,12 +32,12 @@ def report_latencies(latencies: dict) -> None:
 def cmd_map(args) -> int:
     if is_dataset(args.episode):
         template = MapStage(args.episode, args.calibration, None, parse_latency(args.tracker_latency_ms),
-                            args.placement, args.search_base, args.rate, args.robot, args.smooth_hz)
+                            **options_from_args(MapStage, args))
         return run_dataset("map", template, args.episode, args)
     check_single_out(args.out)
     out = Path(args.out) if args.out else Path(args.episode).with_name(Path(args.episode).stem + "_mapped.h5")
     stage = MapStage(args.episode, args.calibration, out, parse_latency(args.tracker_latency_ms),
-                     args.placement, args.search_base, args.rate, args.robot, args.smooth_hz)
+                     **options_from_args(MapStage, args))
     report = stage.run()
     report_latencies(report.latencies)
     summary = report.summary()
@@ -63,10 +62,10 @@ def cmd_map(args) -> int:
 
 def cmd_retime(args) -> int:
     if is_dataset(args.mapped):
-        return run_dataset("retime", RetimeStage(args.mapped, None, args.tolerance_mm, args.speed, args.stop_at_skills),
+        return run_dataset("retime", RetimeStage(args.mapped, None, **options_from_args(RetimeStage, args)),
                            args.mapped, args)
     check_single_out(args.out)
-    report = RetimeStage(args.mapped, args.out, args.tolerance_mm, args.speed, args.stop_at_skills).run()
+    report = RetimeStage(args.mapped, args.out, **options_from_args(RetimeStage, args)).run()
     summary = report.summary()
     for line in summary["warnings"]:
         note(f"warning: {line} (from the mapping)")
@@ -87,23 +86,15 @@ def cmd_retime(args) -> int:
 
 
 def register(sub) -> None:
-    from ..robots import robot_names
-
     p = sub.add_parser("map", help="map a demo's TCP paths onto two robot arms (IK, placement, reachability)")
     p.add_argument("episode", help="handheld episode (.h5)")
     p.add_argument("--calibration", action="append", required=True, metavar="FILE",
                    help="tracker calibration and board registration YAML (give both)")
-    p.add_argument("--placement", help="robot base placement YAML (default robots/placement.yaml)")
-    p.add_argument("--search-base", action="store_true", help="search each base pose for reachability")
-    p.add_argument("--rate", type=number(1.0, 1000.0), default=60.0, help="mapping clock in Hz (default 60)")
-    p.add_argument("--robot", default="panda", choices=robot_names() or ["panda"], help="robot model (default panda)")
+    add_options(p, MapStage)
     p.add_argument("--tracker-latency-ms", default=None, metavar="MS|auto|left=..,right=..",
                    help="each tracker's latency, removed from its timestamps: milliseconds, or 'auto' to estimate "
                         "it from that hand's F/T sensor; per hand as left=MS|auto,right=MS|auto (default: the "
                         "tracker calibration's latency from `calibrate tracker --motion` where it has one, else 0)")
-    p.add_argument("--smooth-hz", type=number(0.0, 500.0), default=DEFAULT_SMOOTH_HZ,
-                   help="zero-phase low-pass of the TCP paths before IK, removing the tracker's jitter (default 12; "
-                        "0: raw)")
     p.add_argument("--out", type=Path, help="output mapped episode (default EPISODE_mapped.h5 beside the input); "
                    "a folder when EPISODE is a dataset folder")
     add_dataset_args(p)
@@ -114,12 +105,6 @@ def register(sub) -> None:
     p.add_argument("mapped", help="mapped episode from `tacumi-transfer map`")
     p.add_argument("--out", required=True, type=Path, help="output robot-time episode (1 kHz); a folder for a dataset")
     add_dataset_args(p)
-    p.add_argument("--speed", choices=("demo", "max"), default="demo",
-                   help="demo: the demonstration's pace where the limits allow, never faster (default); "
-                        "max: as fast as the limits allow")
-    p.add_argument("--stop-at-skills", action="store_true",
-                   help="come to rest at every skill boundary (default: only where the joint path breaks)")
-    p.add_argument("--tolerance-mm", type=number(0.0, 100.0, lo_open=True), default=1.0,
-                   help="TCP tracking tolerance (default 1 mm)")
+    add_options(p, RetimeStage)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_retime)

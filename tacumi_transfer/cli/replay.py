@@ -7,14 +7,15 @@ from pathlib import Path
 import numpy as np
 
 from ..conventions import (
-    COMPARE_BANDWIDTH_HZ,
-    DEFAULT_ALPHA,
     DEFAULT_PHYSICS_RATE_HZ,
     DEFAULT_SOLVER_ITERATIONS,
     ENGINES,
+    ENSEMBLE_BASE_SD_M,
+    ENSEMBLE_JITTER_S,
 )
 from ..errors import InputError
 from ..pipeline import CompareStage, ExportViewStage, ReplayStage, parse_latency
+from ..pipeline.options import add_options, options_from_args
 from .common import (
     EXIT_OK,
     add_dataset_args,
@@ -103,9 +104,8 @@ def cmd_compare(args) -> int:
         return _compare_dataset(args)
     check_single_out(args.out)
     stage = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
-                         _inject(args.inject_error), args.floor, args.plots, args.bandwidth, args.out,
-                         faults=_faults(args), ensemble=args.ensemble, reference=args.reference, alpha=args.alpha,
-                         workers=args.workers)
+                         _inject(args.inject_error), args.floor, args.plots, out=args.out, faults=_faults(args),
+                         workers=args.workers, **options_from_args(CompareStage, args))
     report = stage.run()
     report_latencies(report.latencies)
     if args.json:
@@ -182,7 +182,7 @@ def _compare_dataset(args) -> int:
     if args.plots:
         raise InputError("--plots draws one demo's comparison; give one demo and its replay", file=args.demo)
     template = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
-                            _inject(args.inject_error), None, None, args.bandwidth)
+                            _inject(args.inject_error), None, None, bandwidth_hz=args.bandwidth_hz)
     report = run_compare_batch(template, episode_paths(args.demo), Path(args.replayed), out,
                                floor_dir=None if args.floor is None else Path(args.floor), workers=args.workers,
                                progress=not args.json, ray=args.ray)
@@ -205,7 +205,7 @@ def _compare_dataset(args) -> int:
 
 def cmd_view(args) -> int:
     if args.export:
-        report = ExportViewStage(args.episode, args.export, args.fps, args.frames).run()
+        report = ExportViewStage(args.episode, args.export, **options_from_args(ExportViewStage, args)).run()
         summary = report.summary()
         if args.json:
             print_json(summary)
@@ -241,10 +241,12 @@ def register(sub) -> None:
     p.add_argument("--ensemble", type=number(1, 64, integer=True), default=0, metavar="K",
                    help="also write K perturbed replays (bases shifted, command timing jittered) into OUT's "
                         "ensemble folder (OUT.ensemble/), where `compare` finds them; run on --workers")
-    p.add_argument("--ensemble-base-um", type=number(0.0, 1000.0), default=5.0,
-                   help="sd of each ensemble member's base shift per axis, micrometres (default 5)")
-    p.add_argument("--ensemble-jitter-ms", type=number(0.0, 1.0), default=1.0,
-                   help="command timing jitter of each member within one cycle, ms (default 1)")
+    p.add_argument("--ensemble-base-um", type=number(0.0, 1000.0), default=ENSEMBLE_BASE_SD_M * 1e6,
+                   help=f"sd of each ensemble member's base shift per axis, micrometres (default "
+                        f"{ENSEMBLE_BASE_SD_M * 1e6:g})")
+    p.add_argument("--ensemble-jitter-ms", type=number(0.0, 1.0), default=ENSEMBLE_JITTER_S * 1e3,
+                   help=f"command timing jitter of each member within one cycle, ms (default "
+                        f"{ENSEMBLE_JITTER_S * 1e3:g})")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_replay)
 
@@ -264,16 +266,7 @@ def register(sub) -> None:
                    help="also compare with the robot's wrist F/T reading G times the true contact wrench")
     p.add_argument("--inject-mass-scale", type=number(0.1, 10.0), metavar="S",
                    help="also compare with the demo's payload compensation using S times the calibrated mass")
-    p.add_argument("--ensemble", type=number(1, 64, integer=True), metavar="K",
-                   help="re-enact a simulated demo K times by its own hands as the force test's reference (stored "
-                        "beside REPLAYED in REPLAYED.ensemble/ and reused); robot runs: `replay --ensemble`")
-    p.add_argument("--reference", choices=("auto", "hands", "demo"), default="auto",
-                   help="the force test's reference: the hands' re-enactments (stored or --ensemble), or the demo "
-                        "itself against the robot's runs (auto: hands where there are any)")
-    p.add_argument("--alpha", type=number(0.001, 0.49), default=DEFAULT_ALPHA,
-                   help="family-wise error rate of the force test over a demo's skills (default 0.05)")
-    p.add_argument("--bandwidth", type=number(0.1, 100.0), default=COMPARE_BANDWIDTH_HZ,
-                   help="common low-pass in Hz (default 4: below the hand tremor band, 8-12 Hz)")
+    add_options(p, CompareStage)
     p.add_argument("--floor", metavar="NUDGED",
                    help="a second replay of the same retimed file with `replay --nudge-um`: the simulator's own "
                         "repeatability, reported per skill beside the mismatch (a folder of them, named like the "
@@ -290,8 +283,6 @@ def register(sub) -> None:
     p.add_argument(
         "--export", metavar="FILE", type=out_file, help="write a static HTML animation instead of serving live"
     )
-    p.add_argument("--fps", type=number(0.1, 120.0), default=10.0, help="animation frames per second (default 10)")
-    p.add_argument("--frames", type=number(2, 100000, integer=True), default=150,
-                   help="at most this many frames (default 150)")
+    add_options(p, ExportViewStage)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_view)

@@ -5,15 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..conventions import ENGINES
+from ..pipeline import SynthStage
+from ..pipeline.options import add_options, options_from_args
 from .common import EXIT_OK, number, out_folder, print_json
 
 
 def cmd_synth(args) -> int:
-    from ..pipeline import SynthStage
-
-    report = SynthStage(args.domain, Path(args.out), args.episodes, args.seed, not args.no_camera,
-                        args.workers, args.pairs, args.val_episodes, args.test_episodes,
-                        args.engine).run(progress=not args.json)
+    report = SynthStage(Path(args.out), **options_from_args(SynthStage, args)).run(progress=not args.json)
     result = report.summary()
     if args.json:
         print_json(result)
@@ -43,25 +41,8 @@ def cmd_demo(args) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("synth", help="generate synthetic demonstrations or calibration sessions with ground truth")
-    p.add_argument("--domain", default="handheld", choices=("handheld", "teleop", "calibration"),
-                   help="handheld demos (default), teleop robot demos (simulated Franka pair, slower operator), "
-                        "or calibration sessions")
     p.add_argument("--out", required=True, type=out_folder, help="output folder")
-    p.add_argument("--episodes", type=number(1, 10000, integer=True), default=1,
-                   help="demonstrations to generate (default 1)")
-    p.add_argument("--seed", type=number(0, 2**32 - 1, integer=True), default=0,
-                   help="dataset seed; identical seeds give identical files")
-    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
-                   help="processes generating episodes (default 1); files are the same for any number")
-    p.add_argument("--val-episodes", type=number(0, 10000, integer=True), default=None,
-                   help="handheld: validation episodes (default ~10 %%), taken before the test episodes")
-    p.add_argument("--test-episodes", type=number(0, 10000, integer=True), default=None,
-                   help="handheld: test episodes, the last ones (default ~10 %%; the paper-scale evaluation uses 6)")
-    p.add_argument("--no-camera", action="store_true", help="skip the third-person camera stream (faster)")
-    p.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
-                   help="physics engine of the simulated world (default pybullet; mujoco needs the extra [mujoco])")
-    p.add_argument("--pairs", type=number(3, 10000, integer=True), default=30,
-                   help="calibration: hand-eye pose pairs (default 30)")
+    add_options(p, SynthStage)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_synth)
 

@@ -25,8 +25,9 @@ import numpy as np
 from ..calibration.rig import RigCalibration
 from ..conventions import COMPARE_BANDWIDTH_HZ, DEFAULT_ALPHA
 from ..episode.checks import load_stream
-from ..episode.io import EpisodeSource, open_source, source_name
-from ..episode.stages import Replayed, SkillRecord, require_stage
+from ..episode.io import EpisodeFile, EpisodeSource, open_source, source_name
+from ..episode.model import Episode
+from ..episode.stages import Executed, Replayed, SkillRecord, require_stage
 from ..errors import InputError
 from ..replay.api import cell_mismatch
 from ..replay.wrench import robot_contact_wrench
@@ -41,6 +42,15 @@ from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_r
 from .mount import MountEstimate, MountOptions, MountSamples, estimate_mount, mount_samples
 from .verdict import EnsembleVerdictOptions, TransferVerdict, ensemble_verdict, mark_dependent_skills
 
+SIMULATED_FT = "simulated wrist F/T"
+MERGED_FT = "wrist F/T recorded beside the execution"
+FRANKA_ESTIMATE = "libfranka's model-based external wrench estimate (O_F_ext_hat_K)"
+FRANKA_ESTIMATE_ERROR_N = 2.0
+"""How coarse ``O_F_ext_hat_K`` is taken to be, as a force sd (N), named in the verdict: it comes from the joint
+torque sensors through the arm's dynamic model, so their offsets, friction and model error enter it. An
+assumption of this toolkit, not a figure measured here (no arm is at hand); a static hold with a wrist F/T
+beside it on the rig measures it."""
+
 
 @dataclass
 class ReplayWrench:
@@ -54,6 +64,15 @@ class ReplayWrench:
     unmapped: np.ndarray | None = None
     """(N,) True where the robot moves while its demo time stands still (the moves between path pieces and
     from the start posture): those samples have no demo counterpart."""
+    sensing: str = SIMULATED_FT
+    """Where the robot's wrench comes from: :data:`SIMULATED_FT` (a replay), :data:`MERGED_FT` (a wrist F/T
+    recorded beside an execution and merged into it) or :data:`FRANKA_ESTIMATE` (libfranka's model-based
+    ``O_F_ext_hat_K``)."""
+
+    @property
+    def observes_events(self) -> bool:
+        """Whether the run saw its task events (a simulator does; nothing sees the cable on a real arm)."""
+        return self.sensing == SIMULATED_FT
 
 
 @dataclass
@@ -126,6 +145,8 @@ def replay_wrench(source: EpisodeSource, hand: str = "right") -> ReplayWrench:
     """The replayed arm's contact wrench in {R} from its episode (wrist F/T, flange poses, time map)."""
     path = source_name(source)
     with open_source(source) as ep:
+        if isinstance(ep.metadata.stage, Executed):
+            return executed_wrench(ep, ep.metadata.stage, hand)
         record = require_stage(ep.metadata.stage, Replayed, file=path)
         if not ep.has_stream(f"{hand}/demo_time"):
             raise InputError("replayed episode lacks a stream", file=path, stream=f"{hand}/demo_time")
@@ -141,6 +162,46 @@ def replay_wrench(source: EpisodeSource, hand: str = "right") -> ReplayWrench:
     speed = np.linalg.norm(np.gradient(flange, t, axis=0), axis=1)
     still_map = np.abs(np.gradient(demo_time)) < 1e-9
     return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), record, still_map & (speed > 1e-3))
+
+
+def executed_wrench(ep: EpisodeFile | Episode, record: Executed, hand: str = "right") -> ReplayWrench:
+    """An execution's contact wrench in {R} on the demo's clock: from a wrist F/T merged into the recording
+    (``{hand}/ft_wrench``, tared with the tool model as a replay's), else from libfranka's ``O_F_ext_hat_K``
+    (``{hand}/ext_wrench_base``: the external wrench on the stiffness frame, base axes), rotated into {R}. The
+    stiffness frame is taken at the flange (libfranka's default with no end effector set in Desk; its moment
+    about another point differs by the lever arm), and the estimate is tared by the load set in Desk, not by
+    this tool model: set the TacUMI gripper's mass and centre of mass there."""
+    from ..transforms import matrix_from_xyzquat
+
+    path = str(ep.path)
+    if record.arm != hand:
+        raise InputError(f"the comparison reads the {hand} arm's wrist (the TacUMI handle's F/T sensor); this "
+                         f"recording is of the {record.arm} arm: execute --arm {hand}", file=path)
+    if not ep.has_stream(f"{hand}/demo_time"):
+        raise InputError("the executed recording has no demo clock (recorded before execute wrote one); "
+                         "execute it again", file=path, stream=f"{hand}/demo_time")
+    if ep.has_stream(f"{hand}/ft_wrench"):
+        t, wrench, rate = robot_contact_wrench(ep, hand)
+        sensing = MERGED_FT
+    else:
+        t, ext = load_stream(ep, f"{hand}/ext_wrench_base")
+        t_flange, flange = load_stream(ep, f"{hand}/flange_pose")
+        if len(t_flange) != len(t):
+            raise InputError("the flange poses are not on the recording's clock", file=path,
+                             stream=f"{hand}/flange_pose")
+        R = matrix_from_xyzquat(flange)[:, :3, :3]  # R_base_flange: {R} is the flange-mounted sensor frame
+        wrench = np.concatenate([np.einsum("nji,nj->ni", R, ext[:, :3]), np.einsum("nji,nj->ni", R, ext[:, 3:])],
+                                axis=1)
+        rate = 1.0 / float(np.median(np.diff(t)))
+        sensing = FRANKA_ESTIMATE
+    t_map, demo_time = load_stream(ep, f"{hand}/demo_time")
+    if len(t_map) != len(t) or np.any(np.diff(demo_time) < -1e-9):
+        raise InputError("the time map is not monotonic or not on the recording's clock", file=path,
+                         stream=f"{hand}/demo_time")
+    flange_p = load_stream(ep, f"{hand}/flange_pose")[1][:, :3]
+    speed = np.linalg.norm(np.gradient(flange_p, t, axis=0), axis=1)
+    still_map = np.abs(np.gradient(demo_time)) < 1e-9
+    return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), None, still_map & (speed > 1e-3), sensing)
 
 
 def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: float = COMPARE_BANDWIDTH_HZ,
@@ -282,7 +343,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     ensembles = ensembles or Ensembles()
     replay = replay_wrench(replayed)
     expected = expected_events(demo)
-    checks = replay_event_checks(expected, replay)
+    checks = replay_event_checks(expected, replay) if replay.observes_events else []
     reflexes = list(getattr(replay.record, "reflexes", []) or [])
     reflex_t = [float(np.interp(r.time, replay.time, replay.demo_time)) for r in reflexes]
     if reflex_t:
@@ -347,8 +408,16 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
         comparison.verdict = ensemble_verdict(
             checks, reflexes=reflexes, reflex_demo_t=reflex_t,
             limits_reason=limits_reason(limits, len(limited)), member_failures=member_failures,
-            mount_estimate=comparison.calibration_estimate, test=comparison.test, options=verdict_options)
+            mount_estimate=comparison.calibration_estimate, test=comparison.test,
+            unobserved=None if replay.observes_events else _sensing_text(replay), options=verdict_options)
+        comparison.extra["robot_wrench"] = replay.sensing
     return out
+
+
+def _sensing_text(run: ReplayWrench) -> str:
+    if run.sensing == FRANKA_ESTIMATE:
+        return f"{run.sensing}, taken as coarse to about {FRANKA_ESTIMATE_ERROR_N:g} N (not measured here)"
+    return run.sensing
 
 
 def _same_cell(replay: ReplayWrench, member: ReplayWrench, source: EpisodeSource) -> None:

@@ -56,7 +56,8 @@ class TransferVerdict:
     """The force test's design: ``{reference, size, alpha}`` (None: forces untested)."""
     faults: list[str] = field(default_factory=list)
     """What the reasons name, in order, as kinds: ``event``, ``reflex``, ``cell_limit``, ``ensemble_events``,
-    ``mount``, ``force_scale``, ``gravity_load``, ``forces``, ``untested``, ``underpowered``."""
+    ``mount``, ``force_scale``, ``gravity_load``, ``forces``, ``untested``, ``underpowered``,
+    ``events_unobserved``."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -88,9 +89,11 @@ def mount_fault(estimate, options: EnsembleVerdictOptions = EnsembleVerdictOptio
 def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
                      reflex_demo_t: list[float] | None = None, limits_reason: str | None = None,
                      member_failures: list[str] | None = None, mount_estimate=None, test=None,
+                     unobserved: str | None = None,
                      options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> TransferVerdict:
     """The verdict of the module docstring. ``reflexes`` with their demo times ``reflex_demo_t``; ``test``: an
-    :class:`~.ensemble.EnsembleTest` (None: forces untested)."""
+    :class:`~.ensemble.EnsembleTest` (None: forces untested); ``unobserved``: where the run's task events were
+    not seen (an execution on a real arm), the robot's sensing, named in the reason."""
     first: list[tuple[float, str, str]] = []
     for c in (c for c in checks if c.failed):
         first.append((c.demo_t, "event", f"{c.hand} {c.kind} at demo {c.demo_t:.2f} s: "
@@ -109,6 +112,11 @@ def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
         order = list(Overall)
         overall = max(overall, level, key=order.index)
 
+    if unobserved:
+        reasons.append(f"task events not observed: nothing sees the cable on a real arm, so whether each grasp, "
+                       f"release and clip happened is not known; the forces come from the {unobserved}")
+        kinds.append("events_unobserved")
+        cap(Overall.MARGINAL)
     if limits_reason:
         reasons.append(limits_reason)
         kinds.append("cell_limit")

@@ -12,7 +12,7 @@ import contextlib
 import dataclasses
 import json
 import os
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -63,7 +63,7 @@ def _write_stream(group: h5py.Group, stream: Stream, spec: StreamSpec) -> None:
 _IMAGE_GZIP_LEVEL = 4
 
 
-def _write_frames(ds: h5py.Dataset, frames) -> int:
+def _write_frames(ds: h5py.Dataset, frames: Iterable[np.ndarray]) -> int:
     """Write ``frames`` one chunk each, deflated on a thread pool; returns how many were written.
 
     HDF5 applies its filters on one thread; zlib releases the GIL, so the frames are deflated in
@@ -345,11 +345,11 @@ class EpisodeFile:
         return episode
 
 
-def _text(value) -> str:
+def _text(value: object) -> str:
     return value.decode(errors="replace") if isinstance(value, bytes) else str(value)
 
 
-def _json_attr(attrs, name: str, path, default):
+def _json_attr(attrs: Mapping[str, Any], name: str, path: object, default: Any) -> Any:
     """A JSON metadata attribute, parsed; malformed JSON is a one-line error naming the attribute."""
     if name not in attrs:
         return default

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,7 +19,7 @@ class FrameSource:
     :func:`tacumi_transfer.episode.io.write_episode` accepts it as a stream's ``data``.
     """
 
-    def __init__(self, shape: tuple[int, ...], frames) -> None:
+    def __init__(self, shape: tuple[int, ...], frames: Callable[[], Iterable[np.ndarray]]) -> None:
         self.shape = tuple(int(n) for n in shape)
         self.dtype = np.dtype(np.uint8)
         self._frames = frames
@@ -26,7 +27,7 @@ class FrameSource:
     def __len__(self) -> int:
         return self.shape[0]
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[np.ndarray]:
         return iter(self._frames())
 
 

@@ -77,6 +77,9 @@ class ExecutionPlan:
     (:func:`join_to_arm`); their ``t`` lies before the retimed clock's."""
     lead_out: int = 0
     """The last ``lead_out`` commands bring the arm from the plan's last state to rest."""
+    demo_time: np.ndarray | None = None
+    """(N,) the demo time of each command (the retimed file's time map; held through the junction moves), so the
+    recording lies on the demo's clock as a replay does; None: not known."""
     rehearsed: str | None = None
     """The replay that rehearsed this trajectory cleanly in simulation (``execute --rehearsed``; checked by
     :func:`tacumi_transfer.pipeline.checks.check_rehearsal`), recorded with the execution."""
@@ -105,6 +108,11 @@ def plan_from_retimed(source: EpisodeSource, arm: str, *, skill: int | None = No
     with open_source(source) as ep:
         record = require_stage(ep.metadata.stage, Retimed, file=path)
         t, q = load_stream(ep, f"{arm}/joint_position")
+        demo_time = None
+        if ep.has_stream("right/demo_time"):  # the retimed file's one time map, on the joint paths' clock
+            t_map, demo_time = load_stream(ep, "right/demo_time")
+            if len(t_map) != len(t):
+                raise InputError("the time map is not on the joint path's clock", file=path, stream="right/demo_time")
     model = load_robot(record.robot)
     model.check_dof(q, file=path, stream=f"{arm}/joint_position")
     if skill is not None:
@@ -116,7 +124,9 @@ def plan_from_retimed(source: EpisodeSource, arm: str, *, skill: int | None = No
         if keep.sum() < 2:
             raise InputError(f"skill {skill} spans fewer than two samples", file=path)
         t, q = t[keep], q[keep]
-    return ExecutionPlan(path, arm, record.robot, np.asarray(t, float), np.asarray(q, float), record, skill)
+        demo_time = None if demo_time is None else demo_time[keep]
+    return ExecutionPlan(path, arm, record.robot, np.asarray(t, float), np.asarray(q, float), record, skill,
+                         demo_time=demo_time)
 
 
 @dataclass
@@ -165,7 +175,10 @@ def join_to_arm(plan: ExecutionPlan, q_measured: np.ndarray, limits: JointLimits
         np.zeros((0, q.shape[1]))
     t = np.concatenate([plan.t[0] - DT * np.arange(len(lead_in), 0, -1), plan.t,
                         plan.t[-1] + DT * np.arange(1, len(lead_out) + 1)])
-    return replace(plan, t=t, q=np.vstack([lead_in, q, lead_out]), lead_in=len(lead_in), lead_out=len(lead_out))
+    demo_time = None if plan.demo_time is None else np.concatenate(
+        [np.full(len(lead_in), plan.demo_time[0]), plan.demo_time, np.full(len(lead_out), plan.demo_time[-1])])
+    return replace(plan, t=t, q=np.vstack([lead_in, q, lead_out]), lead_in=len(lead_in), lead_out=len(lead_out),
+                   demo_time=demo_time)
 
 
 def preflight(plan: ExecutionPlan, robot: RobotInfo, *, start_tolerance_rad: float = 0.05) -> RobotModel:
@@ -324,7 +337,7 @@ class ExecutionStopped(InputError):
 
 
 def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", start_tolerance_rad: float = 0.05,
-            progress: bool = False, on_start=None) -> ExecutionResult:
+            progress: bool = False, on_start: Callable[[], None] | None = None) -> ExecutionResult:
     """Pre-flight, then stream ``plan`` through ``client``; returns the recorded robot episode.
 
     A Ctrl-C brings the arm to rest (:func:`stop_commands`, ``motion_finished`` on the last) and re-raises
@@ -388,7 +401,7 @@ def _cycles(period_s: float) -> int:
 
 
 def _stream(plan: ExecutionPlan, client: FrankaClient, model: RobotModel, log: dict, errors: tuple,
-            pressed: list, bar) -> tuple[str | KeyboardInterrupt | None, int, int, int]:
+            pressed: list, bar: Any) -> tuple[str | KeyboardInterrupt | None, int, int, int]:
     """The control loop: ``(why it stopped, plan samples reached, plan cycles, stop cycles)``, ``log`` filled.
 
     Each cycle sends the plan's sample at the robot's time (libfranka's period summed), so after lost cycles
@@ -494,6 +507,9 @@ def _result(plan: ExecutionPlan, info: RobotInfo, log: dict, reached: int, sent:
         episode.add(Stream(a, "joint_tracking_error", ep_t, arrays["command"] - arrays["q"]))
         model = load_robot(plan.robot)
         episode.add(Stream(a, "tcp_pose", ep_t, _poses(model, arrays["q"])))
+        episode.add(Stream(a, "flange_pose", ep_t, _poses(model, arrays["q"], model.flange_id)))
+        if plan.demo_time is not None:  # on the demo's clock, as a replay: what compare reads
+            episode.add(Stream(a, "demo_time", ep_t, np.interp(ep_t, plan.t, plan.demo_time)))
     return ExecutionResult(episode, record, wall, arrays)
 
 
@@ -523,8 +539,9 @@ def executed_platform(robot_ip: str) -> str:
         return "sim" if robot_ip == "localhost" else "robot"
 
 
-def _poses(model: RobotModel, q: np.ndarray) -> np.ndarray:
-    """``T_base_tcp`` as ``[x y z qx qy qz qw]`` by forward kinematics of the measured joints."""
+def _poses(model: RobotModel, q: np.ndarray, frame: int | None = None) -> np.ndarray:
+    """``T_base_tcp`` (or ``T_base_frame``) as ``[x y z qx qy qz qw]`` by forward kinematics of the measured
+    joints."""
     from ..transforms import xyzquat_from_matrix
 
-    return xyzquat_from_matrix(model.fk_many(q))
+    return xyzquat_from_matrix(model.fk_many(q, frame))

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -43,6 +44,7 @@ from pathlib import Path
 from .._atomic import folder_lock, write_text_atomic
 from ..errors import InputError, describe
 from ..jsonio import dumps
+from .stages import CompareStage, Stage
 
 INPUT_FIELD = {"map": "episode", "retime": "mapped", "replay": "retimed"}
 OUTPUT_RECORD = {"map": "mapped", "retime": "retimed", "replay": "replayed"}
@@ -134,7 +136,7 @@ def _lost(job: tuple, why: str) -> EpisodeOutcome:
     return EpisodeOutcome(name, str(fields.get(INPUT_FIELD.get(stage, "demo"))), str(output), "failed", why)
 
 
-def _pool_results(jobs: list[tuple], workers: int):
+def _pool_results(jobs: list[tuple], workers: int) -> Iterator[EpisodeOutcome]:
     """Each job in a process pool of ``workers``, results as they finish. A worker that dies breaks the whole
     pool (every job still running in it fails with ``BrokenProcessPool``, which job killed it is unknown), so the
     jobs it broke run again in a fresh pool, up to :data:`WORKER_RETRIES` times, the last try one job per
@@ -175,7 +177,7 @@ def _check_ray_address(address: str, timeout_s: float = 5.0) -> None:
                          "(`ray start --head`) or run without --ray") from None
 
 
-def _ray_results(jobs: list[tuple], address: str, workers: int):
+def _ray_results(jobs: list[tuple], address: str, workers: int) -> Iterator[EpisodeOutcome]:
     """Each job as a Ray task, results as they finish; ``address`` ``auto`` starts a local Ray."""
     from .._extras import require
 
@@ -208,7 +210,7 @@ def _ray_results(jobs: list[tuple], address: str, workers: int):
             ray.shutdown()
 
 
-def run_batch(stage: str, template, inputs: list[Path], out_dir: Path, *, workers: int = 1,
+def run_batch(stage: str, template: Stage, inputs: list[Path], out_dir: Path, *, workers: int = 1,
               progress: bool = True, ray: str | None = None) -> BatchReport:
     """Run ``template`` (a ``MapStage``/``RetimeStage``/``ReplayStage``) on every input into ``out_dir``.
 
@@ -230,7 +232,7 @@ def run_batch(stage: str, template, inputs: list[Path], out_dir: Path, *, worker
         return _execute(report, jobs, workers, progress, ray)
 
 
-def run_compare_batch(template, demos: list[Path], replayed_dir: Path, out_dir: Path, *,
+def run_compare_batch(template: CompareStage, demos: list[Path], replayed_dir: Path, out_dir: Path, *,
                       floor_dir: Path | None = None, workers: int = 1, progress: bool = True,
                       ray: str | None = None) -> BatchReport:
     """``compare`` (``template``, a ``CompareStage``) of every demo with the replay of its name in
@@ -241,7 +243,7 @@ def run_compare_batch(template, demos: list[Path], replayed_dir: Path, out_dir: 
         return _compare_batch(template, demos, replayed_dir, out_dir, floor_dir, workers, progress, ray)
 
 
-def _compare_batch(template, demos: list[Path], replayed_dir: Path, out_dir: Path, floor_dir: Path | None,
+def _compare_batch(template: CompareStage, demos: list[Path], replayed_dir: Path, out_dir: Path, floor_dir: Path | None,
                    workers: int, progress: bool, ray: str | None) -> BatchReport:
     from ..compare.dataset import dataset_summary, load_mount_samples
 

@@ -14,7 +14,7 @@ import shlex
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -26,17 +26,39 @@ from ..conventions import (
     DEFAULT_PHYSICS_RATE_HZ,
     DEFAULT_SMOOTH_HZ,
     DEFAULT_SOLVER_ITERATIONS,
+    ENGINES,
+    ENSEMBLE_BASE_SD_M,
+    ENSEMBLE_JITTER_S,
     HANDS,
 )
 from ..episode.checks import DEFAULT_MAX_GAP_FRAMES
 from ..episode.io import EpisodeSource, source_name
 from ..errors import InputError
 from ..jsonio import dumps
+from .options import number, option, option_args
+
+if TYPE_CHECKING:  # the reports' types; their modules load only where a stage runs
+    from ..calibration.files import BoardCalibration, FtCalibration, PivotCalibration, TrackerCalibration
+    from ..compare.api import Ensembles
+    from ..episode.model import Episode
+    from ..mapping.api import MappingResult
+    from ..replay.api import ReplayResult
+    from ..retiming.api import RetimedTrajectory
+    from ..sim.board import BoardLayout
+    from ..sync.episode_sync import SyncReport as SyncStatistics
 
 PROG = "tacumi-transfer"
+MAX_GAP_HELP = "largest allowed gap between samples, in nominal sample periods (inf accepts any gap)"
+"""``--max-gap-frames`` of ``info``, ``validate`` and ``sync``: one rule, :data:`DEFAULT_MAX_GAP_FRAMES`."""
 
 
-def _q(value) -> str:
+def _robot_names() -> list[str]:
+    from ..robots import robot_names
+
+    return robot_names() or ["panda"]
+
+
+def _q(value: object) -> str:
     return shlex.quote(str(value))
 
 
@@ -51,7 +73,7 @@ def parse_latency(text: str | None) -> dict[str, float | str]:
         return {}
     text = str(text).strip()
 
-    def value(v: str, hand: str | None):
+    def value(v: str, hand: str | None) -> float | str:
         v = v.strip().lower()
         if v == "auto":
             return "auto"
@@ -81,7 +103,7 @@ def format_latency(spec: dict[str, float | str]) -> str | None:
     if not spec:
         return None
 
-    def one(v):
+    def one(v: float | str) -> str:
         return "auto" if v == "auto" else f"{float(v) * 1e3:g}"
 
     if set(spec) == set(HANDS) and spec["left"] == spec["right"]:
@@ -98,11 +120,20 @@ def _check_out(path: Path | None, *, what: str = "--out") -> None:
 
 # --- reports ------------------------------------------------------------------------------------
 
+class Stage(Protocol):
+    """What every stage gives besides its ``run()``: the command line that reruns it."""
+
+    def command(self) -> str: ...
+
+
+S = TypeVar("S", bound=Stage)
+
+
 @dataclass
-class StageReport:
+class StageReport(Generic[S]):
     """What a stage produced: ``summary()`` for machines, ``command()`` to rerun it."""
 
-    stage: Any
+    stage: S
 
     def summary(self) -> dict:
         raise NotImplementedError
@@ -118,12 +149,14 @@ class CalibrateStage:
     kind: str
     input: Path
     out: Path | None = None
-    motion: Path | None = None
-    """``tracker`` only: an episode of the robot moving each tracker, for their latencies."""
+    motion: Path | None = option(None, "--motion", "an episode of the robot moving each tracker "
+                                 "(HAND/flange_pose on the robot's clock, HAND/tracker_pose on the tracker's): each "
+                                 "tracker's latency, stored in the file and used by map where no other value is "
+                                 "given", type=Path, metavar="EPISODE")
+    """``tracker`` only."""
 
     def command(self) -> str:
-        cmd = f"{PROG} calibrate {self.kind} {_q(self.input)}"
-        cmd += f" --motion {_q(self.motion)}" if self.motion else ""
+        cmd = f"{PROG} calibrate {self.kind} {_q(self.input)}" + option_args(self)
         return cmd + (f" --out {_q(self.out)}" if self.out else "")
 
     def run(self) -> CalibrateReport:
@@ -141,8 +174,8 @@ class CalibrateStage:
 
 
 @dataclass
-class CalibrateReport(StageReport):
-    calibration: Any
+class CalibrateReport(StageReport[CalibrateStage]):
+    calibration: TrackerCalibration | PivotCalibration | FtCalibration | BoardCalibration
 
     def summary(self) -> dict:
         return self.calibration.model_dump() | ({"out": str(self.stage.out)} if self.stage.out else {})
@@ -152,27 +185,26 @@ class CalibrateReport(StageReport):
 
 @dataclass
 class SynthStage:
-    domain: str
     out: Path
-    episodes: int = 1
-    seed: int = 0
-    camera: bool = True
-    workers: int = 1
-    pairs: int = 30
-    val_episodes: int | None = None
-    test_episodes: int | None = None
-    engine: str = "pybullet"
+    domain: str = option("handheld", "--domain", "handheld demos, teleop robot demos (simulated Franka pair, slower "
+                         "operator), or calibration sessions", choices=("handheld", "teleop", "calibration"))
+    episodes: int = option(1, "--episodes", "demonstrations to generate", type=number(1, 10000, integer=True))
+    seed: int = option(0, "--seed", "dataset seed; identical seeds give identical files",
+                       type=number(0, 2**32 - 1, integer=True))
+    camera: bool = option(True, "--no-camera", "skip the third-person camera stream (faster)")
+    workers: int = option(1, "--workers", "processes generating episodes; files are the same for any number",
+                          type=number(1, 256, integer=True))
+    pairs: int = option(30, "--pairs", "calibration: hand-eye pose pairs", type=number(3, 10000, integer=True))
+    val_episodes: int | None = option(None, "--val-episodes", "handheld: validation episodes (default ~10 %), "
+                                      "taken before the test episodes", type=number(0, 10000, integer=True))
+    test_episodes: int | None = option(None, "--test-episodes", "handheld: test episodes, the last ones (default "
+                                       "~10 %; the paper-scale evaluation uses 6)",
+                                       type=number(0, 10000, integer=True))
+    engine: str = option(ENGINES[0], "--engine", "physics engine of the simulated world (mujoco needs the extra "
+                         "[mujoco])", choices=ENGINES)
 
     def command(self) -> str:
-        cmd = f"{PROG} synth --domain {self.domain} --out {_q(self.out)} --seed {self.seed}"
-        cmd += f" --engine {self.engine}" if self.engine != "pybullet" and self.domain != "calibration" else ""
-        if self.domain == "calibration":
-            return cmd + (f" --pairs {self.pairs}" if self.pairs != 30 else "")
-        cmd += f" --episodes {self.episodes}"
-        cmd += "" if self.camera else " --no-camera"
-        cmd += f" --val-episodes {self.val_episodes}" if self.val_episodes is not None else ""
-        cmd += f" --test-episodes {self.test_episodes}" if self.test_episodes is not None else ""
-        return cmd + (f" --workers {self.workers}" if self.workers > 1 else "")
+        return f"{PROG} synth --out {_q(self.out)}" + option_args(self)
 
     def run(self, progress: bool = True) -> SynthReport:
         import time
@@ -206,7 +238,7 @@ class SynthStage:
 
 
 @dataclass
-class SynthReport(StageReport):
+class SynthReport(StageReport[SynthStage]):
     files: dict
     wall_s: float
 
@@ -220,20 +252,16 @@ class SynthReport(StageReport):
 class SyncStage:
     episode: EpisodeSource
     out: Path | None = None
-    rate_hz: float = DEFAULT_COMMON_RATE_HZ
-    method: str = "bin_mean"
+    rate_hz: float = option(DEFAULT_COMMON_RATE_HZ, "--rate", "common clock rate in Hz", type=number(0.1, 10000.0))
+    method: str = option("bin_mean", "--method", "anti-alias rule for fast streams",
+                         choices=("bin_mean", "lowpass"))
     offsets_s: dict[str, float] = field(default_factory=dict)
-    max_gap_frames: float = DEFAULT_MAX_GAP_FRAMES
+    max_gap_frames: float = option(DEFAULT_MAX_GAP_FRAMES, "--max-gap-frames", MAX_GAP_HELP,
+                                   type=number(0, lo_open=True, allow_inf=True))
     """A gap longer than this many native periods is refused, as ``validate`` refuses it (``inf``: none)."""
 
     def command(self) -> str:
-        cmd = f"{PROG} sync {_q(source_name(self.episode))} --out {_q(self.out)}"
-        if abs(self.rate_hz - DEFAULT_COMMON_RATE_HZ) > 1e-9:
-            cmd += f" --rate {self.rate_hz:g}"
-        if self.method != "bin_mean":
-            cmd += f" --method {self.method}"
-        if self.max_gap_frames != DEFAULT_MAX_GAP_FRAMES:
-            cmd += f" --max-gap-frames {self.max_gap_frames:g}"
+        cmd = f"{PROG} sync {_q(source_name(self.episode))} --out {_q(self.out)}" + option_args(self)
         return cmd + "".join(f" --offset {_q(f'{k}={v:g}')}" for k, v in self.offsets_s.items())
 
     def run(self) -> SyncReport:
@@ -250,9 +278,9 @@ class SyncStage:
 
 
 @dataclass
-class SyncReport(StageReport):
-    episode: Any
-    report: Any
+class SyncReport(StageReport[SyncStage]):
+    episode: Episode
+    report: SyncStatistics
 
     def summary(self) -> dict:
         from dataclasses import asdict
@@ -271,22 +299,20 @@ class MapStage:
     calibrations: list[Path]
     out: Path | None = None
     latency: dict[str, float | str] = field(default_factory=dict)
-    placement: Path | None = None
-    search_base: bool = False
-    rate_hz: float = 60.0
-    robot: str = "panda"
-    smooth_hz: float = DEFAULT_SMOOTH_HZ
+    placement: Path | None = option(None, "--placement", "robot base placement YAML (default "
+                                    "robots/placement.yaml)", type=Path, show_default=False)
+    search_base: bool = option(False, "--search-base", "search each base pose for reachability")
+    rate_hz: float = option(60.0, "--rate", "mapping clock in Hz", type=number(1.0, 1000.0))
+    robot: str = option("panda", "--robot", "robot model", choices=lambda: _robot_names())
+    smooth_hz: float = option(DEFAULT_SMOOTH_HZ, "--smooth-hz", "zero-phase low-pass of the TCP paths before IK, "
+                              "removing the tracker's jitter, in Hz (0: raw)", type=number(0.0, 500.0))
 
     def command(self) -> str:
         cmd = f"{PROG} map {_q(source_name(self.episode))}"
         cmd += "".join(f" --calibration {_q(c)}" for c in self.calibrations)
         lat = format_latency(self.latency)
         cmd += f" --tracker-latency-ms {lat}" if lat else ""
-        cmd += f" --placement {_q(self.placement)}" if self.placement else ""
-        cmd += " --search-base" if self.search_base else ""
-        cmd += f" --rate {self.rate_hz:g}" if self.rate_hz != 60.0 else ""
-        cmd += f" --robot {self.robot}" if self.robot != "panda" else ""
-        cmd += f" --smooth-hz {self.smooth_hz:g}" if self.smooth_hz != DEFAULT_SMOOTH_HZ else ""
+        cmd += option_args(self)
         return cmd + (f" --out {_q(self.out)}" if self.out else "")
 
     def run(self) -> MapReport:
@@ -307,8 +333,8 @@ class MapStage:
 
 
 @dataclass
-class MapReport(StageReport):
-    result: Any
+class MapReport(StageReport[MapStage]):
+    result: MappingResult
     latencies: dict
 
     def summary(self) -> dict:
@@ -322,15 +348,15 @@ class MapReport(StageReport):
 class RetimeStage:
     mapped: EpisodeSource
     out: Path | None = None
-    tolerance_mm: float = 1.0
-    speed: str = "demo"
-    stop_at_skills: bool = False
+    tolerance_mm: float = option(1.0, "--tolerance-mm", "TCP tracking tolerance in mm",
+                                 type=number(0.0, 100.0, lo_open=True))
+    speed: str = option("demo", "--speed", "demo: the demonstration's pace where the limits allow, never faster; "
+                        "max: as fast as the limits allow", choices=("demo", "max"))
+    stop_at_skills: bool = option(False, "--stop-at-skills", "come to rest at every skill boundary (default: only "
+                                  "where the joint path breaks)")
 
     def command(self) -> str:
-        cmd = f"{PROG} retime {_q(source_name(self.mapped))} --out {_q(self.out)}"
-        cmd += f" --speed {self.speed}" if self.speed != "demo" else ""
-        cmd += " --stop-at-skills" if self.stop_at_skills else ""
-        return cmd + (f" --tolerance-mm {self.tolerance_mm:g}" if self.tolerance_mm != 1.0 else "")
+        return f"{PROG} retime {_q(source_name(self.mapped))} --out {_q(self.out)}" + option_args(self)
 
     def run(self) -> RetimeReport:
         import time
@@ -351,9 +377,9 @@ class RetimeStage:
 
 
 @dataclass
-class RetimeReport(StageReport):
-    trajectory: Any
-    episode: Any
+class RetimeReport(StageReport[RetimeStage]):
+    trajectory: RetimedTrajectory
+    episode: Episode
     wall_s: float
 
     def summary(self) -> dict:
@@ -405,7 +431,10 @@ class ReplayStage:
         cmd += f" --nudge-um {c.nudge_m * 1e6:g}" if c.nudge_m else ""
         cmd += "".join(f" --drop-grasp {a}:{k}" for a, k in c.drop_grasps)
         if self.ensemble is not None:
-            cmd += f" --ensemble {self.ensemble.members}" + (f" --workers {self.workers}" if self.workers > 1 else "")
+            e = self.ensemble
+            cmd += f" --ensemble {e.members}" + (f" --workers {self.workers}" if self.workers > 1 else "")
+            cmd += f" --ensemble-base-um {e.base_sd_m * 1e6:g}" if e.base_sd_m != ENSEMBLE_BASE_SD_M else ""
+            cmd += f" --ensemble-jitter-ms {e.jitter_s * 1e3:g}" if e.jitter_s != ENSEMBLE_JITTER_S else ""
         return cmd + (f" --scene {_q(self.scene)}" if self.scene else "")
 
     def run(self, progress: bool = False) -> ReplayReport:
@@ -432,7 +461,7 @@ class ReplayStage:
         return ReplayReport(self, result, episode, [str(m) for m in members])
 
 
-def load_scene_file(path: Path):
+def load_scene_file(path: Path) -> BoardLayout:
     """A board layout YAML (``--scene``), validated like an episode's scene record."""
     from ..episode.stages import read_scene_file
     from ..sim.board import layout_from_dict
@@ -441,9 +470,9 @@ def load_scene_file(path: Path):
 
 
 @dataclass
-class ReplayReport(StageReport):
-    result: Any
-    episode: Any
+class ReplayReport(StageReport[ReplayStage]):
+    result: ReplayResult
+    episode: Episode
     members: list = field(default_factory=list)
 
     def summary(self) -> dict:
@@ -462,19 +491,24 @@ class CompareStage:
     inject_error: tuple[float, float, str] | None = None
     floor: EpisodeSource | None = None
     plots: Path | None = None
-    bandwidth_hz: float = COMPARE_BANDWIDTH_HZ
+    bandwidth_hz: float = option(COMPARE_BANDWIDTH_HZ, "--bandwidth", "common low-pass in Hz (below the hand "
+                                 "tremor band, 8-12 Hz)", type=number(0.1, 100.0))
     out: Path | None = None
     """Where the report (strict JSON, what ``--json`` prints) is written; None: nowhere."""
     samples_out: Path | None = None
     """Where the mount estimate's paired samples are written (``.npz``; a dataset pools them)."""
     faults: Any = None
     """:class:`~tacumi_transfer.compare.api.Faults` beside ``inject_error`` (F/T gain, payload-mass scale)."""
-    ensemble: int | None = None
-    """Re-enact a simulated demo this many times by its hands as the reference (stored and reused beside the
-    replay); None: use the members already stored there."""
-    reference: str = "auto"
-    """``auto`` (the hands' re-enactments where stored or asked for, else the demo itself), ``hands`` or ``demo``."""
-    alpha: float = DEFAULT_ALPHA
+    ensemble: int | None = option(None, "--ensemble", "re-enact a simulated demo K times by its own hands as the "
+                                  "force test's reference (stored beside REPLAYED in REPLAYED.ensemble/ and "
+                                  "reused); robot runs: `replay --ensemble`", type=number(1, 64, integer=True),
+                                  metavar="K")
+    """None: use the members already stored beside the replay."""
+    reference: str = option("auto", "--reference", "the force test's reference: the hands' re-enactments (stored "
+                            "or --ensemble), or the demo itself against the robot's runs (auto: hands where there "
+                            "are any)", choices=("auto", "hands", "demo"))
+    alpha: float = option(DEFAULT_ALPHA, "--alpha", "family-wise error rate of the force test over a demo's skills",
+                          type=number(0.001, 0.49))
     workers: int = 1
 
     def command(self) -> str:
@@ -488,16 +522,13 @@ class CompareStage:
         f = self.faults
         cmd += f" --inject-ft-gain {f.ft_gain:g}" if f is not None and f.ft_gain is not None else ""
         cmd += f" --inject-mass-scale {f.mass_scale:g}" if f is not None and f.mass_scale is not None else ""
-        cmd += f" --ensemble {self.ensemble}" if self.ensemble else ""
-        cmd += f" --reference {self.reference}" if self.reference != "auto" else ""
-        cmd += f" --alpha {self.alpha:g}" if self.alpha != DEFAULT_ALPHA else ""
+        cmd += option_args(self)
         cmd += f" --workers {self.workers}" if self.workers > 1 and self.ensemble else ""
         cmd += f" --floor {_q(source_name(self.floor))}" if self.floor is not None else ""
-        cmd += f" --bandwidth {self.bandwidth_hz:g}" if self.bandwidth_hz != COMPARE_BANDWIDTH_HZ else ""
         cmd += f" --out {_q(self.out)}" if self.out is not None else ""
         return cmd + (f" --plots {_q(self.plots)}" if self.plots else "")
 
-    def ensembles(self):
+    def ensembles(self) -> Ensembles:
         return _compare_ensembles(self)
 
     def run(self) -> CompareReport:
@@ -524,7 +555,7 @@ class CompareStage:
         return report
 
 
-def _compare_ensembles(stage: CompareStage):
+def _compare_ensembles(stage: CompareStage) -> Ensembles:
     """The runs a comparison tests (:class:`~tacumi_transfer.compare.api.Ensembles`): the robot members stored
     beside the replay; the hands' re-enactments stored there (made first when ``ensemble`` asks for them)."""
     from ..compare.api import Ensembles
@@ -563,7 +594,7 @@ def _compare_ensembles(stage: CompareStage):
 
 
 @dataclass
-class CompareReport(StageReport):
+class CompareReport(StageReport[CompareStage]):
     results: dict
     latencies: dict
     plots: list
@@ -579,11 +610,11 @@ class CompareReport(StageReport):
 class ExportViewStage:
     episode: EpisodeSource
     out: Path
-    fps: float = 10.0
-    frames: int = 150
+    fps: float = option(10.0, "--fps", "animation frames per second", type=number(0.1, 120.0))
+    frames: int = option(150, "--frames", "at most this many frames", type=number(2, 100000, integer=True))
 
     def command(self) -> str:
-        return f"{PROG} view {_q(source_name(self.episode))} --export {_q(self.out)}"
+        return f"{PROG} view {_q(source_name(self.episode))} --export {_q(self.out)}" + option_args(self)
 
     def run(self) -> ExportViewReport:
         from ..viewer import export_html, load_viewer_data
@@ -595,7 +626,7 @@ class ExportViewStage:
 
 
 @dataclass
-class ExportViewReport(StageReport):
+class ExportViewReport(StageReport[ExportViewStage]):
     path: Path
     frames: int
 

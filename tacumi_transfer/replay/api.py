@@ -46,12 +46,12 @@ from ..episode.stages import (
     require_stage,
 )
 from ..errors import InputError
-from ..robots import load_robot
+from ..robots import JointLimits, load_robot
 from ..sim.board import BoardLayout, layout_from_dict
 from ..sim.engines import check_engine, franka_pair
 from ..sim.recorder import RecorderConfig, SensorRecorder
 from ..sim.sensors import CameraModel, TactileModel
-from ..sim.world import TaskRules, TaskWorld
+from ..sim.world import TaskEvent, TaskRules, TaskWorld
 from .reflex import ReflexMonitor, ReflexThresholds
 
 GRASPING = frozenset(EVENT_CLASSES.index(n) for n in ("grasped", "under_linear_force", "under_torque"))
@@ -171,7 +171,7 @@ class ContactLog:
             self.intervals.append(ContactRecord(start=t, end=t, max_force_n=force_n, links=links))
 
 
-def scene_layout(record, path: str, scene: BoardLayout | None) -> BoardLayout:
+def scene_layout(record: Retimed, path: str, scene: BoardLayout | None) -> BoardLayout:
     if scene is not None:
         return scene
     if record.scene is None:
@@ -201,7 +201,8 @@ def retimed_digest(source: EpisodeSource) -> str:
     return trajectory_digest(record.robot, traj)
 
 
-def _load_retimed(source: EpisodeSource):
+def _load_retimed(source: EpisodeSource) -> tuple[EpisodeMetadata, Retimed, dict[str, tuple[np.ndarray, np.ndarray]],
+                                                  np.ndarray, Labels | None]:
     path = source_name(source)
     with open_source(source) as ep:
         meta = ep.metadata
@@ -231,7 +232,7 @@ def _load_retimed(source: EpisodeSource):
     return meta, record, traj, demo_time, labels
 
 
-def _check_retimed_path(q: np.ndarray, t: np.ndarray, limits, path: str, key: str) -> None:
+def _check_retimed_path(q: np.ndarray, t: np.ndarray, limits: JointLimits, path: str, key: str) -> None:
     """A retimed trajectory the robot may follow: 1 kHz, inside the joint limits."""
     if len(t) < 2:
         raise InputError("a retimed trajectory needs at least 2 samples", file=path, stream=key)
@@ -348,7 +349,7 @@ CELL_SETTINGS = ("engine", "physics_rate_hz", "solver_iterations")
 not the simulator's."""
 
 
-def cell_mismatch(one, other) -> tuple[str, object, object] | None:
+def cell_mismatch(one: object, other: object) -> tuple[str, object, object] | None:
     """The first of :data:`CELL_SETTINGS` on which ``one`` and ``other`` (replay configs or stage records)
     differ, as ``(setting, one's, other's)``; settings either lacks are skipped. None where they agree."""
     for key in CELL_SETTINGS:
@@ -365,7 +366,7 @@ def perturbation_record(config: ReplayConfig) -> dict:
     return {"base_offsets_m": offsets, "command_jitter_s": float(config.command_jitter_s), "seed": float(config.seed)}
 
 
-def physics_truth(recorder: SensorRecorder, events) -> dict:
+def physics_truth(recorder: SensorRecorder, events: list[TaskEvent]) -> dict:
     """The simulator's own state (for tests and diagnosis; no stage reads it): per physics step each
     hand's TCP pose, grasp wrench on the cable (world axes, about the TCP) and grasp state."""
     from ..sim.handheld import events_truth

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..conventions import ENSEMBLE_BASE_SD_M, ENSEMBLE_JITTER_S
 from ..episode.io import open_episode, write_episode
 from ..errors import InputError
 from ..sim.reenact import run_jobs
@@ -36,8 +37,8 @@ MAX_MEMBERS = 64
 class EnsembleSpec:
     members: int = 4
     """K perturbed members beside the plain replay."""
-    base_sd_m: float = 5e-6
-    jitter_s: float = 1e-3
+    base_sd_m: float = ENSEMBLE_BASE_SD_M
+    jitter_s: float = ENSEMBLE_JITTER_S
     seed: int = 0
 
     def __post_init__(self) -> None:

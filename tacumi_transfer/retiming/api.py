@@ -42,7 +42,7 @@ from ..episode.io import EpisodeSource, open_source, source_name, write_episode
 from ..episode.model import Episode, EpisodeMetadata, Labels, Stream, TriggerInterval
 from ..episode.stages import Mapped, Retimed, SkillRecord, require_stage
 from ..errors import InputError
-from ..robots import DEFAULT_ROBOT, JointLimits, load_robot
+from ..robots import DEFAULT_ROBOT, JointLimits, RobotModel, load_robot
 from .guard import state_to_state
 from .profile import path_spline, reference, sample_profile, smooth_time_law, topp_ra
 
@@ -149,12 +149,12 @@ def _pieces(n: int, breaks: np.ndarray, stops: list[int]) -> list[tuple[int, int
     return [(a, b - 1) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b - 1 >= a]
 
 
-def _tcp_positions(arm, Q: np.ndarray, dof: int) -> np.ndarray:
+def _tcp_positions(arm: RobotModel, Q: np.ndarray, dof: int) -> np.ndarray:
     """(M, arms, 3) TCP positions of stacked arm joints."""
     return np.stack([arm.fk_many(Q[:, k * dof:(k + 1) * dof])[:, :3, 3] for k in range(Q.shape[1] // dof)], axis=1)
 
 
-def _tcp_error(arm, q: np.ndarray, demo_t: np.ndarray, t: np.ndarray, Q: np.ndarray, dof: int,
+def _tcp_error(arm: RobotModel, q: np.ndarray, demo_t: np.ndarray, t: np.ndarray, Q: np.ndarray, dof: int,
                stride: int = 5) -> np.ndarray:
     """(M,) TCP distance (worst arm) between the robot and the mapped path at the same demo time; the
     path between two mapped samples is their linear interpolation in joint space."""
@@ -177,7 +177,8 @@ def _limit_ratio(q: np.ndarray, limits: JointLimits, arms: int, dt: float = DT) 
     return out
 
 
-def _plan_piece(s: np.ndarray, Q: np.ndarray, limits: JointLimits, options: RetimeOptions):
+def _plan_piece(s: np.ndarray, Q: np.ndarray, limits: JointLimits, options: RetimeOptions
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """The piece's 1 kHz trajectory on the path and its demo times; the number of local slow-downs it took."""
     arms = Q.shape[1] // limits.dof
     v = np.tile(limits.dq_max_planning, arms) * options.velocity_margin
@@ -270,7 +271,8 @@ def retime(t: np.ndarray, q_paths: dict[str, np.ndarray], labels: Labels | None,
     return traj
 
 
-def _skill_records(t, spans, traj: RetimedTrajectory, stops: set, arms, arm) -> list[SkillRecord]:
+def _skill_records(t: np.ndarray, spans: list[tuple[int, int, int]], traj: RetimedTrajectory, stops: set[int],
+                   arms: list[str], arm: RobotModel) -> list[SkillRecord]:
     """Each skill's demo span and robot span (contiguous on the robot clock) and its tracking error."""
     demo_time = traj.demo_time
     n = len(demo_time)
@@ -316,13 +318,14 @@ def check_limits(q: np.ndarray, dt: float = DT, limits: JointLimits | None = Non
     above = np.max((q - lim.q_max) / (lim.q_max - lim.q_min))
     pos = 1.0 + max(below, above, -1.0)  # <= 1 inside the range
 
-    def worst(x, bound):
+    def worst(x: np.ndarray, bound: np.ndarray) -> float:
         return float(np.max(np.abs(x) / bound)) if len(x) else 0.0
 
     return LimitCheck(float(pos), worst(v, lim.dq_max), worst(a, lim.ddq_max), worst(j, lim.dddq_max))
 
 
-def _read_mapped(source: EpisodeSource):
+def _read_mapped(source: EpisodeSource
+                 ) -> tuple[EpisodeMetadata, Mapped, np.ndarray, dict[str, np.ndarray], Labels | None]:
     path = source_name(source)
     with open_source(source) as ep:
         meta = ep.metadata
@@ -342,6 +345,7 @@ def _read_mapped(source: EpisodeSource):
             _check_path(q, t, arm.limits, path, key)
             q_paths[a] = q
         labels = ep.labels
+    assert t is not None  # every arm has a path (checked above)
     return meta, record, t, q_paths, labels
 
 
@@ -392,7 +396,7 @@ def retime_mapped(source: EpisodeSource, *, options: RetimeOptions = RetimeOptio
     return traj, episode
 
 
-def robot_time_at(demo_time: np.ndarray, t_demo, dt: float = DT) -> np.ndarray:
+def robot_time_at(demo_time: np.ndarray, t_demo: float | np.ndarray, dt: float = DT) -> np.ndarray:
     """Robot time (s) of the first 1 kHz sample whose demo time reaches ``t_demo`` (the time map's inverse)."""
     idx = np.searchsorted(np.asarray(demo_time), np.asarray(t_demo, dtype=float), side="left")
     return np.clip(idx, 0, len(demo_time) - 1) * dt
