@@ -143,12 +143,17 @@ def main(argv: list[str] | None = None) -> dict:
                     help="the physics engine of the demos, replays and both ensembles")
     ap.add_argument("--sizes", choices=("all", "one"), default="all",
                     help="every fault size (default) or one per fault (the smoke test)")
+    ap.add_argument("--keep", type=Path, metavar="DIR",
+                    help="keep each demo's files (demo, replays, both ensembles) in DIR/<seed>_<episode>/ "
+                         "for diagnosis")
     args = ap.parse_args(argv)
     sizes: dict[str, tuple[float, ...]] = SIZES if args.sizes == "all" else {k: v[-1:] for k, v in SIZES.items()}
     rows = []
     for index in range(args.first, args.first + args.episodes):
-        with tempfile.TemporaryDirectory() as folder:
-            row = one_demo(Path(folder), args.seed, index, args.members, args.clips, args.workers, sizes, args.engine)
+        with tempfile.TemporaryDirectory() as scratch:
+            folder = Path(scratch) if args.keep is None else args.keep / f"{args.seed}_{index}"
+            folder.mkdir(parents=True, exist_ok=True)
+            row = one_demo(folder, args.seed, index, args.members, args.clips, args.workers, sizes, args.engine)
         print(json.dumps(row), flush=True)
         rows.append(row)
     result = {"benchmark": "verdict", "seed": args.seed, "first": args.first, "episodes": args.episodes,

@@ -204,3 +204,17 @@ def test_synth_calibration_cli_writes_sessions(tmp_path, capsys):
 def test_synth_unknown_domain_is_a_user_error(tmp_path, capsys):
     assert main(["synth", "--domain", "robotx", "--out", str(tmp_path)]) == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_calibrate_ft_suggest_lists_reachable_next_poses_with_shrinking_predicted_intervals(sessions, capsys):
+    files, _ = sessions
+    out = _run_json(capsys, "calibrate", "ft", str(files["ft_json"]), "--suggest", "2", "--json")
+    plain = _run_json(capsys, "calibrate", "ft", str(files["ft_json"]), "--json")
+    assert {k: v for k, v in out.items() if k not in ("suggestions", "date")} == {
+        k: v for k, v in plain.items() if k != "date"}  # the calibration itself is unchanged
+    first, second = out["suggestions"]
+    assert len(first["q"]) == 7 and np.array(first["T_base_tcp"]).shape == (4, 4)
+    assert second["worst_ratio"] <= first["worst_ratio"]
+    lo, hi = plain["uncertainty"]["mass"]
+    assert second["predicted"]["mass"][1] - second["predicted"]["mass"][0] <= hi - lo  # never wider than now
+    assert main(["calibrate", "pivot", str(files["pivot_json"]), "--suggest", "2"]) == 2  # F/T only

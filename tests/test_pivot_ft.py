@@ -193,3 +193,74 @@ def test_a_mount_as_the_urdf_states_it_is_estimated_at_zero():
     s = synthetic_ft_session(24, 3)
     fit = identify_mount_rotation(s.T_base_sensor, s.wrench, s.gravity_base)
     assert np.all((fit.ci_deg[:, 0] <= 0) & (0 <= fit.ci_deg[:, 1])) and np.abs(fit.rotvec_deg).max() < 0.05
+
+
+# --- the next poses to record (calibrate ft --suggest) --------------------------------------------------------
+
+def _ft_readings(T_base_sensor, rng, force_noise=0.3, torque_noise=0.02):
+    from tacumi_transfer.robots import default_gripper
+    from tacumi_transfer.sim.calibration_sessions import payload_gravity_wrench
+
+    payload = default_gripper().payload("ft_sensor")
+    g = np.array([0.0, 0.0, -9.81])
+    bias = np.array([1.0, -2.0, 0.5, 0.05, -0.02, 0.01])
+    W = np.stack([payload_gravity_wrench(payload, T[:3, :3], g) for T in T_base_sensor]) + bias
+    W[:, :3] += rng.normal(0, force_noise, (len(W), 3))
+    W[:, 3:] += rng.normal(0, torque_noise, (len(W), 3))
+    return W, g
+
+
+def _worst_ratio(T, W, g):
+    from tacumi_transfer.calibration.suggest import RESOLUTION
+
+    result = identify_payload(T, W, g)
+    iv = result.intervals()
+    ratios = [(iv["mass"][1] - iv["mass"][0]) / 2 / RESOLUTION["mass"]]
+    for key in ("com", "force_bias", "torque_bias"):
+        ratios += [(hi - lo) / 2 / RESOLUTION[key] for lo, hi in iv[key]]
+    return max(ratios)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_suggested_ft_poses_are_reachable_and_beat_random_ones_as_predicted(seed):
+    """Six orientations clustered around one gravity direction leave the centre of mass poorly determined; four
+    suggested poses, then recorded (new noise), shrink the widest interval to about what was predicted and beyond
+    what four random reachable poses do (median of 20 draws)."""
+    from tacumi_transfer.calibration.suggest import (
+        JOINT_MARGIN_RAD,
+        MIN_TCP_HEIGHT_M,
+        candidate_poses,
+        suggest_ft_poses,
+    )
+    from tacumi_transfer.robots import default_gripper, load_robot
+
+    rng = np.random.default_rng(seed)
+    q, tcp, sensor = candidate_poses("panda", 2000, seed=100 + seed)
+    g_dir = -sensor[:, 2, :3]  # gravity's direction in the sensor frame: minus the base z axis there
+    near = np.flatnonzero(g_dir @ g_dir[0] > np.cos(np.radians(40)))[:6]
+    T0 = sensor[near]
+    W0, g = _ft_readings(T0, rng)
+    before = _worst_ratio(T0, W0, g)
+    poses = suggest_ft_poses(identify_payload(T0, W0, g), T0, g, 4, seed=seed)
+    assert len(poses) == 4
+    ratios = [p.worst_ratio for p in poses]
+    assert all(a >= b - 1e-12 for a, b in zip(ratios, ratios[1:], strict=False))  # each pose helps
+    arm = load_robot("panda")
+    T_flange_sensor = default_gripper().T("handle", "ft_sensor")
+    for p in poses:  # reachable: inside the limits, above the table, and the sensor pose is the flange's by FK
+        qp = np.array(p.q)
+        assert np.all(qp >= arm.q_min + JOINT_MARGIN_RAD - 1e-12) and np.all(qp <= arm.q_max - JOINT_MARGIN_RAD)
+        assert p.T_base_tcp[2][3] >= MIN_TCP_HEIGHT_M
+        np.testing.assert_allclose(arm.fk(qp, arm.flange_id) @ T_flange_sensor, np.array(p.T_base_sensor),
+                                   atol=1e-12)
+    T_new = np.array([p.T_base_sensor for p in poses])
+    W_new, _ = _ft_readings(T_new, rng)
+    achieved = _worst_ratio(np.concatenate([T0, T_new]), np.concatenate([W0, W_new]), g)
+    assert achieved < 0.6 * before
+    assert 0.5 < achieved / ratios[-1] < 2.0, (achieved, ratios[-1])  # the prediction holds to the noise's scatter
+    random_ratios = []
+    for _ in range(20):
+        pick = rng.choice(len(q), 4, replace=False)
+        W_r, _ = _ft_readings(sensor[pick], rng)
+        random_ratios.append(_worst_ratio(np.concatenate([T0, sensor[pick]]), np.concatenate([W0, W_r]), g))
+    assert achieved < np.median(random_ratios), (achieved, np.median(random_ratios))

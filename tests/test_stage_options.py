@@ -56,6 +56,7 @@ def _stages():
         "compare": (CompareStage(Path("d.h5"), Path("r.h5"), []), ["compare", "d.h5", "r.h5"]),
         "view": (ExportViewStage(Path("r.h5"), Path("v.html")), ["view", "r.h5", "--export", "v.html"]),
         "calibrate": (CalibrateStage("tracker", Path("s.h5")), ["calibrate", "tracker", "s.h5"]),
+        "calibrate_ft": (CalibrateStage("ft", Path("s.h5")), ["calibrate", "ft", "s.h5"]),
         "train": (TrainStage(Path("ds"), Path("m.safetensors")), ["train", "ds", "--out", "m.safetensors"]),
         "evaluate": (EvaluateStage(Path("m.safetensors"), Path("ds")), ["evaluate", "m.safetensors", "ds"]),
         "ablate": (AblateStage(Path("ds")), ["ablate", "ds"]),
@@ -65,9 +66,12 @@ def _stages():
 
 
 def _options(stage):
+    """The option fields the stage's command takes (a calibration kind takes only its own)."""
+    from tacumi_transfer.cli.calibrate import _not_for
     from tacumi_transfer.pipeline.options import option_fields
 
-    return option_fields(type(stage))
+    skip = _not_for(stage.kind) if hasattr(stage, "kind") else ()
+    return [o for o in option_fields(type(stage)) if o[0] not in skip]
 
 
 def _changed(default, spec):
@@ -103,7 +107,7 @@ def test_every_option_help_states_the_stage_default(name, capsys):
     from tacumi_transfer.cli.main import main
 
     stage, argv = _stages()[name]
-    assert main([*argv[:2 if name == "calibrate" else 1], "--help"]) == 0
+    assert main([*argv[:2 if name.startswith("calibrate") else 1], "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     for _, default, spec in _options(stage):
         assert spec.flag in text, (name, spec.flag)

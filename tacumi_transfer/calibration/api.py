@@ -28,6 +28,7 @@ from .ft_payload import identify_mount_rotation, identify_payload
 from .hand_eye import HandEyeOptions, solve_hand_eye
 from .inputs import load_board_points, load_ft_samples, load_hand_eye_pairs, load_pivot_poses
 from .pivot import solve_pivot
+from .suggest import SuggestedPose, suggest_ft_poses
 
 T = TypeVar("T")
 
@@ -104,6 +105,14 @@ def calibrate_ft(path: str | os.PathLike) -> FtCalibration:
                          condition_number=result.condition_number, n_samples=len(W), n_inliers=len(W),
                          source_files=[str(path)], mount_rotation_deg=mount.rotvec_deg.tolist(),
                          uncertainty=FtUncertainty(level=0.95, **intervals) if intervals else None)
+
+
+def suggest_ft(path: str | os.PathLike, n: int, *, robot: str = "panda", seed: int = 0) -> list[SuggestedPose]:
+    """The ``n`` static poses of ``robot`` that most lower the largest payload uncertainty of the F/T calibration
+    from ``path`` when recorded next (:mod:`.suggest`)."""
+    T, W, gravity = load_ft_samples(path)
+    result = _attributed(lambda: identify_payload(T, W, gravity), path)
+    return suggest_ft_poses(result, T, gravity, n, robot=robot, seed=seed)
 
 
 def calibrate_board(path: str | os.PathLike) -> BoardCalibration:

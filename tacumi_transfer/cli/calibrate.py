@@ -14,7 +14,8 @@ def cmd_calibrate(args) -> int:
                             **options_from_args(CalibrateStage, args, exclude=_not_for(args.which))).run()
     cal = report.calibration
     if args.json:
-        print_json(cal.model_dump())
+        extra = {} if report.suggestions is None else {"suggestions": report.summary()["suggestions"]}
+        print_json(cal.model_dump() | extra)
         return EXIT_OK
     if cal.kind == "tracker":
         print(f"tracker-to-TCP from {cal.n_samples} pairs ({cal.n_inliers} inliers): "
@@ -38,14 +39,19 @@ def cmd_calibrate(args) -> int:
             f"force bias {np.round(cal.force_bias, 4).tolist()} N, "
             f"torque bias {np.round(cal.torque_bias, 5).tolist()} Nm"
         )
+    for k, s in enumerate(report.suggestions or [], 1):
+        p = np.array(s.T_base_tcp)[:3, 3]
+        print(f"next pose {k}: q {np.round(s.q, 3).tolist()} rad (TCP at {np.round(p, 3).tolist()} m); then the "
+              f"widest interval is {s.worst} at {s.worst_ratio:.2f}x its resolution")
     if args.out:
         print(f"wrote {args.out}")
     return EXIT_OK
 
 
 def _not_for(kind: str) -> tuple[str, ...]:
-    """The options a calibration kind does not take (``--motion`` measures the trackers' latencies)."""
-    return () if kind == "tracker" else ("motion",)
+    """The options a calibration kind does not take (``--motion`` measures the trackers' latencies; ``--suggest``
+    designs F/T poses)."""
+    return {"tracker": ("suggest", "robot"), "ft": ("motion",)}.get(kind, ("motion", "suggest", "robot"))
 
 
 def register(sub) -> None:

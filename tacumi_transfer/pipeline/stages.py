@@ -39,6 +39,7 @@ from .options import number, option, option_args
 
 if TYPE_CHECKING:  # the reports' types; their modules load only where a stage runs
     from ..calibration.files import BoardCalibration, FtCalibration, PivotCalibration, TrackerCalibration
+    from ..calibration.suggest import SuggestedPose
     from ..compare.api import Ensembles
     from ..episode.model import Episode
     from ..mapping.api import MappingResult
@@ -154,6 +155,12 @@ class CalibrateStage:
                                  "tracker's latency, stored in the file and used by map where no other value is "
                                  "given", type=Path, metavar="EPISODE")
     """``tracker`` only."""
+    suggest: int | None = option(None, "--suggest", "also propose N static poses to record next: those that most "
+                                 "lower the largest payload uncertainty, with the intervals predicted after each",
+                                 type=number(1, 100, integer=True), metavar="N")
+    """``ft`` only (:mod:`tacumi_transfer.calibration.suggest`)."""
+    robot: str = option("panda", "--robot", "the robot the suggested poses are for", choices=lambda: _robot_names())
+    """``ft`` with ``suggest`` only."""
 
     def command(self) -> str:
         cmd = f"{PROG} calibrate {self.kind} {_q(self.input)}" + option_args(self)
@@ -168,17 +175,29 @@ class CalibrateStage:
         if self.motion is not None and self.kind != "tracker":
             raise InputError(f"--motion measures tracker latencies: it is for calibrate tracker, not {self.kind}")
         cal = runs[self.kind](self.input, **({"motion": self.motion} if self.motion is not None else {}))
+        suggestions = None
+        if self.suggest is not None:
+            from ..calibration.api import suggest_ft
+
+            if self.kind != "ft":
+                raise InputError(f"--suggest proposes F/T calibration poses: it is for calibrate ft, not {self.kind}")
+            suggestions = suggest_ft(self.input, self.suggest, robot=self.robot)
         if self.out:
             save_calibration(self.out, cal)
-        return CalibrateReport(self, cal)
+        return CalibrateReport(self, cal, suggestions)
 
 
 @dataclass
 class CalibrateReport(StageReport[CalibrateStage]):
     calibration: TrackerCalibration | PivotCalibration | FtCalibration | BoardCalibration
+    suggestions: list[SuggestedPose] | None = None
+    """``--suggest N``: the poses to record next, each with the intervals predicted once it is recorded."""
 
     def summary(self) -> dict:
-        return self.calibration.model_dump() | ({"out": str(self.stage.out)} if self.stage.out else {})
+        from dataclasses import asdict
+
+        out = self.calibration.model_dump() | ({"out": str(self.stage.out)} if self.stage.out else {})
+        return out | ({"suggestions": [asdict(s) for s in self.suggestions]} if self.suggestions is not None else {})
 
 
 # --- synthesis -----------------------------------------------------------------------------------
