@@ -180,16 +180,38 @@ def _calibrate(ws: Workspace, seed: int, stages: dict, commands: list) -> None:
     stages["calibrate_tracker"] = {
         "residual_rms_mm": tracker.residual_rms_mm, "residual_rms_deg": tracker.residual_rms_deg,
         "inliers": tracker.n_inliers, "pairs": tracker.n_samples,
-        "X_error_deg": ex[0], "X_error_mm": ex[1], "Y_error_deg": ey[0], "Y_error_mm": ey[1]}
+        "X_error_deg": ex[0], "X_error_mm": ex[1], "Y_error_deg": ey[0], "Y_error_mm": ey[1],
+        "interval": _transform_halfwidths(tracker.uncertainty)}
     stages["calibrate_pivot"] = {
-        "residual_rms_mm": pivot.residual_rms_mm,
-        "tcp_error_mm": float(np.linalg.norm(np.subtract(pivot.p_tracker_tcp, truth["p_tracker_tcp"])) * 1e3)}
+        "residual_rms_mm": pivot.residual_rms_mm, "inliers": pivot.n_inliers, "poses": pivot.n_samples,
+        "tcp_error_mm": float(np.linalg.norm(np.subtract(pivot.p_tracker_tcp, truth["p_tracker_tcp"])) * 1e3),
+        "interval": None if pivot.uncertainty is None else
+        {"tcp_mm": _widest(pivot.uncertainty.p_tracker_tcp) * 1e3}}
     stages["calibrate_ft"] = {
         "mass_kg": ft.mass, "mass_error_pct": 100 * (ft.mass / truth["mass"] - 1),
         "com_error_mm": float(np.linalg.norm(np.subtract(ft.com, truth["com"])) * 1e3),
-        "force_bias_error_n": float(np.abs(np.subtract(ft.force_bias, truth["force_bias"])).max())}
+        "force_bias_error_n": float(np.abs(np.subtract(ft.force_bias, truth["force_bias"])).max()),
+        "interval": None if ft.uncertainty is None else
+        {"mass_g": _widest([ft.uncertainty.mass]) * 1e3, "com_mm": _widest(ft.uncertainty.com) * 1e3,
+         "force_bias_n": _widest(ft.uncertainty.force_bias)}}
     eb = transform_errors(np.array(board.T_vive_world), np.array(truth["T_vive_world"]))
-    stages["calibrate_board"] = {"residual_rms_mm": board.residual_rms_mm, "error_deg": eb[0], "error_mm": eb[1]}
+    stages["calibrate_board"] = {"residual_rms_mm": board.residual_rms_mm, "error_deg": eb[0], "error_mm": eb[1],
+                                 "interval": _transform_halfwidths(board.uncertainty)}
+
+
+def _widest(intervals: list[list[float]]) -> float:
+    """The largest half-width of ``[lo, hi]`` intervals."""
+    return float(max((hi - lo) / 2 for lo, hi in intervals))
+
+
+def _transform_halfwidths(uncertainty: dict | None) -> dict | None:
+    """The widest 95 % half-widths over a calibration's transforms: rotation (deg), translation (mm), and the
+    components the data do not determine."""
+    if not uncertainty:
+        return None
+    return {"rotation_deg": max(_widest(u.rotation_ci_deg) for u in uncertainty.values()),
+            "translation_mm": max(_widest(u.translation_ci_mm) for u in uncertainty.values()),
+            "unidentifiable": sum(not ok for u in uncertainty.values() for ok in u.identifiable)}
 
 
 def _datasets(ws: Workspace, seed: int, size: DemoSize, workers: int, stages: dict, commands: list,

@@ -182,3 +182,17 @@ def test_report_escapes_every_string_that_comes_from_a_file(tmp_path):
     assert "alert(1)" in text  # the payload is shown, as text
     assert "<script>alert" not in text and "<img src=x" not in text
     assert text.count("<script>") == 1  # the report's own
+
+
+def test_the_calibration_section_states_each_calibrations_interval_and_rejected_outliers(tmp_path):
+    summary = _summary()
+    stages = summary["stages"]
+    stages["calibrate_tracker"] |= {"inliers": 28, "pairs": 30,
+                                    "interval": {"rotation_deg": 0.031, "translation_mm": 0.85, "unidentifiable": 1}}
+    stages["calibrate_pivot"] |= {"inliers": 40, "poses": 40, "interval": {"tcp_mm": 0.12}}
+    stages["calibrate_ft"]["interval"] = {"mass_g": 0.26, "com_mm": 0.02, "force_bias_n": 0.002}
+    text = write_report(tmp_path, summary, _images()).read_text()
+    assert "95 % interval (widest)" in text and "outliers rejected" in text
+    assert "+-0.031 deg, +-0.85 mm; 1 component(s) not determined by the data" in text
+    assert "2 of 30 pairs" in text and "0 of 40 poses" in text
+    assert "TCP +-0.12 mm" in text and "mass +-0.26 g, COM +-0.02 mm, bias +-0.002 N" in text

@@ -63,16 +63,35 @@ def _calibration(s: dict) -> str:
         return ""
     rows = [["tracker (robot-world-hand-eye)", f"{t['residual_rms_mm']:.2f} mm / {t['residual_rms_deg']:.3f} deg",
              f"X {t['X_error_mm']:.2f} mm, {t['X_error_deg']:.3f} deg; Y {t['Y_error_mm']:.2f} mm, "
-             f"{t['Y_error_deg']:.3f} deg"],
-            ["pivot (TCP)", f"{p['residual_rms_mm']:.2f} mm", f"TCP {p['tcp_error_mm']:.2f} mm"],
+             f"{t['Y_error_deg']:.3f} deg", _transform_interval(t.get("interval")), _rejected(t, "pairs")],
+            ["pivot (TCP)", f"{p['residual_rms_mm']:.2f} mm", f"TCP {p['tcp_error_mm']:.2f} mm",
+             "-" if not p.get("interval") else f"TCP +-{p['interval']['tcp_mm']:.2f} mm", _rejected(p, "poses")],
             ["F/T payload", f"mass {f['mass_kg']:.4f} kg", f"mass {f['mass_error_pct']:+.3f} %, COM "
-             f"{f['com_error_mm']:.3f} mm, bias {f['force_bias_error_n']:.4f} N"]]
+             f"{f['com_error_mm']:.3f} mm, bias {f['force_bias_error_n']:.4f} N",
+             "-" if not f.get("interval") else f"mass +-{f['interval']['mass_g']:.2f} g, COM "
+             f"+-{f['interval']['com_mm']:.2f} mm, bias +-{f['interval']['force_bias_n']:.3f} N", "-"]]
     if "calibrate_board" in s:
         b = s["calibrate_board"]
         rows.append(["board registration", f"{b['residual_rms_mm']:.2f} mm",
-                     f"{b['error_mm']:.2f} mm, {b['error_deg']:.3f} deg"])
-    return "<h2>1. Calibration</h2>" + _table(["calibration", "residual", "error against ground truth (synthetic)"],
-                                              rows, left=3)
+                     f"{b['error_mm']:.2f} mm, {b['error_deg']:.3f} deg", _transform_interval(b.get("interval")),
+                     "-"])
+    return "<h2>1. Calibration</h2>" + _table(
+        ["calibration", "residual", "error against ground truth (synthetic)", "95 % interval (widest)",
+         "outliers rejected"], rows, left=5)
+
+
+def _transform_interval(interval: dict | None) -> str:
+    if not interval:
+        return "-"
+    free = interval.get("unidentifiable", 0)
+    return (f"+-{interval['rotation_deg']:.3f} deg, +-{interval['translation_mm']:.2f} mm"
+            + (f"; {free} component(s) not determined by the data" if free else ""))
+
+
+def _rejected(block: dict, what: str) -> str:
+    if "inliers" not in block or what not in block:
+        return "-"
+    return f"{block[what] - block['inliers']} of {block[what]} {what}"
 
 
 def _mapping(s: dict) -> str:
