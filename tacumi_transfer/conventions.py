@@ -34,6 +34,10 @@ DEFAULT_SOLVER_ITERATIONS = 30
 DEFAULT_ALPHA = 0.05
 """The verdict's family-wise error rate over a demo's skills."""
 
+START_TOLERANCE_RAD = 0.05
+"""``execute``: the largest joint gap between the arm and the plan's start that the lead-in may close (rad); beyond
+it the pre-flight refuses (move the arm nearer with Franka Desk first)."""
+
 ENSEMBLE_BASE_SD_M = 5e-6
 """A robot ensemble member's base shift, sd per axis (m): a real cell's repeatability scale (``replay --ensemble``)."""
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..conventions import START_TOLERANCE_RAD
 from ..episode.io import write_episode
 from ..errors import InputError
 from .common import EXIT_OK, note, number, out_file, print_json
@@ -99,8 +100,9 @@ def register(sub) -> None:
     p.add_argument("--robot-ip", required=True, help="the robot's FCI address (or a franky-sim loopback address)")
     p.add_argument("--arm", choices=("left", "right"), default="right", help="which arm's trajectory (default right)")
     p.add_argument("--skill", type=number(0, None, integer=True), help="execute only this skill (index in the record)")
-    p.add_argument("--start-tolerance-rad", type=number(0, 1, lo_open=True), default=0.05,
-                   help="largest joint gap between the robot and the trajectory's start (default 0.05 rad)")
+    p.add_argument("--start-tolerance-rad", type=number(0, 1, lo_open=True), default=START_TOLERANCE_RAD,
+                   help=f"largest joint gap between the robot and the trajectory's start (default "
+                        f"{START_TOLERANCE_RAD:g} rad)")
     p.add_argument("--rehearsed", metavar="REPLAYED",
                    help="a replay of the same retimed file (tacumi-transfer replay): refuse unless it ran to its "
                         "end with every task event, no collision reflex and no contact between the arms")

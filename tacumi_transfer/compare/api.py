@@ -154,14 +154,21 @@ def replay_wrench(source: EpisodeSource, hand: str = "right") -> ReplayWrench:
         for other in ("left", "right"):  # the other arm's wrist is not compared, but a NaN there is a broken run
             if other != hand and ep.has_stream(f"{other}/ft_wrench"):
                 load_stream(ep, f"{other}/ft_wrench")
-        t_map, demo_time = load_stream(ep, f"{hand}/demo_time")
-        if len(t_map) != len(t) or np.any(np.diff(demo_time) < -1e-9):
-            raise InputError("the time map is not monotonic or not on the F/T clock", file=path,
-                             stream=f"{hand}/demo_time")
-        flange = load_stream(ep, f"{hand}/flange_pose")[1][:, :3]
+        demo_time, unmapped = _demo_clock(ep, hand, t)
+    return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), record, unmapped)
+
+
+def _demo_clock(ep: EpisodeFile | Episode, hand: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A robot run's demo time at its wrench samples ``t`` (its ``{hand}/demo_time`` map), and where the arm
+    moves while the demo time stands still (no demo counterpart)."""
+    t_map, demo_time = load_stream(ep, f"{hand}/demo_time")
+    if len(t_map) != len(t) or np.any(np.diff(demo_time) < -1e-9):
+        raise InputError("the time map is not monotonic or not on the wrench's clock", file=str(ep.path),
+                         stream=f"{hand}/demo_time")
+    flange = load_stream(ep, f"{hand}/flange_pose")[1][:, :3]
     speed = np.linalg.norm(np.gradient(flange, t, axis=0), axis=1)
     still_map = np.abs(np.gradient(demo_time)) < 1e-9
-    return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), record, still_map & (speed > 1e-3))
+    return demo_time, still_map & (speed > 1e-3)
 
 
 def executed_wrench(ep: EpisodeFile | Episode, record: Executed, hand: str = "right") -> ReplayWrench:
@@ -194,14 +201,8 @@ def executed_wrench(ep: EpisodeFile | Episode, record: Executed, hand: str = "ri
                                 axis=1)
         rate = 1.0 / float(np.median(np.diff(t)))
         sensing = FRANKA_ESTIMATE
-    t_map, demo_time = load_stream(ep, f"{hand}/demo_time")
-    if len(t_map) != len(t) or np.any(np.diff(demo_time) < -1e-9):
-        raise InputError("the time map is not monotonic or not on the recording's clock", file=path,
-                         stream=f"{hand}/demo_time")
-    flange_p = load_stream(ep, f"{hand}/flange_pose")[1][:, :3]
-    speed = np.linalg.norm(np.gradient(flange_p, t, axis=0), axis=1)
-    still_map = np.abs(np.gradient(demo_time)) < 1e-9
-    return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), None, still_map & (speed > 1e-3), sensing)
+    demo_time, unmapped = _demo_clock(ep, hand, t)
+    return ReplayWrench(t, demo_time, wrench, rate, list(record.skills), None, unmapped, sensing)
 
 
 def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: float = COMPARE_BANDWIDTH_HZ,

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from .._atomic import deferred_sigint
+from ..conventions import START_TOLERANCE_RAD
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeSource, open_source, source_name
 from ..episode.model import Episode, EpisodeMetadata, Stream
@@ -181,13 +182,14 @@ def join_to_arm(plan: ExecutionPlan, q_measured: np.ndarray, limits: JointLimits
                    demo_time=demo_time)
 
 
-def preflight(plan: ExecutionPlan, robot: RobotInfo, *, start_tolerance_rad: float = 0.05) -> RobotModel:
+def preflight(plan: ExecutionPlan, robot: RobotInfo, *,
+              start_tolerance_rad: float = START_TOLERANCE_RAD) -> RobotModel:
     """Refuse, in one line, a plan the connected robot must not run; returns the plan's robot model."""
     return prepare(plan, robot, start_tolerance_rad=start_tolerance_rad)[0]
 
 
 def prepare(plan: ExecutionPlan, robot: RobotInfo, *,
-            start_tolerance_rad: float = 0.05) -> tuple[RobotModel, ExecutionPlan]:
+            start_tolerance_rad: float = START_TOLERANCE_RAD) -> tuple[RobotModel, ExecutionPlan]:
     """The pre-flight: refuse, in one line, a plan the connected robot must not run; else the plan's robot model
     and the commands to send, ``plan`` joined to the arm (:func:`join_to_arm`). The limits are checked on those
     commands, the lead-in and lead-out included."""
@@ -336,8 +338,9 @@ class ExecutionStopped(InputError):
         self.result = result
 
 
-def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "", start_tolerance_rad: float = 0.05,
-            progress: bool = False, on_start: Callable[[], None] | None = None) -> ExecutionResult:
+def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "",
+            start_tolerance_rad: float = START_TOLERANCE_RAD, progress: bool = False,
+            on_start: Callable[[], None] | None = None) -> ExecutionResult:
     """Pre-flight, then stream ``plan`` through ``client``; returns the recorded robot episode.
 
     A Ctrl-C brings the arm to rest (:func:`stop_commands`, ``motion_finished`` on the last) and re-raises
