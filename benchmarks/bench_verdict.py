@@ -19,7 +19,11 @@ A fault counts as *flagged* when the overall verdict is not ``transfers``, and a
 besides, the first reason's kind (``verdict.faults[0]``) is the fault's own (``mount``;
 ``force_scale``; ``gravity_load``; ``event``). One JSON line per demo, then a summary line with,
 per fault and size, flagged / named counts, and the rate of ``transfers`` among correct demos
-whose events all succeeded, with the wall time per demo.
+whose events all succeeded, with the wall time per demo. Beside each verdict stands the simulator's truth,
+``physics_grasp_ratio``: the robot runs' mean grasp force on the cable over the hands', per jaw, so a
+force claim of the verdict can be checked against what the physics did (measured on seed 9100 with the
+true calibration: right jaw 0.97-1.11, left 1.01-1.18, while the verdict's force scale read 0.91-1.18
+and did not follow it).
 """
 
 from __future__ import annotations
@@ -98,6 +102,8 @@ def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, work
            "flagged_skills": [{"index": t.index, "class": t.class_name, "feature": t.effect.feature,
                                "value": t.effect.value, "p": t.p_value} for t in calibrated.test.flagged]
            if calibrated.test else None, "faults": faults}
+    row["physics_grasp_ratio"] = {hand: physics_grasp_ratio([replayed, *robot], list(hands), hand)
+                                  for hand in ("right", "left")}
     row["verdict_wall_s"] = time.perf_counter() - t0  # simulation, ensembles and the calibrated verdict
     for kind, values in sizes.items():
         for size in values:
@@ -111,6 +117,22 @@ def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, work
     return row
 
 
+def physics_grasp_ratio(robot: list[Path], hands: list[Path], hand: str) -> float | None:
+    """The simulator's truth beside the verdict: the robot runs' mean grasp force on the cable while ``hand``'s jaw
+    holds it, over the hands' (each run's ``ground_truth/physics``). None where a side never holds."""
+    import h5py
+
+    def held(path: Path) -> float:
+        with h5py.File(path) as f:
+            g = f["ground_truth/physics"]
+            mask = g[f"{hand}_grasped"][()].astype(bool)
+            return float(np.linalg.norm(g[f"{hand}_wrench_world"][()][mask, :3], axis=1).mean()) if mask.any() \
+                else float("nan")
+
+    ratio = np.mean([held(p) for p in robot]) / np.mean([held(p) for p in hands])
+    return float(ratio) if np.isfinite(ratio) else None
+
+
 def summary(rows: list[dict]) -> dict:
     correct = [r for r in rows if r["events_ok"]]
     first_reason: dict[str, int] = {}
@@ -118,7 +140,10 @@ def summary(rows: list[dict]) -> dict:
     out = {"demos": len(rows), "events_ok": len(correct),
            "true_transfers": sum(r["true"]["overall"] == "transfers" for r in correct),
            "true_first_reason": first_reason, "faults": faults,
-           "verdict_wall_s_median": float(np.median([r["verdict_wall_s"] for r in rows])) if rows else None}
+           "verdict_wall_s_median": float(np.median([r["verdict_wall_s"] for r in rows])) if rows else None,
+           "physics_grasp_ratio_range": {hand: [min(v), max(v)] if (v := [r["physics_grasp_ratio"][hand] for r in rows
+                                                                          if r["physics_grasp_ratio"][hand]]) else None
+                                         for hand in ("right", "left")}}
     for r in correct:
         k = r["true"]["faults"][0] if r["true"]["faults"] else "none"
         first_reason[k] = first_reason.get(k, 0) + 1
