@@ -581,3 +581,8 @@ def test_a_wrist_ft_bag_merged_into_an_execution_finds_its_clock_offset_and_comp
                  latency, "--json"]) == 0
     verdict = json.loads(capsys.readouterr().out)["calibrated"]
     assert verdict["robot_wrench"] == MERGED_FT and "events_unobserved" in verdict["verdict"]["faults"]
+    # merged into anything but an executed recording: one line, exit 2, nothing written
+    assert main(["import", "rosbag", str(bag), "--topics", str(tmp_path / "topics.yaml"), "--into",
+                 str(fr3_retimed), "--out", str(tmp_path / "wrong.h5")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(fr3_retimed) in err and not (tmp_path / "wrong.h5").exists()

@@ -74,6 +74,9 @@ def merge_wrist_ft(executed: EpisodeSource, ft: Episode, *, offset_s: float | No
         key = f"{record.arm}/ft_wrench"
         if ep.has_stream(key):
             raise InputError("the executed recording already holds a wrist F/T", file=path, stream=key)
+        if not ep.has_stream(f"{record.arm}/flange_pose"):
+            raise InputError("the executed recording has no flange poses (recorded before execute wrote them); "
+                             "execute it again", file=path, stream=f"{record.arm}/flange_pose")
         episode = Episode(replace(ep.metadata, extra=dict(ep.metadata.extra)))
         for stream_key in ep.stream_keys():
             t_s, data = load_stream(ep, stream_key)
