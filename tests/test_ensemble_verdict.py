@@ -234,31 +234,3 @@ def test_a_load_along_gravity_the_measurement_error_swamps_is_not_identifiable_a
     full = ensemble_test(_runs(np.random.default_rng(22), 9, load_kg=1.2), 5, reference="hand_ensemble",
                          reference_error=stated)  # the whole of gravity: identifiable, named
     assert "gravity_load" in [e.feature for e in full.flagged_calibration]
-
-
-def test_a_reference_read_low_by_its_shared_measurement_chain_is_no_gain_fault_and_a_real_gain_still_is(
-        monkeypatch):
-    """Regression (seed 9100, demo 4): every re-enactment shares the demo's measurement chain, whose measured held
-    force was 0.89-1.09 of the truth on ten demos; with the true calibration the force scale read 1.18 (interval
-    1.12-1.25) and named an F/T gain fault. With the chain's proportional error drawn in the Monte Carlo
-    (``REFERENCE_GAIN_SD``), a reference read 15 % low (the 9100 case: the scale then reads 1.17) is not
-    named, and a real robot-side gain of 1.5 still is."""
-    import tacumi_transfer.compare.ensemble as ens
-
-    stated = (np.array([0.05, 0.05, 0.05, 0.002, 0.002, 0.002]), np.eye(4))
-    skills = _runs(np.random.default_rng(23), 9)
-    for s in skills:
-        s.wrench_tcp[5:] *= 0.85  # every reference run, alike: the demo's chain, not the robot
-
-    def named(test):
-        return [e.feature for e in test.flagged_calibration]
-
-    with monkeypatch.context() as m:
-        m.setattr(ens, "REFERENCE_GAIN_SD", 0.0)
-        assert "force_scale" in named(ensemble_test(skills, 5, reference="hand_ensemble", reference_error=stated))
-    given = ensemble_test(skills, 5, reference="hand_ensemble", reference_error=stated)
-    scale = {e.feature: e for e in given.calibration}["force_scale"]
-    assert "force_scale" not in named(given) and scale.measurement_sd > 0.04
-    real = ensemble_test(_runs(np.random.default_rng(23), 9, gain=1.5), 5, reference="hand_ensemble",
-                         reference_error=stated)
-    assert "force_scale" in named(real)

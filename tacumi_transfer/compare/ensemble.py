@@ -47,11 +47,7 @@ reference's mean under those draws (``Effect.measurement_sd``) joins the Welch i
 quadrature. The error drawn is a constant (the free-space part) plus the drift's bow across each
 hold (:func:`.ft_tare.drift_gap_error`) scaled by a standard normal per axis: the bow shares its
 shape with the tared gravity a mass error leaves, so a constant alone let the bow read as 0.18 kg
-of load with the true calibration (seed 5100's first one-clip demo). Each draw also scales the
-reference's wrench by ``1 + REFERENCE_GAIN_SD z``: the demo's measured held force is 0.89-1.09 of
-its truth (seed 9100), and without that term the force scale's measurement sd read 0.02-0.03 while
-correct transfers spread 0.91-1.18 around a physics ratio of 0.97-1.11 (the one false alarm of
-seed 9100's force scale: 1.18, interval 1.12-1.25).
+of load with the true calibration (seed 5100's first one-clip demo).
 
 **Practical significance.** With the runs from two embodiments the null is never exactly true,
 so a statistic is *flagged* only when its adjusted p-value is below alpha **and** its effect
@@ -82,13 +78,6 @@ from scipy import stats as sps
 
 from ..conventions import DEFAULT_ALPHA
 
-REFERENCE_GAIN_SD = 0.08
-"""The demo's measurement chain's proportional error (sd of measured over true held force, minus 1): on the
-development seed 9100's ten one-clip MuJoCo demos the demo's measured contact force while the right jaw holds
-the cable was 0.89-1.09 of the simulator's truth (RMS of the ratio's departure from 1: 0.08), an error neither
-the free-space residual nor the drift's bow shows. Every reference run shares it, so it is drawn once per
-Monte Carlo draw and scales every reference run's wrench alike. A real rig's chain may differ: a known load
-held on the sensor measures it."""
 MEASUREMENT_DRAWS = 200
 """Draws of the reference's measurement error for the whole-demo statistics' intervals (module docstring)."""
 GRAVITY_LOAD_TOL_KG = 0.3
@@ -353,7 +342,6 @@ def _measurement_spread(skills: list[SkillTrace], n_robot: int, reference_error:
     T = np.asarray(T_tcp_G, float)
     draws = map_wrench(T, rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6)) * np.asarray(sd_G))  # (D, 6) in the TCP
     bows = rng.normal(0.0, 1.0, (MEASUREMENT_DRAWS, 6))  # the drift's bow, scaled per sensor axis
-    gains = 1.0 + REFERENCE_GAIN_SD * rng.normal(0.0, 1.0, MEASUREMENT_DRAWS)  # the chain's proportional error
     shifts = []  # per skill (D, T, 6): each draw's error on the grid, in the TCP frame
     for s in skills:
         shift = np.repeat(draws[:, None, :], len(s.demo_time), axis=1)
@@ -363,7 +351,7 @@ def _measurement_spread(skills: list[SkillTrace], n_robot: int, reference_error:
         shifts.append(shift)
     feat = np.empty((MEASUREMENT_DRAWS, len(skills), len(FEATURES)))
     for k, (s, shift) in enumerate(zip(skills, shifts, strict=True)):
-        ref = s.wrench_tcp[n_robot:][None] * gains[:, None, None, None] + shift[:, None]  # (D, n_ref, T, 6)
+        ref = s.wrench_tcp[n_robot:][None] + shift[:, None]  # (D, n_ref, T, 6)
         feat[:, k, :TRACE] = _skill_features_batched(ref, s.demo_time).mean(axis=1)
         mean_a = s.wrench_tcp[:n_robot, :, :3].mean(0)
         feat[:, k, TRACE] = np.sqrt(np.mean(np.sum((mean_a - ref[..., :3].mean(1)) ** 2, axis=-1), axis=-1))
@@ -372,7 +360,7 @@ def _measurement_spread(skills: list[SkillTrace], n_robot: int, reference_error:
         shifted = []
         for s, shift in zip(skills, shifts, strict=True):
             W = s.wrench_tcp.copy()
-            W[n_robot:] = W[n_robot:] * gains[d] + shift[d]
+            W[n_robot:] += shift[d]
             shifted.append(SkillTrace(s.index, s.class_name, s.demo_start, s.demo_end, s.demo_time, W,
                                       s.gravity_tcp))
         cal.append(calibration_features(shifted)[n_robot:].mean(axis=0))
