@@ -93,6 +93,41 @@ def test_ctrl_c_during_start_up_exits_130_with_one_line(tmp_path, library):
     assert lines == ["tacumi-transfer: interrupted"], err
 
 
+def _tiny_dataset(folder: Path) -> Path:
+    """Two 8-s synthetic handheld episodes, both in the train split, with their manifest, in ``folder``."""
+    from tacumi_transfer.episode.manifest import DatasetManifest, ManifestEntry, write_manifest
+
+    entries = []
+    for i in range(2):
+        write_episode(folder / f"handheld_{i:04d}.h5", make_episode(seed=i, duration=8.0))
+        entries.append(ManifestEntry(file=f"handheld_{i:04d}.h5", split="train"))
+    write_manifest(folder, DatasetManifest(task="cable_mounting", domain="handheld", episodes=entries))
+    return folder
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="watches the import through Linux /proc")
+@pytest.mark.parametrize("command, library", [(["train", "{data}", "--out", "m.safetensors", "--epochs", "1",
+                                                 "--modalities", "ft,pose"], "libtorch"),
+                                                (["export", "lerobot", "{data}", "--out", "lerobot"], "pyarrow")],
+                         ids=["train-torch", "export-pyarrow"])
+@pytest.mark.parametrize("delay_s", [0.0, 0.05])
+def test_ctrl_c_while_a_command_lazily_imports_a_c_extension_exits_130_with_one_line(tmp_path, command, library,
+                                                                                     delay_s):
+    if library == "pyarrow":
+        pytest.importorskip("pyarrow")
+    (tmp_path / "data").mkdir()
+    data = _tiny_dataset(tmp_path / "data")
+    proc = _start_cli([a.format(data=data) for a in command], tmp_path)
+    assert _wait_for_mapping(proc, library, timeout_s=60.0), "the command never imported " + library
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip() and "pybullet build" not in line]
+    assert proc.returncode == 130, err
+    assert lines[-1:] == ["tacumi-transfer: interrupted"] and "Traceback" not in err, err
+    assert not list(tmp_path.rglob(".*.part"))
+
+
 def test_ctrl_c_during_synth_exits_130_and_leaves_no_partial_output(tmp_path):
     proc = _start_cli(["synth", "--out", "dataset", "--episodes", "2", "--no-camera"], tmp_path)
     time.sleep(6.0)  # past start-up, inside the simulation of the first demo
@@ -116,13 +151,7 @@ def test_an_output_path_that_is_a_folder_is_refused_before_any_work(tmp_path, ca
 
 
 def test_training_without_a_validation_split_reports_no_validation_accuracy(tmp_path, capsys):
-    from tacumi_transfer.episode.manifest import DatasetManifest, ManifestEntry, write_manifest
-
-    entries = []
-    for i in range(2):
-        write_episode(tmp_path / f"handheld_{i:04d}.h5", make_episode(seed=i, duration=8.0))
-        entries.append(ManifestEntry(file=f"handheld_{i:04d}.h5", split="train"))
-    write_manifest(tmp_path, DatasetManifest(task="cable_mounting", domain="handheld", episodes=entries))
+    _tiny_dataset(tmp_path)
     assert main(["train", str(tmp_path), "--out", str(tmp_path / "m.safetensors"), "--epochs", "2",
                  "--modalities", "ft,pose", "--json"]) == 0
     import json
