@@ -147,3 +147,15 @@ def test_bench_calibration_coverage_measures_the_tracker_latency_of_both_hands()
     kinds = bench("bench_calibration_coverage").main(["--first", "3", "--sessions", "1", "--kinds", "latency"])["kinds"]
     assert set(kinds) == {"latency"} and set(kinds["latency"]["coverage_pct"]) == {"left", "right"}
     assert 0.0 <= kinds["latency"]["median_error_ms"] <= kinds["latency"]["max_error_ms"] < 2.0
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads each stage's VmHWM through Linux /proc")
+def test_bench_memory_runs_every_stage_of_a_short_recording_and_reads_each_peak(tmp_path):
+    out = bench("bench_memory").main(["--minutes", "0.05", "--tactile-hw", "12x16", "--camera-hw", "24x32",
+                                      "--workdir", str(tmp_path)])
+    assert set(out["stages"]) == {"import", "sync", "map", "export"}
+    assert out["frames"]["scene/camera_rgb"] == 90 and out["frames"]["right/ft_wrench"] == 3000
+    for stage in out["stages"].values():
+        assert 50.0 < stage["peak_mib"] < 4096.0 and stage["output_mib"] > 0.0
+    assert out["peak_mib"] == max(s["peak_mib"] for s in out["stages"].values())
+

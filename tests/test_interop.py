@@ -625,6 +625,33 @@ def test_lerobot_export_values_follow_the_episode_streams(lerobot_export):
     assert set(np.unique(labels)) <= {0, 1, 2, 4} and (labels == 1).any()
 
 
+def test_lerobot_export_streams_images_in_row_groups_whose_pooled_statistics_equal_numpys_over_every_frame(
+        lerobot_export):
+    """The export encodes images 64 frames at a time (bounded memory) and accumulates their statistics frame
+    by frame: over every decoded frame of both episodes, numpy's own per-channel min/max/mean/std agree."""
+    import io
+
+    import pyarrow.parquet as pq
+    from PIL import Image
+
+    from tacumi_transfer.interop.lerobot import IMAGE_BATCH
+
+    out, eps = lerobot_export
+    feature = "observation.images.scene_camera_rgb"
+    frames = []
+    for e in range(len(eps)):
+        path = out / f"data/chunk-000/file-{e:03d}.parquet"
+        n = pq.ParquetFile(path).metadata.num_rows
+        assert n > IMAGE_BATCH and pq.ParquetFile(path).num_row_groups == -(-n // IMAGE_BATCH)
+        frames += [np.asarray(Image.open(io.BytesIO(cell["bytes"])))
+                   for cell in pq.read_table(path, columns=[feature]).column(feature).to_pylist()]
+    v = np.stack(frames).reshape(-1, 3) / 255.0
+    stats = json.loads((out / "meta" / "stats.json").read_text())[feature]
+    for name, expected in (("min", v.min(0)), ("max", v.max(0)), ("mean", v.mean(0)), ("std", v.std(0))):
+        np.testing.assert_allclose(np.asarray(stats[name]).reshape(3), expected, rtol=1e-9, atol=1e-12)
+    assert stats["count"] == [len(frames)]
+
+
 def test_lerobot_export_loads_with_hugging_face_datasets_the_way_lerobot_reads_it(lerobot_export, tmp_path,
                                                                                    monkeypatch):
     """LeRobotDataset casts each data parquet to features built from info.json (image -> Image, shape [1] ->

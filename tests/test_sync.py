@@ -135,6 +135,24 @@ def test_synchronised_episode_shares_one_clock_and_validates(tmp_path, episode_p
     assert synced.streams["left/tactile_image"].data.shape[1:] == (8, 10, 3)
 
 
+def test_lazily_synchronised_images_are_read_frame_by_frame_and_write_the_same_file_as_the_eager_copy(
+        tmp_path, episode_path):
+    from tacumi_transfer.episode import FrameSource
+
+    with open_episode(episode_path) as ep:
+        eager, _ = synchronise(ep, rate_hz=RATE_OUT)
+        lazy, _ = synchronise(ep, rate_hz=RATE_OUT, lazy_images=True)
+        assert isinstance(lazy.streams["scene/camera_rgb"].data, FrameSource)
+        assert isinstance(lazy.streams["right/ft_wrench"].data, np.ndarray)
+        write_episode(tmp_path / "lazy.h5", lazy)
+    write_episode(tmp_path / "eager.h5", eager)
+    with open_episode(tmp_path / "lazy.h5") as a, open_episode(tmp_path / "eager.h5") as b:
+        assert a.stream_keys() == b.stream_keys()
+        for key in a.stream_keys():
+            np.testing.assert_array_equal(a.stream(key).data[()], b.stream(key).data[()])
+            np.testing.assert_array_equal(a.stream(key).timestamps[()], b.stream(key).timestamps[()])
+
+
 def test_sync_cli_applies_a_known_offset(tmp_path, episode_path, capsys):
     from tacumi_transfer.cli.main import main
 

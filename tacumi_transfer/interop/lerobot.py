@@ -6,7 +6,7 @@ Written with pyarrow and pandas (``[lerobot]`` extra), in LeRobot's v3.0 layout:
     meta/stats.json                             per feature min / max / mean / std / count
     meta/tasks.parquet                          task strings (index) -> task_index
     meta/episodes/chunk-000/file-000.parquet    per episode: length, tasks, data file, frame range, stats
-    data/chunk-000/file-<e>.parquet             one file per episode (bounded memory)
+    data/chunk-000/file-<e>.parquet             one file per episode, images 64 frames per row group
     meta/tacumi.json                            event class names, source episodes (ours; LeRobot ignores it)
 
 Every episode is resampled onto ``fps`` frames with the synchronisation stage's rules (fast
@@ -144,19 +144,18 @@ def export_lerobot(sources: Sequence[EpisodeSource], out: str | os.PathLike, *, 
         items = tqdm(items, desc="export lerobot", unit="episode", leave=False, disable=None)
     try:
         for e, src in items:
-            with open_source(src) as ep:
-                synced, _ = synchronise(ep, rate_hz=float(fps))
-                columns, ep_stats = _episode_columns(synced, plan, joints, features, e, total, fps,
-                                                     task_names.index(ep.metadata.task), pa)
-                # frame 0 lies where the streams' common span starts, not at the recording's t = 0
-                source_start = float(synced.stream(next(iter(plan))).timestamps[0])
-                names_out.append(source_name(src))
-            n = len(columns["frame_index"])
             chunk, file_index = divmod(e, CHUNK_SIZE)
             target = tmp / DATA_PATH.format(chunk_index=chunk, file_index=file_index)
             target.parent.mkdir(parents=True, exist_ok=True)
-            pq.write_table(pa.table(columns), target)
-            row = {"episode_index": e, "tasks": [task_names[columns["task_index"][0].as_py()]], "length": n,
+            with open_source(src) as ep:  # open while the images are read, frame by frame
+                synced, _ = synchronise(ep, rate_hz=float(fps), lazy_images=True)
+                task_index = task_names.index(ep.metadata.task)
+                n, ep_stats = _write_episode_data(target, synced, plan, joints, features, e, total, fps,
+                                                  task_index, pa, pq)
+                # frame 0 lies where the streams' common span starts, not at the recording's t = 0
+                source_start = float(synced.stream(next(iter(plan))).timestamps[0])
+                names_out.append(source_name(src))
+            row = {"episode_index": e, "tasks": [task_names[task_index]], "length": n,
                    "data/chunk_index": chunk, "data/file_index": file_index,
                    "dataset_from_index": total, "dataset_to_index": total + n,
                    "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
@@ -179,30 +178,35 @@ def export_lerobot(sources: Sequence[EpisodeSource], out: str | os.PathLike, *, 
     return LeRobotExport(str(out), len(sources), total, fps, sorted(features))
 
 
-def _episode_columns(ep, plan, joints, features, episode_index, offset, fps, task_index, pa):
-    """The data parquet columns of one synchronised episode, and its per-feature statistics."""
+PNG_COMPRESS_LEVEL = 1
+"""zlib level of the exported PNGs (lossless at every level): on a 480x640 camera frame level 1 encodes in 34 ms
+and 432 KiB against PIL's default 6's 233 ms and 366 KiB (this 2-core machine, loaded; bench_memory's
+texture), so a long camera stream exports about 7x faster for 18 % more disk."""
+IMAGE_BATCH = 64
+"""Frames per parquet row group: images are encoded and written this many at a time, so an episode's
+memory is one batch of PNGs, not its whole camera stream."""
+
+
+def _write_episode_data(target: Path, ep, plan, joints, features, episode_index, offset, fps, task_index,
+                        pa, pq) -> tuple[int, dict]:
+    """Write one synchronised episode's data parquet at ``target``, its images ``IMAGE_BATCH`` frames per
+    row group; returns its frame count and per-feature statistics."""
     from PIL import Image
 
     first = ep.stream(next(iter(plan)))
     n = len(first.timestamps)
-    cols, stats = {}, {}
+    cols, stats, images = {}, {}, {}
     for key, p in plan.items():
-        data = np.asarray(ep.stream(key).data)
         feat = p["feature"]
         if p["dtype"] == "image":
-            encoded = []
-            for frame in data:
-                buf = io.BytesIO()
-                Image.fromarray(np.asarray(frame, dtype=np.uint8)).save(buf, format="PNG")
-                encoded.append({"bytes": buf.getvalue(), "path": None})
-            cols[feat] = pa.array(encoded, type=pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
-            stats[feat] = _image_stats(data)
-        else:
-            width = p["shape"][0]
-            values = data.reshape(n, width).astype(np.float32 if p["dtype"] == "float32" else np.int64)
-            # LeRobot reads a shape-[1] feature as a scalar column, wider ones as fixed-size lists
-            cols[feat] = pa.array(values[:, 0]) if width == 1 else _fixed_list(values, pa)
-            stats[feat] = _vector_stats(values)
+            images[feat] = ep.stream(key).data  # an array or a FrameSource: iterated once, in order
+            continue
+        data = np.asarray(ep.stream(key).data)
+        width = p["shape"][0]
+        values = data.reshape(n, width).astype(np.float32 if p["dtype"] == "float32" else np.int64)
+        # LeRobot reads a shape-[1] feature as a scalar column, wider ones as fixed-size lists
+        cols[feat] = pa.array(values[:, 0]) if width == 1 else _fixed_list(values, pa)
+        stats[feat] = _vector_stats(values)
     if joints:
         q = np.concatenate([np.asarray(ep.stream(k).data) for k in joints], axis=1).astype(np.float32)
         action = np.concatenate([q[1:], q[-1:]], axis=0)
@@ -218,7 +222,35 @@ def _episode_columns(ep, plan, joints, features, episode_index, offset, fps, tas
     for name, values in scalars.items():
         cols[name] = pa.array(values)
         stats[name] = _vector_stats(values.reshape(n, 1))
-    return {k: cols[k] for k in features}, stats
+    image_type = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
+    frames = {feat: iter(data) for feat, data in images.items()}
+    image_stats = {feat: _ImageStats() for feat in images}
+    writer = None
+    try:
+        for a in range(0, max(n, 1), IMAGE_BATCH):
+            b = min(n, a + IMAGE_BATCH)
+            batch = {}
+            for feat in features:
+                if feat in images:
+                    encoded = []
+                    for _ in range(b - a):
+                        img = np.asarray(next(frames[feat]), dtype=np.uint8)
+                        image_stats[feat].add(img)
+                        buf = io.BytesIO()
+                        Image.fromarray(img).save(buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+                        encoded.append({"bytes": buf.getvalue(), "path": None})
+                    batch[feat] = pa.array(encoded, type=image_type)
+                else:
+                    batch[feat] = cols[feat].slice(a, b - a)
+            table = pa.table(batch)
+            if writer is None:
+                writer = pq.ParquetWriter(target, table.schema)
+            writer.write_table(table)
+    finally:
+        if writer is not None:
+            writer.close()
+    stats.update({feat: acc.result() for feat, acc in image_stats.items()})
+    return n, stats
 
 
 def _fixed_list(values: np.ndarray, pa):
@@ -232,14 +264,29 @@ def _vector_stats(values: np.ndarray) -> dict:
             "count": np.array([len(v)])}
 
 
-def _image_stats(frames: np.ndarray) -> dict:
-    """Per-channel statistics in [0, 1], shaped (3, 1, 1) as LeRobot keeps them."""
-    v = np.asarray(frames, dtype=np.float64) / 255.0
-    axes = (0, 1, 2)
-    shape = (3, 1, 1)
-    return {"min": v.min(axis=axes).reshape(shape), "max": v.max(axis=axes).reshape(shape),
-            "mean": v.mean(axis=axes).reshape(shape), "std": v.std(axis=axes).reshape(shape),
-            "count": np.array([len(v)])}
+class _ImageStats:
+    """Per-channel statistics of frames in [0, 1], accumulated one frame at a time, shaped (3, 1, 1) as
+    LeRobot keeps them (``count``: frames)."""
+
+    def __init__(self) -> None:
+        self.count, self.pixels = 0, 0
+        self.sum, self.sum_sq = np.zeros(3), np.zeros(3)
+        self.min, self.max = np.full(3, np.inf), np.full(3, -np.inf)
+
+    def add(self, frame: np.ndarray) -> None:
+        v = frame.reshape(-1, 3).astype(np.float64) / 255.0
+        self.count += 1
+        self.pixels += len(v)
+        self.sum += v.sum(axis=0)
+        self.sum_sq += (v * v).sum(axis=0)
+        self.min, self.max = np.minimum(self.min, v.min(axis=0)), np.maximum(self.max, v.max(axis=0))
+
+    def result(self) -> dict:
+        shape = (3, 1, 1)
+        mean = self.sum / max(self.pixels, 1)
+        std = np.sqrt(np.maximum(self.sum_sq / max(self.pixels, 1) - mean**2, 0.0))
+        return {"min": self.min.reshape(shape), "max": self.max.reshape(shape), "mean": mean.reshape(shape),
+                "std": std.reshape(shape), "count": np.array([self.count])}
 
 
 class _Stats:

@@ -288,17 +288,19 @@ class SyncStage:
         from ..sync import synchronise
 
         _check_out(self.out)
-        with open_source(self.episode) as ep:
+        with open_source(self.episode) as ep:  # open while the output is written: its frames are read then
             synced, report = synchronise(ep, rate_hz=self.rate_hz, offsets_s=self.offsets_s, method=self.method,
-                                         max_gap_frames=self.max_gap_frames)
-        if self.out:
-            write_episode(self.out, synced)
+                                         max_gap_frames=self.max_gap_frames, lazy_images=self.out is not None)
+            if self.out:
+                write_episode(self.out, synced)
         return SyncReport(self, synced, report)
 
 
 @dataclass
 class SyncReport(StageReport[SyncStage]):
     episode: Episode
+    """The synchronised episode; where it was written, its image streams were streamed into the output
+    (read the output's pixels, not these)."""
     report: SyncStatistics
 
     def summary(self) -> dict:

@@ -4,6 +4,12 @@ The result is again an :class:`~tacumi_transfer.episode.Episode` whose streams a
 share the clock's timestamps, so every later stage reads synchronised and raw
 episodes alike. Image streams carry the age of each picked frame in
 ``SyncReport.frame_age_s``; gaps and dropped frames are reported per stream.
+
+With ``lazy_images=True`` an image stream read from a file comes back as a
+:class:`~tacumi_transfer.episode.model.FrameSource` that reads each picked frame when it is written
+(the ``sync`` command, the LeRobot export): the memory then stays one frame per stream whatever the
+recording's length, where the eager copy of a 30-s recording's camera and two tactile streams
+peaked at 1.8 GB (``benchmarks/bench_memory.py``). The source file must stay open until then.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ import numpy as np
 from ..conventions import DEFAULT_COMMON_RATE_HZ, EVENT_CLASSES
 from ..episode.checks import check_gaps, check_label_span, load_stream
 from ..episode.io import EpisodeFile
-from ..episode.model import Episode, Labels, Stream
+from ..episode.model import Episode, FrameSource, Labels, Stream
 from ..episode.schema import STREAM_SPECS
 from ..episode.validate import gap_statistics
 from ..errors import InputError
@@ -45,7 +51,7 @@ class SyncReport:
 
 def synchronise(ep: EpisodeFile | Episode, *, rate_hz: float = DEFAULT_COMMON_RATE_HZ,
                 offsets_s: dict[str, float] | None = None, method: str = "bin_mean",
-                max_gap_frames: float = float("inf")) -> tuple[Episode, SyncReport]:
+                max_gap_frames: float = float("inf"), lazy_images: bool = False) -> tuple[Episode, SyncReport]:
     """Resample every stream of ``ep`` onto ``rate_hz`` ticks over the streams' common span.
 
     ``offsets_s`` maps a stream key to a clock offset (s) subtracted from its
@@ -53,7 +59,8 @@ def synchronise(ep: EpisodeFile | Episode, *, rate_hz: float = DEFAULT_COMMON_RA
     the decimation of fast vector streams: ``bin_mean`` or ``lowpass``. A gap longer than
     ``max_gap_frames`` native periods is refused (the ``sync`` command passes ``validate``'s
     :data:`~tacumi_transfer.episode.checks.DEFAULT_MAX_GAP_FRAMES`); by default every gap is
-    bridged and reported (the segmentation features, the LeRobot export).
+    bridged and reported (the segmentation features, the LeRobot export). ``lazy_images``: image
+    streams of a file as :class:`FrameSource` objects (module docstring), arrays otherwise.
     """
     if method not in ("bin_mean", "lowpass"):
         raise InputError(f"method must be 'bin_mean' or 'lowpass', got {method!r}")
@@ -94,14 +101,16 @@ def synchronise(ep: EpisodeFile | Episode, *, rate_hz: float = DEFAULT_COMMON_RA
         native = stream.rate_hz or spec.nominal_rate_hz
         dropped, longest = gap_statistics(ts, native)
         stats = StreamSyncStats(key, native, dropped, longest, offset_applied_s=offsets_s.get(key, 0.0))
+        values: np.ndarray | FrameSource
         if spec.kind in ("wrench", "vector") and native > rate_hz * 1.5:
             data = loaded[key][1]
             if method == "bin_mean":
-                values, counts = bin_mean(ts, data, clock)
+                binned, counts = bin_mean(ts, data, clock)
                 empty = counts == 0
                 stats.empty_bins = int(empty.sum())
                 if empty.any():  # a bin inside a dropout: fall back to interpolation
-                    values[empty] = interpolate_columns(ts, data, clock[empty])
+                    binned[empty] = interpolate_columns(ts, data, clock[empty])
+                values = binned
             else:
                 values = lowpass_then_sample(ts, data, clock, native)
         elif spec.kind == "pose":
@@ -111,7 +120,8 @@ def synchronise(ep: EpisodeFile | Episode, *, rate_hz: float = DEFAULT_COMMON_RA
         else:  # image, state: nearest previous sample, never blended
             idx, age = nearest_previous(ts, clock)
             idx = np.clip(idx, 0, None)
-            values = _take_rows(stream.data, idx)
+            lazy = lazy_images and spec.kind == "image" and not isinstance(stream.data, np.ndarray)
+            values = _frame_source(stream.data, idx) if lazy else _take_rows(stream.data, idx)
             stats.max_frame_age_s = float(np.nanmax(age))
             report.frame_age_s[key] = age
         out.add(Stream(stream.owner, stream.name, clock.copy(), values, rate_hz))
@@ -128,6 +138,20 @@ def interpolate_columns(ts: np.ndarray, data: np.ndarray, clock: np.ndarray) -> 
     flat = data.reshape(len(data), -1)
     cols = [np.interp(clock, ts, flat[:, j]) for j in range(flat.shape[1])]
     return np.stack(cols, axis=1).reshape((len(clock),) + data.shape[1:])
+
+
+def _frame_source(dataset, idx: np.ndarray) -> FrameSource:
+    """Rows ``idx`` (non-decreasing) of a lazy image dataset, read one at a time as they are consumed."""
+    idx = np.asarray(idx, dtype=np.int64)
+
+    def frames():
+        last, frame = -1, None
+        for i in idx:
+            if i != last:  # a frame picked for several ticks is read once
+                last, frame = int(i), np.asarray(dataset[int(i)])
+            yield frame
+
+    return FrameSource((len(idx), *dataset.shape[1:]), frames)
 
 
 def _take_rows(dataset, idx: np.ndarray) -> np.ndarray:
