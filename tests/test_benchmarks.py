@@ -159,3 +159,13 @@ def test_bench_memory_runs_every_stage_of_a_short_recording_and_reads_each_peak(
         assert 50.0 < stage["peak_mib"] < 4096.0 and stage["output_mib"] > 0.0
     assert out["peak_mib"] == max(s["peak_mib"] for s in out["stages"].values())
 
+
+
+def test_bench_suggest_compares_suggested_with_random_poses_on_two_sessions():
+    out = bench("bench_suggest").main(["--first", "30001", "--sessions", "2", "--random-draws", "3",
+                                       "--candidates", "300"])
+    assert out["sessions"] == 2 and out["refused"] == 0
+    # the suggestion shrinks the worst uncertainty, and its prediction holds to the noise's scatter
+    assert out["median_suggested_after"] < out["median_before"] and out["median_ratio"] > 0
+    lo, hi = out["achieved_over_predicted"]
+    assert 0.5 < lo <= hi < 2.0

@@ -35,6 +35,7 @@ from __future__ import annotations
 import io
 import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -225,30 +226,34 @@ def _write_episode_data(target: Path, ep, plan, joints, features, episode_index,
     image_type = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
     frames = {feat: iter(data) for feat, data in images.items()}
     image_stats = {feat: _ImageStats() for feat in images}
+
+    def png(img: np.ndarray) -> dict:
+        buf = io.BytesIO()
+        Image.fromarray(img).save(buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+        return {"bytes": buf.getvalue(), "path": None}
+
     writer = None
-    try:
-        for a in range(0, max(n, 1), IMAGE_BATCH):
-            b = min(n, a + IMAGE_BATCH)
-            batch = {}
-            for feat in features:
-                if feat in images:
-                    encoded = []
-                    for _ in range(b - a):
-                        img = np.asarray(next(frames[feat]), dtype=np.uint8)
-                        image_stats[feat].add(img)
-                        buf = io.BytesIO()
-                        Image.fromarray(img).save(buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
-                        encoded.append({"bytes": buf.getvalue(), "path": None})
-                    batch[feat] = pa.array(encoded, type=image_type)
-                else:
-                    batch[feat] = cols[feat].slice(a, b - a)
-            table = pa.table(batch)
-            if writer is None:
-                writer = pq.ParquetWriter(target, table.schema)
-            writer.write_table(table)
-    finally:
-        if writer is not None:
-            writer.close()
+    # PIL's PNG encoder releases the GIL, so a batch's frames encode on every core
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
+        try:
+            for a in range(0, max(n, 1), IMAGE_BATCH):
+                b = min(n, a + IMAGE_BATCH)
+                batch = {}
+                for feat in features:
+                    if feat in images:
+                        imgs = [np.asarray(next(frames[feat]), dtype=np.uint8) for _ in range(b - a)]
+                        for img in imgs:
+                            image_stats[feat].add(img)
+                        batch[feat] = pa.array(list(pool.map(png, imgs)), type=image_type)
+                    else:
+                        batch[feat] = cols[feat].slice(a, b - a)
+                table = pa.table(batch)
+                if writer is None:
+                    writer = pq.ParquetWriter(target, table.schema)
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
     stats.update({feat: acc.result() for feat, acc in image_stats.items()})
     return n, stats
 
