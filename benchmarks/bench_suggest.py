@@ -83,7 +83,8 @@ def one_session(seed: int, start_poses: int, n: int, draws: int, candidates: int
     suggest_s = time.perf_counter() - t0
     T_s = np.array([p.T_base_sensor for p in poses])
     after = worst_uncertainty(np.concatenate([T0, T_s]), np.concatenate([W0, record(session, T_s, rng)]), g)
-    random_after, random_refused = [], 0
+    random_after: list[float] = []
+    random_refused = 0
     while len(random_after) < draws and random_refused < 10 * draws:
         pick = sensor[rng.choice(len(sensor), n, replace=False)]
         try:

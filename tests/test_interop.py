@@ -270,6 +270,39 @@ def test_regression_a_joint_state_with_finger_joints_is_selected_by_name_not_tak
     assert exc.value.stream == "right/joint_position" and exc.value.index == 0
 
 
+def test_rows_packed_in_blocks_import_bit_for_bit_as_one_list_and_a_shorter_joint_state_is_refused_at_its_index(
+        tmp_path, monkeypatch):
+    """The importer packs every 4096 messages' values into an array (memory per message 230 -> 64 bytes); with
+    7-row blocks, every stream of a bag imports exactly as with blocks longer than the bag, and a JointState
+    message with fewer values than the first is refused at its own index."""
+    from tacumi_transfer.errors import InputError
+    from tacumi_transfer.interop import rosbag
+
+    names = [f"panda_joint{i}" for i in range(1, 8)]
+    q = np.random.default_rng(1).normal(size=(40, 7))
+    bag, n = _nine_name_joint_bag(tmp_path, names, q)
+    topic_map = {"streams": dict(BASE) | {"right/joint_position": {"topic": "/joint_states"}}}
+    whole, _ = rosbag.import_rosbag(bag, topic_map)
+    monkeypatch.setattr(rosbag, "_BLOCK_ROWS", 7)
+    packed, _ = rosbag.import_rosbag(bag, topic_map)
+    assert sorted(packed.streams) == sorted(whole.streams)
+    for key, stream in whole.streams.items():
+        assert len(stream.data) > 7
+        np.testing.assert_array_equal(packed.streams[key].data, stream.data)
+        np.testing.assert_array_equal(packed.streams[key].timestamps, stream.timestamps)
+
+    m = Msgs(ros2_types())
+    JointState = m.T["sensor_msgs/msg/JointState"]
+    t0 = 1_700_000_000 * NS
+    msgs = [(t0 + k * 1_000_000, JointState(m.header(t0 + k * 1_000_000, "base"), names[:7 if k != 9 else 6],
+                                            q[k, :7 if k != 9 else 6], q[k, :7 if k != 9 else 6],
+                                            q[k, :7 if k != 9 else 6])) for k in range(12)]
+    short = write_ros2_bag(tmp_path / "short_bag", {"/joint_states": ("sensor_msgs/msg/JointState", msgs)})
+    with pytest.raises(InputError, match="JointState position field has 6 values, the first message 7") as exc:
+        rosbag.import_rosbag(short, {"streams": {"right/joint_position": {"topic": "/joint_states"}}})
+    assert exc.value.index == 9 and exc.value.stream == "right/joint_position"
+
+
 def test_ros1_bag_imports_wrench_pose_and_images(tmp_path):
     from tacumi_transfer.interop.rosbag import import_rosbag
 

@@ -22,6 +22,7 @@ offset (how late the recorder saw the messages).
 from __future__ import annotations
 
 import os
+from array import array
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -37,6 +38,10 @@ from . import ros_messages as rm
 from .topic_map import TopicMap, TopicSource, topic_map_from_dict
 
 _NS = 1_000_000_000
+_BLOCK_ROWS = 4096
+"""Rows of a stream gathered as Python objects before they are packed into one array block: a 1-kHz wrench
+kept as a list of per-message arrays took about 230 bytes a message, 64 packed (``benchmarks/bench_memory.py``:
+the importer's peak grew 37 MiB per minute of recording before)."""
 
 
 @dataclass
@@ -228,9 +233,16 @@ class _Pending:
     source: TopicSource
     connections: list
     msgtype: str
-    stamps: list[int] = field(default_factory=list)
-    receive: list[int] = field(default_factory=list)
+    stamps: array = field(default_factory=lambda: array("q"))
+    """Each message's time (ns), header or log as the topic map says; packed int64, like ``receive``."""
+    receive: array = field(default_factory=lambda: array("q"))
     rows: list = field(default_factory=list)
+    """The values of the messages since the last packed block (at most ``_BLOCK_ROWS``)."""
+    blocks: list = field(default_factory=list)
+    """Packed ``(_BLOCK_ROWS, ...)`` arrays of the earlier rows, in order."""
+    count: int = 0
+    width: int | None = None
+    """A JointState topic's first message's number of values: every later one must have as many."""
     frame_shape: tuple[int, ...] | None = None
 
     @property
@@ -327,21 +339,32 @@ def _take(bag: _Bag, p: _Pending, msg, log_ns: int, stamp_mode: str) -> None:
             if p.frame_shape is None:
                 p.frame_shape = _decode(bag, p, item, 0).shape
             continue
+        row: list[float] | np.ndarray | float | int
         if mt in rm.WRENCH:
-            p.rows.append(rm.wrench_sample(item))
+            row = rm.wrench_sample(item)
         elif mt in rm.POSE:
-            p.rows.append(rm.pose_sample(item))
+            row = rm.pose_sample(item)
         elif mt in rm.JOINTS:
-            p.rows.append(_select_joints(bag, p, item, rm.joint_sample(item, name)))
+            row = _select_joints(bag, p, item, rm.joint_sample(item, name))
+            p.width = len(row) if p.width is None else p.width
+            if len(row) != p.width or not len(row):
+                raise InputError(f"topic {p.source.topic}: JointState {name.split('_')[1]} field has "
+                                 f"{len(row)} values, the first message {p.width}", file=bag.file, stream=p.key,
+                                 index=p.count)
         else:
-            p.rows.append(rm.scalar_sample(item))
+            row = rm.scalar_sample(item)
+        p.rows.append(row)
+        p.count += 1
+        if len(p.rows) == _BLOCK_ROWS:
+            p.blocks.append(np.asarray(p.rows, dtype=STREAM_SPECS[name].dtype))
+            p.rows = []
 
 
 def _select_joints(bag: _Bag, p: _Pending, msg, values: np.ndarray) -> np.ndarray:
     """A JointState message's values of the topic map's ``joints`` (by name, in their order); without a list,
     the message's own order, unless it carries gripper joints beside the arm's (refused: which are the arm's?)."""
     names = [str(n).lstrip("/") for n in msg.name]
-    index, topic = len(p.rows), p.source.topic
+    index, topic = p.count, p.source.topic
     wanted = p.source.joints
     if wanted is None:
         fingers = [n for n in names if "finger" in n.lower() or "gripper" in n.lower()]
@@ -396,7 +419,7 @@ def _assemble(bag: _Bag, pending: list[_Pending], topic_map: TopicMap, episode_i
             assert p.frame_shape is not None  # set by the first frame taken
             data = FrameSource((len(ts), *p.frame_shape), _frames(bag, p))
         else:
-            rows = _rows(bag, p, spec)
+            rows = _rows(p, spec)
             check_values(p.name, rows, file=bag.file, stream=p.key)
             data = rows
         episode.add(Stream(p.key.partition("/")[0], p.name, ts, data, rate))
@@ -411,15 +434,10 @@ def _assemble(bag: _Bag, pending: list[_Pending], topic_map: TopicMap, episode_i
     return episode, report
 
 
-def _rows(bag: _Bag, p: _Pending, spec) -> np.ndarray:
-    if p.msgtype in rm.JOINTS:
-        widths = {len(r) for r in p.rows}
-        if len(widths) != 1 or 0 in widths:
-            first = next(i for i, r in enumerate(p.rows) if len(r) != len(p.rows[0]) or len(r) == 0)
-            raise InputError(f"topic {p.source.topic}: JointState {spec.name.split('_')[1]} field has "
-                             f"{len(p.rows[first])} values, the first message {len(p.rows[0])}",
-                             file=bag.file, stream=p.key, index=first)
-    return np.asarray(p.rows, dtype=spec.dtype)
+def _rows(p: _Pending, spec) -> np.ndarray:
+    """Every message's values as one array (the packed blocks, then the rest)."""
+    parts = [*p.blocks, np.asarray(p.rows, dtype=spec.dtype)] if p.rows else list(p.blocks)
+    return np.concatenate(parts) if parts else np.asarray([], dtype=spec.dtype)
 
 
 def _frames(bag: _Bag, p: _Pending):
