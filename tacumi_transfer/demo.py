@@ -9,6 +9,9 @@ compared as a dataset (the batch stages; the first demo's outputs seed them, so 
 redone), with the mount estimate pooled over all demos -> segmenter trained on handheld episodes, scored on handheld
 and teleop episodes -> the HTML report, ``summary.json`` and a static 3-D replay page.
 
+A killed demo resumes: rerunning the same command starts at the stage the kill interrupted
+(:class:`DemoProgress`).
+
 The demo alone knows the simulator's ground truth; it scores the stages against it for
 the report (calibration errors, latencies), which no stage ever reads.
 """
@@ -86,58 +89,144 @@ def run_demo(out: Path, *, seed: int = 0, full: bool = False, workers: int | Non
 def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: bool, engine: str) -> dict:
     size = FULL_SIZE if full else DEFAULT_SIZE
     workers = workers or min(2, os.cpu_count() or 1)
-    t0 = time.perf_counter()
+    progress = DemoProgress.open(ws.root, {"seed": seed, "full": full, "grid": grid, "engine": engine})
     summary: dict = {"seed": seed, "engine": engine, "size": size.__dict__, "grid": grid, "stages": {}, "commands": []}
-    stages, commands = summary["stages"], summary["commands"]
     images: dict[str, bytes] = {}
-    with tqdm(total=8, desc="demo", unit="stage") as bar:
-        clock = _StageClock(bar, summary.setdefault("stage_wall_s", {}))
-        clock.start("calibration", "calibration")
-        _calibrate(ws, seed, stages, commands)
-        clock.done()
+    progress.restore(summary, images)
+    stages, commands = summary["stages"], summary["commands"]
+    demo = ws.episode("handheld", 0)
 
-        clock.start(
-            "synthesis", f"synthesising {size.handheld} handheld + {size.teleop} teleop demos ({workers} processes)"
-        )
-        _datasets(ws, seed, size, workers, stages, commands, engine)
-        clock.done()
-
-        clock.start("sync_map_retime", "sync, map, retime")
-        demo = ws.episode("handheld", 0)
-        _sync_map_retime(ws, demo, stages, commands)
-        clock.done()
-
-        clock.start("replay", "replay on the simulated robot pair")
-        _replay(ws, demo, stages, commands, workers, engine)
-        clock.done()
-
-        clock.start("compare", "wrench comparison")
-        _compare(ws, demo, stages, images, commands)
-        clock.done()
-
-        clock.start(
-            "dataset_transfer", f"every handheld demo as a dataset: map, retime, replay, compare ({workers} processes)"
-        )
-        _dataset_transfer(ws, demo, workers, stages, commands, engine)
-        clock.done()
-
-        clock.start("segmentation", "segmenter: train on handheld, score on handheld and teleop")
-        _segmenter(ws, size, seed, stages, images, commands, grid)
-        clock.done()
-
-        clock.start("report", "report and viewer")
-        report = ExportViewStage(ws.derived(demo, "replayed"), ws.viewer).run()
-        stages["viewer"] = {"path": str(report.path), "bytes": report.summary()["bytes"]}
+    def report() -> None:
+        view = ExportViewStage(ws.derived(demo, "replayed"), ws.viewer).run()
+        stages["viewer"] = {"path": str(view.path), "bytes": view.summary()["bytes"]}
         commands.append(f"tacumi-transfer view {ws.derived(demo, 'replayed')}            # live, meshcat on 127.0.0.1")
-        commands.append(report.command())
+        commands.append(view.command())
         summary["headline"] = _headline(stages)
-        summary["wall_time_s"] = time.perf_counter() - t0
+        summary["wall_time_s"] = sum(summary["stage_wall_s"].values())
         from .report import write_report
 
-        path = write_report(ws.root, to_jsonable(summary), images)
-        clock.done()
-    _print_summary(ws, summary, path)
+        write_report(ws.root, to_jsonable(summary), images)
+
+    steps: tuple[tuple[str, str, Any], ...] = (
+        ("calibration", "calibration", lambda: _calibrate(ws, seed, stages, commands)),
+        ("synthesis", f"synthesising {size.handheld} handheld + {size.teleop} teleop demos ({workers} processes)",
+         lambda: _datasets(ws, seed, size, workers, stages, commands, engine, since=progress.created)),
+        ("sync_map_retime", "sync, map, retime", lambda: _sync_map_retime(ws, demo, stages, commands)),
+        ("replay", "replay on the simulated robot pair", lambda: _replay(ws, demo, stages, commands, workers, engine)),
+        ("compare", "wrench comparison", lambda: _compare(ws, demo, stages, images, commands)),
+        ("dataset_transfer", f"every handheld demo as a dataset: map, retime, replay, compare ({workers} processes)",
+         lambda: _dataset_transfer(ws, demo, workers, stages, commands, engine)),
+        ("segmentation", "segmenter: train on handheld, score on handheld and teleop",
+         lambda: _segmenter(ws, size, seed, stages, images, commands, grid)),
+        ("report", "report and viewer", report),
+    )
+    if progress.done:
+        summary["resumed_after"] = list(progress.done)
+        print(f"resuming the demo in {ws.root} after {len(progress.done)} finished stages "
+              f"({', '.join(progress.done)})", flush=True)
+    with tqdm(total=len(steps), desc="demo", unit="stage") as bar:
+        clock = _StageClock(bar, summary.setdefault("stage_wall_s", {}))
+        for key, text, step in steps:
+            if key in progress.done:
+                bar.update()
+                continue
+            clock.start(key, text)
+            step()
+            clock.done()
+            progress.finished(key, summary, images)
+    _print_summary(ws, summary, ws.root / "report.html")
     return summary
+
+
+PROGRESS_NAME = ".demo_progress.json"
+"""The demo's record of its finished stages, in its output folder (:class:`DemoProgress`)."""
+
+
+class DemoProgress:
+    """The demo's finished stages, so that a rerun of the same command after a kill resumes after the last one.
+
+    A ``demo --full`` runs for the better part of an hour; a laptop sleeps, a session drops, the OOM killer
+    strikes. The record (``OUT/.demo_progress.json``, strict JSON, replaced atomically after every stage) holds
+    the run's options, the stages finished and all they put into the summary: figures, commands, wall times and
+    plots (base64 PNG). A rerun with the same options restores those and runs the rest; the stage a kill
+    interrupted starts again, which is safe because every output is atomic, and the stages over many episodes
+    skip what they finished (synthesis the episode files written since the record was created, the dataset
+    transfer and the segmenter's training their own finished outputs). A finished demo's record stays, so a
+    rerun only prints its summary again.
+
+    A folder holding a demo of other options (its record, or the ``summary.json`` of a demo from before
+    records) is refused with one line: its batch outputs would be taken for this run's.
+    """
+
+    def __init__(self, root: Path, options: dict, created: float, done: list[str], state: dict) -> None:
+        self.path = Path(root) / PROGRESS_NAME
+        self.options, self.created, self.done, self.state = options, created, done, state
+
+    @classmethod
+    def open(cls, root: Path, options: dict) -> DemoProgress:
+        """The record in ``root`` if it is this run's, else a new one (written at once); others are refused."""
+        from .errors import InputError
+
+        root = Path(root)
+        path = root / PROGRESS_NAME
+        if path.exists():
+            try:
+                data = json.loads(path.read_text())
+                theirs, created, done, state = data["options"], float(data["created"]), list(data["done"]), \
+                    dict(data["state"])
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                raise InputError(f"unreadable demo progress record ({type(exc).__name__}); remove it to start "
+                                 f"the demo again", file=str(path)) from None
+            if theirs != options:
+                raise InputError(f"this folder holds a demo run with {_describe(theirs)}, not {_describe(options)}; "
+                                 f"rerun it with those options to resume, or use another folder", file=str(root))
+            return cls(root, options, created, done, state)
+        previous = root / "summary.json"
+        if previous.exists():
+            try:
+                old = json.loads(previous.read_text())
+                theirs = {"seed": old["seed"], "full": old["size"]["handheld"] == FULL_SIZE.handheld,
+                          "grid": old["grid"], "engine": old["engine"]}
+            except (OSError, ValueError, KeyError, TypeError):
+                theirs = None
+            if theirs != options:
+                what = "an unreadable demo summary" if theirs is None else f"a demo run with {_describe(theirs)}"
+                raise InputError(f"this folder holds {what}, not {_describe(options)}; use another folder",
+                                 file=str(root))
+        progress = cls(root, options, time.time(), [], {})
+        progress._write()
+        return progress
+
+    def restore(self, summary: dict, images: dict[str, bytes]) -> None:
+        """Put the finished stages' part of the summary, and their plots, back into ``summary`` and ``images``."""
+        import base64
+
+        for key in ("stages", "commands", "stage_wall_s", "headline", "wall_time_s"):
+            if key in self.state:
+                summary[key] = self.state[key]
+        images.update({k: base64.b64decode(v) for k, v in self.state.get("images", {}).items()})
+
+    def finished(self, stage: str, summary: dict, images: dict[str, bytes]) -> None:
+        """Record ``stage`` as finished with the summary and plots as they stand after it."""
+        import base64
+
+        self.done.append(stage)
+        self.state = {k: v for k, v in to_jsonable(summary).items()
+                      if k in ("stages", "commands", "stage_wall_s", "headline", "wall_time_s")}
+        self.state["images"] = {k: base64.b64encode(v).decode("ascii") for k, v in images.items()}
+        self._write()
+
+    def _write(self) -> None:
+        from ._atomic import write_text_atomic
+        from .jsonio import dumps
+
+        write_text_atomic(self.path, dumps({"options": self.options, "created": self.created, "done": self.done,
+                                            "state": self.state}, indent=None))
+
+
+def _describe(options: dict) -> str:
+    return (f"seed {options.get('seed')}, {'--full' if options.get('full') else 'the default size'}"
+            f"{', --grid' if options.get('grid') else ''}, engine {options.get('engine')}")
 
 
 class _StageClock:
@@ -215,18 +304,30 @@ def _transform_halfwidths(uncertainty: dict | None) -> dict | None:
 
 
 def _datasets(ws: Workspace, seed: int, size: DemoSize, workers: int, stages: dict, commands: list,
-              engine: str = "pybullet") -> None:
+              engine: str = "pybullet", since: float | None = None) -> None:
+    """Both synthetic datasets; episode files this run already wrote (modified at or after ``since``, the
+    demo's start, s since the epoch) are kept, so a killed synthesis resumes where it was."""
     t = time.perf_counter()
     # Teleop episodes run ~4x longer: they go first so the pool finishes together.
     for domain, n in (("teleop", size.teleop), ("handheld", size.handheld)):
         handheld = domain == "handheld"
-        report = SynthStage(ws.dataset(domain), domain=domain, episodes=n, seed=seed, workers=workers,
+        folder = ws.dataset(domain)
+        todo = [i for i in range(n) if since is None or not _written_since(ws.episode(domain, i), since)]
+        report = SynthStage(folder, domain=domain, episodes=n, seed=seed, workers=workers,
                             val_episodes=size.val_episodes if handheld else None,
                             test_episodes=size.test_episodes if handheld else None,
-                            engine=engine).run(progress=False)
+                            engine=engine).run(progress=False, indices=todo)
         commands.append(report.command())
     stages["synthesis"] = {"handheld_episodes": size.handheld, "teleop_episodes": size.teleop,
                            "wall_s": time.perf_counter() - t, "processes": workers}
+
+
+def _written_since(path: Path, since: float) -> bool:
+    """Whether ``path`` exists and was last written at or after ``since`` (s since the epoch)."""
+    try:
+        return path.stat().st_mtime >= since
+    except FileNotFoundError:
+        return False
 
 
 def _sync_map_retime(ws: Workspace, demo: Path, stages: dict, commands: list) -> None:

@@ -225,7 +225,8 @@ class SynthStage:
     def command(self) -> str:
         return f"{PROG} synth --out {_q(self.out)}" + option_args(self)
 
-    def run(self, progress: bool = True) -> SynthReport:
+    def run(self, progress: bool = True, indices: list[int] | None = None) -> SynthReport:
+        """``indices``: only those episodes are generated (resuming); the manifest lists all of them."""
         import time
 
         if self.domain not in ("handheld", "teleop", "calibration"):
@@ -250,7 +251,7 @@ class SynthStage:
         check_engine(self.engine)
         manifest = write_dataset(Path(self.out), self.domain, episodes=self.episodes, seed=self.seed,
                                  camera=self.camera, workers=self.workers, progress=progress, engine=self.engine,
-                                 val_episodes=self.val_episodes, test_episodes=self.test_episodes)
+                                 indices=indices, val_episodes=self.val_episodes, test_episodes=self.test_episodes)
         files = {"out": str(self.out), "episodes": [e.file for e in manifest.episodes],
                  "splits": {s: sum(e.split == s for e in manifest.episodes) for s in ("train", "val", "test")}}
         return SynthReport(self, files, time.perf_counter() - t0)
