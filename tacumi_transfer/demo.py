@@ -124,11 +124,10 @@ def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: b
         summary["resumed_after"] = list(progress.done)
         print(f"resuming the demo in {ws.root} after {len(progress.done)} finished stages "
               f"({', '.join(progress.done)})", flush=True)
-    with tqdm(total=len(steps), desc="demo", unit="stage") as bar:
+    with tqdm(total=len(steps), initial=len(progress.done), desc="demo", unit="stage") as bar:
         clock = _StageClock(bar, summary.setdefault("stage_wall_s", {}))
         for key, text, step in steps:
             if key in progress.done:
-                bar.update()
                 continue
             clock.start(key, text)
             step()

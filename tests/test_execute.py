@@ -586,3 +586,144 @@ def test_a_wrist_ft_bag_merged_into_an_execution_finds_its_clock_offset_and_comp
                  str(fr3_retimed), "--out", str(tmp_path / "wrong.h5")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(fr3_retimed) in err and not (tmp_path / "wrong.h5").exists()
+
+
+class ConnectionLog:
+    """One simulated arm reached through several connections (``execute --repeat`` connects once per motion):
+    each connection's commands are kept apart, so each can be checked by 1-ms finite differences."""
+
+    def __init__(self, arm: LaggingArm) -> None:
+        self.arm, self.motions = arm, []
+
+    def connect(self):
+        log = self.motions
+        log.append([])
+        arm = self.arm
+
+        class Connection:
+            def info(self):
+                return arm.info()
+
+            def start(self):
+                pass
+
+            def step(self, command):
+                state, q = arm.step(command)
+                log[-1].append(q)
+                return state, q
+
+            def close(self):
+                pass
+
+        return Connection()
+
+
+def _far_travelling_skill(retimed) -> int:
+    """The skill whose end lies farthest from its start in joint space (its return move is the longest)."""
+    ep = read_episode(retimed)
+    stream = ep.streams["right/joint_position"]
+    gaps = []
+    for s in ep.metadata.stage.skills:
+        i, j = np.searchsorted(stream.timestamps, [s.robot_start - 1e-9, s.robot_end - 1e-9])
+        gaps.append(np.abs(stream.data[min(j, len(stream.data) - 1)] - stream.data[i]).max())
+    return int(np.argmax(gaps))
+
+
+def test_repeated_executions_return_the_arm_to_the_start_within_the_limits_and_are_numbered(fr3_retimed):
+    from tacumi_transfer.execution import plan_from_retimed
+    from tacumi_transfer.execution.franka import execute_repeated
+
+    plan = plan_from_retimed(fr3_retimed, "right", skill=_far_travelling_skill(fr3_retimed))
+    assert np.abs(plan.q[-1] - plan.q[0]).max() > 0.05  # the arm must really travel back
+    robot = ConnectionLog(LaggingArm(plan.q[0], press_at=-1))
+    returns = []
+    runs = list(execute_repeated(plan, robot.connect, 3, before_return=returns.append))
+    assert [(r.record.run, r.record.runs, r.record.completed) for r in runs] == [(k, 3, True) for k in (1, 2, 3)]
+    assert returns == [2, 3] and len(robot.motions) == 5  # run, back, run, back, run
+    limits = load_robot("fr3").limits
+    for motion in robot.motions:
+        check = check_limits(np.asarray(motion), 1e-3, limits)
+        assert max(check.position, check.velocity, check.acceleration, check.jerk) <= 1.0 + 1e-6, check
+    for back in robot.motions[1::2]:  # each move back ends at the plan's start (to ruckig's 1e-5), at rest
+        assert np.abs(back[-1] - plan.q[0]).max() < 1e-5 and np.abs(back[-1] - back[-2]).max() < 1e-6
+    for run in runs:  # every run starts where the plan does (the lag of the move back, not a jump)
+        q = run.episode.streams["right/joint_position"].data
+        assert np.abs(q[0] - plan.q[0]).max() < 1e-3
+        assert run.episode.metadata.episode_id.endswith(f"_run{run.record.run:02d}")
+
+
+def test_a_move_back_to_the_start_lower_than_the_run_itself_goes_is_refused_before_anything_moves(fr3_retimed):
+    from tacumi_transfer.errors import InputError
+    from tacumi_transfer.execution import plan_from_retimed
+    from tacumi_transfer.execution.franka import return_to_start
+
+    plan = plan_from_retimed(fr3_retimed, "right", skill=_short_skill(fr3_retimed))
+    model = load_robot("fr3")
+    floor = model.fk_many(plan.q, model.flange_id)[:, 2, 3].min()
+    low = plan.q[0].copy()
+    low[1] = min(low[1] + 0.6, model.q_max[1] - 0.05)  # the shoulder leans forward: the flange goes down
+    low[3] = max(low[3] - 0.3, model.q_min[3] + 0.05)
+    assert model.fk(low, model.flange_id)[2, 3] < floor - 0.02
+    with pytest.raises(InputError, match="below the .* m the run itself reaches"):
+        return_to_start(plan, low, model)
+    back = return_to_start(plan, plan.q[-1], model)  # the run's own end: a move it may make
+    assert np.abs(back.q[-1] - plan.q[0]).max() < 1e-5 and np.abs(back.q[0] - plan.q[-1]).max() == 0
+
+
+def test_execute_repeat_writes_each_run_where_compare_finds_the_robots_runs(fr3_retimed, tmp_path, capsys):
+    skill = _short_skill(fr3_retimed)
+    server = SimServer(_skill_start(fr3_retimed, skill))
+    out = tmp_path / "executed.h5"
+    stale = tmp_path / "executed.ensemble" / "robot_02.h5"  # of an earlier, longer series: not this one's
+    stale.parent.mkdir()
+    stale.write_bytes(b"old")
+    try:
+        capsys.readouterr()
+        assert main(["execute", str(fr3_retimed), "--robot-ip", server.host, "--skill", str(skill), "--repeat", "2",
+                     "--out", str(out), "--json"]) == 0
+        summary = json.loads(capsys.readouterr().out)
+    finally:
+        server.close()
+    member = tmp_path / "executed.ensemble" / "robot_01.h5"
+    assert [r["run"] for r in summary["runs"]] == [1, 2] and summary["runs"][1]["out"] == str(member)
+    assert all(r["completed"] for r in summary["runs"]) and not stale.exists()
+    from tacumi_transfer.replay.ensemble import robot_members
+
+    assert robot_members(out) == [member]
+    stages = [read_episode(p).metadata.stage for p in (out, member)]
+    assert [(s.run, s.runs, s.skill) for s in stages] == [(1, 2, skill), (2, 2, skill)]
+    q0 = _skill_start(fr3_retimed, skill)
+    assert np.abs(read_episode(member).streams["right/joint_position"].data[0] - q0).max() < 0.01  # back at start
+
+
+def test_execute_repeat_on_a_real_arm_without_a_terminal_is_refused_before_connecting(fr3_retimed, tmp_path,
+                                                                                       capsys):
+    assert main(["execute", str(fr3_retimed), "--robot-ip", "172.16.0.2", "--repeat", "3",
+                 "--out", str(tmp_path / "e.h5")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--yes" in err[0] and "cannot connect" not in err[0], err
+    assert not any(tmp_path.iterdir())
+
+
+def test_compare_tests_repeated_executions_as_the_robots_runs_and_refuses_a_run_of_another_skill(fr3_retimed,
+                                                                                                 tmp_path):
+    from tacumi_transfer.compare import compare_episodes
+    from tacumi_transfer.compare.api import Ensembles
+    from tacumi_transfer.errors import InputError
+    from tacumi_transfer.execution import execute, plan_from_retimed
+    from tacumi_transfer.execution.franka import execute_repeated
+
+    plan = plan_from_retimed(fr3_retimed, "right")
+    robot = ConnectionLog(PressingArm(plan.q[0], np.array([0.5, -1.0, 2.0, 0.05, 0.0, -0.1])))
+    paths = [write_episode(tmp_path / f"run{r.record.run}.h5", r.episode)
+             for r in execute_repeated(plan, robot.connect, 3)]
+    demo = fr3_retimed.parent / "demo.h5"
+    result = compare_episodes(demo, paths[0], true_rig(demo), ensembles=Ensembles(robot=paths[1:]))["calibrated"]
+    test = result.test
+    assert test is not None and (test.robot_runs, test.reference_runs) == (3, 1)
+    assert test.min_p == pytest.approx(1 / 4) and "underpowered" in result.verdict.faults  # the demo alone
+    other = plan_from_retimed(fr3_retimed, "right", skill=_short_skill(fr3_retimed))
+    single = execute(other, LaggingArm(other.q[0], press_at=-1))
+    wrong = write_episode(tmp_path / "skill.h5", single.episode)
+    with pytest.raises(InputError, match="differs from the one it repeats in its skill"):
+        compare_episodes(demo, paths[0], true_rig(demo), ensembles=Ensembles(robot=[paths[1], wrong]))

@@ -19,8 +19,12 @@ def cmd_execute(args) -> int:
 
     if not args.dry_run and args.out is None:
         raise InputError("--out is required unless --dry-run (the executed robot episode is written there)")
+    if args.repeat > 1 and not args.dry_run:
+        _series_prompt(args)
     plan = plan_from_retimed(args.retimed, args.arm, skill=args.skill)
     plan.rehearsed = _rehearsal(args)
+    if args.repeat > 1 and not args.dry_run:
+        return _execute_series(args, plan)
     client = PylibfrankaClient(args.robot_ip, realtime=args.realtime)
     if args.dry_run:
         info = client.info()
@@ -49,27 +53,116 @@ def cmd_execute(args) -> int:
                 f"the {plan.arm} arm at {args.robot_ip}; Ctrl-C stops the arm"
             ),
         )
-    except KeyboardInterrupt as exc:
-        partial = getattr(exc, "result", None)
-        if partial is not None and partial.record.commands_sent:
-            write_episode(args.out, partial.episode)
-            note(f"interrupted: the arm was stopped; {partial.record.commands_sent} cycles recorded in {args.out}")
+    except (KeyboardInterrupt, ExecutionStopped) as exc:
+        _keep_partial(exc, args.out)
         raise
-    except ExecutionStopped as exc:
-        if not exc.result.record.commands_sent:
-            raise InputError(f"{exc.message}; nothing was recorded") from None
-        write_episode(args.out, exc.result.episode)
-        raise InputError(f"{exc.message}; the recording up to it is in {args.out}") from None
-    write_episode(args.out, result.episode)
+    _write_run(args.out, result, first=True)
     summary = result.summary() | {"out": str(args.out)}
     if args.json:
         print_json(summary)
     else:
-        t = result.record.tracking
-        tracking = ("" if t is None else f"; tracking error max {t.max_rad * 1e3:.2f} mrad, "
-                    f"RMS {t.rms_rad * 1e3:.2f} mrad, final {t.final_rad * 1e3:.2f} mrad")
-        print(f"executed {result.record.commands_sent} commands on the {plan.arm} arm in {result.wall_s:.2f} s "
-              f"(x{result.record.real_time_factor:.2f} real time){tracking}; wrote {args.out}")
+        print(f"executed {_run_text(result, plan.arm)}; wrote {args.out}")
+    return EXIT_OK
+
+
+def _run_text(result, arm: str) -> str:
+    t = result.record.tracking
+    tracking = ("" if t is None else f"; tracking error max {t.max_rad * 1e3:.2f} mrad, "
+                f"RMS {t.rms_rad * 1e3:.2f} mrad, final {t.final_rad * 1e3:.2f} mrad")
+    return (f"{result.record.commands_sent} commands on the {arm} arm in {result.wall_s:.2f} s "
+            f"(x{result.record.real_time_factor:.2f} real time){tracking}")
+
+
+def _write_run(path, result, *, first: bool) -> None:
+    """Write one run's recording; the first run of a recording at ``path`` drops the repeats stored beside an
+    earlier one there (``PATH.ensemble/robot_NN.h5``), which would otherwise be read as this one's."""
+    from ..replay.ensemble import robot_members
+
+    if first:
+        for stale in robot_members(path):
+            stale.unlink()
+    write_episode(path, result.episode)
+
+
+def _keep_partial(exc: BaseException, path) -> None:
+    """The recording up to an interruption or a libfranka error, written to ``path``; the exception's own line
+    is made to say so (the caller re-raises)."""
+    from ..execution import ExecutionStopped
+
+    if isinstance(exc, ExecutionStopped):
+        if not exc.result.record.commands_sent:
+            raise InputError(f"{exc.message}; nothing was recorded") from None
+        write_episode(path, exc.result.episode)
+        raise InputError(f"{exc.message}; the recording up to it is in {path}") from None
+    partial = getattr(exc, "result", None)
+    if partial is not None and partial.record.commands_sent:
+        write_episode(path, partial.episode)
+        note(f"interrupted: the arm was stopped; {partial.record.commands_sent} cycles recorded in {path}")
+
+
+def _series_prompt(args) -> tuple[bool, bool]:
+    """``(real arm, interactive)`` for ``--repeat``; refused, before anything connects, on a real arm that could
+    not be asked between runs."""
+    import sys
+
+    from ..execution.franka import executed_platform
+
+    real = executed_platform(args.robot_ip) == "robot"
+    interactive = sys.stdin is not None and sys.stdin.isatty()
+    if real and not interactive and not args.yes:
+        raise InputError("--repeat on a real arm asks before each move back to the start (the scene is reset by "
+                         "hand between runs); run it in a terminal, or give --yes")
+    return real, interactive
+
+
+def _execute_series(args, plan) -> int:
+    """``--repeat K``: K runs of the plan, the arm brought back to its start between them; run 1 is written to
+    ``--out``, run k to ``OUT.ensemble/robot_{k-1:02d}.h5``, where ``compare DEMO OUT`` finds them as the robot's
+    runs (the reference a verdict on hardware tests against)."""
+    from ..execution import ExecutionStopped, PylibfrankaClient
+    from ..execution.franka import execute_repeated
+    from ..replay.ensemble import ensemble_dir, member_path
+
+    real, interactive = _series_prompt(args)
+    folder = ensemble_dir(args.out)
+
+    def path_of(k: int):
+        return args.out if k == 1 else member_path(folder, "robot", k - 1)
+
+    def before_return(k: int) -> None:
+        if real and interactive and not args.yes:
+            note(f"run {k - 1} of {args.repeat} done. Reset the scene, then press Enter: the arm moves back to the "
+                 "trajectory's start (Ctrl-C ends the series; the runs so far are kept)")
+            input()
+        else:
+            note(f"run {k - 1} of {args.repeat} done; moving the arm back to the trajectory's start")
+
+    runs, current = [], 1
+    try:
+        for result in execute_repeated(
+                plan, lambda: PylibfrankaClient(args.robot_ip, realtime=args.realtime), args.repeat,
+                robot_ip=args.robot_ip, start_tolerance_rad=args.start_tolerance_rad, progress=not args.json,
+                before_return=before_return,
+                on_start=lambda k: note(f"run {k} of {args.repeat}: streaming {len(plan.q)} planned commands to the "
+                                        f"{plan.arm} arm at {args.robot_ip}; Ctrl-C stops the arm")):
+            if current > 1:
+                folder.mkdir(parents=True, exist_ok=True)
+            _write_run(path_of(current), result, first=current == 1)
+            runs.append(result)
+            if not args.json:
+                print(f"run {current} of {args.repeat}: {_run_text(result, plan.arm)}; wrote {path_of(current)}")
+            current += 1
+    except (KeyboardInterrupt, ExecutionStopped) as exc:
+        if current > 1:
+            folder.mkdir(parents=True, exist_ok=True)
+        _keep_partial(exc, path_of(current))
+        raise
+    if args.json:
+        print_json(runs[0].summary() | {"out": str(args.out), "runs": [
+            {"run": r.record.run, "out": str(path_of(r.record.run)), "completed": r.record.completed,
+             "lost_cycles": r.record.lost_cycles,
+             "tracking_error_max_rad": None if r.record.tracking is None else r.record.tracking.max_rad}
+            for r in runs]})
     return EXIT_OK
 
 
@@ -110,6 +203,11 @@ def register(sub) -> None:
     p.add_argument(
         "--realtime", action="store_true", help="require a real-time kernel (libfranka kEnforce; real robots)"
     )
+    p.add_argument("--repeat", type=number(1, 100, integer=True), default=1, metavar="K",
+                   help="execute it K times, the arm moved back to the start between runs (asked first on a real "
+                        "arm: the scene is reset by hand); run 1 goes to --out, run k to OUT.ensemble/robot_NN.h5, "
+                        "where compare finds them as the robot's runs")
+    p.add_argument("--yes", action="store_true", help="with --repeat on a real arm: do not ask between runs")
     p.add_argument("--out", type=out_file, help="executed robot episode (.h5)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_execute)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -352,6 +353,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     robot_runs = [replay] + [replay_wrench(p) for p in ensembles.robot]
     for p, run in zip(ensembles.robot, robot_runs[1:], strict=True):
         _same_cell(replay, run, p)
+        _same_plan(replayed, p)
     member_failures = _member_failures(expected, robot_runs[1:], checks)
     variants = {"calibrated": Faults()} | ({"injected": faults} if faults else {})
     out: dict[str, WrenchComparison] = {}
@@ -431,6 +433,33 @@ def _same_cell(replay: ReplayWrench, member: ReplayWrench, source: EpisodeSource
         key, mine, theirs = mismatch
         raise InputError(f"this robot ensemble member was simulated with {key} {theirs!r}, the replay with "
                          f"{mine!r}; re-run replay --ensemble with the replay's settings", file=source_name(source))
+
+
+def _same_plan(replayed: EpisodeSource, member: EpisodeSource) -> None:
+    """Refuse a robot run of another kind or plan than the recording it joins: a simulated replay among executions
+    (or the other way round), or the execution of another trajectory, arm or skill (``execute --repeat`` numbers
+    its runs; a stale one of an earlier series would test another motion)."""
+    with open_source(replayed) as ep:
+        first = ep.metadata.stage
+    with open_source(member) as ep:
+        other = ep.metadata.stage
+    if isinstance(first, Executed) != isinstance(other, Executed):
+        kinds = ("an execution", "a simulated replay")
+        raise InputError(f"this robot run is {kinds[isinstance(other, Replayed)]}, the run it joins is "
+                         f"{kinds[isinstance(first, Replayed)]}", file=source_name(member))
+    if isinstance(first, Executed) and isinstance(other, Executed):
+        def plan_length(r: Executed) -> int:  # the junctions differ with where each run found the arm
+            return r.commands_planned - r.lead_in_commands - r.lead_out_commands
+
+        for key, mine, theirs in (("arm", first.arm, other.arm), ("skill", first.skill, other.skill),
+                                  ("robot", first.robot, other.robot),
+                                  ("planned commands", plan_length(first), plan_length(other))):
+            if mine != theirs:
+                raise InputError(f"this execution differs from the one it repeats in its {key} ({theirs!r}, not "
+                                 f"{mine!r})", file=source_name(member))
+        if Path(first.retimed).name != Path(other.retimed).name:
+            raise InputError(f"this execution ran {Path(other.retimed).name}, the one it repeats ran "
+                             f"{Path(first.retimed).name}", file=source_name(member))
 
 
 def _member_failures(expected: list[ExpectedEvent], members: list[ReplayWrench],

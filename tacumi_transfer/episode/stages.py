@@ -259,6 +259,9 @@ class Executed(Retimed):
     tracking: TrackingStats | None = None
     lost_cycles: Annotated[int, Field(ge=0)] = 0
     real_time_factor: Finite = 0.0
+    run: Annotated[int, Field(ge=1)] = 1
+    """This run's number among ``runs`` executions of the same plan (``execute --repeat``), from 1."""
+    runs: Annotated[int, Field(ge=1)] = 1
 
 
 StageRecord = Annotated[Recorded | Synchronised | Teleop | Mapped | Retimed | Replayed | Executed,

@@ -8,11 +8,13 @@ from .franka import (
                      PylibfrankaClient,
                      RobotInfo,
                      execute,
+                     execute_repeated,
                      join_to_arm,
                      plan_from_retimed,
                      preflight,
                      prepare,
+                     return_to_start,
 )
 
 __all__ = ["ExecutionPlan", "ExecutionResult", "ExecutionStopped", "FrankaClient", "PylibfrankaClient", "RobotInfo",
-           "execute", "join_to_arm", "plan_from_retimed", "preflight", "prepare"]
+           "execute", "execute_repeated", "join_to_arm", "plan_from_retimed", "preflight", "prepare", "return_to_start"]

@@ -32,6 +32,11 @@ The path from ``retime`` to the arm (``execute``):
    libfranka error (reflex, network) ends the run with one line, the recording up to it kept
    (:class:`ExecutionStopped` carries it).
 
+5. **Repeat** (:func:`execute_repeated`, ``execute --repeat K``): K runs of one plan, the arm brought back to
+   the plan's start between them by a pre-flighted ruckig move (:func:`return_to_start`: refused where it
+   would self-collide or take the flange lower than the run does), each run's record numbered (``run`` of
+   ``runs``): the robot's own repeatability, the robot ensemble a verdict on hardware tests.
+
 The robot side talks through :class:`FrankaClient`; :class:`PylibfrankaClient` is libfranka's
 official Python binding (``[franka]`` extra). A test can give another client.
 """
@@ -40,8 +45,9 @@ from __future__ import annotations
 
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -378,6 +384,71 @@ def execute(plan: ExecutionPlan, client: FrankaClient, *, robot_ip: str = "",
     if stopped is not None:
         raise ExecutionStopped(f"execution stopped after {reached} of {n} commands: {stopped}", result)
     return result
+
+
+def return_to_start(plan: ExecutionPlan, q_from: np.ndarray, model: RobotModel) -> ExecutionPlan:
+    """The move between two runs of ``plan`` (``execute --repeat``): from rest at ``q_from``, where the last run
+    left the arm, to rest at the plan's first posture (ruckig, jerk-limited, under the lead-in's margins).
+
+    It is a joint-space move through free space, so it is refused in one line, before anything moves, where it
+    would bring the arm into self-collision (the TacUMI gripper included) or its flange lower than the plan
+    itself takes it (the table and the board lie below what the plan reaches; the move must not sweep through
+    them). Its commands are pre-flighted like any plan's; they are not part of a run's recording."""
+    from ..retiming.guard import move_from_rest
+    from ..robots.collision import build_collision_model
+
+    q_from = np.asarray(q_from, dtype=float)
+    zero = np.zeros_like(q_from)
+    q = np.vstack([q_from[None], move_from_rest(model.limits, q_from, plan.q[0], zero, zero, DT)])
+    floor_m = float(model.fk_many(plan.q[:: max(1, len(plan.q) // 500)], model.flange_id)[:, 2, 3].min())
+    check = q[:: max(1, len(q) // 200)]
+    z = model.fk_many(check, model.flange_id)[:, 2, 3]
+    if np.any(z < floor_m - 1e-3):
+        i = int(np.argmin(z))
+        raise InputError(f"the move back to the start would take the {plan.arm} arm's flange to z = {z[i]:.3f} m, "
+                         f"below the {floor_m:.3f} m the run itself reaches; move the arm to the start by hand "
+                         "(nothing was sent)", file=plan.source)
+    collision = build_collision_model(model)
+    hits = [j for j, qj in enumerate(check) if collision.self_collision(qj)]
+    if hits:
+        raise InputError(f"the move back to the start would bring the {plan.arm} arm into self-collision "
+                         f"({hits[0] / max(len(check) - 1, 1):.0%} of the way); move the arm to the start by hand "
+                         "(nothing was sent)", file=plan.source)
+    return ExecutionPlan(plan.source, plan.arm, plan.robot, DT * np.arange(len(q)), q, plan.record, plan.skill)
+
+
+def execute_repeated(plan: ExecutionPlan, connect: Callable[[], FrankaClient], runs: int, *, robot_ip: str = "",
+                     start_tolerance_rad: float = START_TOLERANCE_RAD, progress: bool = False,
+                     before_return: Callable[[int], None] | None = None,
+                     on_start: Callable[[int], None] | None = None) -> Iterator[ExecutionResult]:
+    """``runs`` executions of ``plan``, each yielded as it ends (numbered in its record: ``run`` of ``runs``): the
+    robot's own repeatability, the reference a verdict on hardware tests against (``execute --repeat``).
+
+    Between two runs ``before_return(k)`` is called (a prompt: the scene is reset by hand), then a fresh connection
+    brings the arm back to the plan's start (:func:`return_to_start`, itself pre-flighted and not recorded) and
+    the next run starts from where the arm then stands, joined to it as any run is. An interruption or a libfranka
+    error ends the series as it ends one run (:func:`execute`); the runs yielded before it are whole."""
+    if runs < 1:
+        raise InputError(f"--repeat must be at least 1, got {runs}")
+    model = load_robot(plan.robot)
+    for k in range(1, runs + 1):
+        if k > 1:
+            if before_return is not None:
+                before_return(k)
+            client = connect()
+            try:
+                back = return_to_start(plan, client.info().q, model)
+            except BaseException:
+                client.close()
+                raise
+            execute(back, client, robot_ip=robot_ip, start_tolerance_rad=start_tolerance_rad)
+        started = None if on_start is None else partial(on_start, k)
+        result = execute(plan, connect(), robot_ip=robot_ip, start_tolerance_rad=start_tolerance_rad,
+                         progress=progress, on_start=started)
+        record = result.record.model_copy(update={"run": k, "runs": runs})
+        meta = result.episode.metadata
+        result.episode.metadata = replace(meta, stage=record, episode_id=f"{meta.episode_id}_run{k:02d}")
+        yield replace(result, record=record)
 
 
 SETTLE_CYCLES = 1000
