@@ -46,7 +46,7 @@ def calibrate_tracker(path: str | os.PathLike, options: HandEyeOptions = HandEye
     ``motion`` (an episode of the robot moving each tracker: ``HAND/flange_pose`` on the robot's clock and
     ``HAND/tracker_pose`` on the tracker's), each tracker's latency (:mod:`.latency`)."""
     latency = tracker_latencies(motion) if motion is not None else None
-    A, B = load_hand_eye_pairs(path)
+    A, B, static = load_hand_eye_pairs(path)
     result = _attributed(lambda: solve_hand_eye(A, B, options), path)
     T_flange_tcp = default_gripper().T("handle", "tcp")  # handle is flange-shaped: handle == flange
     T_tracker_tcp = np.linalg.inv(result.T_flange_tracker) @ T_flange_tcp
@@ -54,7 +54,7 @@ def calibrate_tracker(path: str | os.PathLike, options: HandEyeOptions = HandEye
         T_flange_tracker=result.T_flange_tracker.tolist(), T_base_world=result.T_base_world.tolist(),
         T_tracker_tcp=T_tracker_tcp.tolist(), residual_rms_mm=result.rms_trans_mm,
         residual_rms_deg=result.rms_rot_deg, n_samples=len(A), n_inliers=int(result.inliers.sum()),
-        source_files=[str(path)],
+        source_files=[str(path)], static_stretches=static,
         uncertainty={key: TransformUncertainty(level=0.95, **iv) for key, iv in result.correction_intervals().items()}
         or None, latency=latency)
 
@@ -93,7 +93,7 @@ def calibrate_pivot(path: str | os.PathLike) -> PivotCalibration:
 
 
 def calibrate_ft(path: str | os.PathLike) -> FtCalibration:
-    T, W, gravity = load_ft_samples(path)
+    T, W, gravity, static = load_ft_samples(path)
     result = _attributed(lambda: identify_payload(T, W, gravity), path)
     mount = _attributed(lambda: identify_mount_rotation(T, W, gravity), path)
     intervals = result.intervals(0.95)
@@ -104,13 +104,14 @@ def calibrate_ft(path: str | os.PathLike) -> FtCalibration:
                          residual_rms_force_n=result.rms_force_n, residual_rms_torque_nm=result.rms_torque_nm,
                          condition_number=result.condition_number, n_samples=len(W), n_inliers=len(W),
                          source_files=[str(path)], mount_rotation_deg=mount.rotvec_deg.tolist(),
+                         static_stretches=static,
                          uncertainty=FtUncertainty(level=0.95, **intervals) if intervals else None)
 
 
 def suggest_ft(path: str | os.PathLike, n: int, *, robot: str = "panda", seed: int = 0) -> list[SuggestedPose]:
     """The ``n`` static poses of ``robot`` that most lower the largest payload uncertainty of the F/T calibration
     from ``path`` when recorded next (:mod:`.suggest`)."""
-    T, W, gravity = load_ft_samples(path)
+    T, W, gravity, _ = load_ft_samples(path)
     result = _attributed(lambda: identify_payload(T, W, gravity), path)
     return suggest_ft_poses(result, T, gravity, n, robot=robot, seed=seed)
 

@@ -36,11 +36,22 @@ def _rigid(value: Matrix4) -> Matrix4:
     return value
 
 
+class StaticStretches(BaseModel):
+    """Where the samples came from a recording (:mod:`.recording`): the flange's static stretches found and used
+    (one sample each), and how long they held in all (s)."""
+
+    found: int = Field(ge=0)
+    used: int = Field(ge=0)
+    held_s: float = Field(ge=0.0)
+
+
 class _Common(BaseModel):
     date: str = Field(default_factory=lambda: _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"))
     source_files: list[str] = []
     n_samples: int
     n_inliers: int
+    static_stretches: StaticStretches | None = None
+    """Samples found in a recording (the robot moving between static poses); None: given as samples."""
 
 
 class TransformUncertainty(BaseModel):

@@ -11,7 +11,10 @@ JSON layouts (metres, row-major nested 4x4 lists):
 Episode sessions: ``right/flange_pose`` and ``right/tracker_pose`` sampled at the
 same instants (tracker), ``right/tracker_pose`` alone (pivot), or
 ``right/flange_pose`` and ``right/ft_wrench`` (F/T; the sensor pose follows from
-the gripper URDF, gravity from ``metadata.extra["gravity_base"]``).
+the gripper URDF, gravity from ``metadata.extra["gravity_base"]``). A recording of the
+same streams (the flange faster than 10 Hz, each stream at its own rate: an imported
+ROS bag of the robot moving between static poses) gives one sample per static
+stretch of the flange (:mod:`.recording`).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
@@ -28,6 +32,9 @@ from ..episode.io import EpisodeFile
 from ..errors import InputError
 from ..robots import default_gripper
 from ..transforms import check_transform, matrix_from_xyzquat
+
+if TYPE_CHECKING:
+    from .files import StaticStretches
 
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
@@ -68,18 +75,42 @@ def _episode_poses(ep: EpisodeFile, key: str) -> np.ndarray:
     return matrix_from_xyzquat(load_stream(ep, key)[1])
 
 
-def load_hand_eye_pairs(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """``(T_base_flange (N,4,4), T_world_tracker (N,4,4))`` from JSON or a session episode."""
+def _from_recording(ep: EpisodeFile, path: Path, key: str,
+                    poses: bool) -> tuple[np.ndarray, np.ndarray, StaticStretches] | None:
+    """``(T_base_flange (K,4,4), the stream's mean per static stretch, StaticStretches)`` where the episode is a
+    recording (:func:`.recording.is_recording`); None where it holds one sample per pose."""
+    from .files import StaticStretches
+    from .recording import is_recording, static_stretches, stretch_samples
+
+    t, flange = load_stream(ep, "right/flange_pose")
+    if not is_recording(t):
+        return None
+    s, values = load_stream(ep, key)
+    T_base_flange = matrix_from_xyzquat(flange)
+    stretches = static_stretches(t, T_base_flange)
+    A, B = stretch_samples(stretches, t, T_base_flange, s, matrix_from_xyzquat(values) if poses else values,
+                           poses=poses, file=str(path), stream=key)
+    held = sum(x.end_s - x.start_s for x in stretches)
+    return A, B, StaticStretches(found=len(stretches), used=len(A), held_s=held)
+
+
+def load_hand_eye_pairs(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, StaticStretches | None]:
+    """``(T_base_flange (N,4,4), T_world_tracker (N,4,4), StaticStretches | None)`` from JSON, a session episode
+    (one pose pair per sample) or a recording (the robot moving between static poses, each stream at its rate:
+    one pair per static stretch, :mod:`.recording`)."""
     path = Path(path)
     _check_exists(path)
     if _is_episode(path):
         with EpisodeFile(path) as ep:
+            recorded = _from_recording(ep, path, "right/tracker_pose", poses=True)
+            if recorded is not None:
+                return recorded
             A = _episode_poses(ep, "right/flange_pose")
             B = _episode_poses(ep, "right/tracker_pose")
         if len(A) != len(B):
             raise InputError(f"{len(A)} flange poses for {len(B)} tracker poses", file=str(path),
                              stream="right/tracker_pose")
-        return A, B
+        return A, B, None
     pairs = _list(_load_json(path), "pairs", path)
     flange: list[np.ndarray] = []
     tracker: list[np.ndarray] = []
@@ -88,7 +119,7 @@ def load_hand_eye_pairs(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
                                  file=str(path), stream="pairs.T_base_flange", index=i))
         tracker.append(check_transform(_field(pair, "T_world_tracker", path, "pairs", i), what="T_world_tracker",
                                        file=str(path), stream="pairs.T_world_tracker", index=i))
-    return np.array(flange).reshape(-1, 4, 4), np.array(tracker).reshape(-1, 4, 4)
+    return np.array(flange).reshape(-1, 4, 4), np.array(tracker).reshape(-1, 4, 4), None
 
 
 def load_pivot_poses(path: str | os.PathLike) -> np.ndarray:
@@ -119,20 +150,27 @@ def _gravity(value, path: Path, stream: str) -> np.ndarray:
     return gravity
 
 
-def load_ft_samples(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(T_base_sensor (N,4,4), wrench (N,6), gravity_base (3,))`` from JSON or a session episode."""
+def load_ft_samples(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, StaticStretches | None]:
+    """``(T_base_sensor (N,4,4), wrench (N,6), gravity_base (3,), StaticStretches | None)`` from JSON, a session
+    episode (one static reading per sample) or a recording (one mean reading per static stretch of the flange,
+    :mod:`.recording`)."""
     path = Path(path)
     _check_exists(path)
     if _is_episode(path):
+        static = None
         with EpisodeFile(path) as ep:
-            T_flange = _episode_poses(ep, "right/flange_pose")
-            wrench = load_stream(ep, "right/ft_wrench")[1]
             gravity = _gravity(ep.metadata.extra.get("gravity_base", DEFAULT_GRAVITY), path, "metadata/extra")
+            recorded = _from_recording(ep, path, "right/ft_wrench", poses=False)
+            if recorded is not None:
+                T_flange, wrench, static = recorded
+            else:
+                T_flange = _episode_poses(ep, "right/flange_pose")
+                wrench = load_stream(ep, "right/ft_wrench")[1]
         if len(T_flange) != len(wrench):
             raise InputError(f"{len(T_flange)} flange poses for {len(wrench)} wrenches", file=str(path),
                              stream="right/ft_wrench")
         T_flange_sensor = default_gripper().T("handle", "ft_sensor")
-        return T_flange @ T_flange_sensor, wrench, gravity
+        return T_flange @ T_flange_sensor, wrench, gravity, static
     doc = _load_json(path)
     samples = _list(doc, "samples", path)
     gravity = _gravity(doc.get("gravity_base", DEFAULT_GRAVITY), path, "gravity_base")
@@ -148,7 +186,7 @@ def load_ft_samples(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np
             raise InputError("wrench must be 6 finite numbers [fx fy fz tx ty tz]", file=str(path),
                              stream="samples.wrench", index=i)
         W.append(w)
-    return np.array(T).reshape(-1, 4, 4), np.array(W).reshape(-1, 6), gravity
+    return np.array(T).reshape(-1, 4, 4), np.array(W).reshape(-1, 6), gravity, None
 
 
 def load_board_points(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:

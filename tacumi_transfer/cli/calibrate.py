@@ -39,6 +39,10 @@ def cmd_calibrate(args) -> int:
             f"force bias {np.round(cal.force_bias, 4).tolist()} N, "
             f"torque bias {np.round(cal.torque_bias, 5).tolist()} Nm"
         )
+    static = getattr(cal, "static_stretches", None)
+    if static is not None:
+        print(f"from a recording: {static.used} of the {static.found} static stretches of the flange used, one "
+              f"sample each ({static.held_s:.1f} s held in all)")
     for k, s in enumerate(report.suggestions or [], 1):
         p = np.array(s.T_base_tcp)[:3, 3]
         print(f"next pose {k}: q {np.round(s.q, 3).tolist()} rad (TCP at {np.round(p, 3).tolist()} m); then the "
