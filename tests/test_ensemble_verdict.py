@@ -234,3 +234,23 @@ def test_a_load_along_gravity_the_measurement_error_swamps_is_not_identifiable_a
     full = ensemble_test(_runs(np.random.default_rng(22), 9, load_kg=1.2), 5, reference="hand_ensemble",
                          reference_error=stated)  # the whole of gravity: identifiable, named
     assert "gravity_load" in [e.feature for e in full.flagged_calibration]
+
+
+def test_a_robot_wrench_estimated_by_the_arms_model_widens_what_a_skill_must_differ_by():
+    """libfranka's ``O_F_ext_hat_K`` is coarse (an error of about 2 N shared by every run, the model's): a 1.5-N
+    difference in one skill, flagged against a measured robot wrench, lies within what the estimate's own error
+    can make; a 6-N one is flagged either way. Moments take the moment error, impulses it over the skill."""
+    rng = np.random.default_rng(23)
+    skills = _runs(rng, 9, n_skills=3)
+    skills[1].wrench_tcp[:5, :, 1] += 1.5  # the robot pulls 1.5 N harder in skill 1
+    measured = ensemble_test(skills, 5, reference="hand_ensemble")
+    estimated = ensemble_test(skills, 5, reference="hand_ensemble", robot_error=(2.0, 0.2))
+    assert [s.index for s in measured.flagged] == [1] and estimated.flagged == []
+    effects = {e.feature: e for e in estimated.skills[1].effects}
+    assert effects["fy_mean"].measurement_sd == pytest.approx(2.0)
+    assert effects["tx_mean"].measurement_sd == pytest.approx(0.2)
+    assert effects["f_impulse"].measurement_sd == pytest.approx(2.0 * 6.0, rel=1e-9)  # over the 6-s skill
+    assert effects["onset"].measurement_sd == 0.0
+    skills[2].wrench_tcp[:5, :, 1] += 6.0
+    assert [s.index for s in ensemble_test(skills, 5, reference="hand_ensemble",
+                                           robot_error=(2.0, 0.2)).flagged] == [2]

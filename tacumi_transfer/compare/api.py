@@ -50,7 +50,9 @@ FRANKA_ESTIMATE_ERROR_N = 2.0
 """How coarse ``O_F_ext_hat_K`` is taken to be, as a force sd (N), named in the verdict: it comes from the joint
 torque sensors through the arm's dynamic model, so their offsets, friction and model error enter it. An
 assumption of this toolkit, not a figure measured here (no arm is at hand); a static hold with a wrist F/T
-beside it on the rig measures it."""
+beside it on the rig measures it. The ensemble test widens every force statistic's interval by it."""
+FRANKA_ESTIMATE_ERROR_NM = 0.2
+"""The same for its moments (N m): the force error at the TacUMI gripper's 0.1-m lever."""
 
 
 @dataclass
@@ -375,8 +377,10 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
             if traces:
                 kind = ensembles.reference_kind if ensembles.reference else "robot_ensemble"
                 error = None if demo_w.free_sd_G is None else (demo_w.free_sd_G, rigs[name].T_tcp_G)
+                sensing = ((FRANKA_ESTIMATE_ERROR_N, FRANKA_ESTIMATE_ERROR_NM)
+                           if replay.sensing == FRANKA_ESTIMATE else None)
                 out[name].test = ensemble_test(traces, len(robot), reference=kind, alpha=ensembles.alpha,
-                                               seed=ensembles.seed, reference_error=error)
+                                               seed=ensembles.seed, reference_error=error, robot_error=sensing)
                 if ensembles.reference:
                     out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(
                         traces, len(robot), rigs[name], demo_w.measurement_sd_G)
@@ -419,7 +423,8 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
 
 def _sensing_text(run: ReplayWrench) -> str:
     if run.sensing == FRANKA_ESTIMATE:
-        return f"{run.sensing}, taken as coarse to about {FRANKA_ESTIMATE_ERROR_N:g} N (not measured here)"
+        return (f"{run.sensing}, taken as coarse to about {FRANKA_ESTIMATE_ERROR_N:g} N and "
+                f"{FRANKA_ESTIMATE_ERROR_NM:g} N m (not measured here; the force test's intervals are widened by it)")
     return run.sensing
 
 

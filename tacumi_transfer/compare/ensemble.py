@@ -368,6 +368,16 @@ def _measurement_spread(skills: list[SkillTrace], n_robot: int, reference_error:
     return np.std(feat, axis=0), (np.nanstd(C, axis=0) if np.isfinite(C).any() else np.zeros(C.shape[1]))
 
 
+def _sensing_sd(feat: Feature, robot_error: tuple[float, float] | None, duration_s: float) -> float:
+    """The robot's sensing error on ``feat`` (0 without one): its force sd on force statistics (means, peak, trace
+    distance; an impulse's over the skill's ``duration_s``), its moment sd on moment statistics, none on the
+    contact onset."""
+    if robot_error is None or feat.unit == "s":
+        return 0.0
+    sd = robot_error[1] if feat.unit.startswith("N m") else robot_error[0]
+    return sd * duration_s if feat.per_second else sd
+
+
 def _add_measurement(e: Effect, sd: float) -> None:
     """Widen ``e``'s interval by the reference's measurement error (its sd ``sd``) in quadrature."""
     e.measurement_sd = sd
@@ -386,9 +396,14 @@ def _interval_beyond(e: Effect) -> bool:
 
 def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alpha: float = DEFAULT_ALPHA,
                   max_permutations: int = 5000, seed: int = 0,
-                  reference_error: tuple[np.ndarray, np.ndarray] | None = None) -> EnsembleTest:
+                  reference_error: tuple[np.ndarray, np.ndarray] | None = None,
+                  robot_error: tuple[float, float] | None = None) -> EnsembleTest:
     """The test of the module docstring; in every :class:`SkillTrace` the first ``n_robot`` runs are the robot's.
-    ``reference_error``: the reference's measurement error ``(sd per sensor axis (6,), T_tcp_G)``, or None."""
+    ``reference_error``: the reference's measurement error ``(sd per sensor axis (6,), T_tcp_G)``, or None.
+    ``robot_error``: the robot's own sensing error ``(force sd N, moment sd N m)`` where its wrench is an estimate
+    (libfranka's model-based ``O_F_ext_hat_K``): one error shared by every robot run (the model's, not noise), so
+    no permutation sees it; it joins each force and moment statistic's measurement sd in quadrature, widening
+    what a skill must differ by before it is flagged. None: a measured wrench (a simulator's, a wrist F/T)."""
     n = skills[0].wrench_tcp.shape[0] if skills else 0
     n_ref = n - n_robot
     if n_robot < 1 or n_ref < 1 or n < 3:
@@ -443,7 +458,9 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
                                       float(d_trace[k][0]), chance, max(feat.tolerance, feat.relative * ref), p))
             else:
                 effects.append(_effect(feat, X[ia, k, j], X[ib, k, j], p, float(s.demo_time[-1] - s.demo_time[0])))
-            _add_measurement(effects[-1], float(skill_spread[k, j]))
+            duration = float(s.demo_time[-1] - s.demo_time[0])
+            _add_measurement(effects[-1], math.hypot(float(skill_spread[k, j]), _sensing_sd(feat, robot_error,
+                                                                                             duration)))
         hits = [e for e in effects if e.p_value < alpha and _beyond(e) > 0]
         top = max(hits, key=_beyond) if hits else min(effects, key=lambda e: (e.p_value, -_beyond(e)))
         fn = np.linalg.norm(s.wrench_tcp[..., :3], axis=2)
