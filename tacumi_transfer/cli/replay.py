@@ -105,7 +105,7 @@ def cmd_compare(args) -> int:
     check_single_out(args.out)
     stage = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
                          _inject(args.inject_error), args.floor, args.plots, out=args.out, faults=_faults(args),
-                         workers=args.workers, **options_from_args(CompareStage, args))
+                         workers=args.workers, population=args.population, **options_from_args(CompareStage, args))
     report = stage.run()
     report_latencies(report.latencies)
     if args.json:
@@ -174,6 +174,9 @@ def _compare_dataset(args) -> int:
     from ..pipeline.batch import run_compare_batch
     from .common import dataset_out, episode_paths, finish_batch
 
+    if args.population is not None:
+        raise InputError("--population tests one demo against its dataset; give one demo and its replay",
+                         file=args.demo)
     for flag, value in (("replayed", args.replayed), ("--floor", args.floor)):
         if value is not None and not Path(value).is_dir():
             raise InputError(f"with a folder of demos, {flag} is a folder of their replays (named like the demos)",
@@ -271,6 +274,10 @@ def register(sub) -> None:
                    help="a second replay of the same retimed file with `replay --nudge-um`: the simulator's own "
                         "repeatability, reported per skill beside the mismatch (a folder of them, named like the "
                         "demos, with a folder of demos)")
+    p.add_argument("--population", metavar="DATASET", type=Path,
+                   help="a dataset folder of demos of the same task: the force test's reference where nothing "
+                        "re-enacts the demo (a real recording), each skill of the demo against the same skill of the "
+                        "others, tested conformally (at least 19 others for alpha 0.05)")
     p.add_argument("--tracker-latency-ms", default=None, metavar="MS|auto|left=..,right=..",
                    help="the trackers' latencies, as given to `map` (default: the tracker calibration's measured "
                         "latency where it has one, else 0)")

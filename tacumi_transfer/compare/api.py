@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration.rig import RigCalibration
-from ..conventions import COMPARE_BANDWIDTH_HZ, DEFAULT_ALPHA
+from ..conventions import COMPARE_BANDWIDTH_HZ, DEFAULT_ALPHA, EVENT_CLASSES
 from ..episode.checks import load_stream
 from ..episode.io import EpisodeFile, EpisodeSource, open_source, source_name
 from ..episode.model import Episode
@@ -316,6 +316,9 @@ class Ensembles:
     robot: Sequence[EpisodeSource] = field(default_factory=list)
     reference: Sequence[EpisodeSource] | None = None
     reference_kind: str = "hand_ensemble"
+    population: Sequence[EpisodeSource] | None = None
+    """The dataset's other demos of the task: the reference where nothing re-enacts the demo (a real
+    recording), tested conformally (:mod:`.population`); it takes the place of ``reference``."""
     alpha: float = DEFAULT_ALPHA
     seed: int = 0
 
@@ -368,7 +371,14 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
         out[name] = compare_wrenches(demo_w, robot[0], bandwidth_hz=bandwidth_hz, thresholds=thresholds)
         out[name].faults = fault.as_dict()
         refs = None
-        if ensembles.reference:
+        sensing = (FRANKA_ESTIMATE_ERROR_N, FRANKA_ESTIMATE_ERROR_NM) if replay.sensing == FRANKA_ESTIMATE else None
+        if ensembles.population:
+            traces = ensemble_traces(robot, [demo_w], replay, replayed, bandwidth_hz, T_tcp_G=rigs[name].T_tcp_G)
+            if traces:
+                out[name].test = population_reference_test(traces, len(robot), ensembles.population, rigs[name],
+                                                           options, bandwidth_hz, alpha=ensembles.alpha,
+                                                           robot_error=sensing)
+        elif ensembles.reference:
             refs = [mapped_demo_wrench(m, rigs[name], options) for m in ensembles.reference]
         elif len(robot) >= 2:
             refs = [demo_w]
@@ -377,8 +387,6 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
             if traces:
                 kind = ensembles.reference_kind if ensembles.reference else "robot_ensemble"
                 error = None if demo_w.free_sd_G is None else (demo_w.free_sd_G, rigs[name].T_tcp_G)
-                sensing = ((FRANKA_ESTIMATE_ERROR_N, FRANKA_ESTIMATE_ERROR_NM)
-                           if replay.sensing == FRANKA_ESTIMATE else None)
                 out[name].test = ensemble_test(traces, len(robot), reference=kind, alpha=ensembles.alpha,
                                                seed=ensembles.seed, reference_error=error, robot_error=sensing)
                 if ensembles.reference:
@@ -562,6 +570,47 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
             bow = np.stack([np.interp(grid[keep], first.time, first.drift_gap_G[:, a]) for a in range(6)], axis=1)
         out.append(SkillTrace(i, skill.class_name, skill.demo_start, skill.demo_end, grid[keep], W, gravity, bow))
     return out
+
+
+def population_reference_test(traces: list[SkillTrace], n_robot: int, population: Sequence[EpisodeSource],
+                              rig: RigCalibration, options: DemoWrenchOptions = DemoWrenchOptions(),
+                              bandwidth_hz: float = COMPARE_BANDWIDTH_HZ, *, alpha: float = DEFAULT_ALPHA,
+                              robot_error: tuple[float, float] | None = None) -> EnsembleTest:
+    """The robot's runs (the first ``n_robot`` of each skill's ``traces``) tested against the task's population
+    (:mod:`.population`): each other demo's measured wrench through ``rig`` into the TCP frame, low-passed as the
+    runs are, on the skill its labels match to each skill of the demo, away from its trigger intervals and its ends
+    by ``1 / bandwidth_hz``, and its statistics computed there."""
+    from ..replay.wrench import ROBOT_SENSOR_FRAME
+    from ..robots import default_gripper
+    from .ensemble import skill_features
+    from .population import PopulationSkill, match_skills, population_test
+
+    T_tcp_R = default_gripper().T("tcp", ROBOT_SENSOR_FRAME)
+    skills = [PopulationSkill(s.index, s.class_name, s.demo_start, s.demo_end) for s in traces]
+    robot = np.stack([skill_features(s.wrench_tcp[:n_robot], s.demo_time) for s in traces], axis=1)
+    query = [(s.class_name, s.demo_start, s.demo_end) for s in traces]
+    pop = np.full((len(population), len(traces), robot.shape[2]), np.nan)
+    edge_s = 1.0 / bandwidth_hz
+    for i, source in enumerate(population):
+        with open_source(source) as ep:
+            labels = ep.labels
+        if labels is None or not labels.segments:
+            raise InputError("a population demo needs its skill labels", file=source_name(source))
+        segments = [(EVENT_CLASSES[g.class_id], g.start, g.end) for g in labels.segments]
+        d = mapped_demo_wrench(source, rig, options)
+        w = zero_phase_lowpass(d.wrench_R, d.rate_hz, bandwidth_hz)
+        near = _dilate(d.time, d.excluded, edge_s)
+        for k, m in enumerate(match_skills(query, segments)):
+            if m is None:
+                continue
+            grid = np.arange(segments[m][1], segments[m][2], 1.0 / GRID_HZ)
+            at = np.clip(np.searchsorted(d.time, grid), 0, len(d.time) - 1)
+            keep = ~near[at] & (grid >= d.time[0] + edge_s) & (grid <= d.time[-1] - edge_s)
+            if keep.sum() < 10:
+                continue
+            W = np.stack([np.interp(grid[keep], d.time, w[:, a]) for a in range(6)], axis=1)
+            pop[i, k] = skill_features(map_wrench(T_tcp_R, W)[None], grid[keep])[0]
+    return population_test(skills, robot, pop, alpha=alpha, robot_error=robot_error)
 
 
 def _dilate(t: np.ndarray, mask: np.ndarray, by_s: float) -> np.ndarray:

@@ -194,6 +194,7 @@ class SkillTest:
     demo_start: float
     demo_end: float
     samples: int
+    """The demo-time grid's samples (ensemble test), or the population demos holding the skill (population test)."""
     p_value: float
     effect: Effect
     flagged: bool

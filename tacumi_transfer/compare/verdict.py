@@ -25,6 +25,7 @@ correct transfer is flagged on forces with probability at most alpha (family-wis
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 
@@ -143,6 +144,12 @@ def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
         reasons.append("forces untested: no ensemble (replay --ensemble K, and a reference: the demo's hands for a "
                        "simulated demo); every event re-enacted is all this verdict can say")
         kinds.append("untested")
+        cap(Overall.MARGINAL)
+    elif test.min_p >= test.alpha and test.reference == "population":
+        reasons.append(f"forces untested: a population of {test.reference_runs} other demos gives no p-value below "
+                       f"1/{test.reference_runs + 1} = {test.min_p:.3f} >= alpha {test.alpha:g}; the population "
+                       f"test needs at least {math.ceil(1 / test.alpha) - 1} other demos")
+        kinds.append("underpowered")
         cap(Overall.MARGINAL)
     elif test.min_p >= test.alpha:
         reasons.append(f"forces untested: {test.robot_runs} robot against {test.reference_runs} reference runs allow "

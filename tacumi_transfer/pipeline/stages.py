@@ -532,6 +532,9 @@ class CompareStage:
     alpha: float = option(DEFAULT_ALPHA, "--alpha", "family-wise error rate of the force test over a demo's skills",
                           type=number(0.001, 0.49))
     workers: int = 1
+    population: Path | None = None
+    """A dataset folder of demos of the same task: the force test's reference (its demos other than ``demo``),
+    where nothing re-enacts the demo (:mod:`tacumi_transfer.compare.population`)."""
 
     def command(self) -> str:
         cmd = f"{PROG} compare {_q(source_name(self.demo))} {_q(source_name(self.replayed))}"
@@ -547,6 +550,7 @@ class CompareStage:
         cmd += option_args(self)
         cmd += f" --workers {self.workers}" if self.workers > 1 and self.ensemble else ""
         cmd += f" --floor {_q(source_name(self.floor))}" if self.floor is not None else ""
+        cmd += f" --population {_q(self.population)}" if self.population is not None else ""
         cmd += f" --out {_q(self.out)}" if self.out is not None else ""
         return cmd + (f" --plots {_q(self.plots)}" if self.plots else "")
 
@@ -612,7 +616,28 @@ def _compare_ensembles(stage: CompareStage) -> Ensembles:
                                      "them anew", file=str(stale[0]))
     if stage.reference == "hands" and not reference:
         raise InputError("--reference hands needs the demo's re-enactments: give --ensemble K")
-    return Ensembles(robot=list(robot), reference=reference, alpha=stage.alpha)
+    population = None
+    if stage.population is not None:
+        population = _population(stage, Path(stage.population))
+        reference = None
+    return Ensembles(robot=list(robot), reference=reference, alpha=stage.alpha, population=population)
+
+
+def _population(stage: CompareStage, folder: Path) -> list[Path]:
+    """The demos of ``--population FOLDER`` other than the demo under test (the same file, or one of its name)."""
+    from ..episode.manifest import read_manifest
+
+    if stage.ensemble:
+        raise InputError("--population is the reference where nothing re-enacts the demo; --ensemble K makes the "
+                         "hands' re-enactments: give one of them")
+    if not folder.is_dir():
+        raise InputError("--population must be a dataset folder of demos of the same task", file=str(folder))
+    own = Path(source_name(stage.demo))
+    demos = [p for p in read_manifest(folder).files(folder)
+             if p.name != own.name and not (own.exists() and p.exists() and p.samefile(own))]
+    if not demos:
+        raise InputError("--population holds no demo other than the one under test", file=str(folder))
+    return demos
 
 
 @dataclass
