@@ -58,7 +58,7 @@ def test_a_real_difference_in_one_skill_is_flagged_in_that_skill_alone():
     assert effect.feature == POPULATION_FEATURES[1].name and effect.value > 5.0 and effect.p_value < 0.05
 
 
-def test_a_population_of_fewer_than_19_demos_cannot_reject_at_alpha():
+def test_a_population_of_fewer_than_20_demos_cannot_reject_at_alpha():
     rng = np.random.default_rng(33)
     robot, population = _task(rng, 10, shift=(0, 0, 20.0))
     test = population_test(SKILLS, robot, population)

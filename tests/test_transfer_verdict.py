@@ -327,3 +327,50 @@ def test_a_dataset_compare_killed_mid_batch_resumes_to_what_an_uninterrupted_run
             (tmp_path / "whole" / f"{name}.json").read_text())
     assert resumed["dataset"] == whole["dataset"]
     assert not list(killed.glob(".*.part")) and not list(killed.glob("*.part"))
+
+
+def _population_folder(folder, demo, n: int):
+    """``n`` demos of the task in a dataset folder: here the demo itself under other names, so every skill of the
+    demo has its match in each and the population's statistics are the demo's own."""
+    import shutil
+
+    from tacumi_transfer.episode import write_manifest
+    from tacumi_transfer.sim.dataset import dataset_manifest, episode_name
+
+    folder.mkdir()
+    for i in range(n):
+        shutil.copyfile(demo, folder / episode_name("handheld", i))
+    write_manifest(folder, dataset_manifest("handheld", n, 0, 0))
+    return folder
+
+
+def test_a_population_of_other_demos_is_the_reference_where_nothing_re_enacts_the_demo(demo_and_replays, tmp_path,
+                                                                                       capsys):
+    from tacumi_transfer.compare.api import Ensembles, ensemble_traces, mapped_demo_wrench, replay_wrench
+    from tacumi_transfer.compare.ensemble import skill_features
+    from tacumi_transfer.compare.population import POPULATION_FEATURES
+
+    root, demo, rig, _, replayed, _ = demo_and_replays
+    folder = _population_folder(tmp_path / "population", demo, 20)
+    population = sorted(folder.glob("handheld_*.h5"))
+    result = compare_episodes(demo, replayed, rig, ensembles=Ensembles(population=population))["calibrated"]
+    test = result.test
+    assert test is not None and test.reference == "population" and test.reference_runs == 20
+    assert test.min_p == pytest.approx(1 / 21) and all(s.samples == 20 for s in test.skills)
+    # each skill's population value is the demo's own statistic on that skill, as the ensemble test reads it
+    run = replay_wrench(replayed)
+    traces = ensemble_traces([run], [mapped_demo_wrench(demo, rig)], run, replayed, T_tcp_G=rig.T_tcp_G)
+    assert [t.index for t in traces] == [s.index for s in test.skills]
+    peak = [j for j, f in enumerate(POPULATION_FEATURES) if f.name == "f_peak"][0]
+    for trace, skill in zip(traces, test.skills, strict=True):
+        own = skill_features(trace.wrench_tcp[1:], trace.demo_time)[0]
+        assert skill.effects[peak].reference_mean == pytest.approx(own[peak], abs=0.05 + 0.05 * abs(own[peak]))
+        robot = skill_features(trace.wrench_tcp[:1], trace.demo_time)[0]
+        assert skill.effects[peak].robot_mean == pytest.approx(robot[peak], rel=1e-9)
+    few = _population_folder(tmp_path / "few", demo, 3)
+    latency = ",".join(f"{h}={rig.latency_s[h] * 1e3:.3f}" for h in ("left", "right"))
+    capsys.readouterr()
+    assert main(["compare", str(demo), str(replayed), *_calibration_files(rig, tmp_path), "--tracker-latency-ms",
+                 latency, "--population", str(few), "--json"]) == 0
+    verdict = json.loads(capsys.readouterr().out)["calibrated"]["verdict"]
+    assert "underpowered" in verdict["faults"] and any("at least 20 other demos" in r for r in verdict["reasons"])

@@ -277,7 +277,7 @@ def register(sub) -> None:
     p.add_argument("--population", metavar="DATASET", type=Path,
                    help="a dataset folder of demos of the same task: the force test's reference where nothing "
                         "re-enacts the demo (a real recording), each skill of the demo against the same skill of the "
-                        "others, tested conformally (at least 19 others for alpha 0.05)")
+                        "others, tested conformally (at least 20 others for alpha 0.05)")
     p.add_argument("--tracker-latency-ms", default=None, metavar="MS|auto|left=..,right=..",
                    help="the trackers' latencies, as given to `map` (default: the tracker calibration's measured "
                         "latency where it has one, else 0)")

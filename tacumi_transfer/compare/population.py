@@ -18,7 +18,7 @@ values, a symmetric function, so under the null the robot's score is uniformly r
 Gammerman and Shafer 2005). **Multiplicity** over the skills and statistics of the demo is the single-step maxT of
 the ensemble test applied to the ranks: each value's largest score over the family, and a statistic's adjusted
 p-value is the share of the ``n + 1`` whose largest score reaches the robot's score on it, so the family-wise error
-is at most alpha. The smallest p-value is ``1 / (n + 1)``: 19 other demos or more for alpha = 0.05; a demo whose
+is at most alpha. The smallest p-value is ``1 / (n + 1)``: 20 other demos or more for alpha = 0.05; a demo whose
 population lacks a matched skill leaves that skill to the demos that have it (it then scores on fewer statistics,
 which makes the family's bound slightly optimistic).
 

@@ -148,7 +148,7 @@ def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
     elif test.min_p >= test.alpha and test.reference == "population":
         reasons.append(f"forces untested: a population of {test.reference_runs} other demos gives no p-value below "
                        f"1/{test.reference_runs + 1} = {test.min_p:.3f} >= alpha {test.alpha:g}; the population "
-                       f"test needs at least {math.ceil(1 / test.alpha) - 1} other demos")
+                       f"test needs at least {math.floor(1 / test.alpha - 1) + 1} other demos")
         kinds.append("underpowered")
         cap(Overall.MARGINAL)
     elif test.min_p >= test.alpha:
