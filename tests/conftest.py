@@ -7,6 +7,11 @@ import signal
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before any test imports mujoco (the package sets it too, on import)
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One BLAS/OpenMP thread per worker (one worker per core): torch's two threads, spinning beside the other
+    # worker's processes, took the trigger-model test from 26 s alone to 592 s in the suite (measured).
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
 
 import pytest
 from helpers import make_episode
