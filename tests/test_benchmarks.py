@@ -169,3 +169,10 @@ def test_bench_suggest_compares_suggested_with_random_poses_on_two_sessions():
     assert out["median_suggested_after"] < out["median_before"] and out["median_ratio"] > 0
     lo, hi = out["achieved_over_predicted"]
     assert 0.5 < lo <= hi < 2.0
+
+
+def test_bench_population_rates_each_demo_against_the_others():
+    result = bench("bench_population").main(["--demos", "2", "--members", "1", "--workers", "1"])
+    summary = result["summary"]
+    assert summary["demos"] == 2 and summary["min_p"] == 0.5  # one other demo: 1 / (1 + 1)
+    assert set(summary) >= {"transfers_true_calibration", "gain_flagged", "gain_forces_named", "events_ok"}
