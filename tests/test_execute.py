@@ -687,7 +687,7 @@ def test_execute_repeat_writes_each_run_where_compare_finds_the_robots_runs(fr3_
     member = tmp_path / "executed.ensemble" / "robot_01.h5"
     assert [r["run"] for r in summary["runs"]] == [1, 2] and summary["runs"][1]["out"] == str(member)
     assert all(r["completed"] for r in summary["runs"]) and not stale.exists()
-    from tacumi_transfer.replay.ensemble import robot_members
+    from tacumi_transfer.episode.members import robot_members
 
     assert robot_members(out) == [member]
     stages = [read_episode(p).metadata.stage for p in (out, member)]

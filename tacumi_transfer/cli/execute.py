@@ -76,7 +76,7 @@ def _run_text(result, arm: str) -> str:
 def _write_run(path, result, *, first: bool) -> None:
     """Write one run's recording; the first run of a recording at ``path`` drops the repeats stored beside an
     earlier one there (``PATH.ensemble/robot_NN.h5``), which would otherwise be read as this one's."""
-    from ..replay.ensemble import robot_members
+    from ..episode.members import robot_members
 
     if first:
         for stale in robot_members(path):
@@ -84,19 +84,19 @@ def _write_run(path, result, *, first: bool) -> None:
     write_episode(path, result.episode)
 
 
-def _keep_partial(exc: BaseException, path) -> None:
-    """The recording up to an interruption or a libfranka error, written to ``path``; the exception's own line
-    is made to say so (the caller re-raises)."""
+def _keep_partial(exc: BaseException, path, *, first: bool = True) -> None:
+    """The recording up to an interruption or a libfranka error, written to ``path`` (as run 1 where ``first``:
+    :func:`_write_run`); the exception's own line is made to say so (the caller re-raises)."""
     from ..execution import ExecutionStopped
 
     if isinstance(exc, ExecutionStopped):
         if not exc.result.record.commands_sent:
             raise InputError(f"{exc.message}; nothing was recorded") from None
-        write_episode(path, exc.result.episode)
+        _write_run(path, exc.result, first=first)
         raise InputError(f"{exc.message}; the recording up to it is in {path}") from None
     partial = getattr(exc, "result", None)
     if partial is not None and partial.record.commands_sent:
-        write_episode(path, partial.episode)
+        _write_run(path, partial, first=first)
         note(f"interrupted: the arm was stopped; {partial.record.commands_sent} cycles recorded in {path}")
 
 
@@ -119,9 +119,9 @@ def _execute_series(args, plan) -> int:
     """``--repeat K``: K runs of the plan, the arm brought back to its start between them; run 1 is written to
     ``--out``, run k to ``OUT.ensemble/robot_{k-1:02d}.h5``, where ``compare DEMO OUT`` finds them as the robot's
     runs (the reference a verdict on hardware tests against)."""
+    from ..episode.members import ensemble_dir, member_path
     from ..execution import ExecutionStopped, PylibfrankaClient
     from ..execution.franka import execute_repeated
-    from ..replay.ensemble import ensemble_dir, member_path
 
     real, interactive = _series_prompt(args)
     folder = ensemble_dir(args.out)
@@ -155,7 +155,7 @@ def _execute_series(args, plan) -> int:
     except (KeyboardInterrupt, ExecutionStopped) as exc:
         if current > 1:
             folder.mkdir(parents=True, exist_ok=True)
-        _keep_partial(exc, path_of(current))
+        _keep_partial(exc, path_of(current), first=current == 1)
         raise
     if args.json:
         print_json(runs[0].summary() | {"out": str(args.out), "runs": [

@@ -585,7 +585,7 @@ def _compare_ensembles(stage: CompareStage) -> Ensembles:
     """The runs a comparison tests (:class:`~tacumi_transfer.compare.api.Ensembles`): the robot members stored
     beside the replay; the hands' re-enactments stored there (made first when ``ensemble`` asks for them)."""
     from ..compare.api import Ensembles
-    from ..replay.ensemble import ensemble_dir, robot_members
+    from ..episode.members import ensemble_dir, robot_members
 
     if stage.reference not in ("auto", "hands", "demo"):
         raise InputError(f"--reference wants auto, hands or demo, got {stage.reference!r}")

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..conventions import ENSEMBLE_BASE_SD_M, ENSEMBLE_JITTER_S
 from ..episode.io import open_episode, write_episode
+from ..episode.members import ensemble_dir, member_path
 from ..errors import InputError
 from ..sim.reenact import run_jobs
 from .api import ReplayConfig, cell_mismatch, replay_retimed
@@ -55,22 +56,6 @@ class EnsembleSpec:
         offsets = rng.normal(0.0, self.base_sd_m, (2, 3))
         return replace(base, base_offsets_m=(tuple(offsets[0]), tuple(offsets[1])), command_jitter_s=self.jitter_s,
                        seed=int(rng.integers(0, 2**31 - 1)))
-
-
-def ensemble_dir(replayed: str | os.PathLike) -> Path:
-    """The folder beside a replay that holds its ensemble: ``replayed.h5`` -> ``replayed.ensemble/``."""
-    p = Path(replayed)
-    return p.with_name(p.stem + ".ensemble")
-
-
-def member_path(folder: Path, side: str, j: int) -> Path:
-    return folder / f"{side}_{j:02d}.h5"
-
-
-def robot_members(replayed: str | os.PathLike) -> list[Path]:
-    """The robot ensemble's member files stored beside ``replayed`` (sorted; empty without an ensemble)."""
-    folder = ensemble_dir(replayed)
-    return sorted(folder.glob("robot_[0-9][0-9].h5")) if folder.is_dir() else []
 
 
 def _member_job(job: tuple[str, ReplayConfig, str]) -> str:
