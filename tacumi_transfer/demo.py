@@ -178,7 +178,8 @@ class DemoProgress:
                                  f"the demo again", file=str(path)) from None
             if theirs != options:
                 raise InputError(f"this folder holds a demo run with {_describe(theirs)}, not {_describe(options)}; "
-                                 f"rerun it with those options to resume, or use another folder", file=str(root))
+                                 f"rerun with those options (an unfinished demo resumes), or use another folder",
+                                 file=str(root))
             return cls(root, options, created, done, state)
         previous = root / "summary.json"
         if previous.exists():
