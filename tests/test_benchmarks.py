@@ -176,3 +176,10 @@ def test_bench_population_rates_each_demo_against_the_others():
     summary = result["summary"]
     assert summary["demos"] == 2 and summary["min_p"] == 0.5  # one other demo: 1 / (1 + 1)
     assert set(summary) >= {"transfers_true_calibration", "gain_flagged", "gain_forces_named", "events_ok"}
+
+
+def test_bench_suggest_tracker_compares_suggested_and_random_hand_eye_poses():
+    result = bench("bench_suggest_tracker").main(["--first", "5", "--sessions", "2", "--random-draws", "2",
+                                                   "--candidates", "200"])
+    assert result["sessions"] == 2 and result["suggested_after_median"] < result["before_median"]
+    assert len(result["achieved_over_predicted"]) == 3 and "ratio_median" in result

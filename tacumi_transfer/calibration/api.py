@@ -29,6 +29,7 @@ from .hand_eye import HandEyeOptions, solve_hand_eye
 from .inputs import load_board_points, load_ft_samples, load_hand_eye_pairs, load_pivot_poses
 from .pivot import solve_pivot
 from .suggest import SuggestedPose, suggest_ft_poses
+from .suggest_hand_eye import SuggestedHandEyePose, suggest_hand_eye_poses
 
 T = TypeVar("T")
 
@@ -114,6 +115,15 @@ def suggest_ft(path: str | os.PathLike, n: int, *, robot: str = "panda", seed: i
     T, W, gravity, _ = load_ft_samples(path)
     result = _attributed(lambda: identify_payload(T, W, gravity), path)
     return suggest_ft_poses(result, T, gravity, n, robot=robot, seed=seed)
+
+
+def suggest_tracker(path: str | os.PathLike, n: int, *, robot: str = "panda", seed: int = 0,
+                    options: HandEyeOptions = HandEyeOptions()) -> list[SuggestedHandEyePose]:
+    """The ``n`` postures of ``robot`` that most lower the largest hand-eye uncertainty of the pairs at ``path``
+    when recorded next (:mod:`.suggest_hand_eye`)."""
+    A, B, _ = load_hand_eye_pairs(path)
+    result = _attributed(lambda: solve_hand_eye(A, B, options), path)
+    return suggest_hand_eye_poses(result, A, B, n, robot=robot, seed=seed)
 
 
 def calibrate_board(path: str | os.PathLike) -> BoardCalibration:

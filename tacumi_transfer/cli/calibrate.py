@@ -54,8 +54,8 @@ def cmd_calibrate(args) -> int:
 
 def _not_for(kind: str) -> tuple[str, ...]:
     """The options a calibration kind does not take (``--motion`` measures the trackers' latencies; ``--suggest``
-    designs F/T poses)."""
-    return {"tracker": ("suggest", "robot"), "ft": ("motion",)}.get(kind, ("motion", "suggest", "robot"))
+    designs F/T and hand-eye poses)."""
+    return {"tracker": (), "ft": ("motion",)}.get(kind, ("motion", "suggest", "robot"))
 
 
 def register(sub) -> None:

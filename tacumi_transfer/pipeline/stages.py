@@ -40,6 +40,7 @@ from .options import number, option, option_args
 if TYPE_CHECKING:  # the reports' types; their modules load only where a stage runs
     from ..calibration.files import BoardCalibration, FtCalibration, PivotCalibration, TrackerCalibration
     from ..calibration.suggest import SuggestedPose
+    from ..calibration.suggest_hand_eye import SuggestedHandEyePose
     from ..compare.api import Ensembles
     from ..episode.model import Episode
     from ..mapping.api import MappingResult
@@ -156,11 +157,12 @@ class CalibrateStage:
                                  "given", type=Path, metavar="EPISODE")
     """``tracker`` only."""
     suggest: int | None = option(None, "--suggest", "also propose N static poses to record next: those that most "
-                                 "lower the largest payload uncertainty, with the intervals predicted after each",
-                                 type=number(1, 100, integer=True), metavar="N")
-    """``ft`` only (:mod:`tacumi_transfer.calibration.suggest`)."""
+                                 "lower the largest uncertainty (payload, or hand-eye), with the intervals "
+                                 "predicted after each", type=number(1, 100, integer=True), metavar="N")
+    """``ft`` (:mod:`tacumi_transfer.calibration.suggest`) and ``tracker``
+    (:mod:`tacumi_transfer.calibration.suggest_hand_eye`)."""
     robot: str = option("panda", "--robot", "the robot the suggested poses are for", choices=lambda: _robot_names())
-    """``ft`` with ``suggest`` only."""
+    """With ``suggest`` only."""
 
     def command(self) -> str:
         cmd = f"{PROG} calibrate {self.kind} {_q(self.input)}" + option_args(self)
@@ -175,13 +177,15 @@ class CalibrateStage:
         if self.motion is not None and self.kind != "tracker":
             raise InputError(f"--motion measures tracker latencies: it is for calibrate tracker, not {self.kind}")
         cal = runs[self.kind](self.input, **({"motion": self.motion} if self.motion is not None else {}))
-        suggestions = None
+        suggestions: list[SuggestedPose | SuggestedHandEyePose] | None = None
         if self.suggest is not None:
-            from ..calibration.api import suggest_ft
+            from ..calibration.api import suggest_ft, suggest_tracker
 
-            if self.kind != "ft":
-                raise InputError(f"--suggest proposes F/T calibration poses: it is for calibrate ft, not {self.kind}")
-            suggestions = suggest_ft(self.input, self.suggest, robot=self.robot)
+            if self.kind not in ("ft", "tracker"):
+                raise InputError(f"--suggest proposes F/T or hand-eye calibration poses: it is for calibrate ft or "
+                                 f"tracker, not {self.kind}")
+            suggest = suggest_ft if self.kind == "ft" else suggest_tracker
+            suggestions = [*suggest(self.input, self.suggest, robot=self.robot)]
         if self.out:
             save_calibration(self.out, cal)
         return CalibrateReport(self, cal, suggestions)
@@ -190,7 +194,7 @@ class CalibrateStage:
 @dataclass
 class CalibrateReport(StageReport[CalibrateStage]):
     calibration: TrackerCalibration | PivotCalibration | FtCalibration | BoardCalibration
-    suggestions: list[SuggestedPose] | None = None
+    suggestions: list[SuggestedPose | SuggestedHandEyePose] | None = None
     """``--suggest N``: the poses to record next, each with the intervals predicted once it is recorded."""
 
     def summary(self) -> dict:
