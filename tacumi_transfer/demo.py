@@ -18,6 +18,7 @@ the report (calibration errors, latencies), which no stage ever reads.
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import time
@@ -139,6 +140,8 @@ def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: b
 
 PROGRESS_NAME = ".demo_progress.json"
 """The demo's record of its finished stages, in its output folder (:class:`DemoProgress`)."""
+RECORDED_KEYS = ("stages", "commands", "stage_wall_s", "headline", "wall_time_s")
+"""The summary's parts that the finished stages made, which the record keeps (the rest follows from the options)."""
 
 
 class DemoProgress:
@@ -199,20 +202,15 @@ class DemoProgress:
 
     def restore(self, summary: dict, images: dict[str, bytes]) -> None:
         """Put the finished stages' part of the summary, and their plots, back into ``summary`` and ``images``."""
-        import base64
-
-        for key in ("stages", "commands", "stage_wall_s", "headline", "wall_time_s"):
+        for key in RECORDED_KEYS:
             if key in self.state:
                 summary[key] = self.state[key]
         images.update({k: base64.b64decode(v) for k, v in self.state.get("images", {}).items()})
 
     def finished(self, stage: str, summary: dict, images: dict[str, bytes]) -> None:
         """Record ``stage`` as finished with the summary and plots as they stand after it."""
-        import base64
-
         self.done.append(stage)
-        self.state = {k: v for k, v in to_jsonable(summary).items()
-                      if k in ("stages", "commands", "stage_wall_s", "headline", "wall_time_s")}
+        self.state = {k: v for k, v in to_jsonable(summary).items() if k in RECORDED_KEYS}
         self.state["images"] = {k: base64.b64encode(v).decode("ascii") for k, v in images.items()}
         self._write()
 

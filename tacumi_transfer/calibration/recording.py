@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..episode.model import Labels
 from ..errors import InputError
 
 
@@ -64,20 +65,10 @@ def static_stretches(t: np.ndarray, T_base_flange: np.ndarray,
     R = Rotation.from_matrix(T_base_flange[:, :3, :3])
     turn = (R[:-1].inv() * R[1:]).magnitude()
     still = (step <= options.max_speed_m_s * dt) & (np.degrees(turn) <= options.max_rate_deg_s * dt)
-    out: list[Stretch] = []
-    i, n = 0, len(still)
-    while i < n:
-        if not still[i]:
-            i += 1
-            continue
-        j = i
-        while j < n and still[j]:
-            j += 1
-        start, end = float(t[i]), float(t[j])  # interval i..j: samples i to j all hold the pose
-        if end - start >= options.min_hold_s and end - start > 2 * options.trim_s:
-            out.append(Stretch(start + options.trim_s, end - options.trim_s))
-        i = j
-    return out
+    # interval i spans samples i..i+1: a run of still intervals i..j-1 holds the pose from t[i] to t[j]
+    runs = Labels.segments_from_frames(t, np.append(still, False))
+    return [Stretch(r.start + options.trim_s, r.end - options.trim_s) for r in runs
+            if r.class_id and r.end - r.start >= options.min_hold_s and r.end - r.start > 2 * options.trim_s]
 
 
 def mean_pose(T: np.ndarray) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ..conventions import START_TOLERANCE_RAD
 from ..episode.io import write_episode
 from ..errors import InputError
@@ -19,12 +21,11 @@ def cmd_execute(args) -> int:
 
     if not args.dry_run and args.out is None:
         raise InputError("--out is required unless --dry-run (the executed robot episode is written there)")
-    if args.repeat > 1 and not args.dry_run:
-        _series_prompt(args)
+    series = _series_prompt(args) if args.repeat > 1 and not args.dry_run else None
     plan = plan_from_retimed(args.retimed, args.arm, skill=args.skill)
     plan.rehearsed = _rehearsal(args)
-    if args.repeat > 1 and not args.dry_run:
-        return _execute_series(args, plan)
+    if series is not None:
+        return _execute_series(args, plan, *series)
     client = PylibfrankaClient(args.robot_ip, realtime=args.realtime)
     if args.dry_run:
         info = client.info()
@@ -81,6 +82,7 @@ def _write_run(path, result, *, first: bool) -> None:
     if first:
         for stale in robot_members(path):
             stale.unlink()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)  # a repeat's ensemble folder
     write_episode(path, result.episode)
 
 
@@ -115,7 +117,7 @@ def _series_prompt(args) -> tuple[bool, bool]:
     return real, interactive
 
 
-def _execute_series(args, plan) -> int:
+def _execute_series(args, plan, real: bool, interactive: bool) -> int:
     """``--repeat K``: K runs of the plan, the arm brought back to its start between them; run 1 is written to
     ``--out``, run k to ``OUT.ensemble/robot_{k-1:02d}.h5``, where ``compare DEMO OUT`` finds them as the robot's
     runs (the reference a verdict on hardware tests against)."""
@@ -123,7 +125,6 @@ def _execute_series(args, plan) -> int:
     from ..execution import ExecutionStopped, PylibfrankaClient
     from ..execution.franka import execute_repeated
 
-    real, interactive = _series_prompt(args)
     folder = ensemble_dir(args.out)
 
     def path_of(k: int):
@@ -137,7 +138,7 @@ def _execute_series(args, plan) -> int:
         else:
             note(f"run {k - 1} of {args.repeat} done; moving the arm back to the trajectory's start")
 
-    runs, current = [], 1
+    runs: list = []
     try:
         for result in execute_repeated(
                 plan, lambda: PylibfrankaClient(args.robot_ip, realtime=args.realtime), args.repeat,
@@ -145,17 +146,14 @@ def _execute_series(args, plan) -> int:
                 before_return=before_return,
                 on_start=lambda k: note(f"run {k} of {args.repeat}: streaming {len(plan.q)} planned commands to the "
                                         f"{plan.arm} arm at {args.robot_ip}; Ctrl-C stops the arm")):
-            if current > 1:
-                folder.mkdir(parents=True, exist_ok=True)
-            _write_run(path_of(current), result, first=current == 1)
+            k = result.record.run
+            _write_run(path_of(k), result, first=k == 1)
             runs.append(result)
             if not args.json:
-                print(f"run {current} of {args.repeat}: {_run_text(result, plan.arm)}; wrote {path_of(current)}")
-            current += 1
+                print(f"run {k} of {args.repeat}: {_run_text(result, plan.arm)}; wrote {path_of(k)}")
     except (KeyboardInterrupt, ExecutionStopped) as exc:
-        if current > 1:
-            folder.mkdir(parents=True, exist_ok=True)
-        _keep_partial(exc, path_of(current), first=current == 1)
+        k = len(runs) + 1  # the run the interruption or the error ended
+        _keep_partial(exc, path_of(k), first=k == 1)
         raise
     if args.json:
         print_json(runs[0].summary() | {"out": str(args.out), "runs": [

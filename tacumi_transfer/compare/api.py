@@ -356,9 +356,12 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     if reflex_t:
         checks = stopped_at(checks, min(reflex_t))
     robot_runs = [replay] + [replay_wrench(p) for p in ensembles.robot]
+    if ensembles.robot:
+        with open_source(replayed) as ep:
+            first = ep.metadata.stage
     for p, run in zip(ensembles.robot, robot_runs[1:], strict=True):
         _same_cell(replay, run, p)
-        _same_plan(replayed, p)
+        _same_plan(first, p)
     member_failures = _member_failures(expected, robot_runs[1:], checks)
     variants = {"calibrated": Faults()} | ({"injected": faults} if faults else {})
     out: dict[str, WrenchComparison] = {}
@@ -448,12 +451,10 @@ def _same_cell(replay: ReplayWrench, member: ReplayWrench, source: EpisodeSource
                          f"{mine!r}; re-run replay --ensemble with the replay's settings", file=source_name(source))
 
 
-def _same_plan(replayed: EpisodeSource, member: EpisodeSource) -> None:
-    """Refuse a robot run of another kind or plan than the recording it joins: a simulated replay among executions
-    (or the other way round), or the execution of another trajectory, arm or skill (``execute --repeat`` numbers
-    its runs; a stale one of an earlier series would test another motion)."""
-    with open_source(replayed) as ep:
-        first = ep.metadata.stage
+def _same_plan(first: Replayed | Executed, member: EpisodeSource) -> None:
+    """Refuse a robot run of another kind or plan than the recording it joins (whose stage record is ``first``): a
+    simulated replay among executions (or the other way round), or the execution of another trajectory, arm or
+    skill (``execute --repeat`` numbers its runs; a stale one of an earlier series would test another motion)."""
     with open_source(member) as ep:
         other = ep.metadata.stage
     if isinstance(first, Executed) != isinstance(other, Executed):

@@ -316,11 +316,23 @@ def _welch(xa: np.ndarray, xb: np.ndarray, floor: float) -> list[float]:
     return [d - q * math.sqrt(se2), d + q * math.sqrt(se2)]
 
 
+def tolerance(feature: Feature, reference: float, duration_s: float = 1.0) -> float:
+    """The practical margin of ``feature`` about a reference level: its absolute resolution (per second of the
+    skill for an integral) or its relative part of ``|reference|``, whichever is larger."""
+    return max(feature.tolerance * (duration_s if feature.per_second else 1.0), feature.relative * abs(reference))
+
+
+def strongest(effects: list[Effect], alpha: float) -> tuple[list[Effect], Effect]:
+    """A skill's flagged effects (adjusted p below ``alpha`` and beyond tolerance) and the one that stands for it:
+    the flagged effect furthest beyond its tolerance, else the one with the smallest p-value."""
+    hits = [e for e in effects if e.p_value < alpha and _beyond(e) > 0]
+    return hits, (max(hits, key=_beyond) if hits else min(effects, key=lambda e: (e.p_value, -_beyond(e))))
+
+
 def _effect(feature: Feature, xa: np.ndarray, xb: np.ndarray, p: float, duration_s: float = 1.0) -> Effect:
     ref = float(np.mean(xb))
-    tol = max(feature.tolerance * (duration_s if feature.per_second else 1.0), feature.relative * abs(ref))
     return Effect(feature.name, feature.text, feature.unit, float(np.mean(xa) - ref), _welch(xa, xb, feature.floor),
-                  float(np.mean(xa)), ref, tol, p)
+                  float(np.mean(xa)), ref, tolerance(feature, ref, duration_s), p)
 
 
 def _beyond(e: Effect) -> float:
@@ -450,20 +462,19 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
     tests = []
     for k, s in enumerate(skills):
         effects = []
+        duration = float(s.demo_time[-1] - s.demo_time[0])
         for j, feat in enumerate(FEATURES):
             p = adjusted(T_skills[0, k, j])
             if j == TRACE:
                 chance = float(np.median(d_trace[k]))
                 ref = float(np.sqrt(np.mean(np.sum(s.wrench_tcp[ib, :, :3].mean(0) ** 2, axis=1))))
                 effects.append(Effect(feat.name, feat.text, feat.unit, float(d_trace[k][0] - chance), None,
-                                      float(d_trace[k][0]), chance, max(feat.tolerance, feat.relative * ref), p))
+                                      float(d_trace[k][0]), chance, tolerance(feat, ref), p))
             else:
-                effects.append(_effect(feat, X[ia, k, j], X[ib, k, j], p, float(s.demo_time[-1] - s.demo_time[0])))
-            duration = float(s.demo_time[-1] - s.demo_time[0])
+                effects.append(_effect(feat, X[ia, k, j], X[ib, k, j], p, duration))
             _add_measurement(effects[-1], math.hypot(float(skill_spread[k, j]), _sensing_sd(feat, robot_error,
                                                                                              duration)))
-        hits = [e for e in effects if e.p_value < alpha and _beyond(e) > 0]
-        top = max(hits, key=_beyond) if hits else min(effects, key=lambda e: (e.p_value, -_beyond(e)))
+        hits, top = strongest(effects, alpha)
         fn = np.linalg.norm(s.wrench_tcp[..., :3], axis=2)
         bands = {side: {"mean_force_n": [float(fn[m].mean(1).min()), float(fn[m].mean(1).max())],
                         "peak_force_n": [float(fn[m].max(1).min()), float(fn[m].max(1).max())]}

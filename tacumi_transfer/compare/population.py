@@ -36,10 +36,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..conventions import DEFAULT_ALPHA
-from .ensemble import FEATURES, TRACE, Effect, EnsembleTest, SkillTest, _add_measurement, _beyond, _sensing_sd
+from .ensemble import (
+    FEATURES,
+    TRACE,
+    Effect,
+    EnsembleTest,
+    SkillTest,
+    _add_measurement,
+    _sensing_sd,
+    strongest,
+    tolerance,
+)
 
 POPULATION_FEATURES = tuple(f for j, f in enumerate(FEATURES) if j != TRACE)
 """The statistics a population test scores (every :data:`.ensemble.FEATURES` entry but the trace distance)."""
+PEAK = [f.name for f in POPULATION_FEATURES].index("f_peak")
 MAD_TO_SD = 1.4826
 """Median absolute deviation to standard deviation for normal data."""
 
@@ -104,15 +115,13 @@ def population_test(skills: list[PopulationSkill], robot: np.ndarray, population
             value = mean_robot - median
             se = math.hypot(float(robot[:, k, j].std(ddof=1)) / math.sqrt(n_robot) if n_robot > 1 else 0.0,
                             1.2533 * float(ref.std(ddof=1)) / math.sqrt(len(ref)) if len(ref) > 1 else 0.0)
-            tol = max(feat.tolerance * (duration if feat.per_second else 1.0), feat.relative * abs(median))
             e = Effect(feat.name, feat.text, feat.unit, value, [value - 1.96 * se, value + 1.96 * se], mean_robot,
-                       median, tol, adjusted(float(scores[0, k, j])))
+                       median, tolerance(feat, median, duration), adjusted(float(scores[0, k, j])))
             _add_measurement(e, _sensing_sd(feat, robot_error, duration))
             effects.append(e)
-        hits = [e for e in effects if e.p_value < alpha and _beyond(e) > 0]
-        top = max(hits, key=_beyond) if hits else min(effects, key=lambda e: (e.p_value, -_beyond(e)))
-        bands = {"robot": {"peak_force_n": [float(robot[:, k, 3].min()), float(robot[:, k, 3].max())]},
-                 "reference": {"peak_force_n": [float(pop[have, 3].min()), float(pop[have, 3].max())]
+        hits, top = strongest(effects, alpha)
+        bands = {"robot": {"peak_force_n": [float(robot[:, k, PEAK].min()), float(robot[:, k, PEAK].max())]},
+                 "reference": {"peak_force_n": [float(pop[have, PEAK].min()), float(pop[have, PEAK].max())]
                                if have.any() else []}}
         tests.append(SkillTest(skill.index, skill.class_name, skill.demo_start, skill.demo_end, int(have.sum()),
                                top.p_value, top, bool(hits), effects, bands))
