@@ -727,3 +727,24 @@ def test_compare_tests_repeated_executions_as_the_robots_runs_and_refuses_a_run_
     wrong = write_episode(tmp_path / "skill.h5", single.episode)
     with pytest.raises(InputError, match="differs from the one it repeats in its skill"):
         compare_episodes(demo, paths[0], true_rig(demo), ensembles=Ensembles(robot=[paths[1], wrong]))
+
+
+def test_regression_a_ctrl_c_during_the_move_back_is_not_written_as_the_next_run(fr3_retimed):
+    """The move back between two runs of ``--repeat`` was executed like a run, so a Ctrl-C during it left its
+    stopped commands in the interruption's result, which ``execute`` then wrote as run k. Now it carries none."""
+    from tacumi_transfer.execution import plan_from_retimed
+    from tacumi_transfer.execution.franka import InterruptedExecution, execute_repeated
+
+    plan = plan_from_retimed(fr3_retimed, "right", skill=_far_travelling_skill(fr3_retimed))
+    arm = LaggingArm(plan.q[0], press_at=-1)
+    robot = ConnectionLog(arm)
+    runs = []
+
+    def press_soon(k):  # a Ctrl-C 20 cycles into the move back
+        arm.press_at = arm.cycle + 20
+
+    with pytest.raises(InterruptedExecution) as caught:
+        for run in execute_repeated(plan, robot.connect, 3, before_return=press_soon):
+            runs.append(run)
+    assert [r.record.run for r in runs] == [1] and caught.value.result is None
+    assert len(robot.motions) == 2 and np.abs(np.diff(np.asarray(robot.motions[1])[-2:], axis=0)).max() < 1e-6

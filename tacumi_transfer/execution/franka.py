@@ -427,7 +427,8 @@ def execute_repeated(plan: ExecutionPlan, connect: Callable[[], FrankaClient], r
     Between two runs ``before_return(k)`` is called (a prompt: the scene is reset by hand), then a fresh connection
     brings the arm back to the plan's start (:func:`return_to_start`, itself pre-flighted and not recorded) and
     the next run starts from where the arm then stands, joined to it as any run is. An interruption or a libfranka
-    error ends the series as it ends one run (:func:`execute`); the runs yielded before it are whole."""
+    error ends the series as it ends one run (:func:`execute`); the runs yielded before it are whole. During a
+    move back the interruption carries no result (the move is no run) and an error is one line."""
     if runs < 1:
         raise InputError(f"--repeat must be at least 1, got {runs}")
     model = load_robot(plan.robot)
@@ -441,7 +442,14 @@ def execute_repeated(plan: ExecutionPlan, connect: Callable[[], FrankaClient], r
             except BaseException:
                 client.close()
                 raise
-            execute(back, client, robot_ip=robot_ip, start_tolerance_rad=start_tolerance_rad)
+            try:
+                execute(back, client, robot_ip=robot_ip, start_tolerance_rad=start_tolerance_rad)
+            except InterruptedExecution as exc:
+                exc.result = None  # the move back is no run: its stopped commands must not be written as run k
+                raise
+            except ExecutionStopped as exc:
+                raise InputError(f"the move back to the start stopped: {exc.message}; the {k - 1} runs before it "
+                                 "are kept") from None
         started = None if on_start is None else partial(on_start, k)
         result = execute(plan, connect(), robot_ip=robot_ip, start_tolerance_rad=start_tolerance_rad,
                          progress=progress, on_start=started)
