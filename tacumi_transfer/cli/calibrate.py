@@ -39,7 +39,7 @@ def cmd_calibrate(args) -> int:
             f"force bias {np.round(cal.force_bias, 4).tolist()} N, "
             f"torque bias {np.round(cal.torque_bias, 5).tolist()} Nm"
         )
-    static = getattr(cal, "static_stretches", None)
+    static = cal.static_stretches
     if static is not None:
         print(f"from a recording: {static.used} of the {static.found} static stretches of the flange used, one "
               f"sample each ({static.held_s:.1f} s held in all)")
