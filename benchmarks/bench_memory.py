@@ -200,6 +200,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--camera-hw", type=_hw, default=(480, 640))
     ap.add_argument("--seed", type=int, default=4242)
     ap.add_argument("--workdir", default=None, help="keep the files here (default: a temporary folder)")
+    ap.add_argument("--lean-disk", action="store_true",
+                    help="delete the bag once imported and the synced file once measured (a 30-minute recording "
+                         "at 480x640 needs about 50 GB for the imported file alone)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.workdir or tmp)
@@ -240,6 +243,10 @@ def main(argv: list[str] | None = None) -> dict:
             stats = run_stage(stage_args, work)
             stats["output_mib"] = _size(work / outputs[name]) / 2**20
             result["stages"][name] = stats
+            if args.lean_disk and name in ("import", "sync"):
+                import shutil
+
+                shutil.rmtree(bag) if name == "import" else (work / "synced.h5").unlink()
             print(f"{name}: {stats['peak_mib']:.0f} MiB peak, {stats['wall_s']:.1f} s", file=sys.stderr)
         result["peak_mib"] = max(s["peak_mib"] for s in result["stages"].values())
     print(json.dumps(result, indent=2))

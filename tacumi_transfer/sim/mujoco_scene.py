@@ -125,6 +125,10 @@ class MujocoCableWorld:
         # Newton: an arm holding the cable couples 3-g links to a 20-kg arm, which conjugate gradient needs 30-60
         # iterations for (300-500 us a step at 1 kHz); Newton converges in about 3 (260 us, the same forces).
         opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
+        # Dense constraint Jacobians: MuJoCo's automatic choice goes sparse from 60 dofs, and the cable's 20 ball
+        # joints with the holders or the two arms have 72-78; dense is twice as fast here (156 -> 74 us a step for
+        # the cable on the board at 1 kHz), the same solution up to rounding.
+        opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
         spec.visual.global_.offwidth = 640
         spec.visual.global_.offheight = 480
         world = spec.worldbody
