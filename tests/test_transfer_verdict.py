@@ -374,3 +374,31 @@ def test_a_population_of_other_demos_is_the_reference_where_nothing_re_enacts_th
                  latency, "--population", str(few), "--json"]) == 0
     verdict = json.loads(capsys.readouterr().out)["calibrated"]["verdict"]
     assert "underpowered" in verdict["faults"] and any("at least 20 other demos" in r for r in verdict["reasons"])
+
+
+def test_a_fault_that_leaves_the_rig_as_it_is_maps_the_demo_and_its_population_once(demo_and_replays, tmp_path,
+                                                                                     monkeypatch):
+    """An F/T gain is the robot's side: the injected variant reads the demo and the population through the same
+    rig as the calibrated one, so each file is mapped once, and the injected test equals one computed afresh."""
+    import tacumi_transfer.compare.api as api
+    from tacumi_transfer.compare.api import Ensembles, Faults
+
+    root, demo, rig, _, replayed, _ = demo_and_replays
+    population = sorted(_population_folder(tmp_path / "population", demo, 3).glob("handheld_*.h5"))
+    calls: list = []
+    real = api.mapped_demo_wrench
+
+    def counted(source, *args, **kwargs):
+        calls.append(source)
+        return real(source, *args, **kwargs)
+
+    monkeypatch.setattr(api, "mapped_demo_wrench", counted)
+    out = compare_episodes(demo, replayed, rig, faults=Faults(ft_gain=1.3), ensembles=Ensembles(population=population))
+    assert sorted(map(str, calls)) == sorted(map(str, [demo, *population]))
+    monkeypatch.setattr(api, "mapped_demo_wrench", real)
+    fresh = api.population_reference_test
+    traces = api.ensemble_traces([Faults(ft_gain=1.3).robot(api.replay_wrench(replayed))], [real(demo, rig)],
+                                 api.replay_wrench(replayed), replayed, T_tcp_G=rig.T_tcp_G)
+    again = fresh(traces, 1, population, rig)
+    for cached, new in zip(out["injected"].test.skills, again.skills, strict=True):
+        assert [e.as_dict() for e in cached.effects] == [e.as_dict() for e in new.effects]

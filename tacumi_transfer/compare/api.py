@@ -17,7 +17,7 @@ whole recording: a calibration residual, reported with the comparison.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -367,9 +367,10 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     out: dict[str, WrenchComparison] = {}
     rigs = {}
     measurement_sd: dict[str, np.ndarray | None] = {}
+    mapped = _MappedOnce(options)
     for name, fault in variants.items():
         rigs[name] = fault.rig(rig)
-        demo_w = mapped_demo_wrench(demo, rigs[name], options)
+        demo_w = mapped(demo, rigs[name])
         robot = [fault.robot(r) for r in robot_runs]
         out[name] = compare_wrenches(demo_w, robot[0], bandwidth_hz=bandwidth_hz, thresholds=thresholds)
         out[name].faults = fault.as_dict()
@@ -380,9 +381,9 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
             if traces:
                 out[name].test = population_reference_test(traces, len(robot), ensembles.population, rigs[name],
                                                            options, bandwidth_hz, alpha=ensembles.alpha,
-                                                           robot_error=sensing)
+                                                           robot_error=sensing, mapped=mapped)
         elif ensembles.reference:
-            refs = [mapped_demo_wrench(m, rigs[name], options) for m in ensembles.reference]
+            refs = [mapped(m, rigs[name]) for m in ensembles.reference]
         elif len(robot) >= 2:
             refs = [demo_w]
         if refs is not None:
@@ -573,14 +574,33 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
     return out
 
 
+class _MappedOnce:
+    """:func:`mapped_demo_wrench` once per (source, rig) within one comparison: a fault that leaves the rig as it
+    is (an F/T gain is the robot's side) reads the demo, its re-enactments and its population through the same rig
+    object as the calibrated variant, so each is mapped once instead of once per variant."""
+
+    def __init__(self, options: DemoWrenchOptions) -> None:
+        self.options = options
+        self._done: dict[tuple[int, int], tuple[object, RigCalibration, DemoWrench]] = {}
+
+    def __call__(self, source: EpisodeSource, rig: RigCalibration) -> DemoWrench:
+        key = (id(source), id(rig))
+        if key not in self._done:  # the key's objects are kept alive beside the result, so no id is reused
+            self._done[key] = (source, rig, mapped_demo_wrench(source, rig, self.options))
+        return self._done[key][2]
+
+
 def population_reference_test(traces: list[SkillTrace], n_robot: int, population: Sequence[EpisodeSource],
                               rig: RigCalibration, options: DemoWrenchOptions = DemoWrenchOptions(),
                               bandwidth_hz: float = COMPARE_BANDWIDTH_HZ, *, alpha: float = DEFAULT_ALPHA,
-                              robot_error: tuple[float, float] | None = None) -> EnsembleTest:
+                              robot_error: tuple[float, float] | None = None,
+                              mapped: Callable[[EpisodeSource, RigCalibration], DemoWrench] | None = None
+                              ) -> EnsembleTest:
     """The robot's runs (the first ``n_robot`` of each skill's ``traces``) tested against the task's population
     (:mod:`.population`): each other demo's measured wrench through ``rig`` into the TCP frame, low-passed as the
     runs are, on the skill its labels match to each skill of the demo, away from its trigger intervals and its ends
-    by ``1 / bandwidth_hz``, and its statistics computed there."""
+    by ``1 / bandwidth_hz``, and its statistics computed there. ``mapped``: how a demo's wrench is mapped
+    (default :func:`mapped_demo_wrench` with ``options``; :func:`compare_episodes` passes its per-rig cache)."""
     from ..replay.wrench import ROBOT_SENSOR_FRAME
     from ..robots import default_gripper
     from .ensemble import skill_features
@@ -598,7 +618,7 @@ def population_reference_test(traces: list[SkillTrace], n_robot: int, population
         if labels is None or not labels.segments:
             raise InputError("a population demo needs its skill labels", file=source_name(source))
         segments = [(EVENT_CLASSES[g.class_id], g.start, g.end) for g in labels.segments]
-        d = mapped_demo_wrench(source, rig, options)
+        d = mapped(source, rig) if mapped is not None else mapped_demo_wrench(source, rig, options)
         w = zero_phase_lowpass(d.wrench_R, d.rate_hz, bandwidth_hz)
         near = _dilate(d.time, d.excluded, edge_s)
         for k, m in enumerate(match_skills(query, segments)):
