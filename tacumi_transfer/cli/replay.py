@@ -105,7 +105,8 @@ def cmd_compare(args) -> int:
     check_single_out(args.out)
     stage = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
                          _inject(args.inject_error), args.floor, args.plots, out=args.out, faults=_faults(args),
-                         workers=args.workers, population=args.population, **options_from_args(CompareStage, args))
+                         workers=args.workers, population=args.population, other_engine=args.other_engine,
+                         **options_from_args(CompareStage, args))
     report = stage.run()
     report_latencies(report.latencies)
     if args.json:
@@ -129,6 +130,11 @@ def cmd_compare(args) -> int:
         for t in cal.test.skills:
             print(f"  #{t.index:<3d} {t.class_name:20s} demo {t.demo_start:6.1f}-{t.demo_end:6.1f} s  "
                   f"p {t.p_value:.3f}  {'FLAGGED ' if t.flagged else ''}{t.effect.sentence()}")
+    if report.engines is not None:
+        a, b = (c.get("engine", "?") for c in report.engines.cells)
+        print(f"engine agreement ({a} against {b}):")
+        for line in report.engines.sentences():
+            print(f"  {line}")
     failed = [e for e in cal.events if e.failed]
     print(f"task events: {len(cal.events) - len(failed)}/{len(cal.events)} re-enacted")
     for e in cal.events:
@@ -174,9 +180,9 @@ def _compare_dataset(args) -> int:
     from ..pipeline.batch import run_compare_batch
     from .common import dataset_out, episode_paths, finish_batch
 
-    if args.population is not None:
-        raise InputError("--population tests one demo against its dataset; give one demo and its replay",
-                         file=args.demo)
+    if args.population is not None or args.other_engine is not None:
+        flag = "--population" if args.population is not None else "--other-engine"
+        raise InputError(f"{flag} rates one demo's replay; give one demo and its replay", file=args.demo)
     for flag, value in (("replayed", args.replayed), ("--floor", args.floor)):
         if value is not None and not Path(value).is_dir():
             raise InputError(f"with a folder of demos, {flag} is a folder of their replays (named like the demos)",
@@ -278,6 +284,10 @@ def register(sub) -> None:
                    help="a dataset folder of demos of the same task: the force test's reference where nothing "
                         "re-enacts the demo (a real recording), each skill of the demo against the same skill of the "
                         "others, tested conformally (at least 20 others for alpha 0.05)")
+    p.add_argument("--other-engine", metavar="REPLAYED2", type=Path,
+                   help="the same retimed file replayed in the other engine (or at another physics rate or solver), "
+                        "its members beside it: both rated against the same reference, and their events, verdicts "
+                        "and forces against each other (the sim-to-sim gap)")
     p.add_argument("--tracker-latency-ms", default=None, metavar="MS|auto|left=..,right=..",
                    help="the trackers' latencies, as given to `map` (default: the tracker calibration's measured "
                         "latency where it has one, else 0)")

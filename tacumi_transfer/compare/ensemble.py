@@ -211,8 +211,8 @@ class SkillTest:
 @dataclass
 class EnsembleTest:
     reference: str
-    """``hand_ensemble``, ``robot_ensemble`` (the demo alone against the robot's runs), ``population`` or
-    ``executions``."""
+    """``hand_ensemble``, ``robot_ensemble`` (the demo alone against the robot's runs), ``population``,
+    ``executions`` or ``other_engine`` (one cell's runs against another's: :mod:`.engines`)."""
     robot_runs: int
     reference_runs: int
     alpha: float

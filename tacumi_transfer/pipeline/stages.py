@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import shlex
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
@@ -39,9 +39,11 @@ from .options import number, option, option_args
 
 if TYPE_CHECKING:  # the reports' types; their modules load only where a stage runs
     from ..calibration.files import BoardCalibration, FtCalibration, PivotCalibration, TrackerCalibration
+    from ..calibration.rig import RigCalibration
     from ..calibration.suggest import SuggestedPose
     from ..calibration.suggest_hand_eye import SuggestedHandEyePose
-    from ..compare.api import Ensembles
+    from ..compare.api import Ensembles, WrenchComparison
+    from ..compare.engines import CellRuns, EngineAgreement
     from ..episode.model import Episode
     from ..mapping.api import MappingResult
     from ..replay.api import ReplayResult
@@ -539,6 +541,9 @@ class CompareStage:
     population: Path | None = None
     """A dataset folder of demos of the same task: the force test's reference (its demos other than ``demo``),
     where nothing re-enacts the demo (:mod:`tacumi_transfer.compare.population`)."""
+    other_engine: EpisodeSource | None = None
+    """The same plan replayed in another engine (physics rate or solver), its members beside it: both cells rated
+    against the same reference and against each other (:mod:`tacumi_transfer.compare.engines`)."""
 
     def command(self) -> str:
         cmd = f"{PROG} compare {_q(source_name(self.demo))} {_q(source_name(self.replayed))}"
@@ -555,6 +560,8 @@ class CompareStage:
         cmd += f" --workers {self.workers}" if self.workers > 1 and self.ensemble else ""
         cmd += f" --floor {_q(source_name(self.floor))}" if self.floor is not None else ""
         cmd += f" --population {_q(self.population)}" if self.population is not None else ""
+        if self.other_engine is not None:
+            cmd += f" --other-engine {_q(source_name(self.other_engine))}"
         cmd += f" --out {_q(self.out)}" if self.out is not None else ""
         return cmd + (f" --plots {_q(self.plots)}" if self.plots else "")
 
@@ -570,11 +577,14 @@ class CompareStage:
                                         stage="the wrench comparison")
         latencies = resolve_latencies(self.latency, self.demo, rig)
         rig = apply_latencies(rig, latencies)
+        ensembles = self.ensembles()
+        cells = self._cells(ensembles) if self.other_engine is not None else None  # refused before any long work
         results = compare_episodes(self.demo, self.replayed, rig, inject_error=self.inject_error,
                                    bandwidth_hz=self.bandwidth_hz, floor_replayed=self.floor, faults=self.faults,
-                                   ensembles=self.ensembles())
+                                   ensembles=ensembles)
+        engines = self._engine_agreement(rig, results["calibrated"], ensembles, *cells) if cells else None
         plots = [str(p) for p in plot_comparison(results, Path(self.plots))] if self.plots else []
-        report = CompareReport(self, results, latencies, plots)
+        report = CompareReport(self, results, latencies, plots, engines)
         if self.samples_out is not None:
             from ..compare.dataset import save_mount_samples
 
@@ -583,6 +593,32 @@ class CompareStage:
         if self.out is not None:
             write_text_atomic(self.out, dumps(report.summary()))
         return report
+
+
+    def _cells(self, ensembles: Ensembles) -> tuple[CellRuns, CellRuns]:
+        """This replay's cell and the other engine's, each with its members; refused where they are one cell."""
+        from ..compare.engines import cell_runs, check_two_cells
+        from ..episode.members import robot_members
+
+        other = self.other_engine
+        assert other is not None
+        a = cell_runs(self.replayed, list(ensembles.robot))
+        b = cell_runs(other, robot_members(other) if isinstance(other, (str, Path)) else [])
+        check_two_cells(a, b)
+        return a, b
+
+    def _engine_agreement(self, rig: RigCalibration, calibrated: WrenchComparison, ensembles: Ensembles,
+                          a: CellRuns, b: CellRuns) -> EngineAgreement:
+        """The other cell rated against the same reference, and both cells against each other."""
+        from ..compare import compare_episodes
+        from ..compare.engines import engine_agreement
+
+        other = compare_episodes(self.demo, b.replayed, rig, bandwidth_hz=self.bandwidth_hz,
+                                 ensembles=replace(ensembles, robot=list(b.members)))["calibrated"]
+        events = tuple([(e.kind, e.hand, e.status) for e in r.events] for r in (calibrated, other))
+        verdicts = tuple(None if r.verdict is None else r.verdict.overall for r in (calibrated, other))
+        return engine_agreement(self.demo, a, b, verdicts=verdicts, events=events,  # type: ignore[arg-type]
+                                bandwidth_hz=self.bandwidth_hz, alpha=self.alpha)
 
 
 def _compare_ensembles(stage: CompareStage) -> Ensembles:
@@ -649,10 +685,13 @@ class CompareReport(StageReport[CompareStage]):
     results: dict
     latencies: dict
     plots: list
+    engines: Any = None
+    """:class:`~tacumi_transfer.compare.engines.EngineAgreement` with ``--other-engine``, else None."""
 
     def summary(self) -> dict:
-        return ({name: r.summary() for name, r in self.results.items()}
-                | {"plots": self.plots, "tracker_latency": {h: e.as_dict() for h, e in self.latencies.items()}})
+        out = ({name: r.summary() for name, r in self.results.items()}
+               | {"plots": self.plots, "tracker_latency": {h: e.as_dict() for h, e in self.latencies.items()}})
+        return out | ({"engine_agreement": self.engines.summary()} if self.engines is not None else {})
 
 
 # --- viewer --------------------------------------------------------------------------------------
