@@ -7,8 +7,10 @@ camera) is mapped and retimed with the simulator's true calibration, then replay
 each engine at 240 Hz. Per demo: each engine's task events (kind, hand, ok), whether they agree
 (the same events succeed and fail in both), the replay's wall time and real-time factor; with
 ``--members K`` > 0 also K perturbed replays per engine and K re-enactments of the demo by its
-own hands, and each engine's verdict against that one hand reference. A summary line counts the
-demos whose events agree and, with members, whose verdicts agree. A demo made in one engine and
+own hands, and each engine's verdict against that one hand reference, and the two engines' runs tested
+against each other (:mod:`tacumi_transfer.compare.engines`: the skills whose forces differ between them
+and the force scale PyBullet/MuJoCo). A summary line counts the demos whose events agree and, with
+members, whose verdicts agree and whose forces differ. A demo made in one engine and
 replayed in the other measures the toolkit's sim-to-sim gap.
 """
 
@@ -56,6 +58,7 @@ def one_demo(folder: Path, seed: int, index: int, clips: int, members: int, demo
     _, retimed = retime_mapped(map_episode(demo, rig).episode())
     retimed_path = write_episode(folder / "retimed.h5", retimed)
     hands = None
+    cells = {}
     for engine in ENGINES:
         result, replayed = replay_retimed(retimed_path, ReplayConfig(engine=engine), max_robot_s=max_robot_s)
         path = write_episode(folder / f"replayed_{engine}.h5", replayed)
@@ -71,16 +74,27 @@ def one_demo(folder: Path, seed: int, index: int, clips: int, members: int, demo
                                     workers=workers)
             if hands is None:
                 hands = hand_ensemble(demo, ensemble_dir(path), members, workers=workers)
-            verdict = compare_episodes(demo, path, rig, ensembles=Ensembles(robot=robot, reference=hands))[
-                "calibrated"].verdict
+            rated = compare_episodes(demo, path, rig, ensembles=Ensembles(robot=robot, reference=hands))["calibrated"]
+            verdict = rated.verdict
             assert verdict is not None  # compare_episodes always rates
             out["verdict"] = {"overall": verdict.overall, "faults": verdict.faults}
+            cells[engine] = (path, robot, [(e.kind, e.hand, e.status) for e in rated.events], verdict.overall)
         row["engines"][engine] = out
     a, b = (row["engines"][e] for e in ENGINES)
     row["events_agree"] = a["events"] == b["events"]
     row["all_events_ok"] = {e: all(ok for _, _, ok in row["engines"][e]["events"]) for e in ENGINES}
     if members > 0:
+        from tacumi_transfer.compare.engines import cell_runs, engine_agreement
+
         row["verdicts_agree"] = a["verdict"]["overall"] == b["verdict"]["overall"]
+        (pa, ra, ea, va), (pb, rb, eb, vb) = (cells[e] for e in ENGINES)
+        agreement = engine_agreement(demo, cell_runs(pa, ra), cell_runs(pb, rb), verdicts=(va, vb), events=(ea, eb))
+        t = agreement.test
+        row["forces"] = None if t is None else {
+            "force_scale": agreement.force_scale(), "min_p": t.min_p,
+            "flagged": [{"index": s.index, "class": s.class_name, "feature": s.effect.feature,
+                         "value": s.effect.value, "p": s.p_value} for s in t.flagged],
+            "flagged_calibration": [e.feature for e in t.flagged_calibration], "skills": len(t.skills)}
     return row
 
 
@@ -109,6 +123,11 @@ def main(argv: list[str] | None = None) -> dict:
                                     for e in ENGINES}}
     if args.members > 0:
         summary["verdicts_agree"] = sum(r["verdicts_agree"] for r in rows)
+        tested = [r["forces"] for r in rows if r.get("forces") is not None]
+        summary["forces_tested"] = len(tested)
+        summary["forces_differ"] = sum(bool(f["flagged"] or f["flagged_calibration"]) for f in tested)
+        scales = [f["force_scale"] for f in tested if f["force_scale"] is not None]
+        summary["force_scale_median"] = float(np.median(scales)) if scales else None
     result = {"benchmark": "engines", "seed": args.seed, "first": args.first, "episodes": args.episodes,
               "clips": args.clips, "members": args.members, "demo_engine": args.demo_engine, "summary": summary}
     print(json.dumps(result), flush=True)

@@ -89,10 +89,11 @@ def test_bench_replay_reports_every_scene_in_both_engines():
 
 def test_bench_engines_replays_one_demo_in_both_engines():
     result = bench("bench_engines").main(["--seed", "17", "--episodes", "1", "--clips", "1", "--demo-engine", "mujoco",
-                                          "--max-robot-s", "3"])
+                                          "--max-robot-s", "3", "--members", "1"])
     summary = result["summary"]
     assert summary["demos"] == 1 and set(summary["real_time_factor_median"]) == {"pybullet", "mujoco"}
-    assert summary["events_agree"] in (0, 1)
+    assert summary["events_agree"] in (0, 1) and summary["verdicts_agree"] in (0, 1)
+    assert summary["forces_tested"] == 1 and summary["forces_differ"] in (0, 1)  # 2 + 2 runs against each other
 
 
 def test_bench_engine_cable_measures_both_cables():
