@@ -31,6 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ._atomic import folder_lock
+from .conventions import ENGINES
 from .jsonio import to_jsonable
 from .pipeline import (
     CalibrateStage,
@@ -373,30 +374,47 @@ def _replay_one(retimed: Path, replayed: Path, nudge_m: float, engine: str = "py
     return report.result, report.command()
 
 
+def _other_engine(engine: str) -> str | None:
+    """The engine beside ``engine`` for the cross-engine check, where it is installed (MuJoCo is an extra)."""
+    import importlib.util
+
+    other = next(e for e in ENGINES if e != engine)
+    return other if importlib.util.find_spec(other) is not None else None
+
+
 def _replay(ws: Workspace, demo: Path, stages: dict, commands: list, workers: int, engine: str = "pybullet") -> None:
-    """The replay, and beside it (in a second process when there is one) the nudged repeatability replay."""
-    retimed, replayed, nudged = (ws.derived(demo, s) for s in ("retimed", "replayed", "replayed_nudged"))
+    """The replay, and beside it (in a second process when there is one) the nudged repeatability replay and the
+    replay in the other engine (where installed) for the comparison's engine agreement."""
+    retimed, replayed, nudged, crossed = (ws.derived(demo, s) for s in ("retimed", "replayed", "replayed_nudged",
+                                                                          "replayed_other_engine"))
+    other = _other_engine(engine)
     with ProcessPoolExecutor(max_workers=min(workers, 2)) as pool:
         main = pool.submit(_replay_one, retimed, replayed, 0.0, engine)
         probe = pool.submit(_replay_one, retimed, nudged, NUDGE_UM * 1e-6, engine)
+        cross = pool.submit(_replay_one, retimed, crossed, 0.0, other) if other else None
         result, command = main.result()
         _, probe_command = probe.result()
+        cross_command = cross.result()[1] if cross else None
     stages["replay"] = {"robot_s": result.robot_s, "wall_s": result.wall_s, "rtf": result.real_time_factor,
                         "grasps": len(result.caught), "grasps_caught": int(sum(c[2] for c in result.caught)),
                         "clips": result.clips, "path": str(replayed), "nudged_path": str(nudged),
-                        "rtf_note": "measured while the nudged replay ran in a second process"}
-    commands += [command, probe_command]
+                        "rtf_note": "measured while the nudged replay ran in a second process",
+                        "other_engine": None if other is None else {"engine": other, "path": str(crossed)}}
+    commands += [command, probe_command] + ([cross_command] if cross_command else [])
 
 
 def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: list) -> None:
     from .compare import VerdictThresholds
 
+    crossed = ws.derived(demo, "replayed_other_engine") if stages["replay"].get("other_engine") else None
     report = CompareStage(demo, ws.derived(demo, "replayed"), ws.calibrations("tracker", "board", "ft"), LATENCY,
-                          INJECTED_ERROR, ws.derived(demo, "replayed_nudged"), ws.plots).run()
+                          INJECTED_ERROR, ws.derived(demo, "replayed_nudged"), ws.plots, other_engine=crossed).run()
     for path in report.plots:
         images[Path(path).stem] = Path(path).read_bytes()
     th = VerdictThresholds()
     stages["compare"] = {name: r.summary() for name, r in report.results.items()}
+    if report.engines is not None:
+        stages["compare"]["engine_agreement"] = report.engines.summary()
     stages["compare"]["thresholds"] = (
         f"match: force-vector NRMSE <= {th.match_nrmse} and peak error <= max({th.peak_error_n} N, "
         f"{th.peak_error_ratio:.0%} of the demo peak); marginal: NRMSE <= {th.marginal_nrmse}; else mismatch. "

@@ -62,6 +62,12 @@ def _summary() -> dict:
                     },
                 },
                 "floor": {"overall": skill},
+                "engine_agreement": {
+                    "cells": [{"engine": "pybullet", "physics_rate_hz": 240.0, "solver_iterations": 30},
+                              {"engine": "mujoco", "physics_rate_hz": 240.0, "solver_iterations": 30}],
+                    "runs": [1, 1], "events": [[["grasp", "right", "caught"]], [["grasp", "right", "missed"]]],
+                    "verdicts": ["marginal", "does_not_transfer"], "events_agree": False,
+                    "sentences": ["task events DISAGREE (pybullet 1/1, mujoco 0/1 re-enacted)"]},
             },
             "segmentation": {
                 "train_episodes": 4,
@@ -168,6 +174,14 @@ def _poisoned(value, keys: bool = False):
     return value + PAYLOAD if isinstance(value, str) else value
 
 
+def test_the_wrench_section_shows_both_engines_events_and_verdicts_side_by_side(tmp_path):
+    text = write_report(tmp_path, _summary(), _images()).read_text()
+    section = text[text.index("Engine agreement"):]
+    assert "<td>pybullet</td>" in section.replace(' class=""', "").replace(' class="l"', "")
+    assert "1/1" in section and "0/1" in section and "does_not_transfer" in section
+    assert "task events DISAGREE" in section
+
+
 def test_report_escapes_every_string_that_comes_from_a_file(tmp_path):
     summary = _summary()
     stages = summary["stages"]
@@ -178,6 +192,10 @@ def test_report_escapes_every_string_that_comes_from_a_file(tmp_path):
     stages["segmentation"]["grid"]["rows"][0]["arch"] += PAYLOAD
     summary["headline"] = _poisoned(summary["headline"], keys=True)
     summary["commands"] = _poisoned(summary["commands"])
+    agreement = stages["compare"]["engine_agreement"]
+    agreement["cells"][1]["engine"] += PAYLOAD
+    agreement["verdicts"][0] += PAYLOAD
+    agreement["sentences"] = _poisoned(agreement["sentences"])
     text = write_report(tmp_path, summary, _images()).read_text()
     assert "alert(1)" in text  # the payload is shown, as text
     assert "<script>alert" not in text and "<img src=x" not in text

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ..episode.manifest import episode_name
 
-DERIVED_STAGES = ("sync", "mapped", "retimed", "replayed", "replayed_nudged")
+DERIVED_STAGES = ("sync", "mapped", "retimed", "replayed", "replayed_nudged", "replayed_other_engine")
 BATCH_STAGES = ("mapped", "retimed", "replayed", "compared")
 
 

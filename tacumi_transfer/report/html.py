@@ -149,6 +149,7 @@ def _wrench(s: dict, images: dict) -> str:
         out += f'<p class="note">{html.escape(text)}.</p>'
     out += f'<p class="note">Verdicts (true calibration): {html.escape(json.dumps(cal["verdicts"]))}. ' \
            f'{html.escape(c.get("thresholds", ""))}</p>'
+    out += _engine_agreement(c.get("engine_agreement"))
     out += _img(images.get("overlay"), "wrench overlay") + _img(images.get("skills"), "per-skill NRMSE")
     rows, classes = [], []
     floor_of = (cal.get("floor") or {}).get("per_skill", {})
@@ -162,6 +163,24 @@ def _wrench(s: dict, images: dict) -> str:
         ["#", "skill", "demo (s)", "F NRMSE", "floor", "T NRMSE", "RMSE fx (N)", "RMSE fy", "RMSE fz", "r(fy)",
          "peak demo (N)", "peak sim (N)", "verdict"], rows, classes, left=2) + "</details>"
     return out
+
+
+def _engine_agreement(a: dict | None) -> str:
+    """The first demo's replay in both engines (``compare --other-engine``): each cell's settings, events re-enacted
+    and verdict, then the agreement's sentences."""
+    from ..compare.events import FAILED
+
+    if not a:
+        return ""
+    rows = []
+    for cell, events, verdict, runs in zip(a["cells"], a["events"], a["verdicts"], a["runs"], strict=True):
+        ok = sum(status not in FAILED for _, _, status in events)
+        rows.append([cell.get("engine", "?"), cell.get("physics_rate_hz"), cell.get("solver_iterations"), runs,
+                     f"{ok}/{len(events)}", verdict or "-"])
+    lines = "".join(f"<li>{html.escape(s)}</li>" for s in a.get("sentences", []))
+    return ("<h3>Engine agreement (the sim-to-sim gap)</h3>"
+            + _table(["engine", "physics (Hz)", "solver iterations", "runs", "events re-enacted", "verdict"], rows)
+            + f"<ul>{lines}</ul>")
 
 
 def _num(x) -> str:
