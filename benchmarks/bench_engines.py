@@ -88,7 +88,7 @@ def one_demo(folder: Path, seed: int, index: int, clips: int, members: int, demo
 
         row["verdicts_agree"] = a["verdict"]["overall"] == b["verdict"]["overall"]
         (pa, ra, ea, va), (pb, rb, eb, vb) = (cells[e] for e in ENGINES)
-        agreement = engine_agreement(demo, cell_runs(pa, ra), cell_runs(pb, rb), verdicts=(va, vb), events=(ea, eb))
+        agreement = engine_agreement(cell_runs(pa, ra), cell_runs(pb, rb), verdicts=(va, vb), events=(ea, eb))
         t = agreement.test
         row["forces"] = None if t is None else {
             "force_scale": agreement.force_scale(), "min_p": t.min_p,

@@ -80,7 +80,7 @@ def test_a_gain_on_one_cells_forces_reads_as_the_force_scale_between_the_cells(t
 
     _, demo, _, cells = two_cells
     a, b = (cell_runs(p, robot_members(p)) for p in cells.values())
-    plain = engine_agreement(demo, a, b, verdicts=(None, None), events=([], []))
+    plain = engine_agreement(a, b, verdicts=(None, None), events=([], []))
     b_files = {str(p) for p in [b.replayed, *b.members]}
     real = api.replay_wrench
 
@@ -89,7 +89,7 @@ def test_a_gain_on_one_cells_forces_reads_as_the_force_scale_between_the_cells(t
         return replace(run, wrench_R=run.wrench_R * 1.5) if str(source) in b_files else run
 
     monkeypatch.setattr(api, "replay_wrench", louder)
-    gained = engine_agreement(demo, a, b, verdicts=(None, None), events=([], []))
+    gained = engine_agreement(a, b, verdicts=(None, None), events=([], []))
     assert gained.force_scale() == pytest.approx(plain.force_scale() / 1.5, rel=0.02)
     assert gained.test is not None and gained.test.min_p == pytest.approx(1 / 70)
     assert "force_scale" in [e.feature for e in gained.test.flagged_calibration]
@@ -113,7 +113,7 @@ def test_replays_of_one_cell_or_without_members_say_what_the_agreement_cannot_do
     assert main(["compare", str(demo), str(cells[240.0]), *files, "--other-engine", str(member)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "same cell" in err[0] and member.name in err[0]
-    bare = engine_agreement(demo, cell_runs(cells[240.0], []), cell_runs(cells[480.0], []), verdicts=(None, None),
+    bare = engine_agreement(cell_runs(cells[240.0], []), cell_runs(cells[480.0], []), verdicts=(None, None),
                             events=([], []))
     assert bare.test is None and any("forces untested" in s for s in bare.sentences())
     assert np.isfinite(bare.runs).all() and bare.summary()["test"] is None

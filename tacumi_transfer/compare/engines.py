@@ -138,12 +138,12 @@ class EngineAgreement:
                 "sentences": self.sentences()}
 
 
-def engine_agreement(demo: EpisodeSource, a: CellRuns, b: CellRuns, *, verdicts: tuple[str | None, str | None],
+def engine_agreement(a: CellRuns, b: CellRuns, *, verdicts: tuple[str | None, str | None],
                      events: tuple[list[tuple[str, str, str]], list[tuple[str, str, str]]],
                      bandwidth_hz: float = COMPARE_BANDWIDTH_HZ, alpha: float = DEFAULT_ALPHA,
                      seed: int = 0) -> EngineAgreement:
-    """The agreement of cells ``a`` and ``b`` on ``demo``: ``events`` and ``verdicts`` as each cell's own
-    comparison read them (:func:`.api.compare_episodes`), and the two-sample force test of their runs."""
+    """The agreement of cells ``a`` and ``b`` (replays of one demo's plan): ``events`` and ``verdicts`` as each
+    cell's own comparison read them (:func:`.api.compare_episodes`), and the two-sample force test of their runs."""
     from .api import ensemble_traces, replay_wrench
 
     check_two_cells(a, b)

@@ -615,10 +615,15 @@ class CompareStage:
 
         other = compare_episodes(self.demo, b.replayed, rig, bandwidth_hz=self.bandwidth_hz,
                                  ensembles=replace(ensembles, robot=list(b.members)))["calibrated"]
-        events = tuple([(e.kind, e.hand, e.status) for e in r.events] for r in (calibrated, other))
-        verdicts = tuple(None if r.verdict is None else r.verdict.overall for r in (calibrated, other))
-        return engine_agreement(self.demo, a, b, verdicts=verdicts, events=events,  # type: ignore[arg-type]
-                                bandwidth_hz=self.bandwidth_hz, alpha=self.alpha)
+        def events(r: WrenchComparison) -> list[tuple[str, str, str]]:
+            return [(e.kind, e.hand, e.status) for e in r.events]
+
+        def verdict(r: WrenchComparison) -> str | None:
+            return None if r.verdict is None else r.verdict.overall
+
+        return engine_agreement(a, b, verdicts=(verdict(calibrated), verdict(other)),
+                                events=(events(calibrated), events(other)), bandwidth_hz=self.bandwidth_hz,
+                                alpha=self.alpha)
 
 
 def _compare_ensembles(stage: CompareStage) -> Ensembles:
