@@ -7,7 +7,9 @@ camera) is mapped and retimed with the simulator's true calibration, then replay
 each engine at 240 Hz. Per demo: each engine's task events (kind, hand, ok), whether they agree
 (the same events succeed and fail in both), the replay's wall time and real-time factor; with
 ``--members K`` > 0 also K perturbed replays per engine and K re-enactments of the demo by its
-own hands, and each engine's verdict against that one hand reference, and the two engines' runs tested
+own hands, and each engine's verdict against that one hand reference (the demo's engine's hands: the
+sim-to-sim gap) and against the demo's hands re-enacted in its own engine (the verdict's agreement with
+itself across engines), and the two engines' runs tested
 against each other (:mod:`tacumi_transfer.compare.engines`: the skills whose forces differ between them
 and the force scale PyBullet/MuJoCo). A summary line counts the demos whose events agree and, with
 members, whose verdicts agree and whose forces differ. A demo made in one engine and
@@ -78,6 +80,17 @@ def one_demo(folder: Path, seed: int, index: int, clips: int, members: int, demo
             verdict = rated.verdict
             assert verdict is not None  # compare_episodes always rates
             out["verdict"] = {"overall": verdict.overall, "faults": verdict.faults}
+            if engine != demo_engine:  # also against the demo's hands re-enacted in this engine
+                from tacumi_transfer.sim.reenact import ReenactSpec
+
+                own = hand_ensemble(demo, ensemble_dir(path) / engine, members, workers=workers,
+                                    spec=ReenactSpec(engine=engine))
+                own_verdict = compare_episodes(demo, path, rig, ensembles=Ensembles(robot=robot, reference=own))[
+                    "calibrated"].verdict
+                assert own_verdict is not None
+                out["verdict_own_hands"] = {"overall": own_verdict.overall, "faults": own_verdict.faults}
+            else:
+                out["verdict_own_hands"] = out["verdict"]
             cells[engine] = (path, robot, [(e.kind, e.hand, e.status) for e in rated.events], verdict.overall)
         row["engines"][engine] = out
     a, b = (row["engines"][e] for e in ENGINES)
@@ -87,6 +100,7 @@ def one_demo(folder: Path, seed: int, index: int, clips: int, members: int, demo
         from tacumi_transfer.compare.engines import cell_runs, engine_agreement
 
         row["verdicts_agree"] = a["verdict"]["overall"] == b["verdict"]["overall"]
+        row["verdicts_agree_own_hands"] = a["verdict_own_hands"]["overall"] == b["verdict_own_hands"]["overall"]
         (pa, ra, ea, va), (pb, rb, eb, vb) = (cells[e] for e in ENGINES)
         agreement = engine_agreement(cell_runs(pa, ra), cell_runs(pb, rb), verdicts=(va, vb), events=(ea, eb))
         t = agreement.test
@@ -123,6 +137,7 @@ def main(argv: list[str] | None = None) -> dict:
                                     for e in ENGINES}}
     if args.members > 0:
         summary["verdicts_agree"] = sum(r["verdicts_agree"] for r in rows)
+        summary["verdicts_agree_own_hands"] = sum(r["verdicts_agree_own_hands"] for r in rows)
         tested = [r["forces"] for r in rows if r.get("forces") is not None]
         summary["forces_tested"] = len(tested)
         summary["forces_differ"] = sum(bool(f["flagged"] or f["flagged_calibration"]) for f in tested)

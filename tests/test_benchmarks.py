@@ -93,6 +93,7 @@ def test_bench_engines_replays_one_demo_in_both_engines():
     summary = result["summary"]
     assert summary["demos"] == 1 and set(summary["real_time_factor_median"]) == {"pybullet", "mujoco"}
     assert summary["events_agree"] in (0, 1) and summary["verdicts_agree"] in (0, 1)
+    assert summary["verdicts_agree_own_hands"] in (0, 1)
     assert summary["forces_tested"] == 1 and summary["forces_differ"] in (0, 1)  # 2 + 2 runs against each other
 
 

@@ -53,10 +53,14 @@ class ReenactSpec:
     offset_sd_m: float = 1e-6
     """sd of each hand's constant path shift per world axis (m)."""
     seed: int = 0
+    engine: str | None = None
+    """The engine the hands re-enact in; None: the demo's own (its record says which made it). Another engine's
+    hands are that engine's reference for a demo made in the first (``bench_engines.py``: each engine's verdict
+    against its own hands)."""
 
     def key(self) -> str:
         """What a stored member must have been made with to be reused (its seed is its member number's)."""
-        return f"{self.offset_sd_m:g},{self.seed}"
+        return f"{self.offset_sd_m:g},{self.seed}" + (f",{self.engine}" if self.engine else "")
 
 
 @dataclass
@@ -99,7 +103,7 @@ def reenact(demo: Episode, spec: ReenactSpec = ReenactSpec(), config: HandheldCo
     layout = layout_from_dict(demo.metadata.stage.scene)
     rate = 1.0 / float(np.median(np.diff(t_phys)))
     # The demo's own engine (its record says which made it): re-enacting it in another is the sim-to-sim gap.
-    engine = getattr(demo.metadata.stage, "engine", None) or config.engine
+    engine = spec.engine or getattr(demo.metadata.stage, "engine", None) or config.engine
     with TaskWorld(layout, human_hands(engine), rules=config.rules, physics_rate_hz=rate,
                    solver_iterations=config.solver_iterations, engine=engine) as world:
         path = {h: matrix_from_xyzquat(np.asarray(pd[f"tcp_{h}"], float)) for h in HANDS}
