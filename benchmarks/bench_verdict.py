@@ -23,7 +23,9 @@ whose events all succeeded, with the wall time per demo. Beside each verdict sta
 ``physics_grasp_ratio``: the robot runs' mean grasp force on the cable over the hands', per jaw, so a
 force claim of the verdict can be checked against what the physics did (measured on seed 9100 with the
 true calibration: right jaw 0.97-1.11, left 1.01-1.18, while the verdict's force scale read 0.91-1.18
-and did not follow it).
+and did not follow it). The summary also scores the true-calibration verdicts against that truth: of the
+demos whose every jaw's ratio lies within 15 % of 1 (``physically_equal``), how many read ``transfers``, and
+of the others (the robot's physics really differed), how many were flagged.
 """
 
 from __future__ import annotations
@@ -133,6 +135,11 @@ def physics_grasp_ratio(robot: list[Path], hands: list[Path], hand: str) -> floa
     return float(ratio) if np.isfinite(ratio) else None
 
 
+PHYSICS_EQUAL = 0.15
+"""How far the robot's mean held grasp force may lie from the hands' (relative, per jaw) for a demo to count as
+physically the same transfer in the summary's truth-scored figures."""
+
+
 def summary(rows: list[dict]) -> dict:
     correct = [r for r in rows if r["events_ok"]]
     first_reason: dict[str, int] = {}
@@ -144,6 +151,13 @@ def summary(rows: list[dict]) -> dict:
            "physics_grasp_ratio_range": {hand: [min(v), max(v)] if (v := [r["physics_grasp_ratio"][hand] for r in rows
                                                                           if r["physics_grasp_ratio"][hand]]) else None
                                          for hand in ("right", "left")}}
+    # The proposed target (issue 31): against the simulator's truth, not "a true calibration reads transfers". A
+    # demo is physically equal where every jaw's robot grasp force is within PHYSICS_EQUAL of the hands'.
+    equal = [r for r in correct if all(v is None or abs(v - 1.0) <= PHYSICS_EQUAL
+                                       for v in r["physics_grasp_ratio"].values())]
+    out["physically_equal"] = len(equal)
+    out["physically_equal_transfers"] = sum(r["true"]["overall"] == "transfers" for r in equal)
+    out["physically_different_flagged"] = sum(r["true"]["overall"] != "transfers" for r in correct if r not in equal)
     for r in correct:
         k = r["true"]["faults"][0] if r["true"]["faults"] else "none"
         first_reason[k] = first_reason.get(k, 0) + 1

@@ -20,7 +20,8 @@ def test_bench_verdict_runs_one_tiny_demo_and_counts_every_fault(capsys):
                             "--engine", "mujoco"])
     s = result["summary"]
     assert s["demos"] == 1 and set(s) >= {"events_ok", "true_transfers", "true_first_reason", "faults",
-                                          "verdict_wall_s_median", "physics_grasp_ratio_range"}
+                                          "verdict_wall_s_median", "physics_grasp_ratio_range", "physically_equal",
+                                          "physically_equal_transfers", "physically_different_flagged"}
     lo, hi = s["physics_grasp_ratio_range"]["right"]  # the simulator's truth: the robot grasps about as the hands
     assert 0.5 < lo <= hi < 2.0
     assert set(s["faults"]) == {"mount:15", "mount_z:15", "ft_gain:1.5", "mass_scale:2", "dropped_grasp:1"}
