@@ -154,8 +154,9 @@ def test_bench_calibration_coverage_measures_the_tracker_latency_of_both_hands()
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads each stage's VmHWM through Linux /proc")
 def test_bench_memory_runs_every_stage_of_a_short_recording_and_reads_each_peak(tmp_path):
     out = bench("bench_memory").main(["--minutes", "0.05", "--tactile-hw", "12x16", "--camera-hw", "24x32",
-                                      "--workdir", str(tmp_path)])
+                                      "--workdir", str(tmp_path), "--lean-disk"])
     assert set(out["stages"]) == {"import", "sync", "map", "export"}
+    assert not (tmp_path / "recording_bag").exists() and not (tmp_path / "synced.h5").exists()  # --lean-disk
     assert out["frames"]["scene/camera_rgb"] == 90 and out["frames"]["right/ft_wrench"] == 3000
     for stage in out["stages"].values():
         assert 50.0 < stage["peak_mib"] < 4096.0 and stage["output_mib"] > 0.0
