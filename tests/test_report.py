@@ -65,7 +65,8 @@ def _summary() -> dict:
                 "engine_agreement": {
                     "cells": [{"engine": "pybullet", "physics_rate_hz": 240.0, "solver_iterations": 30},
                               {"engine": "mujoco", "physics_rate_hz": 240.0, "solver_iterations": 30}],
-                    "runs": [1, 1], "events": [[["grasp", "right", "caught"]], [["grasp", "right", "missed"]]],
+                    "runs": [1, 1], "events_ok": [1, 0],
+                    "events": [[["grasp", "right", "caught"]], [["grasp", "right", "missed"]]],
                     "verdicts": ["marginal", "does_not_transfer"], "events_agree": False,
                     "sentences": ["task events DISAGREE (pybullet 1/1, mujoco 0/1 re-enacted)"]},
             },

@@ -131,7 +131,7 @@ def cmd_compare(args) -> int:
             print(f"  #{t.index:<3d} {t.class_name:20s} demo {t.demo_start:6.1f}-{t.demo_end:6.1f} s  "
                   f"p {t.p_value:.3f}  {'FLAGGED ' if t.flagged else ''}{t.effect.sentence()}")
     if report.engines is not None:
-        a, b = (c.get("engine", "?") for c in report.engines.cells)
+        a, b = report.engines.names
         print(f"engine agreement ({a} against {b}):")
         for line in report.engines.sentences():
             print(f"  {line}")

@@ -607,6 +607,7 @@ def population_reference_test(traces: list[SkillTrace], n_robot: int, population
     from .population import PopulationSkill, match_skills, population_test
 
     T_tcp_R = default_gripper().T("tcp", ROBOT_SENSOR_FRAME)
+    mapped = mapped or _MappedOnce(options)
     skills = [PopulationSkill(s.index, s.class_name, s.demo_start, s.demo_end) for s in traces]
     robot = np.stack([skill_features(s.wrench_tcp[:n_robot], s.demo_time) for s in traces], axis=1)
     query = [(s.class_name, s.demo_start, s.demo_end) for s in traces]
@@ -618,7 +619,7 @@ def population_reference_test(traces: list[SkillTrace], n_robot: int, population
         if labels is None or not labels.segments:
             raise InputError("a population demo needs its skill labels", file=source_name(source))
         segments = [(EVENT_CLASSES[g.class_id], g.start, g.end) for g in labels.segments]
-        d = mapped(source, rig) if mapped is not None else mapped_demo_wrench(source, rig, options)
+        d = mapped(source, rig)
         w = zero_phase_lowpass(d.wrench_R, d.rate_hz, bandwidth_hz)
         near = _dilate(d.time, d.excluded, edge_s)
         for k, m in enumerate(match_skills(query, segments)):

@@ -47,10 +47,6 @@ class CellRuns:
     members: list[EpisodeSource]
     record: Replayed
 
-    @property
-    def label(self) -> str:
-        return self.record.engine
-
     def settings(self) -> dict:
         return {key: getattr(self.record, key) for key in CELL_SETTINGS if hasattr(self.record, key)}
 
@@ -94,6 +90,18 @@ class EngineAgreement:
     runs: tuple[int, int]
 
     @property
+    def names(self) -> tuple[str, str]:
+        """Each cell's engine."""
+        a, b = (c.get("engine", "?") for c in self.cells)
+        return a, b
+
+    @property
+    def events_ok(self) -> tuple[int, int]:
+        """Each cell's demo events re-enacted (not failed)."""
+        a, b = (sum(s not in FAILED for _, _, s in ev) for ev in self.events)
+        return a, b
+
+    @property
     def events_agree(self) -> bool:
         return self.events[0] == self.events[1]
 
@@ -108,8 +116,7 @@ class EngineAgreement:
         return next((e.value for e in self.test.calibration if e.feature == "force_scale"), None)
 
     def sentences(self) -> list[str]:
-        a, b = (c.get("engine", "?") for c in self.cells)
-        ok = [sum(s not in FAILED for _, _, s in ev) for ev in self.events]
+        (a, b), ok = self.names, self.events_ok
         out = [f"task events {'agree' if self.events_agree else 'DISAGREE'} ({a} {ok[0]}/{len(self.events[0])}, "
                f"{b} {ok[1]}/{len(self.events[1])} re-enacted)"]
         if self.verdicts_agree is not None:
@@ -130,7 +137,7 @@ class EngineAgreement:
     def summary(self) -> dict:
         t = self.test
         return {"cells": list(self.cells), "runs": list(self.runs), "events": [list(map(list, e)) for e in self.events],
-                "events_agree": self.events_agree, "verdicts": list(self.verdicts),
+                "events_ok": list(self.events_ok), "events_agree": self.events_agree, "verdicts": list(self.verdicts),
                 "verdicts_agree": self.verdicts_agree, "force_scale": self.force_scale(),
                 "test": None if t is None else t.as_dict() | {
                     "skills": [{"index": s.index, "class": s.class_name, "p_value": s.p_value, "flagged": s.flagged,

@@ -594,7 +594,6 @@ class CompareStage:
             write_text_atomic(self.out, dumps(report.summary()))
         return report
 
-
     def _cells(self, ensembles: Ensembles) -> tuple[CellRuns, CellRuns]:
         """This replay's cell and the other engine's, each with its members; refused where they are one cell."""
         from ..compare.engines import cell_runs, check_two_cells
@@ -615,6 +614,7 @@ class CompareStage:
 
         other = compare_episodes(self.demo, b.replayed, rig, bandwidth_hz=self.bandwidth_hz,
                                  ensembles=replace(ensembles, robot=list(b.members)))["calibrated"]
+
         def events(r: WrenchComparison) -> list[tuple[str, str, str]]:
             return [(e.kind, e.hand, e.status) for e in r.events]
 

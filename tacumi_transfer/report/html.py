@@ -168,13 +168,11 @@ def _wrench(s: dict, images: dict) -> str:
 def _engine_agreement(a: dict | None) -> str:
     """The first demo's replay in both engines (``compare --other-engine``): each cell's settings, events re-enacted
     and verdict, then the agreement's sentences."""
-    from ..compare.events import FAILED
-
     if not a:
         return ""
     rows = []
-    for cell, events, verdict, runs in zip(a["cells"], a["events"], a["verdicts"], a["runs"], strict=True):
-        ok = sum(status not in FAILED for _, _, status in events)
+    for cell, events, ok, verdict, runs in zip(a["cells"], a["events"], a["events_ok"], a["verdicts"], a["runs"],
+                                               strict=True):
         rows.append([cell.get("engine", "?"), cell.get("physics_rate_hz"), cell.get("solver_iterations"), runs,
                      f"{ok}/{len(events)}", verdict or "-"])
     lines = "".join(f"<li>{html.escape(s)}</li>" for s in a.get("sentences", []))
