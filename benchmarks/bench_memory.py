@@ -243,10 +243,12 @@ def main(argv: list[str] | None = None) -> dict:
             stats = run_stage(stage_args, work)
             stats["output_mib"] = _size(work / outputs[name]) / 2**20
             result["stages"][name] = stats
-            if args.lean_disk and name in ("import", "sync"):
+            if args.lean_disk and name == "import":
                 import shutil
 
-                shutil.rmtree(bag) if name == "import" else (work / "synced.h5").unlink()
+                shutil.rmtree(bag)
+            elif args.lean_disk and name == "sync":
+                (work / "synced.h5").unlink()
             print(f"{name}: {stats['peak_mib']:.0f} MiB peak, {stats['wall_s']:.1f} s", file=sys.stderr)
         result["peak_mib"] = max(s["peak_mib"] for s in result["stages"].values())
     print(json.dumps(result, indent=2))

@@ -153,11 +153,14 @@ def summary(rows: list[dict]) -> dict:
                                          for hand in ("right", "left")}}
     # The proposed target (issue 31): against the simulator's truth, not "a true calibration reads transfers". A
     # demo is physically equal where every jaw's robot grasp force is within PHYSICS_EQUAL of the hands'.
-    equal = [r for r in correct if all(v is None or abs(v - 1.0) <= PHYSICS_EQUAL
-                                       for v in r["physics_grasp_ratio"].values())]
-    out["physically_equal"] = len(equal)
-    out["physically_equal_transfers"] = sum(r["true"]["overall"] == "transfers" for r in equal)
-    out["physically_different_flagged"] = sum(r["true"]["overall"] != "transfers" for r in correct if r not in equal)
+    def physically_equal(r: dict) -> bool:
+        return all(v is None or abs(v - 1.0) <= PHYSICS_EQUAL for v in r["physics_grasp_ratio"].values())
+
+    out["physically_equal"] = sum(physically_equal(r) for r in correct)
+    out["physically_equal_transfers"] = sum(physically_equal(r) and r["true"]["overall"] == "transfers"
+                                            for r in correct)
+    out["physically_different_flagged"] = sum(not physically_equal(r) and r["true"]["overall"] != "transfers"
+                                              for r in correct)
     for r in correct:
         k = r["true"]["faults"][0] if r["true"]["faults"] else "none"
         first_reason[k] = first_reason.get(k, 0) + 1
