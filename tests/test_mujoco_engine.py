@@ -46,25 +46,30 @@ def _jaw_down(point) -> np.ndarray:
     return homogeneous(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]), np.asarray(point, float))
 
 
-def test_mujoco_tcp_matches_pinocchio_forward_kinematics(layout):
+@pytest.mark.parametrize("robot", ["panda", "fr3"])
+def test_mujoco_tcp_matches_pinocchio_forward_kinematics(layout, robot):
+    arm = load_robot(robot)
     rng = np.random.default_rng(0)
     bases = load_placement()
-    q = {a: rng.uniform(ARM.q_min, ARM.q_max) for a in bases}
-    body = franka_pair("mujoco", bases, q)
+    q = {a: rng.uniform(arm.q_min, arm.q_max) for a in bases}
+    body = franka_pair("mujoco", bases, q, robot)
     with TaskWorld(layout, body, engine="mujoco"):
         for a in bases:
-            np.testing.assert_allclose(body.T_world_tcp(a), bases[a] @ ARM.fk(q[a]), atol=1e-6)
+            np.testing.assert_allclose(body.T_world_tcp(a), bases[a] @ arm.fk(q[a]), atol=1e-6)
 
 
-def test_mujoco_wrist_ft_reads_what_pybullet_reads_in_the_same_postures(layout):
+@pytest.mark.parametrize("robot", ["panda", "fr3"])
+def test_mujoco_wrist_ft_reads_what_pybullet_reads_in_the_same_postures(layout, robot):
     """The tool's weight on the flange in {R}, static, three postures: both engines' sensors agree."""
+    arm = load_robot(robot)
     rng = np.random.default_rng(1)
     bases = load_placement()
-    postures = [Q_HOME] + [Q_HOME + rng.uniform(-0.6, 0.6, 7) for _ in range(2)]
+    postures = [arm.q_home] + [np.clip(arm.q_home + rng.uniform(-0.6, 0.6, 7), arm.q_min, arm.q_max)
+                               for _ in range(2)]
     for q in postures:
         readings = {}
         for engine in ("pybullet", "mujoco"):
-            body = franka_pair(engine, bases, {a: q for a in bases})
+            body = franka_pair(engine, bases, {a: q for a in bases}, robot)
             with TaskWorld(layout, body, engine=engine) as world:
                 for _ in range(240):
                     world.step({a: (q, ZERO) for a in bases})
@@ -189,6 +194,20 @@ def test_a_mujoco_replay_catches_the_cable_and_records_its_engine(tmp_path, layo
     # While it holds the lifted cable end the wrist feels the tool (about 11.6 N) and a little more.
     ft = episode.stream("right/ft_wrench").data
     assert np.isfinite(ft).all() and 11.0 < np.linalg.norm(ft[-100:, :3], axis=1).mean() < 13.0
+
+
+@pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
+def test_an_fr3_retimed_file_replays_and_catches_the_cable(tmp_path, layout, engine):
+    """Regression: the FR3's URDF names its meshes relative to its folder, and the assembled robot URDF kept
+    them so: PyBullet refused the file ("cannot find 'meshes/link0_coll.stl'") and so did MuJoCo."""
+    path = _tiny_retimed(tmp_path, layout, robot="fr3")
+    result, episode = replay_retimed(path, ReplayConfig(engine=engine))
+    assert result.caught and result.caught[0][1:] == ("right", True)
+    assert episode.metadata.stage.robot == "fr3" and episode.metadata.stage.engine == engine
+    # The lifted cable end hangs from the jaw: the wrist feels the tool's weight and a little more.
+    ft = episode.stream("right/ft_wrench").data
+    weight = robot_tool_payload().mass * 9.81
+    assert np.linalg.norm(ft[-200:, :3], axis=1).mean() == pytest.approx(weight, rel=0.1)
 
 
 def test_replay_cli_takes_the_engine_and_refuses_an_unknown_one(tmp_path, layout, capsys):

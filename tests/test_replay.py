@@ -157,9 +157,9 @@ def test_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(
         assert np.allclose(external.mean(axis=0), cable_on_tool.mean(axis=0), atol=0.03)  # ... and reads so
 
 
-def _tiny_retimed(tmp_path, layout):
+def _tiny_retimed(tmp_path, layout, robot="panda"):
     """A 3-s retimed episode: the right arm descends onto the cable end, locks, lifts; the left waits."""
-    arm = load_robot("panda")
+    arm = load_robot(robot)
     ik = IkSolver(arm)
     bases = load_placement()
     from tacumi_transfer.sim.scene import CableWorld
@@ -174,15 +174,15 @@ def _tiny_retimed(tmp_path, layout):
     z = np.where(
         t < 1.0, 0.06 * (1 - (3 * t**2 - 2 * t**3)), np.where(t < 1.5, 0.0, 0.06 * np.clip(t - 1.5, 0, 1.5) / 1.5)
     )
-    q_right, q = [], Q_HOME
+    q_right, q = [], arm.q_home
     for zi in z:
         T[:3, 3] = end + [0, 0, zi]
         q = ik.solve(T_base @ T, q)[0]
         q_right.append(q)
     q_right = np.array(q_right)
     dq_right = np.gradient(q_right, 1e-3, axis=0)
-    q_left = np.repeat(Q_HOME[None], n, 0)
-    stage = Retimed(source="tiny", mapped="tiny_mapped", scene=layout_to_dict(layout),
+    q_left = np.repeat(arm.q_home[None], n, 0)
+    stage = Retimed(source="tiny", mapped="tiny_mapped", scene=layout_to_dict(layout), robot=robot,
                     T_world_base={a: T_.tolist() for a, T_ in bases.items()},
                     skills=[SkillRecord(class_id=0, demo_start=0.0, demo_end=3.0, robot_start=0.0, robot_end=3.0)])
     ep = Episode(EpisodeMetadata(platform="sim", task="cable_mounting", operator="test", calibration_ref="",

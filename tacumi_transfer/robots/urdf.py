@@ -2,8 +2,9 @@
 
 Assembled once per process and robot: the robot's URDF without its own hand
 (``hand_links``), mesh paths made absolute (so ``package://`` needs no search
-path), the visual meshes swapped for the collision meshes (about 10x fewer
-triangles; PyBullet's software renderer then costs less than the physics), and
+path, and a relative one still names its file once the text is written elsewhere),
+the visual meshes swapped for the collision meshes (about 10x fewer triangles;
+PyBullet's software renderer then costs less than the physics), and
 ``robots/tacumi_gripper.urdf`` bolted on at the flange through the fixed joint
 ``flange_to_handle``: the robot's wrist F/T sensor {R} (``ft_sensor_robot`` =
 flange = ``handle``). The gripper's finger joints are made fixed (grasps are
@@ -59,7 +60,9 @@ def build_robot_urdf(robot: str = "panda") -> str:
                 material = ET.SubElement(visual, "material", name="robot_white")
                 ET.SubElement(material, "color", rgba="0.92 0.92 0.92 1")
     for mesh in root.iter("mesh"):
-        mesh.set("filename", urdf_attr(mesh, "", "filename").replace("package://", str(arm.package_dir) + "/"))
+        filename = urdf_attr(mesh, "", "filename").replace("package://", str(arm.package_dir) + "/")
+        # a relative path (the FR3's vetted copy) is the URDF's folder's: the assembled text is read elsewhere
+        mesh.set("filename", str(Path(arm.urdf_path).parent / filename))
     gripper = ET.parse(robots_dir() / GRIPPER_URDF).getroot()
     for joint in gripper.findall("joint"):
         if joint.get("name") in FINGER_JOINTS:
