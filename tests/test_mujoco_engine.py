@@ -80,6 +80,21 @@ def test_mujoco_wrist_ft_reads_what_pybullet_reads_in_the_same_postures(layout, 
         assert np.linalg.norm(readings["mujoco"][:3]) == pytest.approx(weight, rel=0.01)
 
 
+def _wrist_reading_on_the_full_model(body, arm: str = "right") -> np.ndarray:
+    """The right wrist's reading as ``robot_readings`` takes it, by inverse dynamics on the world's own model."""
+    import mujoco
+
+    m, d = body.world.model, body.world.data
+    full = mujoco.MjData(m)
+    q, dq, eq_active = body._start
+    full.qpos[:], full.qvel[:], full.eq_active[:] = q, 0.5 * (dq + d.qvel), eq_active
+    full.qacc[:] = (d.qvel - dq) / body.world.time_step
+    mujoco.mj_inverse(m, full)
+    assert full.nefc > 60  # the cable's contacts and joint friction are in this one
+    f, t = body._ft[arm]
+    return -np.concatenate([full.sensordata[f:f + 3], full.sensordata[t:t + 3]])
+
+
 def test_mujoco_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the_cable(layout):
     """Two independent readings of one force in MuJoCo: the F/T sensor after tare and the grasp constraints."""
     ik = IkSolver(ARM)
@@ -98,11 +113,16 @@ def test_mujoco_wrist_wrench_equals_the_grasp_constraint_force_while_lifting_the
             world.step(hold | {"right": (q_grasp, ZERO)})
             recorder.record()
         assert world.close_jaw("right")
-        grasp_wrench = []
-        for s in np.r_[np.linspace(0, 1, 480), np.ones(240)]:
+        grasp_wrench, lean_vs_full = [], []
+        for k, s in enumerate(np.r_[np.linspace(0, 1, 480), np.ones(240)]):
             world.step(hold | {"right": (q_grasp + (3 * s ** 2 - 2 * s ** 3) * (q_lift - q_grasp), ZERO)})
             recorder.record()
             grasp_wrench.append(world.grasp_wrench_world("right"))
+            if k % 40 == 0:
+                lean_vs_full.append((body.robot_readings()["right"][3], _wrist_reading_on_the_full_model(body)))
+        # The readings' inverse dynamics drops the cable's contacts and joint friction: the same numbers.
+        for lean, full in lean_vs_full:
+            np.testing.assert_allclose(lean, full, rtol=0, atol=1e-9)
         external, cable_on_tool = held_cable_wrench_two_ways(recorder.robot, ARM, bases["right"], grasp_wrench,
                                                              world.dt, last=120)
         assert np.linalg.norm(cable_on_tool[:, :3], axis=1).mean() > 0.1  # the lifted cable pulls down ...

@@ -227,6 +227,34 @@ def test_tactile_shows_the_cable_only_while_grasped(ep):
     assert blank.std() < 40
 
 
+def test_tactile_markers_are_each_a_gaussian_blob_where_the_shear_moves_them():
+    """The gel's markers (one matrix product of row and column profiles) against a pixel-wise sum of each
+    marker's blob, placed by hand from the model's shear and rotation, for a noiseless gel."""
+    from tacumi_transfer.sim.sensors import TactileModel, render_tactile
+
+    model = TactileModel(noise=0.0)
+    shear, torque = np.array([1.2, -0.8]), 0.03
+    img = render_tactile(model, True, np.array([1.0, 0.0]), shear, torque, 0.0, np.random.default_rng(0))
+    H, W = model.height, model.width
+    ys, xs = np.mgrid[0:H, 0:W]
+    gy, gx = np.meshgrid(np.linspace(-0.4, 0.4, model.markers[0]) * model.gel_height_m,
+                         np.linspace(-0.4, 0.4, model.markers[1]) * model.gel_width_m, indexing="ij")
+    c, s = np.cos(model.rotation_rad_per_nm * torque), np.sin(model.rotation_rad_per_nm * torque)
+    blobs = np.zeros((H, W))
+    for x, y in zip(gx.ravel(), gy.ravel(), strict=True):
+        cx = (c * x - s * y + model.shear_m_per_n * shear[0]) / model.gel_width_m * W + (W - 1) / 2
+        cy = (s * x + c * y + model.shear_m_per_n * shear[1]) / model.gel_height_m * H + (H - 1) / 2
+        blobs += np.exp(-((xs - cx) ** 2 + (ys - cy) ** 2) / 1.2)
+    y_m = (ys - (H - 1) / 2) / H * model.gel_height_m
+    ridge = np.exp(-(np.abs(y_m) / 0.0015) ** 2) * 0.4  # the cable along x, press 0
+    want = (np.array([120.0, 125.0, 135.0]) + ridge[..., None] * [90.0, 80.0, 60.0]
+            - np.clip(blobs, 0, 1)[..., None] * 100)
+    np.testing.assert_array_equal(img, np.clip(want, 0, 255).astype(np.uint8))
+    assert (img[..., 0] < 60).sum() > 20  # the markers are there, and moved: not where they rest
+    rest = render_tactile(model, False, np.array([1.0, 0.0]), np.zeros(2), 0.0, 0.0, np.random.default_rng(0))
+    assert np.abs(rest.astype(int) - img.astype(int)).max() > 50
+
+
 def test_identical_seeds_give_identical_files(tmp_path):
     config = HandheldConfig(render_camera=False)
     layout = sample_board_layout(np.random.default_rng(5), LayoutRanges(clips=1))

@@ -42,6 +42,10 @@ sensor, now consistent with the motion: nothing held, 0.001 N mean after the low
 tared reading's |f| equals the grasp constraints' own force to 0.1 %; a fast free swing of every
 joint, 0.03 N after the low-pass (10 N before; PyBullet's reading 4.5 N). These readings describe
 the state one step before the world's clock, and are stamped so (``readings_lag_steps``).
+The inverse dynamics runs on a copy of the model without the cable's contacts and the joints'
+friction: given the accelerations, MuJoCo's inverse computes each constraint's force from its own
+rows, and only the grasp constraints and the arms' contacts act on a handle, so the readings are
+bit-identical while a step's 110-130 constraint rows drop to the grasps' 6 (half the call's cost).
 
 Collisions: left-arm geoms collide with right-arm geoms only (contype/conaffinity bits), so
 neither arm touches itself, the board, the clips or the cable, as the PyBullet pair filters.
@@ -49,6 +53,7 @@ neither arm touches itself, the board, the clips or the cable, as the PyBullet p
 
 from __future__ import annotations
 
+import copy
 from functools import cache
 
 import numpy as np
@@ -204,8 +209,15 @@ class MujocoFrankaPair(Embodiment):
         self._qdd = np.zeros(m.nv)
         self._tau_ff = np.zeros(m.nv)
         self._dq_cmd: dict[str, np.ndarray] = {}
-        self._inverse = mujoco.MjData(m)
-        """Scratch data for the wrist readings' inverse dynamics (module docstring)."""
+        self._inverse_model = copy.copy(m)
+        """The model the wrist readings' inverse dynamics runs on (module docstring): the world's, less the
+        constraints no force reaches the handles through (cable-board contacts, joint friction)."""
+        self._inverse_model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS)
+        off_arm = self._geom_arm == 0
+        self._inverse_model.geom_contype[off_arm] = 0
+        self._inverse_model.geom_conaffinity[off_arm] = 0
+        self._inverse = mujoco.MjData(self._inverse_model)
+        """Scratch data for the wrist readings' inverse dynamics."""
         self._drive({a: (self.q0[a], np.zeros(len(joints))) for a in ARMS})
 
     def T_world_tcp(self, hand: str) -> np.ndarray:
@@ -256,8 +268,9 @@ class MujocoFrankaPair(Embodiment):
     def robot_readings(self):
         """Per arm ``(q, dq, tau, F/T)`` at the last step's start state, the F/T by inverse dynamics of the
         acceleration the step realised at its mean velocity (module docstring)."""
-        m, d, inv = self.world.model, self.world.data, self._inverse
+        m, d, inv = self._inverse_model, self.world.data, self._inverse
         q, dq, eq_active = self._start
+        m.eq_data[:] = self.world.model.eq_data  # the grasps' and clips' anchors, written at run time
         inv.qpos[:], inv.qvel[:], inv.eq_active[:] = q, 0.5 * (dq + d.qvel), eq_active
         inv.qacc[:] = (d.qvel - dq) / self.world.time_step
         mujoco.mj_inverse(m, inv)

@@ -7,6 +7,7 @@ the sensor would record, with its documented imperfections.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cache
 
 import numpy as np
 
@@ -124,22 +125,35 @@ class TactileModel:
     noise: float = 2.0
 
 
+@cache
+def _gel_grid(model: TactileModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(x_m (H, W), y_m (H, W), mx (M,), my (M,))``: each pixel's gel coordinates (m) and the markers' rest
+    positions; fixed per model, so made once."""
+    H, W = model.height, model.width
+    ys, xs = np.mgrid[0:H, 0:W]
+    y_m = (ys - (H - 1) / 2) / H * model.gel_height_m
+    x_m = (xs - (W - 1) / 2) / W * model.gel_width_m
+    gy, gx = np.meshgrid(np.linspace(-0.4, 0.4, model.markers[0]) * model.gel_height_m,
+                         np.linspace(-0.4, 0.4, model.markers[1]) * model.gel_width_m, indexing="ij")
+    grid = (x_m, y_m, gx.ravel(), gy.ravel())
+    for a in grid:
+        a.flags.writeable = False
+    return grid
+
+
 def render_tactile(model: TactileModel, in_contact: bool, cable_dir_xy: np.ndarray, shear_n: np.ndarray,
                    torque_normal_nm: float, press: float, rng: np.random.Generator) -> np.ndarray:
     """One ``(H, W, 3)`` uint8 GelSight-like frame.
 
     The gel shows the cable's imprint (a bright ridge along its direction, deeper with ``press``
-    in 0..1), markers displaced by the shear and rotated by the torque; nothing when open.
+    in 0..1), markers displaced by the shear and rotated by the torque; nothing when open. Each
+    marker is an isotropic Gaussian blob, ``exp(-((x - cx)^2 + (y - cy)^2) / 1.2)`` in pixels, which
+    factors into a row and a column profile: the sum over the markers is one ``(H, M) @ (M, W)`` product.
     """
     H, W = model.height, model.width
-    ys, xs = np.mgrid[0:H, 0:W]
-    y_m = (ys - (H - 1) / 2) / H * model.gel_height_m
-    x_m = (xs - (W - 1) / 2) / W * model.gel_width_m
+    x_m, y_m, mx, my = _gel_grid(model)
     img = np.empty((H, W, 3))
     img[:] = (120.0, 125.0, 135.0)
-    gy, gx = np.meshgrid(np.linspace(-0.4, 0.4, model.markers[0]) * model.gel_height_m,
-                         np.linspace(-0.4, 0.4, model.markers[1]) * model.gel_width_m, indexing="ij")
-    mx, my = gx.ravel(), gy.ravel()
     if in_contact:
         d = cable_dir_xy / (np.linalg.norm(cable_dir_xy) + 1e-12)
         dist = np.abs(x_m * d[1] - y_m * d[0])
@@ -150,9 +164,9 @@ def render_tactile(model: TactileModel, in_contact: bool, cable_dir_xy: np.ndarr
         mx, my = c * mx - s * my + model.shear_m_per_n * shear_n[0], s * mx + c * my + model.shear_m_per_n * shear_n[1]
     px = mx / model.gel_width_m * W + (W - 1) / 2
     py = my / model.gel_height_m * H + (H - 1) / 2
-    blobs = np.zeros((H, W))
-    for cx, cy in zip(px, py, strict=True):
-        blobs += np.exp(-((xs - cx) ** 2 + (ys - cy) ** 2) / 1.2)
+    rows = np.exp(-(np.arange(H)[:, None] - py) ** 2 / 1.2)  # (H, M)
+    cols = np.exp(-(px[:, None] - np.arange(W)) ** 2 / 1.2)  # (M, W)
+    blobs = rows @ cols
     img -= np.clip(blobs, 0, 1)[..., None] * 100.0
     img += rng.normal(0, model.noise, img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
