@@ -1,6 +1,7 @@
 """``calibrate ft --suggest``: do the suggested poses shrink the worst uncertainty more than random ones?
 
     python benchmarks/bench_suggest.py [--first 30000] [--sessions 50] [--start-poses 6] [--n 3] [--random-draws 20]
+                                       [--any-orientation]
 
 Per session (``synthetic_ft_session``'s payload, bias and noise: a Panda holding the TacUMI gripper, each
 reading the mean of 500 noisy 1-kHz samples) a user has recorded ``--start-poses`` orientations, by default
@@ -14,8 +15,9 @@ resolution (``calibration.suggest.RESOLUTION``; the quantity ``--suggest`` lower
   (a draw the fit refuses as degenerate is drawn again and counted),
 
 and the fit is repeated with them added. A session's *reduction* is the worst uncertainty before minus
-after; its ratio is the suggested reduction over the random draws' median reduction. Sessions whose
-start poses do not span the orientations ``--suggest`` needs are refused by it and counted apart. One JSON
+after; its ratio is the suggested reduction over the random draws' median reduction (the other reading of
+"30 % more", ``after_ratio``: the random draws' median worst uncertainty after over the suggested one's). Sessions
+whose start poses do not span the orientations ``--suggest`` needs are refused by it and counted apart. One JSON
 object: the median ratio (issue 34's target: >= 1.3, "at least 30 % more"), the medians before and after,
 and how often the suggestion beat the random median, with the prediction's ratio to what was achieved.
 """
@@ -61,11 +63,24 @@ def record(session: FtSession, T_new: np.ndarray, rng: np.random.Generator) -> n
     return W
 
 
-def one_session(seed: int, start_poses: int, n: int, draws: int, candidates: int, cluster_deg: float) -> dict:
+def any_orientation_pool(count: int, seed: int, position: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``count`` uniformly random sensor rotations at one position, reachable or not: a candidate pool whose
+    suggestions bound what any reachable pool can give (joint positions and TCP poses are placeholders)."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.tile(np.eye(4), (count, 1, 1))
+    T[:, :3, :3] = Rotation.random(count, random_state=seed).as_matrix()
+    T[:, :3, 3] = position
+    return np.zeros((count, 7)), T.copy(), T
+
+
+def one_session(seed: int, start_poses: int, n: int, draws: int, candidates: int, cluster_deg: float,
+                any_orientation: bool = False) -> dict:
     session = synthetic_ft_session(start_poses, seed)
     T0, W0, g = session.T_base_sensor, session.wrench, session.gravity_base
     rng = np.random.default_rng(seed + 1)
     _, _, sensor = candidate_poses("panda", candidates, seed)
+    pool = any_orientation_pool(2 * candidates, seed, sensor[0, :3, 3]) if any_orientation else None
     if cluster_deg > 0:  # a user who stayed near one posture: gravity within cluster_deg of its first direction
         g_dir = -sensor[:, 2, :3]
         first = rng.integers(len(sensor))
@@ -77,7 +92,7 @@ def one_session(seed: int, start_poses: int, n: int, draws: int, candidates: int
     t0 = time.perf_counter()
     try:
         before = worst_uncertainty(T0, W0, g)  # the fit itself refuses orientations that cannot separate it
-        poses = suggest_ft_poses(identify_payload(T0, W0, g), T0, g, n, candidates=candidates, seed=seed)
+        poses = suggest_ft_poses(identify_payload(T0, W0, g), T0, g, n, candidates=candidates, seed=seed, pool=pool)
     except (InputError, DegenerateMotionError) as exc:
         return {"seed": seed, "refused": str(exc)}
     suggest_s = time.perf_counter() - t0
@@ -97,6 +112,7 @@ def one_session(seed: int, start_poses: int, n: int, draws: int, candidates: int
     return {"seed": seed, "before": before, "suggested_after": after, "predicted_after": poses[-1].worst_ratio,
             "random_after_median": random_median,
             "ratio": (before - after) / gain_random if gain_random > 0 else None,
+            "after_ratio": random_median / after,
             "beats_random_median": after < random_median, "random_refused": random_refused,
             "suggest_s": suggest_s}
 
@@ -112,8 +128,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--cluster-deg", type=float, default=40.0,
                     help="start poses with gravity within this angle of one direction (0: random orientations "
                          "spread 1.2 rad, synthetic_ft_session's own)")
+    ap.add_argument("--any-orientation", action="store_true",
+                    help="suggest from 2 x --candidates uniformly random sensor rotations, reachable or not (the "
+                         "random draws stay reachable): the most any candidate pool can give")
     args = ap.parse_args(argv)
-    rows = [one_session(s, args.start_poses, args.n, args.random_draws, args.candidates, args.cluster_deg)
+    rows = [one_session(s, args.start_poses, args.n, args.random_draws, args.candidates, args.cluster_deg,
+                        args.any_orientation)
             for s in range(args.first, args.first + args.sessions)]
     for row in rows:
         print(json.dumps(row), file=sys.stderr)
@@ -122,8 +142,10 @@ def main(argv: list[str] | None = None) -> dict:
     achieved = [r["suggested_after"] / r["predicted_after"] for r in done]
     out = {"benchmark": "suggest", "first": args.first, "sessions": args.sessions, "start_poses": args.start_poses,
            "n": args.n, "random_draws": args.random_draws, "cluster_deg": args.cluster_deg,
+           "any_orientation": args.any_orientation,
            "refused": len(rows) - len(done),
            "median_ratio": statistics.median(ratios) if ratios else None,
+           "median_after_ratio": statistics.median(r["after_ratio"] for r in done) if done else None,
            "median_before": statistics.median(r["before"] for r in done) if done else None,
            "median_suggested_after": statistics.median(r["suggested_after"] for r in done) if done else None,
            "median_random_after": statistics.median(r["random_after_median"] for r in done) if done else None,

@@ -13,6 +13,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tacumi_transfer.episode import open_episode
@@ -170,8 +171,18 @@ def test_bench_suggest_compares_suggested_with_random_poses_on_two_sessions():
     assert out["sessions"] == 2 and out["refused"] == 0
     # the suggestion shrinks the worst uncertainty, and its prediction holds to the noise's scatter
     assert out["median_suggested_after"] < out["median_before"] and out["median_ratio"] > 0
+    assert out["median_after_ratio"] > 0
     lo, hi = out["achieved_over_predicted"]
     assert 0.5 < lo <= hi < 2.0
+
+
+def test_bench_suggest_any_orientation_pool_is_uniform_rotations_at_one_point():
+    _, T_tcp, T = bench("bench_suggest").any_orientation_pool(4000, 0, np.array([0.4, 0.0, 0.5]))
+    assert np.allclose(T[:, :3, 3], [0.4, 0.0, 0.5]) and np.allclose(T_tcp, T)
+    assert np.allclose(np.einsum("nij,nkj->nik", T[:, :3, :3], T[:, :3, :3]), np.eye(3), atol=1e-12)
+    # gravity's direction in the sensor frame covers the sphere evenly: its mean vanishes, each axis' second moment 1/3
+    g = T[:, 2, :3]
+    assert np.abs(g.mean(axis=0)).max() < 0.05 and np.allclose((g ** 2).mean(axis=0), 1 / 3, atol=0.03)
 
 
 def test_bench_population_rates_each_demo_against_the_others():

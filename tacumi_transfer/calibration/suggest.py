@@ -137,14 +137,19 @@ def candidate_poses(robot: str = "panda", count: int = 2000, seed: int = 0
 
 
 def suggest_ft_poses(result: FtCalibrationResult, T_base_sensor: np.ndarray, gravity_base: np.ndarray, n: int, *,
-                     robot: str = "panda", candidates: int = 2000, seed: int = 0) -> list[SuggestedPose]:
-    """The ``n`` poses that, added one at a time, most lower the largest payload uncertainty (module docstring)."""
+                     robot: str = "panda", candidates: int = 2000, seed: int = 0,
+                     pool: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> list[SuggestedPose]:
+    """The ``n`` poses that, added one at a time, most lower the largest payload uncertainty (module docstring).
+
+    ``pool``: the candidates to choose from, as :func:`candidate_poses` returns them (``q (M, dof)``,
+    ``T_base_tcp (M, 4, 4)``, ``T_base_sensor (M, 4, 4)``); by default ``candidate_poses(robot, candidates, seed)``.
+    """
     if not 1 <= n <= 100:
         raise InputError(f"--suggest wants 1-100 poses, got {n}")
     gravity_base = np.asarray(gravity_base, float)
     g_sensor = np.einsum("nji,j->ni", np.asarray(T_base_sensor, float)[:, :3, :3], gravity_base)
     design = _design(result, g_sensor)
-    q, tcp, sensor = candidate_poses(robot, candidates, seed)
+    q, tcp, sensor = candidate_poses(robot, candidates, seed) if pool is None else pool
     if not len(q):
         raise InputError(f"no candidate pose of the {robot} keeps the TCP {MIN_TCP_HEIGHT_M} m above the table")
     g_cand = np.einsum("nji,j->ni", sensor[:, :3, :3], gravity_base)
