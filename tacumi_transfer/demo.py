@@ -594,10 +594,6 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
     print(
         "         injected / true per-axis NRMSE: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items())
     )
-    if "frame_fit_change" in rise:
-        ch = rise["frame_fit_change"]
-        print(f"         frame fit moved by {np.round(ch['rotation_deg'], 1).tolist()} deg, "
-              f"{np.round(ch['offset_mm'], 1).tolist()} mm (injected: 5 deg about z, 10 mm along x of the sensor)")
     d = s["dataset_transfer"]
     block = (d.get("dataset") or {}).get("calibrated")
     if block:

@@ -58,7 +58,6 @@ def _summary() -> dict:
                     "error": {"deg": 5},
                     "rise": {
                         "nrmse_ratio": dict.fromkeys(("fx", "fy", "fz", "tx", "ty", "tz"), 1.5),
-                        "frame_fit_change": {"rotation_deg": [0, 0, -5], "offset_mm": [-10, 0, 0]},
                     },
                 },
                 "floor": {"overall": skill},
@@ -135,7 +134,8 @@ def test_report_is_self_contained_and_summary_is_json(tmp_path):
     assert "http://" not in text and "https://" not in text  # nothing to fetch
     assert text.count("data:image/png;base64,") == 2
     # The wrench section carries the repeatability floor per skill and the injected error's rise.
-    assert "repeatability floor" in text and "<td class=\"\">0.050</td>" in text and "-5.0 deg" in text
+    assert "repeatability floor" in text and "<td class=\"\">0.050</td>" in text
+    assert "fitted sensor-frame" not in text  # the frame fit went: the mount estimate, with its interval, says it
     assert json.loads((tmp_path / "summary.json").read_text())["headline"]["wrench F-NRMSE"] == "0.100"
     # The segmenter grid beside the paper's Tables I and II: measured mean ± sd, the paper's figure beneath.
     assert "Table I: handheld" in text and "Table II: robot" in text

@@ -83,6 +83,9 @@ def test_compare_json_carries_events_calibration_estimate_and_verdict_as_strict_
         assert {"kind", "hand", "demo_t", "robot_t", "ok", "note"} <= set(part["events"][0])
         est = part["calibration_estimate"]
         assert {"rotation_deg", "offset_mm", "rotation_ci_deg", "offset_ci_mm", "samples", "identifiable"} <= set(est)
+        # Regression: a point "frame fit" of the traces read 1-13 deg / up to 160 mm with a true calibration,
+        # beside this estimate saying "not identifiable"; the estimate with its interval is the only one now.
+        assert "frame_fit" not in part and "frame_fit_change" not in part.get("rise", {})
 
 
 @pytest.mark.parametrize("arm", ["right", "left"])  # the left wrist is not compared, yet its NaN is a broken run

@@ -149,10 +149,6 @@ def cmd_compare(args) -> int:
               f"duration-weighted {per_skill['duration_weighted']:.3f}), torque NRMSE {o.torque_nrmse:.3f}; "
               f"verdicts {r.verdict_counts()}")
         print("  per-axis NRMSE " + " ".join(f"{a} {v:.3f}" for a, v in o.nrmse.items()))
-        if r.frame_fit is not None:
-            ff = r.frame_fit
-            print(f"  frame fit: rotation {np.round(ff.rotation_deg, 2).tolist()} deg, "
-                  f"offset {np.round(ff.offset_mm, 1).tolist()} mm ({ff.samples} samples)")
         if "floor" in r.extra:
             fl = r.extra["floor"]
             print(f"  repeatability floor (nudged replay): force NRMSE {fl['force_nrmse']:.3f}, per-skill median "

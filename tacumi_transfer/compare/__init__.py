@@ -12,7 +12,6 @@ from .api import (
                   skills_above_floor,
 )
 from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
-from .frame_fit import FrameFit, fit_frame_error
 from .metrics import AXES, SkillComparison, VerdictThresholds
 from .plots import plot_comparison
 
@@ -20,14 +19,12 @@ __all__ = [
     "AXES",
     "DemoWrench",
     "DemoWrenchOptions",
-    "FrameFit",
     "ReplayWrench",
     "SkillComparison",
     "VerdictThresholds",
     "WrenchComparison",
     "compare_episodes",
     "compare_wrenches",
-    "fit_frame_error",
     "mapped_demo_wrench",
     "plot_comparison",
     "repeatability_floor",

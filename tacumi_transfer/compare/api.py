@@ -10,9 +10,10 @@ skill's robot-time span and the demo is read at the demo time the time map
 gives for each sample. Samples whose demo time lies in a trigger interval are
 left out (the filter replaced the demo there).
 
-Beside the per-skill metrics, :func:`.frame_fit.fit_frame_error` estimates the
-sensor-frame rotation and offset that would best reconcile the two over the
-whole recording: a calibration residual, reported with the comparison.
+The sensor mount's calibration residual is :mod:`.mount_estimate`'s, with its interval and what the
+demo cannot identify. (A point fit of the frame that best aligns the two traces was reported here
+before: chaotic contacts moved it by 1-13 deg and up to 160 mm with a calibration true to 0.05 deg,
+beside a mount estimate that rightly said "not identifiable", so it went.)
 """
 
 from __future__ import annotations
@@ -38,7 +39,6 @@ from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
 from .embodiment import LimitCheck, embodiment_limits, limits_reason, mark_limited_skills, outside_limits
 from .ensemble import GRID_HZ, EnsembleTest, SkillTrace, ensemble_test
 from .events import EventCheck, ExpectedEvent, check_events, demo_events, first_failure, stopped_at
-from .frame_fit import FrameFit, fit_frame_error
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
 from .mount import MountEstimate, MountOptions, MountSamples, estimate_mount, mount_samples
 from .verdict import EnsembleVerdictOptions, TransferVerdict, ensemble_verdict, mark_dependent_skills
@@ -87,7 +87,6 @@ class WrenchComparison:
     demo: np.ndarray
     replay: np.ndarray
     skill_of_sample: np.ndarray
-    frame_fit: FrameFit | None = None
     extra: dict = field(default_factory=dict)
     events: list[EventCheck] = field(default_factory=list)
     verdict: TransferVerdict | None = None
@@ -124,7 +123,7 @@ class WrenchComparison:
         return {"median": float(np.median(values)), "duration_weighted": float(np.average(values, weights=weights))}
 
     def summary(self) -> dict:
-        """The machine-readable result: overall metrics, verdict counts, skill statistics, frame fit, skills."""
+        """The machine-readable result: overall metrics, verdict counts, skill statistics, skills."""
         return {"verdict": None if self.verdict is None else self.verdict.as_dict(),
                 "test": None if self.test is None else self.test.as_dict(),
                 "faults": self.faults or None,
@@ -134,7 +133,6 @@ class WrenchComparison:
                 self.calibration_estimate.as_dict(),
                 "overall": self.overall.as_dict(), "verdicts": self.verdict_counts(),
                 "skill_force_nrmse": self.skill_force_nrmse(),
-                "frame_fit": None if self.frame_fit is None else self.frame_fit.as_dict(),
                 "skills": self.table(), **self.extra}
 
     def verdict_counts(self) -> dict[str, int]:
@@ -246,8 +244,7 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
         skills.append(compare_skill(i, skill.class_name, skill.demo_start, skill.demo_end, demo_s[sel], replay_s[sel],
                                     None, thresholds))
     overall = compare_skill(-1, "all", float(t_demo.min()), float(t_demo.max()), demo_s, replay_s, ranges, thresholds)
-    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which, fit_frame_error(demo_s, replay_s),
-                            demo_G=demo_G)
+    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which, demo_G=demo_G)
 
 
 def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: str = "z") -> np.ndarray:
@@ -747,19 +744,9 @@ def repeatability_floor(replayed_path: EpisodeSource, nudged_path: EpisodeSource
 
 
 def sensitivity(calibrated: WrenchComparison, injected: WrenchComparison) -> dict:
-    """How much an injected error moved the comparison: per-axis NRMSE ratios (injected / calibrated),
-    the headline NRMSE ratios, and the change of the frame fit (deg, mm; ideally the injected error)."""
-    out = {"nrmse_ratio": {a: injected.overall.nrmse[a] / max(calibrated.overall.nrmse[a], 1e-12)
+    """How much an injected error moved the comparison: per-axis NRMSE ratios (injected / calibrated)
+    and the headline NRMSE ratios."""
+    return {"nrmse_ratio": {a: injected.overall.nrmse[a] / max(calibrated.overall.nrmse[a], 1e-12)
                            for a in calibrated.overall.nrmse},
            "force_nrmse_ratio": injected.overall.force_nrmse / max(calibrated.overall.force_nrmse, 1e-12),
            "torque_nrmse_ratio": injected.overall.torque_nrmse / max(calibrated.overall.torque_nrmse, 1e-12)}
-    if calibrated.frame_fit is not None and injected.frame_fit is not None:
-        out["frame_fit_change"] = {
-            "rotation_deg": [
-                b - a for a, b in zip(calibrated.frame_fit.rotation_deg, injected.frame_fit.rotation_deg, strict=True)
-            ],
-            "offset_mm": [
-                b - a for a, b in zip(calibrated.frame_fit.offset_mm, injected.frame_fit.offset_mm, strict=True)
-            ],
-        }
-    return out

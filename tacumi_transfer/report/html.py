@@ -141,11 +141,6 @@ def _wrench(s: dict, images: dict) -> str:
     if inj and "rise" in inj:
         rise = inj["rise"]
         text = "Injected / true per-axis NRMSE: " + ", ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items())
-        if "frame_fit_change" in rise:
-            ch = rise["frame_fit_change"]
-            text += (". The fitted sensor-frame error moved by "
-                     f"{', '.join(f'{v:+.1f}' for v in ch['rotation_deg'])} deg (rotation vector) and "
-                     f"{', '.join(f'{v:+.1f}' for v in ch['offset_mm'])} mm")
         out += f'<p class="note">{html.escape(text)}.</p>'
     out += f'<p class="note">Verdicts (true calibration): {html.escape(json.dumps(cal["verdicts"]))}. ' \
            f'{html.escape(c.get("thresholds", ""))}</p>'
