@@ -60,8 +60,10 @@ from tacumi_transfer.sim.reenact import hand_ensemble
 SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "mount_z": (5.0, 10.0, 15.0),
                                        "ft_gain": (1.1, 1.2, 1.3, 1.5),
                                        "mass_scale": (1.1, 1.2, 1.5, 2.0)}
-NAMES = {"mount": "mount", "mount_z": "mount", "ft_gain": "force_scale", "mass_scale": "gravity_load",
-         "dropped_grasp": "event"}
+NAMES = {"mount": ("mount",), "mount_z": ("mount",), "ft_gain": ("force_scale",),
+         "mass_scale": ("gravity_load", "demo_error"), "dropped_grasp": ("event",)}
+"""The first reasons that name each fault: a payload-mass error is named by the load along gravity or by the
+demo's own measurement error, whose reason names a payload-compensation error first."""
 
 
 def faults_of(kind: str, size: float) -> Faults:
@@ -168,8 +170,8 @@ def summary(rows: list[dict]) -> dict:
         kind = key.split(":")[0]
         part = [r["faults"][key] for r in rows if key in r["faults"]]
         faults[key] = {"demos": len(part), "flagged": sum(p["overall"] != "transfers" for p in part),
-                              "named": sum(p["overall"] != "transfers" and p["faults"][:1] == [NAMES[kind]]
-                                           for p in part)}
+                              "named": sum(p["overall"] != "transfers" and p["faults"][:1] != []
+                                           and p["faults"][0] in NAMES[kind] for p in part)}
     return out
 
 

@@ -240,6 +240,36 @@ def test_a_payload_mass_error_survives_the_re_tares_only_along_the_tared_gravity
     assert np.sqrt(np.mean((change - fitted * g) ** 2)) < 0.5 * np.sqrt(np.mean(change ** 2))
 
 
+def test_a_payload_mass_error_shows_as_the_demos_own_measurement_error_and_caps_the_verdict(demo_and_replays):
+    """Regression: a 2x payload mass in the demo's compensation swelled the demo's estimated measurement error
+    (the re-tares take up its weight knot by knot) until the force test saw through nothing, so the mass fault
+    turned demos the true calibration flagged into ``transfers`` (MuJoCo, fresh seed 11100: 2 of 10 demos flagged
+    with the true calibration, 3 with a 1.1x mass, none with 2x). The demo's own error beyond the force tolerance
+    is now a calibration fault of its own, named before the forces."""
+    from tacumi_transfer.compare.api import Faults
+
+    _, demo, rig, _, replayed, _ = demo_and_replays
+    out = compare_episodes(demo, replayed, rig, faults=Faults(mass_scale=2.0))
+    calibrated, injected = out["calibrated"].verdict, out["injected"].verdict
+    assert "demo_error" not in calibrated.faults
+    assert injected.overall != "transfers" and "demo_error" in injected.faults
+    reason = injected.reasons[injected.faults.index("demo_error")]
+    assert "payload-compensation error" in reason and "calibrate ft" in reason
+    # the size it names is the demo's own: at or beyond the 0.3-N tolerance's half-width, on the axis it names
+    sd = float(reason.split("an error of ")[1].split(" N sd")[0])
+    assert 1.96 * sd > 0.3
+
+
+def test_the_demos_own_measurement_error_is_named_only_beyond_the_force_tolerance():
+    from tacumi_transfer.compare.verdict import EnsembleVerdictOptions, demo_error_fault
+
+    assert demo_error_fault(None) is None
+    assert demo_error_fault(np.array([0.15, 0.1, 0.12, 1.0, 1.0, 1.0])) is None  # 0.294 N < 0.3; moments not read
+    severity, kind, text = demo_error_fault(np.array([0.05, 0.2, 0.1, 0.0, 0.0, 0.0]))
+    assert kind == "demo_error" and severity == pytest.approx(1.96 * 0.2 / 0.3) and "sensor's y" in text
+    assert demo_error_fault(np.array([0.05, 0.2, 0.1, 0, 0, 0]), EnsembleVerdictOptions(demo_error_tol_n=0.5)) is None
+
+
 def test_a_clean_replay_of_the_same_trajectory_is_a_rehearsal_and_one_of_an_edited_trajectory_is_not(
         demo_and_replays, tmp_path):
     import shutil

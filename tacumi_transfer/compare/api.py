@@ -425,7 +425,8 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
             checks, reflexes=reflexes, reflex_demo_t=reflex_t,
             limits_reason=limits_reason(limits, len(limited)), member_failures=member_failures,
             mount_estimate=comparison.calibration_estimate, test=comparison.test,
-            unobserved=None if replay.observes_events else _sensing_text(replay), options=verdict_options)
+            unobserved=None if replay.observes_events else _sensing_text(replay),
+            demo_measurement_sd=measurement_sd[name], options=verdict_options)
         comparison.extra["robot_wrench"] = replay.sensing
     return out
 

@@ -12,7 +12,17 @@ simulator's chaos alone failed (the per-skill NRMSE classes stay as descriptive 
 3. **Calibration faults**: the F/T-mount estimate's interval lying beyond its tolerance
    (``mount_rotation_tol_deg``, ``mount_offset_tol_mm``), the whole demo's force scale or load
    along gravity flagged by the ensemble test (:mod:`.ensemble`): at best ``marginal``, the
-   reason naming the estimated correction.
+   reason naming the estimated correction. And the demo's own F/T error: where the
+   measurement error the demo's free stretches and re-tares show
+   (:attr:`.demo_wrench.DemoWrench.measurement_sd_G`) is so large on a force axis that its 95 %
+   half-width exceeds the force tolerance (``1.96 sd > demo_error_tol_n``), no force
+   difference the test cares about could be told from it. A drifting sensor alone leaves
+   0.03-0.12 N (20 development demos, true calibration); a payload-compensation error adds the
+   mass error's weight changing with the tool's tilt, which the re-tares take up knot by knot
+   and the drift's bow then carries (a mass 1.5x the true one: 0.06-0.33 N; 2x: 0.09-0.68 N).
+   This is the only trace of a mass error a demo that keeps its tool pointing down leaves:
+   across its free stretches gravity turns by 0.2 m/s^2 (seed 11200's fifth demo), so a
+   fit of the mass itself reads -0.57 +- 0.32 kg with the true one.
 4. **Forces by the ensemble test** (:mod:`.ensemble`): flagged skills make it ``marginal``, or
    ``does_not_transfer`` when they cover more than ``fail_share`` of the skill time. Without an
    ensemble, or with ensembles too small for any p-value to fall below alpha (3 robot against 2
@@ -47,6 +57,9 @@ class EnsembleVerdictOptions:
     """Flagged skills covering more of the skill time than this: ``does_not_transfer``."""
     mount_rotation_tol_deg: float = 1.0
     mount_offset_tol_mm: float = 3.0
+    demo_error_tol_n: float = 0.3
+    """The force tolerance the demo's own measurement error is held against (the skill features' absolute
+    force tolerance, :data:`.ensemble.FEATURES`)."""
 
 
 @dataclass
@@ -57,7 +70,7 @@ class TransferVerdict:
     """The force test's design: ``{reference, size, alpha}`` (None: forces untested)."""
     faults: list[str] = field(default_factory=list)
     """What the reasons name, in order, as kinds: ``event``, ``reflex``, ``cell_limit``, ``ensemble_events``,
-    ``mount``, ``force_scale``, ``gravity_load``, ``forces``, ``untested``, ``underpowered``,
+    ``mount``, ``force_scale``, ``gravity_load``, ``demo_error``, ``forces``, ``untested``, ``underpowered``,
     ``events_unobserved``."""
 
     def as_dict(self) -> dict:
@@ -90,11 +103,12 @@ def mount_fault(estimate, options: EnsembleVerdictOptions = EnsembleVerdictOptio
 def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
                      reflex_demo_t: list[float] | None = None, limits_reason: str | None = None,
                      member_failures: list[str] | None = None, mount_estimate=None, test=None,
-                     unobserved: str | None = None,
+                     unobserved: str | None = None, demo_measurement_sd: np.ndarray | None = None,
                      options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> TransferVerdict:
     """The verdict of the module docstring. ``reflexes`` with their demo times ``reflex_demo_t``; ``test``: an
     :class:`~.ensemble.EnsembleTest` (None: forces untested); ``unobserved``: where the run's task events were
-    not seen (an execution on a real arm), the robot's sensing, named in the reason."""
+    not seen (an execution on a real arm), the robot's sensing, named in the reason; ``demo_measurement_sd``:
+    ``(6,)`` the demo's own F/T measurement error per axis of its sensor frame (N, N m; None: not known)."""
     first: list[tuple[float, str, str]] = []
     for c in (c for c in checks if c.failed):
         first.append((c.demo_t, "event", f"{c.hand} {c.kind} at demo {c.demo_t:.2f} s: "
@@ -136,6 +150,9 @@ def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
                     "a payload-mass fault (the demo's gravity compensation or the robot's tool model)")
             cal.append((abs(e.value - (1.0 if e.unit == "x" else 0.0)) / e.tolerance, e.feature,
                         f"over the whole demo the robot's {e.sentence()}: {what}"))
+    demo_error = demo_error_fault(demo_measurement_sd, options)
+    if demo_error:
+        cal.append(demo_error)
     for _, kind, text in sorted(cal, key=lambda x: -x[0]):
         reasons.append(text)
         kinds.append(kind)
@@ -178,6 +195,25 @@ def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
     return TransferVerdict(overall.value, reasons, None if test is None else {
         "reference": test.reference, "size": test.robot_runs + test.reference_runs,
         "robot_runs": test.robot_runs, "reference_runs": test.reference_runs, "alpha": test.alpha}, kinds)
+
+
+def demo_error_fault(sd_G: np.ndarray | None, options: EnsembleVerdictOptions = EnsembleVerdictOptions()
+                     ) -> tuple[float, str, str] | None:
+    """``(severity, "demo_error", reason)`` where the demo's own force measurement error hides differences of
+    the force tolerance (module docstring, item 3); severity: the 95 % half-width over the tolerance."""
+    if sd_G is None:
+        return None
+    sd = np.asarray(sd_G, float)[:3]
+    axis = int(np.argmax(sd))
+    half = 1.96 * float(sd[axis])
+    if not half > options.demo_error_tol_n:
+        return None
+    return (half / options.demo_error_tol_n, "demo_error",
+            f"the demo's own F/T reading carries an error of {sd[axis]:.2f} N sd along its sensor's "
+            f"{'xyz'[axis]} (95 % +-{half:.2f} N, beyond the {options.demo_error_tol_n:g}-N force tolerance) where "
+            f"its free stretches and re-tares should read nothing: a payload-compensation error (the tool's mass "
+            f"or centre of mass; recalibrate with `calibrate ft`) or a sensor drifting faster than the re-tares "
+            f"follow; forces cannot be compared at that tolerance")
 
 
 def mark_dependent_skills(skills: list[SkillComparison], checks: list[EventCheck]) -> EventCheck | None:
