@@ -69,6 +69,9 @@ FULL_SIZE = DemoSize(handheld=28, teleop=6, epochs=30, archs=("bilstm", "tcn", "
 
 INJECTED_ERROR = (5.0, 0.01, "z")
 """The calibration error injected for the sensitivity check: 5 deg about the sensor z, 1 cm along x."""
+ENSEMBLE_MEMBERS = 4
+"""Perturbed robot replays beside the first demo's replay (in each engine) and hand re-enactments in its
+comparison: the force test's ensembles, 5 robot runs against 4 hands (126 splits, smallest p 0.008)."""
 NUDGE_UM = 10.0
 """The repeatability replay's base shift (micrometres): far below any calibration's error."""
 LATENCY: dict[str, float | str] = {"left": "auto", "right": "auto"}
@@ -115,7 +118,7 @@ def _run_demo(ws: Workspace, seed: int, full: bool, workers: int | None, grid: b
          lambda: _datasets(ws, seed, size, workers, stages, commands, engine, since=progress.created)),
         ("sync_map_retime", "sync, map, retime", lambda: _sync_map_retime(ws, demo, stages, commands)),
         ("replay", "replay on the simulated robot pair", lambda: _replay(ws, demo, stages, commands, workers, engine)),
-        ("compare", "wrench comparison", lambda: _compare(ws, demo, stages, images, commands)),
+        ("compare", "wrench comparison", lambda: _compare(ws, demo, stages, images, commands, workers)),
         ("dataset_transfer", f"every handheld demo as a dataset: map, retime, replay, compare ({workers} processes)",
          lambda: _dataset_transfer(ws, demo, workers, stages, commands, engine)),
         ("segmentation", "segmenter: train on handheld, score on handheld and teleop",
@@ -384,7 +387,11 @@ def _other_engine(engine: str) -> str | None:
 
 def _replay(ws: Workspace, demo: Path, stages: dict, commands: list, workers: int, engine: str = "pybullet") -> None:
     """The replay, and beside it (in a second process when there is one) the nudged repeatability replay and the
-    replay in the other engine (where installed) for the comparison's engine agreement."""
+    replay in the other engine (where installed) for the comparison's engine agreement; then each engine's
+    robot ensemble (:data:`ENSEMBLE_MEMBERS` perturbed replays on ``workers``), the force test's robot runs."""
+    from .replay import ReplayConfig
+    from .replay.ensemble import EnsembleSpec, replay_ensemble
+
     retimed, replayed, nudged, crossed = (ws.derived(demo, s) for s in ("retimed", "replayed", "replayed_nudged",
                                                                           "replayed_other_engine"))
     other = _other_engine(engine)
@@ -392,23 +399,36 @@ def _replay(ws: Workspace, demo: Path, stages: dict, commands: list, workers: in
         main = pool.submit(_replay_one, retimed, replayed, 0.0, engine)
         probe = pool.submit(_replay_one, retimed, nudged, NUDGE_UM * 1e-6, engine)
         cross = pool.submit(_replay_one, retimed, crossed, 0.0, other) if other else None
-        result, command = main.result()
+        result, _ = main.result()
         _, probe_command = probe.result()
-        cross_command = cross.result()[1] if cross else None
+        if cross:
+            cross.result()
+    spec = EnsembleSpec(members=ENSEMBLE_MEMBERS)
+    cells = [(replayed, engine)] + ([(crossed, other)] if other else [])
+    ensemble_commands = []
+    for path, cell in cells:
+        replay_ensemble(retimed, path, spec, ReplayConfig(engine=cell), workers=workers)
+        ensemble_commands.append(ReplayStage(retimed, path, ReplayConfig(engine=cell), ensemble=spec,
+                                             workers=workers).command())
     stages["replay"] = {"robot_s": result.robot_s, "wall_s": result.wall_s, "rtf": result.real_time_factor,
                         "grasps": len(result.caught), "grasps_caught": int(sum(c[2] for c in result.caught)),
                         "clips": result.clips, "path": str(replayed), "nudged_path": str(nudged),
                         "rtf_note": "measured while the nudged replay ran in a second process",
+                        "members": ENSEMBLE_MEMBERS,
                         "other_engine": None if other is None else {"engine": other, "path": str(crossed)}}
-    commands += [command, probe_command] + ([cross_command] if cross_command else [])
+    commands += ensemble_commands[:1] + [probe_command] + ensemble_commands[1:]
 
 
-def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: list) -> None:
+def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: list, workers: int = 1) -> None:
+    """The first demo's comparison: its robot ensemble against :data:`ENSEMBLE_MEMBERS` re-enactments by its own
+    hands (made here and stored beside the replay), with the injected error, the repeatability floor and, where
+    the other engine ran, the engine agreement."""
     from .compare import VerdictThresholds
 
     crossed = ws.derived(demo, "replayed_other_engine") if stages["replay"].get("other_engine") else None
     report = CompareStage(demo, ws.derived(demo, "replayed"), ws.calibrations("tracker", "board", "ft"), LATENCY,
-                          INJECTED_ERROR, ws.derived(demo, "replayed_nudged"), ws.plots, other_engine=crossed).run()
+                          INJECTED_ERROR, ws.derived(demo, "replayed_nudged"), ws.plots, other_engine=crossed,
+                          ensemble=ENSEMBLE_MEMBERS, workers=workers).run()
     for path in report.plots:
         images[Path(path).stem] = Path(path).read_bytes()
     th = VerdictThresholds()
@@ -546,6 +566,9 @@ def _headline(stages: dict) -> dict:
            "wrench F-NRMSE (true / injected / floor)": f"{c['calibrated']['overall']['force_nrmse']:.3f} / "
                                                        f"{c['injected']['overall']['force_nrmse']:.3f} / "
                                                        f"{c['floor']['overall']['force_nrmse']:.3f}"}
+    if c["calibrated"].get("verdict") and c["injected"].get("verdict"):
+        out["first demo's verdict (true / injected)"] = (f"{c['calibrated']['verdict']['overall']} / "
+                                                         f"{c['injected']['verdict']['overall']}")
     block = (stages.get("dataset_transfer", {}).get("dataset") or {}).get("calibrated")
     if block:
         v = block["verdicts"]
@@ -594,6 +617,10 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
     print(
         "         injected / true per-axis NRMSE: " + " ".join(f"{a} x{v:.2f}" for a, v in rise["nrmse_ratio"].items())
     )
+    for label, part in (("true calibration", cal), ("5 deg / 1 cm injected", inj)):
+        v = part.get("verdict")
+        if v:
+            print(f"verdict: {v['overall']} ({label}): {v['reasons'][0] if v['reasons'] else ''}")
     d = s["dataset_transfer"]
     block = (d.get("dataset") or {}).get("calibrated")
     if block:

@@ -63,12 +63,17 @@ def test_a_robot_side_gain_of_1_3_is_flagged_as_a_force_scale_near_1_3():
     assert verdict.overall != "transfers" and verdict.faults[0] == "force_scale" and "scale" in verdict.reasons[0]
 
 
-@pytest.mark.parametrize("load_kg, named", [(0.1, False), (0.5, True)])
-def test_a_load_along_gravity_is_estimated_in_kilograms_and_named_beyond_its_tolerance(load_kg, named):
+@pytest.mark.parametrize("load_kg, beyond", [(0.1, False), (0.5, True)])
+def test_a_load_along_gravity_is_estimated_in_kilograms_and_reported_but_never_named(load_kg, beyond):
+    """Regression: on fresh MuJoCo demos with the true calibration the load named a payload fault on 2 of 20
+    (ensemble module docstring); it stays an estimate with its interval and p-value."""
     test = ensemble_test(_runs(np.random.default_rng(3), 9, load_kg=load_kg), 5, reference="hand_ensemble")
     load = next(e for e in test.calibration if e.feature == "gravity_load")
     assert load.value == pytest.approx(load_kg, abs=0.02)
-    assert (load in test.flagged_calibration) == named  # the tolerance is 0.3 kg (ensemble.GRAVITY_LOAD_TOL_KG)
+    # the tolerance is 0.3 kg (ensemble.GRAVITY_LOAD_TOL_KG): the interval says whether it lies beyond
+    assert (load.identifiable and load.p_value < 0.05 and load.ci[0] > load.tolerance) == beyond
+    assert load not in test.flagged_calibration
+    assert "gravity_load" not in ensemble_verdict([], test=test).faults
 
 
 def test_runs_from_one_distribution_give_transfers_with_the_test_named():
@@ -232,8 +237,8 @@ def test_a_load_along_gravity_the_measurement_error_swamps_is_not_identifiable_a
     assert not load.identifiable and 1.96 * load.measurement_sd > load.tolerance
     assert "gravity_load" not in [e.feature for e in test.flagged_calibration]
     full = ensemble_test(_runs(np.random.default_rng(22), 9, load_kg=1.2), 5, reference="hand_ensemble",
-                         reference_error=stated)  # the whole of gravity: identifiable, named
-    assert "gravity_load" in [e.feature for e in full.flagged_calibration]
+                         reference_error=stated)  # the whole of gravity: identifiable
+    assert {e.feature: e for e in full.calibration}["gravity_load"].identifiable
 
 
 def test_a_robot_wrench_estimated_by_the_arms_model_widens_what_a_skill_must_differ_by():

@@ -65,6 +65,15 @@ in a demo whose sensor barely tilts between re-tares (seed 5100's second one-cli
 but never named. The force scale's regressor is the mean force itself, never small where it is
 fitted, so it needs no such gate (with it, a gain of 1.3 read 1.37, interval 1.25-1.49, and went
 unnamed).
+
+**The load along gravity is reported, not named** (:data:`REPORTED_ONLY`). On 20 fresh MuJoCo demos
+(seeds 11100, 11200; `benchmarks/bench_verdict.py`) with the true calibration its interval excluded
+the true zero on 5 of the 9 demos where it was identifiable (0.26-0.54 kg), and it named payload-mass
+scales of 1.1 (a 0.08-kg error, below its tolerance) as often as 1.2: 4 of 20 each, the rate at which
+it named the true calibration (2 of 20). What it sees is the demo's drift estimate and the cell's
+physics along the little gravity the re-tares leave, not the payload. A payload-compensation error does
+leave one trace a demo shows, the demo's own swollen measurement error, which the verdict names
+(:func:`.verdict.demo_error_fault`).
 """
 
 from __future__ import annotations
@@ -86,6 +95,9 @@ gravity (the only part of a mass error the re-tares leave), which changes by a f
 the demo's own sensor error reads as tenths of a kilogram: with the true calibration it read +0.25, +0.11,
 -0.41 and -0.07 kg on the four MuJoCo demos it was developed on (seeds 5100, 7300, 8100). A payload-mass
 error moves it by 0.08 kg per tenth of the 0.8-kg payload, so only errors of about 1.4x and more are named."""
+REPORTED_ONLY = ("gravity_load",)
+"""Whole-demo statistics that are estimated, tested and reported but never named as a calibration fault
+(module docstring)."""
 GRID_HZ = 50.0
 """Rate of the common demo-time grid the runs are read on (the wrenches are low-passed at 4 Hz)."""
 ONSET_N = 0.5
@@ -495,7 +507,8 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
             if feat.name == "gravity_load":  # its regressor, the tared gravity, can all but vanish (docstring)
                 e.identifiable = 1.96 * e.measurement_sd <= e.tolerance
             calibration.append(e)
-    flagged_cal = [e for e in calibration if e.identifiable and e.p_value < alpha and _interval_beyond(e)]
+    flagged_cal = [e for e in calibration if e.identifiable and e.p_value < alpha and _interval_beyond(e)
+                   and e.feature not in REPORTED_ONLY]
     band_time = np.concatenate([s.demo_time for s in skills]) if skills else None
     trace_bands = {}
     for side, m in (("robot", ia), ("reference", ib)):

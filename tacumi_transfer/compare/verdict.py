@@ -10,9 +10,10 @@ simulator's chaos alone failed (the per-skill NRMSE classes stay as descriptive 
 2. **The robot cell's limits** (:mod:`.embodiment`) and perturbed robot runs whose events failed:
    at best ``marginal``.
 3. **Calibration faults**: the F/T-mount estimate's interval lying beyond its tolerance
-   (``mount_rotation_tol_deg``, ``mount_offset_tol_mm``), the whole demo's force scale or load
-   along gravity flagged by the ensemble test (:mod:`.ensemble`): at best ``marginal``, the
-   reason naming the estimated correction. And the demo's own F/T error: where the
+   (``mount_rotation_tol_deg``, ``mount_offset_tol_mm``), the whole demo's force scale flagged by
+   the ensemble test (:mod:`.ensemble`; its load along gravity is reported, not named,
+   :data:`.ensemble.REPORTED_ONLY`): at best ``marginal``, the reason naming the estimated correction.
+   And the demo's own F/T error: where the
    measurement error the demo's free stretches and re-tares show
    (:attr:`.demo_wrench.DemoWrench.measurement_sd_G`) is so large on a force axis that its 95 %
    half-width exceeds the force tolerance (``1.96 sd > demo_error_tol_n``), no force
