@@ -94,7 +94,8 @@ GRAVITY_LOAD_TOL_KG = 0.3
 gravity (the only part of a mass error the re-tares leave), which changes by a fraction of g over a demo, so
 the demo's own sensor error reads as tenths of a kilogram: with the true calibration it read +0.25, +0.11,
 -0.41 and -0.07 kg on the four MuJoCo demos it was developed on (seeds 5100, 7300, 8100). A payload-mass
-error moves it by 0.08 kg per tenth of the 0.8-kg payload, so only errors of about 1.4x and more are named."""
+error moves it by 0.08 kg per tenth of the 0.8-kg payload, so only errors of about 1.4x and more would lie beyond
+it; it is reported, not named (:data:`REPORTED_ONLY`)."""
 REPORTED_ONLY = ("gravity_load",)
 """Whole-demo statistics that are estimated, tested and reported but never named as a calibration fault
 (module docstring)."""

@@ -13,11 +13,10 @@ simulator's chaos alone failed (the per-skill NRMSE classes stay as descriptive 
    (``mount_rotation_tol_deg``, ``mount_offset_tol_mm``), the whole demo's force scale flagged by
    the ensemble test (:mod:`.ensemble`; its load along gravity is reported, not named,
    :data:`.ensemble.REPORTED_ONLY`): at best ``marginal``, the reason naming the estimated correction.
-   And the demo's own F/T error: where the
-   measurement error the demo's free stretches and re-tares show
-   (:attr:`.demo_wrench.DemoWrench.measurement_sd_G`) is so large on a force axis that its 95 %
-   half-width exceeds the force tolerance (``1.96 sd > demo_error_tol_n``), no force
-   difference the test cares about could be told from it. A drifting sensor alone leaves
+   And the demo's own F/T error: where the measurement error the demo's free stretches and
+   re-tares show (:attr:`.demo_wrench.DemoWrench.measurement_sd_G`) is so large on a force axis
+   that its 95 % half-width exceeds the force tolerance (``1.96 sd > demo_error_tol_n``), no
+   force difference the test cares about could be told from it. A drifting sensor alone leaves
    0.03-0.12 N (20 development demos, true calibration); a payload-compensation error adds the
    mass error's weight changing with the tool's tilt, which the re-tares take up knot by knot
    and the drift's bow then carries (a mass 1.5x the true one: 0.06-0.33 N; 2x: 0.09-0.68 N).
