@@ -225,14 +225,18 @@ def test_execute_dry_run_and_a_missing_robot_are_one_line(fr3_retimed, capsys):
 def _moving_execution(retimed, out):
     """franky-sim at the start of the longest skill and `execute` in a subprocess, one second into the motion."""
     import os
+    import signal
 
     record = read_episode(retimed).metadata.stage
     skill = int(np.argmax([s.robot_end - s.robot_start for s in record.skills]))  # long enough to interrupt
     server = SimServer(_skill_start(retimed, skill))
+    # A dropped ssh session hangs up a process started in it; one started under `nohup` ignores SIGHUP by design
+    # (execute leaves an inherited SIG_IGN alone), so the child starts with SIGHUP's default whoever runs the suite.
     proc = subprocess.Popen([sys.executable, "-m", "tacumi_transfer", "execute", str(retimed), "--robot-ip",
                              server.host, "--skill", str(skill), "--out", str(out), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))
     line = proc.stderr.readline()  # the pre-flight passed: the arm is about to move
     assert "streaming" in line, line
     time.sleep(1.0)
