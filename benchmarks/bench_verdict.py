@@ -25,7 +25,11 @@ force claim of the verdict can be checked against what the physics did (measured
 true calibration: right jaw 0.97-1.11, left 1.01-1.18, while the verdict's force scale read 0.91-1.18
 and did not follow it). The summary also scores the true-calibration verdicts against that truth: of the
 demos whose every jaw's ratio lies within 15 % of 1 (``physically_equal``), how many read ``transfers``, and
-of the others (the robot's physics really differed), how many were flagged.
+of the others (the robot's physics really differed), how many were flagged. That mean averages away a
+difference confined to one skill, so each row also carries ``truth_skills``
+(:func:`true_skill_differences`: per skill, the robot's true peak and mean contact force minus the hands',
+and whether either lies beyond the test's own tolerance), and the summary scores the verdicts against it
+(``truth_equal``, ``truth_equal_transfers``, ``truth_different_flagged``).
 """
 
 from __future__ import annotations
@@ -108,6 +112,7 @@ def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, work
            if calibrated.test else None, "faults": faults}
     row["physics_grasp_ratio"] = {hand: physics_grasp_ratio([replayed, *robot], list(hands), hand)
                                   for hand in ("right", "left")}
+    row["truth_skills"] = true_skill_differences([replayed, *robot], list(hands), retimed.metadata.stage.skills)
     row["verdict_wall_s"] = time.perf_counter() - t0  # simulation, ensembles and the calibrated verdict
     for kind, values in sizes.items():
         for size in values:
@@ -137,6 +142,55 @@ def physics_grasp_ratio(robot: list[Path], hands: list[Path], hand: str) -> floa
     return float(ratio) if np.isfinite(ratio) else None
 
 
+TRUTH_TOL_N, TRUTH_TOL_REL = 0.3, 0.15
+"""The force test's own tolerance (0.3 N or 15 % of the reference's level, ``compare.ensemble.FEATURES``), applied
+to the simulator's true contact forces in :func:`true_skill_differences`."""
+
+
+def true_skill_differences(robot: list[Path], hands: list[Path], skills: list, hand: str = "right",
+                           bandwidth_hz: float = 4.0) -> list[dict[str, Any]]:
+    """Per skill, the simulator's truth about what the force test asks: the robot runs' mean peak and mean
+    |contact force| of ``hand``'s jaw on the cable (``ground_truth/physics``, world axes, low-passed at
+    ``bandwidth_hz``, on the demo's clock, each skill less ``1 / bandwidth_hz`` at both ends as the test reads it)
+    minus the hands', and whether either lies beyond the test's tolerance (``beyond``). The mean held grasp force
+    (:func:`physics_grasp_ratio`) averages away a difference confined to one skill (seed 11400's second demo: the
+    robot's jaw pressed the held cable into the board with 0.57 N for a second, the hands' with 0.055 N, at a
+    grasp-force ratio of 0.998)."""
+    import h5py
+
+    from tacumi_transfer.sync.resample import zero_phase_lowpass
+
+    def force(path: Path) -> tuple[np.ndarray, np.ndarray]:
+        with h5py.File(path) as f:
+            g = f["ground_truth/physics"]
+            t, w = g["time"][()], g[f"{hand}_wrench_world"][()]
+            demo_t = t  # the hands re-enact on the demo's clock; a robot run carries its map to it
+            if f"streams/{hand}/demo_time" in f:
+                s = f[f"streams/{hand}/demo_time"]
+                demo_t = np.interp(t, s["timestamps"][()], np.ravel(s["data"][()]))
+        rate = 1.0 / float(np.median(np.diff(t)))
+        return demo_t, np.linalg.norm(zero_phase_lowpass(w, rate, bandwidth_hz)[:, :3], axis=1)
+
+    runs = {"robot": [force(p) for p in robot], "hands": [force(p) for p in hands]}
+    out = []
+    for k, skill in enumerate(skills):
+        a, b = skill.demo_start + 1.0 / bandwidth_hz, skill.demo_end - 1.0 / bandwidth_hz
+        stats = {}
+        for side, rs in runs.items():
+            inside = [f[(t >= a) & (t <= b)] for t, f in rs]
+            if b <= a or any(len(x) == 0 for x in inside):
+                break
+            stats[side] = (float(np.mean([x.max() for x in inside])), float(np.mean([x.mean() for x in inside])))
+        if len(stats) < 2:
+            continue
+        peak, mean = (stats["robot"][i] - stats["hands"][i] for i in (0, 1))
+        beyond = any(abs(d) > TRUTH_TOL_N + TRUTH_TOL_REL * ref
+                     for d, ref in ((peak, stats["hands"][0]), (mean, stats["hands"][1])))
+        out.append({"index": k, "class": skill.class_name, "peak_diff_n": peak, "mean_diff_n": mean,
+                    "beyond": bool(beyond)})
+    return out
+
+
 PHYSICS_EQUAL = 0.15
 """How far the robot's mean held grasp force may lie from the hands' (relative, per jaw) for a demo to count as
 physically the same transfer in the summary's truth-scored figures."""
@@ -163,6 +217,15 @@ def summary(rows: list[dict]) -> dict:
                                             for r in correct)
     out["physically_different_flagged"] = sum(not physically_equal(r) and r["true"]["overall"] != "transfers"
                                               for r in correct)
+
+    # The sharper truth: no skill's true contact force differs from the hands' beyond the test's tolerance.
+    def truly_equal(r: dict) -> bool:
+        return not any(s["beyond"] for s in r.get("truth_skills", []))
+
+    out["truth_equal"] = sum(truly_equal(r) for r in correct)
+    out["truth_equal_transfers"] = sum(truly_equal(r) and r["true"]["overall"] == "transfers" for r in correct)
+    out["truth_different_flagged"] = sum(not truly_equal(r) and r["true"]["overall"] != "transfers"
+                                         for r in correct)
     for r in correct:
         k = r["true"]["faults"][0] if r["true"]["faults"] else "none"
         first_reason[k] = first_reason.get(k, 0) + 1

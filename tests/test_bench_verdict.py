@@ -14,14 +14,28 @@ def _bench():
     return module
 
 
-def test_bench_verdict_runs_one_tiny_demo_and_counts_every_fault(capsys):
+def test_bench_verdict_runs_one_tiny_demo_and_counts_every_fault(capsys, tmp_path):
     # MuJoCo, the engine the benchmark's figures come from, is 3x faster here than PyBullet (40 s against 118 s)
-    result = _bench().main(["--seed", "11", "--episodes", "1", "--members", "1", "--sizes", "one", "--workers", "2",
-                            "--engine", "mujoco"])
+    bench = _bench()
+    result = bench.main(["--seed", "11", "--episodes", "1", "--members", "1", "--sizes", "one", "--workers", "2",
+                         "--engine", "mujoco", "--keep", str(tmp_path)])
     s = result["summary"]
     assert s["demos"] == 1 and set(s) >= {"events_ok", "true_transfers", "true_first_reason", "faults",
                                           "verdict_wall_s_median", "physics_grasp_ratio_range", "physically_equal",
-                                          "physically_equal_transfers", "physically_different_flagged"}
+                                          "physically_equal_transfers", "physically_different_flagged",
+                                          "truth_equal", "truth_equal_transfers", "truth_different_flagged"}
+    # the per-skill truth: one entry per skill the test reads, finite; the hands against themselves differ by nothing
+    from tacumi_transfer.episode import read_episode
+
+    (folder,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    skills = read_episode(folder / "retimed.h5").metadata.stage.skills
+    hands = sorted((folder / "replayed.ensemble").glob("hands_*.h5"))
+    truth = bench.true_skill_differences([folder / "replayed.h5"], hands, skills)
+    assert truth and all(abs(t["peak_diff_n"]) < 50 and abs(t["mean_diff_n"]) < 50 for t in truth)
+    assert any(abs(t["peak_diff_n"]) > 1e-3 for t in truth)  # robot and hands are different runs
+    same = bench.true_skill_differences(hands, hands, skills)
+    assert [t["index"] for t in same] == [t["index"] for t in truth]
+    assert all(t["peak_diff_n"] == 0.0 and t["mean_diff_n"] == 0.0 and not t["beyond"] for t in same)
     lo, hi = s["physics_grasp_ratio_range"]["right"]  # the simulator's truth: the robot grasps about as the hands
     assert 0.5 < lo <= hi < 2.0
     assert set(s["faults"]) == {"mount:15", "mount_z:15", "ft_gain:1.5", "mass_scale:2", "dropped_grasp:1"}
