@@ -142,23 +142,22 @@ def physics_grasp_ratio(robot: list[Path], hands: list[Path], hand: str) -> floa
     return float(ratio) if np.isfinite(ratio) else None
 
 
-TRUTH_TOL_N, TRUTH_TOL_REL = 0.3, 0.15
-"""The force test's own tolerance (0.3 N or 15 % of the reference's level, ``compare.ensemble.FEATURES``), applied
-to the simulator's true contact forces in :func:`true_skill_differences`."""
-
-
 def true_skill_differences(robot: list[Path], hands: list[Path], skills: list, hand: str = "right",
                            bandwidth_hz: float = 4.0) -> list[dict[str, Any]]:
     """Per skill, the simulator's truth about what the force test asks: the robot runs' mean peak and mean
     |contact force| of ``hand``'s jaw on the cable (``ground_truth/physics``, world axes, low-passed at
     ``bandwidth_hz``, on the demo's clock, each skill less ``1 / bandwidth_hz`` at both ends as the test reads it)
-    minus the hands', and whether either lies beyond the test's tolerance (``beyond``). The mean held grasp force
-    (:func:`physics_grasp_ratio`) averages away a difference confined to one skill (seed 11400's second demo: the
-    robot's jaw pressed the held cable into the board with 0.57 N for a second, the hands' with 0.055 N, at a
-    grasp-force ratio of 0.998)."""
+    minus the hands', and whether either lies beyond the test's own tolerance for a peak force
+    (``compare.ensemble.tolerance``: 0.3 N or 15 % of the hands' level, whichever is larger; ``beyond``).
+    The mean held grasp force (:func:`physics_grasp_ratio`) averages away a difference confined to one skill
+    (seed 11400's second demo: the robot's jaw pressed the held cable into the board with 0.57 N for a second,
+    the hands' with 0.055 N, at a grasp-force ratio of 0.998)."""
     import h5py
 
+    from tacumi_transfer.compare.ensemble import FEATURES, tolerance
     from tacumi_transfer.sync.resample import zero_phase_lowpass
+
+    peak_force = next(f for f in FEATURES if f.name == "f_peak")
 
     def force(path: Path) -> tuple[np.ndarray, np.ndarray]:
         with h5py.File(path) as f:
@@ -175,16 +174,13 @@ def true_skill_differences(robot: list[Path], hands: list[Path], skills: list, h
     out = []
     for k, skill in enumerate(skills):
         a, b = skill.demo_start + 1.0 / bandwidth_hz, skill.demo_end - 1.0 / bandwidth_hz
-        stats = {}
-        for side, rs in runs.items():
-            inside = [f[(t >= a) & (t <= b)] for t, f in rs]
-            if b <= a or any(len(x) == 0 for x in inside):
-                break
-            stats[side] = (float(np.mean([x.max() for x in inside])), float(np.mean([x.mean() for x in inside])))
-        if len(stats) < 2:
+        inside = {side: [f[(t >= a) & (t <= b)] for t, f in rs] for side, rs in runs.items()}
+        if any(len(x) == 0 for xs in inside.values() for x in xs):  # a skill shorter than the trimmed edges
             continue
+        stats = {side: (float(np.mean([x.max() for x in xs])), float(np.mean([x.mean() for x in xs])))
+                 for side, xs in inside.items()}
         peak, mean = (stats["robot"][i] - stats["hands"][i] for i in (0, 1))
-        beyond = any(abs(d) > TRUTH_TOL_N + TRUTH_TOL_REL * ref
+        beyond = any(abs(d) > tolerance(peak_force, ref)
                      for d, ref in ((peak, stats["hands"][0]), (mean, stats["hands"][1])))
         out.append({"index": k, "class": skill.class_name, "peak_diff_n": peak, "mean_diff_n": mean,
                     "beyond": bool(beyond)})

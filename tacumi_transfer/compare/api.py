@@ -10,7 +10,7 @@ skill's robot-time span and the demo is read at the demo time the time map
 gives for each sample. Samples whose demo time lies in a trigger interval are
 left out (the filter replaced the demo there).
 
-The sensor mount's calibration residual is :mod:`.mount_estimate`'s, with its interval and what the
+The sensor mount's calibration residual is :mod:`.mount`'s, with its interval and what the
 demo cannot identify. (A point fit of the frame that best aligns the two traces was reported here
 before: chaotic contacts moved it by 1-13 deg and up to 160 mm with a calibration true to 0.05 deg,
 beside a mount estimate that rightly said "not identifiable", so it went.)
