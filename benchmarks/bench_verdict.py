@@ -1,12 +1,14 @@
 """The transfer verdict's error rates: correct transfers rated ``transfers``, injected faults flagged and named.
 
-    python benchmarks/bench_verdict.py --seed 5100 --episodes 3 --members 4 [--clips 1] [--workers 2] [--engine mujoco]
+    python benchmarks/bench_verdict.py --seed 5100 --episodes 3 --members 4 [--hand-members 8] [--clips 1] [--workers 2]
+        [--engine mujoco]
 
 Each of ``--episodes`` simulated handheld demos of ``--seed`` (``--clips`` clips, no camera) is
 mapped and retimed with the simulator's true calibration, replayed, replayed ``--members`` times
-more with perturbations (``replay --ensemble``) and re-enacted ``--members`` times by its own hands
-(``compare --ensemble``). Then ``compare_episodes`` rates it with the true calibration and under
-each injected fault at several sizes:
+more with perturbations (``replay --ensemble``) and re-enacted ``--hand-members`` times by its own hands
+(``compare --ensemble``; each along its own draw of the mapped path's error, so the spread the test counts
+for the robot's one mapped path is estimated from them). Then ``compare_episodes`` rates it with the true
+calibration and under each injected fault at several sizes:
 
 - ``mount``: the F/T mount believed rotated DEG about the sensor's x, the axis the one-clip demos identify
   (on most of them the mount estimate calls the rotations about y and z not identifiable); ``mount_z``: the
@@ -61,7 +63,7 @@ from tacumi_transfer.sim.dataset import episode_seed
 from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
 from tacumi_transfer.sim.reenact import hand_ensemble
 
-SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "mount_z": (5.0, 10.0, 15.0),
+SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "mount_z": (2.0, 5.0, 10.0, 15.0),
                                        "ft_gain": (1.1, 1.2, 1.3, 1.5),
                                        "mass_scale": (1.1, 1.2, 1.5, 2.0)}
 NAMES = {"mount": ("mount",), "mount_z": ("mount",), "ft_gain": ("force_scale",),
@@ -81,7 +83,7 @@ def _verdict(comparison) -> dict[str, Any]:
     return {"overall": comparison.verdict.overall, "faults": comparison.verdict.faults}
 
 
-def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, workers: int,
+def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: int, clips: int, workers: int,
              sizes: dict[str, tuple[float, ...]], engine: str = "pybullet") -> dict[str, Any]:
     t0 = time.perf_counter()
     s = episode_seed(seed, index)
@@ -94,7 +96,7 @@ def one_demo(folder: Path, seed: int, index: int, members: int, clips: int, work
     replayed = write_episode(folder / "replayed.h5", replay_retimed(retimed_path, ReplayConfig(engine=engine))[1])
     robot = replay_ensemble(retimed_path, replayed, EnsembleSpec(members=members), ReplayConfig(engine=engine),
                            workers=workers)
-    hands = hand_ensemble(demo, ensemble_dir(replayed), members, workers=workers)
+    hands = hand_ensemble(demo, ensemble_dir(replayed), hand_members, workers=workers)
     ensembles = Ensembles(robot=robot, reference=hands)
     calibrated = compare_episodes(demo, replayed, rig, ensembles=ensembles)["calibrated"]
     estimate = calibrated.calibration_estimate
@@ -239,7 +241,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seed", type=int, default=5100)
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--first", type=int, default=0)
-    ap.add_argument("--members", type=int, default=4)
+    ap.add_argument("--members", type=int, default=4, help="perturbed robot replays beside the replay")
+    ap.add_argument("--hand-members", type=int, default=8, help="the hands' re-enactments")
     ap.add_argument("--clips", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--engine", choices=ENGINES, default="pybullet",
@@ -256,11 +259,13 @@ def main(argv: list[str] | None = None) -> dict:
         with tempfile.TemporaryDirectory() as scratch:
             folder = Path(scratch) if args.keep is None else args.keep / f"{args.seed}_{index}"
             folder.mkdir(parents=True, exist_ok=True)
-            row = one_demo(folder, args.seed, index, args.members, args.clips, args.workers, sizes, args.engine)
+            row = one_demo(folder, args.seed, index, args.members, args.hand_members, args.clips, args.workers, sizes,
+                           args.engine)
         print(json.dumps(row), flush=True)
         rows.append(row)
     result = {"benchmark": "verdict", "seed": args.seed, "first": args.first, "episodes": args.episodes,
-              "members": args.members, "clips": args.clips, "engine": args.engine, "summary": summary(rows)}
+              "members": args.members, "hand_members": args.hand_members, "clips": args.clips, "engine": args.engine,
+              "summary": summary(rows)}
     print(json.dumps(result), flush=True)
     return result
 

@@ -70,8 +70,12 @@ FULL_SIZE = DemoSize(handheld=28, teleop=6, epochs=30, archs=("bilstm", "tcn", "
 INJECTED_ERROR = (5.0, 0.01, "z")
 """The calibration error injected for the sensitivity check: 5 deg about the sensor z, 1 cm along x."""
 ENSEMBLE_MEMBERS = 4
-"""Perturbed robot replays beside the first demo's replay (in each engine) and hand re-enactments in its
-comparison: the force test's ensembles, 5 robot runs against 4 hands (126 splits, smallest p 0.008)."""
+"""Perturbed robot replays beside the first demo's replay (in each engine): with the replay, the force test's 5
+robot runs."""
+HAND_MEMBERS = 8
+"""The hands' re-enactments in the first demo's comparison, each along its own draw of the mapped path's error:
+the spread the test counts for the robot's one mapped path is estimated from them (5 robot runs against 8 hands:
+1 287 splits, smallest p 0.0008)."""
 NUDGE_UM = 10.0
 """The repeatability replay's base shift (micrometres): far below any calibration's error."""
 LATENCY: dict[str, float | str] = {"left": "auto", "right": "auto"}
@@ -420,7 +424,7 @@ def _replay(ws: Workspace, demo: Path, stages: dict, commands: list, workers: in
 
 
 def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: list, workers: int = 1) -> None:
-    """The first demo's comparison: its robot ensemble against :data:`ENSEMBLE_MEMBERS` re-enactments by its own
+    """The first demo's comparison: its robot ensemble against :data:`HAND_MEMBERS` re-enactments by its own
     hands (made here and stored beside the replay), with the injected error, the repeatability floor and, where
     the other engine ran, the engine agreement."""
     from .compare import VerdictThresholds
@@ -428,7 +432,7 @@ def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: li
     crossed = ws.derived(demo, "replayed_other_engine") if stages["replay"].get("other_engine") else None
     report = CompareStage(demo, ws.derived(demo, "replayed"), ws.calibrations("tracker", "board", "ft"), LATENCY,
                           INJECTED_ERROR, ws.derived(demo, "replayed_nudged"), ws.plots, other_engine=crossed,
-                          ensemble=ENSEMBLE_MEMBERS, workers=workers).run()
+                          ensemble=HAND_MEMBERS, workers=workers).run()
     for path in report.plots:
         images[Path(path).stem] = Path(path).read_bytes()
     th = VerdictThresholds()

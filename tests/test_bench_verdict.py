@@ -17,7 +17,8 @@ def _bench():
 def test_bench_verdict_runs_one_tiny_demo_and_counts_every_fault(capsys, tmp_path):
     # MuJoCo, the engine the benchmark's figures come from, is 3x faster here than PyBullet (40 s against 118 s)
     bench = _bench()
-    result = bench.main(["--seed", "11", "--episodes", "1", "--members", "1", "--sizes", "one", "--workers", "2",
+    result = bench.main(["--seed", "11", "--episodes", "1", "--members", "1", "--hand-members", "2", "--sizes", "one",
+                         "--workers", "2",
                          "--engine", "mujoco", "--keep", str(tmp_path)])
     s = result["summary"]
     assert s["demos"] == 1 and set(s) >= {"events_ok", "true_transfers", "true_first_reason", "faults",

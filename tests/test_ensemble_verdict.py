@@ -259,3 +259,42 @@ def test_a_robot_wrench_estimated_by_the_arms_model_widens_what_a_skill_must_dif
     skills[2].wrench_tcp[:5, :, 1] += 6.0
     assert [s.index for s in ensemble_test(skills, 5, reference="hand_ensemble",
                                            robot_error=(2.0, 0.2)).flagged] == [2]
+
+
+def _path_drawn_runs(rng, path_sd_n: float, n_robot: int = 5, n_runs: int = 9):
+    """Runs whose skill 1 pull carries one draw of the demo's path error (``N(0, path_sd_n^2)`` N): the robot's
+    runs share one draw (they follow one mapped path), each reference run has its own (its own re-drawn path)."""
+    skills = _runs(rng, n_runs, n_skills=3)
+    shifts = np.concatenate([np.full(n_robot, rng.normal(0, path_sd_n)), rng.normal(0, path_sd_n, n_runs - n_robot)])
+    skills[1].wrench_tcp[:, :, 1] += shifts[:, None]
+    return skills
+
+
+def test_a_path_error_the_robots_runs_share_as_one_draw_is_not_a_transfer_fault_once_counted():
+    """The reference runs each follow their own draw of the demo's path error, the robot's runs one draw between
+    them: counted as one draw more for the robot (``path_draws``) a 0.6-N path effect flags few demos, where
+    treating the robot's shared draw as five independent runs flags most."""
+    rng = np.random.default_rng(31)
+    trials = 60
+    naive = counted = 0
+    for _ in range(trials):
+        skills = _path_drawn_runs(rng, 0.6)
+        naive += bool(ensemble_test(skills, 5, reference="hand_ensemble").flagged)
+        counted += bool(ensemble_test(skills, 5, reference="hand_ensemble", path_draws=True).flagged)
+    assert naive / trials > 0.25  # measured 21 of 60; counted: 3 of 60
+    assert counted / trials <= 0.1
+
+
+def test_a_real_difference_beyond_the_path_errors_spread_is_still_flagged_with_path_draws():
+    rng = np.random.default_rng(32)
+    skills = _path_drawn_runs(rng, 0.2)
+    skills[2].wrench_tcp[:5, :, 1] += 2.0  # the robot pulls 2 N harder in skill 2
+    test = ensemble_test(skills, 5, reference="hand_ensemble", path_draws=True)
+    assert [s.index for s in test.flagged] == [2]
+    fy = {e.feature: e for e in test.skills[2].effects}["fy_mean"]
+    widen = 3.182446 / 1.96  # Student's 95 % bound on 3 degrees of freedom over the normal's
+    assert fy.measurement_sd == pytest.approx(widen * np.std(fy_reference(skills[2]), ddof=1), rel=1e-5)
+
+
+def fy_reference(skill):
+    return skill.wrench_tcp[5:, :, 1].mean(axis=1)

@@ -360,6 +360,11 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
         _same_cell(replay, run, p)
         _same_plan(first, p)
     member_failures = _member_failures(expected, robot_runs[1:], checks)
+    path_draws = False
+    if ensembles.reference:
+        from ..sim.reenact import carries_path_error
+
+        path_draws = all(carries_path_error(m) for m in ensembles.reference)
     variants = {"calibrated": Faults()} | ({"injected": faults} if faults else {})
     out: dict[str, WrenchComparison] = {}
     rigs = {}
@@ -389,7 +394,8 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                 kind = ensembles.reference_kind if ensembles.reference else "robot_ensemble"
                 error = None if demo_w.free_sd_G is None else (demo_w.free_sd_G, rigs[name].T_tcp_G)
                 out[name].test = ensemble_test(traces, len(robot), reference=kind, alpha=ensembles.alpha,
-                                               seed=ensembles.seed, reference_error=error, robot_error=sensing)
+                                               seed=ensembles.seed, reference_error=error, robot_error=sensing,
+                                               path_draws=path_draws)
                 if ensembles.reference:
                     out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(
                         traces, len(robot), rigs[name], demo_w.measurement_sd_G)

@@ -394,6 +394,28 @@ def _measurement_spread(skills: list[SkillTrace], n_robot: int, reference_error:
     return np.std(feat, axis=0), (np.nanstd(C, axis=0) if np.isfinite(C).any() else np.zeros(C.shape[1]))
 
 
+def _path_spread(skills: list[SkillTrace], X_ref: np.ndarray, C_ref: np.ndarray | None) -> tuple[np.ndarray,
+                                                                                                 np.ndarray]:
+    """What one draw of the demo's path measurement error moves each statistic by, from reference runs that each
+    carry their own draw (``path_draws``): the reference runs' sd of each statistic, ``(S, J)`` per skill and
+    :data:`FEATURES` entry from their statistics ``X_ref`` (n_ref, S, J - 1), and ``(2,)`` for the whole-demo
+    statistics ``C_ref`` (n_ref, 2) or zeros. The trace distance's is the RMS distance of one reference run's
+    force trace from the reference's mean trace (unbiased for the mean's own share). The runs' chaos is in
+    these spreads too, so they overstate the path's share a little: the test errs towards ``transfers``. A spread
+    from ``n_ref`` runs is itself uncertain, so each is scaled by ``t(0.975, n_ref - 1) / 1.96`` (1.62 for 4 runs):
+    the ``1.96 measurement_sd`` the test allows is then Student's 95 % bound of one more draw."""
+    n_ref = X_ref.shape[0]
+    widen = float(sps.t.ppf(0.975, n_ref - 1)) / 1.96
+    out = np.zeros((len(skills), len(FEATURES)))
+    out[:, :TRACE] = np.std(X_ref, axis=0, ddof=1)
+    for k, s in enumerate(skills):
+        F = s.wrench_tcp[-n_ref:, :, :3]
+        d2 = np.mean(np.sum((F - F.mean(0)) ** 2, axis=2), axis=1)  # (n_ref,) mean square distance per run
+        out[k, TRACE] = math.sqrt(float(d2.mean()) * n_ref / (n_ref - 1))
+    cal = np.zeros(len(GLOBAL_FEATURES)) if C_ref is None else np.nan_to_num(np.std(C_ref, axis=0, ddof=1))
+    return widen * out, widen * cal
+
+
 def _sensing_sd(feat: Feature, robot_error: tuple[float, float] | None, duration_s: float) -> float:
     """The robot's sensing error on ``feat`` (0 without one): its force sd on force statistics (means, peak, trace
     distance; an impulse's over the skill's ``duration_s``), its moment sd on moment statistics, none on the
@@ -423,13 +445,16 @@ def _interval_beyond(e: Effect) -> bool:
 def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alpha: float = DEFAULT_ALPHA,
                   max_permutations: int = 5000, seed: int = 0,
                   reference_error: tuple[np.ndarray, np.ndarray] | None = None,
-                  robot_error: tuple[float, float] | None = None) -> EnsembleTest:
+                  robot_error: tuple[float, float] | None = None, path_draws: bool = False) -> EnsembleTest:
     """The test of the module docstring; in every :class:`SkillTrace` the first ``n_robot`` runs are the robot's.
     ``reference_error``: the reference's measurement error ``(sd per sensor axis (6,), T_tcp_G)``, or None.
     ``robot_error``: the robot's own sensing error ``(force sd N, moment sd N m)`` where its wrench is an estimate
     (libfranka's model-based ``O_F_ext_hat_K``): one error shared by every robot run (the model's, not noise), so
     no permutation sees it; it joins each force and moment statistic's measurement sd in quadrature, widening
-    what a skill must differ by before it is flagged. None: a measured wrench (a simulator's, a wrist F/T)."""
+    what a skill must differ by before it is flagged. None: a measured wrench (a simulator's, a wrist F/T).
+    ``path_draws``: each reference run follows its own draw of the demo's path measurement error, which the robot's
+    runs share as one draw (hands re-enacting the path as the rig knew it: :mod:`tacumi_transfer.sim.reenact`);
+    each statistic's spread over the reference runs (:func:`_path_spread`) then joins its measurement sd."""
     n = skills[0].wrench_tcp.shape[0] if skills else 0
     n_ref = n - n_robot
     if n_robot < 1 or n_ref < 1 or n < 3:
@@ -472,6 +497,9 @@ def ensemble_test(skills: list[SkillTrace], n_robot: int, *, reference: str, alp
         skill_spread, spread = _measurement_spread(skills, n_robot, reference_error, rng)
     else:
         skill_spread, spread = np.zeros((len(skills), len(FEATURES))), np.zeros(len(GLOBAL_FEATURES))
+    if path_draws and n_ref > 1:
+        path_skill, path_cal = _path_spread(skills, X[ib], C[ib] if has_cal else None)
+        skill_spread, spread = np.hypot(skill_spread, path_skill), np.hypot(spread, path_cal)
     tests = []
     for k, s in enumerate(skills):
         effects = []

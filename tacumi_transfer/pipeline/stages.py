@@ -648,13 +648,14 @@ def _compare_ensembles(stage: CompareStage) -> Ensembles:
 
             if not isinstance(stage.demo, (str, Path)):
                 raise InputError("the hands' re-enactments are made from a demo file")
-            reference = hand_ensemble(stage.demo, folder, stage.ensemble, workers=stage.workers)
+            reference = hand_ensemble(stage.demo, folder, stage.ensemble, workers=stage.workers,
+                                      spec=_reenact_spec(stage.replayed))
         else:
             reference = sorted(folder.glob("hands_[0-9][0-9].h5")) or None
             if reference is not None:
                 from ..sim.reenact import member_digest, stored_member_matches
 
-                digest = member_digest(stage.demo)
+                digest = member_digest(stage.demo, _reenact_spec(stage.replayed))
                 stale = [p for p in reference if not stored_member_matches(p, digest)]
                 if stale:
                     raise InputError("a stored re-enactment is of another demo; rerun with --ensemble K to make "
@@ -666,6 +667,17 @@ def _compare_ensembles(stage: CompareStage) -> Ensembles:
         population = _population(stage, Path(stage.population))
         reference = None
     return Ensembles(robot=list(robot), reference=reference, alpha=stage.alpha, population=population)
+
+
+def _reenact_spec(replayed):
+    """The hands' re-enactment spec for a replay: its drawn path error passes through the smoothing the replay's
+    mapping applied (its stage record's ``smooth_hz``; None there: raw tracker paths)."""
+    from ..episode.io import open_source
+    from ..sim.reenact import ReenactSpec
+
+    with open_source(replayed) as ep:
+        record = ep.metadata.stage
+    return ReenactSpec(smooth_hz=getattr(record, "smooth_hz", None))
 
 
 def _population(stage: CompareStage, folder: Path) -> list[Path]:

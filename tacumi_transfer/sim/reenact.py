@@ -7,6 +7,22 @@ jaws at the demo's own times, in a fresh task world of the demo's board. The cab
 so each re-enactment is a new draw of the contact forces of the same demonstration: the
 reference ensemble that a robot's replays are tested against (:mod:`tacumi_transfer.compare.ensemble`).
 
+**The path as the rig knew it** (``ReenactSpec.path_error``, on by default). A robot follows the
+*mapped* path: the tracker's, with its jitter left after the mapping's smoothing, one draw of which
+every replay of the demo shares. Where a jaw pins the held cable to the board, that sub-millimetre
+error is itself a force: on seed 11400's second demo the robot's TCP lay 0.03 mm and 0.04 deg from the
+true path on average (0.22 mm sd per axis), and its jaw pressed the cable into the board with
+0.23 N mean (0.57 N peak) in the first idle skill where the hands pressed with 0.01 N; the hands
+along the *robot's* TCP path pressed with 0.22 N, so it is the path, not the arm. Six hands along the
+true path plus six draws of a 0.29-mm, 0.029-deg tracker jitter through the 12-Hz smoothing pressed
+with -0.04 to +0.74 N. A reference of hands on the exact path then rates the measurement, not the
+transfer. So each member also follows its own draw of that path error
+(:func:`~tacumi_transfer.sync.tracker_jitter.draw_tcp_path_error`): the jitter estimated from the
+demo's own tracker streams (never the simulator's noise settings), carried to the TCP through the
+rig's tracker-to-TCP transform, smoothed at the mapping's ``smooth_hz``. The robot's runs share
+their one draw, so the test counts the reference's spread once more for them
+(:func:`tacumi_transfer.compare.ensemble.ensemble_test`, ``path_draws``).
+
 What the rig would have **measured** in a re-enactment is the demo's own F/T recording with its
 contact part exchanged. The handle's sensor reads, in its frame {G},
 
@@ -35,11 +51,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..conventions import DEFAULT_SMOOTH_HZ
 from ..episode.model import Episode, Stream
 from ..errors import InputError
 from ..robots import default_gripper
 from ..sync.episode_sync import interpolate_columns
 from ..sync.resample import interpolate_poses, zero_phase_lowpass
+from ..sync.tracker_jitter import apply_path_error, draw_tcp_path_error, estimate_jitter
 from ..transforms import matrix_from_xyzquat
 from .board import layout_from_dict
 from .engines import human_hands
@@ -58,9 +76,17 @@ class ReenactSpec:
     hands are that engine's reference for a demo made in the first (``bench_engines.py``: each engine's verdict
     against its own hands)."""
 
+    path_error: bool = True
+    """Each member also follows its own draw of the mapped path's error (module docstring)."""
+    smooth_hz: float | None = DEFAULT_SMOOTH_HZ
+    """The mapping's low-pass of the TCP paths that the drawn error passes through (the replay's mapping record
+    says which; None: raw tracker paths)."""
+
     def key(self) -> str:
         """What a stored member must have been made with to be reused (its seed is its member number's)."""
-        return f"{self.offset_sd_m:g},{self.seed}" + (f",{self.engine}" if self.engine else "")
+        path = f",path@{self.smooth_hz:g}" if self.path_error and self.smooth_hz else (
+            ",path@raw" if self.path_error else "")
+        return f"{self.offset_sd_m:g},{self.seed}" + (f",{self.engine}" if self.engine else "") + path
 
 
 @dataclass
@@ -74,6 +100,9 @@ class Reenactment:
     events: list
     failed: int
     offsets_m: dict[str, np.ndarray]
+    path_error: dict[str, dict] | None = None
+    """Per hand the tracker jitter the drawn path error was made from (``TrackerJitter.as_dict``) and the draw's
+    RMS at the TCP (mm, deg); None without one."""
 
 
 def require_simulated(demo: Episode, name: str) -> dict:
@@ -107,7 +136,10 @@ def reenact(demo: Episode, spec: ReenactSpec = ReenactSpec(), config: HandheldCo
     with TaskWorld(layout, human_hands(engine), rules=config.rules, physics_rate_hz=rate,
                    solver_iterations=config.solver_iterations, engine=engine) as world:
         path = {h: matrix_from_xyzquat(np.asarray(pd[f"tcp_{h}"], float)) for h in HANDS}
+        drawn = path_error_draws(demo, gt, t_phys, spec, rng, name) if spec.path_error else None
         for h in HANDS:
+            if drawn is not None:
+                path[h] = apply_path_error(path[h], drawn[h][0])
             path[h][:, :3, 3] += offsets[h]
         wrench = {h: np.zeros((len(t_phys), 6)) for h in HANDS}
         grasped = {h: np.zeros(len(t_phys), dtype=bool) for h in HANDS}
@@ -121,7 +153,34 @@ def reenact(demo: Episode, spec: ReenactSpec = ReenactSpec(), config: HandheldCo
                 grasped[h][i] = world.cable.is_grasped(h)
         world_events = list(world.events)
     low = {h: zero_phase_lowpass(w, rate, config.wrench_bandwidth_hz) for h, w in wrench.items()}
-    return Reenactment(t_phys, low, grasped, world_events, sum(not e.ok for e in world_events), offsets)
+    info = None if drawn is None else {h: d[1] for h, d in drawn.items()}
+    return Reenactment(t_phys, low, grasped, world_events, sum(not e.ok for e in world_events), offsets, info)
+
+
+def path_error_draws(demo: Episode, gt: dict, clock: np.ndarray, spec: ReenactSpec, rng: np.random.Generator,
+                     name: str = "demo") -> dict[str, tuple[np.ndarray, dict]]:
+    """Per hand one draw of the mapped path's error on ``clock`` (``(N, 6)`` TCP-frame twists) and what it was
+    made from (module docstring): the jitter of the demo's own tracker stream, the rig's true tracker-to-TCP
+    transform, the mapping's smoothing."""
+    T_tracker_tcp = np.asarray((gt.get("calibration") or {}).get("T_tracker_tcp", np.eye(4)), float)
+    out = {}
+    for h in HANDS:
+        key = f"{h}/tracker_pose"
+        if key not in demo.streams:
+            raise InputError(f"a re-enactment with the path's error needs the demo's tracker stream {key}",
+                             file=name, stream=key)
+        st = demo.stream(key)
+        t = np.asarray(st.timestamps, float)
+        try:
+            jitter = estimate_jitter(t, np.asarray(st.data, float))
+        except ValueError as exc:
+            raise InputError(f"cannot estimate the tracker's jitter: {exc}", file=name, stream=key) from None
+        twists = draw_tcp_path_error(jitter, t, T_tracker_tcp, clock, spec.smooth_hz, rng)
+        rms = np.sqrt(np.mean(twists ** 2, axis=0))
+        out[h] = (twists, jitter.as_dict() | {"tcp_rms_mm": [float(v) * 1e3 for v in rms[:3]],
+                                              "tcp_rms_deg": [float(np.degrees(v)) for v in rms[3:]],
+                                              "smooth_hz": spec.smooth_hz})
+    return out
 
 
 def contact_in_sensor(wrench_world: np.ndarray, T_world_sensor: np.ndarray, T_tcp_ft: np.ndarray) -> np.ndarray:
@@ -152,6 +211,7 @@ def reenacted_demo(demo: Episode, run: Reenactment, member: int, name: str = "de
                           extra=dict(demo.metadata.extra) | {"reenactment": {
                               "of": demo.metadata.episode_id, "member": member,
                               "offsets_m": {h: run.offsets_m[h].tolist() for h in HANDS},
+                              "path_error": run.path_error,
                               "failed_events": run.failed}}),
                   dict(demo.streams), demo.labels, copy.deepcopy(gt))
     out.add(Stream("right", "ft_wrench", t_ft, reading.astype(ft.data.dtype), ft.rate_hz))
@@ -164,6 +224,15 @@ def reenacted_demo(demo: Episode, run: Reenactment, member: int, name: str = "de
     out.ground_truth["events"] = events_truth(run.events)
     return out
 
+
+
+def carries_path_error(member) -> bool:
+    """True where ``member`` (an episode source) is a re-enactment that followed its own draw of the demo's path
+    error (module docstring), which the test must count once more for the robot's runs."""
+    from ..episode.io import open_source
+
+    with open_source(member) as ep:
+        return bool(((ep.metadata.extra or {}).get("reenactment") or {}).get("path_error"))
 
 
 def demo_digest(demo) -> str:
