@@ -184,6 +184,13 @@ def test_compare_tests_the_robot_ensemble_against_the_hands_and_reuses_the_store
         assert 0.0 < skill["p_value"] <= 1.0 and len(skill["effect"]["ci"] or [0, 0]) == 2
     assert data["injected"]["faults"] == {"ft_gain": 1.3} and data["injected"]["verdict"]["overall"] != "transfers"
     hands = sorted(ensemble_dir(replayed).glob("hands_*.h5"))
+    from tacumi_transfer.episode import read_episode
+
+    for p in hands:  # each re-enactment followed its own draw of the mapped path's error, of the tracker's size
+        drawn = read_episode(p).metadata.extra["reenactment"]["path_error"]
+        for hand in ("left", "right"):
+            assert 0.05 < min(drawn[hand]["tcp_rms_mm"]) <= max(drawn[hand]["tcp_rms_mm"]) < 0.5
+            assert drawn[hand]["smooth_hz"] == 12.0
     stamps = [os.stat(p).st_mtime_ns for p in hands]
     assert len(hands) == 2 and main(argv[:-1] + ["--reference", "hands"]) == 0  # reuses the stored runs
     assert [os.stat(p).st_mtime_ns for p in hands] == stamps

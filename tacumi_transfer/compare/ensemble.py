@@ -49,6 +49,21 @@ hold (:func:`.ft_tare.drift_gap_error`) scaled by a standard normal per axis: th
 shape with the tared gravity a mass error leaves, so a constant alone let the bow read as 0.18 kg
 of load with the true calibration (seed 5100's first one-clip demo).
 
+**The demo's path, known to the tracker's precision.** A robot follows the mapped path, one draw of the
+tracker's jitter left after the mapping's smoothing (0.16-0.19 mm per axis at the TCP on the simulated rig),
+and every robot run shares that draw. Where a jaw pins the held cable to the board, that draw alone moves
+the force by tenths of a newton (:mod:`tacumi_transfer.sim.reenact`): before the hands carried it, 10 of the
+13 per-skill differences the simulator's truth found on 30 fresh demos (seeds 11300-11500) were a held cable
+pressed 0.3-0.66 N harder into the board in the first idle skill, the robot's TCP 0.03 mm and 0.04 deg from
+the true path on average. So each re-enactment follows its own draw (``path_draws``), and the robot's
+mean carries one draw of variance ``sigma_path^2`` that no permutation sees: under the null,
+``mean_A - mean_B`` has variance ``sigma_path^2 + s_A^2 / n_A + s_B^2 / n_B``, not the Welch
+``s_A^2 / n_A + s_B^2 / n_B``. The reference runs' sd of each statistic (chaos included, so a little
+more than the path's share) joins its measurement sd as ``sigma_path``, scaled by Student's
+``t(0.975, n_ref - 1) / 1.96`` for a spread estimated from ``n_ref`` runs (:func:`_path_spread`). On
+synthetic runs whose one skill carries a 0.6-N path effect, counting the robot's draw five times over
+flags 21 of 60 demos, counting it once 3 of 60.
+
 **Practical significance.** With the runs from two embodiments the null is never exactly true,
 so a statistic is *flagged* only when its adjusted p-value is below alpha **and** its effect
 (mean_A - mean_B) exceeds the statistic's tolerance by more than the reference's measurement

@@ -658,8 +658,8 @@ def _compare_ensembles(stage: CompareStage) -> Ensembles:
                 digest = member_digest(stage.demo, _reenact_spec(stage.replayed))
                 stale = [p for p in reference if not stored_member_matches(p, digest)]
                 if stale:
-                    raise InputError("a stored re-enactment is of another demo; rerun with --ensemble K to make "
-                                     "them anew", file=str(stale[0]))
+                    raise InputError("a stored re-enactment is of another demo or was made another way; rerun "
+                                     "with --ensemble K to make them anew", file=str(stale[0]))
     if stage.reference == "hands" and not reference:
         raise InputError("--reference hands needs the demo's re-enactments: give --ensemble K")
     population = None

@@ -14,8 +14,9 @@ error is itself a force: on seed 11400's second demo the robot's TCP lay 0.03 mm
 true path on average (0.22 mm sd per axis), and its jaw pressed the cable into the board with
 0.23 N mean (0.57 N peak) in the first idle skill where the hands pressed with 0.01 N; the hands
 along the *robot's* TCP path pressed with 0.22 N, so it is the path, not the arm. Six hands along the
-true path plus six draws of a 0.29-mm, 0.029-deg tracker jitter through the 12-Hz smoothing pressed
-with -0.04 to +0.74 N. A reference of hands on the exact path then rates the measurement, not the
+true path, each with its own draw of the jitter estimated from the demo's tracker streams (0.29-0.30 mm
+and 0.034-0.037 deg per axis; 0.16-0.18 mm at the TCP after the smoothing), pressed with -0.04 to
++0.17 N mean and 0.62-2.2 N peak. A reference of hands on the exact path rates the tracker, not the
 transfer. So each member also follows its own draw of that path error
 (:func:`~tacumi_transfer.sync.tracker_jitter.draw_tcp_path_error`): the jitter estimated from the
 demo's own tracker streams (never the simulator's noise settings), carried to the TCP through the
