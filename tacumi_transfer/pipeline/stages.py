@@ -49,6 +49,7 @@ if TYPE_CHECKING:  # the reports' types; their modules load only where a stage r
     from ..replay.api import ReplayResult
     from ..retiming.api import RetimedTrajectory
     from ..sim.board import BoardLayout
+    from ..sim.reenact import ReenactSpec
     from ..sync.episode_sync import SyncReport as SyncStatistics
 
 PROG = "tacumi-transfer"
@@ -669,7 +670,7 @@ def _compare_ensembles(stage: CompareStage) -> Ensembles:
     return Ensembles(robot=list(robot), reference=reference, alpha=stage.alpha, population=population)
 
 
-def _reenact_spec(replayed):
+def _reenact_spec(replayed: EpisodeSource) -> ReenactSpec:
     """The hands' re-enactment spec for a replay: its drawn path error passes through the smoothing the replay's
     mapping applied (its stage record's ``smooth_hz``; None there: raw tracker paths)."""
     from ..episode.io import open_source
