@@ -184,8 +184,12 @@ def true_skill_differences(robot: list[Path], hands: list[Path], skills: list, h
         peak, mean = (stats["robot"][i] - stats["hands"][i] for i in (0, 1))
         beyond = any(abs(d) > tolerance(peak_force, ref)
                      for d, ref in ((peak, stats["hands"][0]), (mean, stats["hands"][1])))
+        hand_peaks = [float(x.max()) for x in inside["hands"]]
         out.append({"index": k, "class": skill.class_name, "peak_diff_n": peak, "mean_diff_n": mean,
-                    "beyond": bool(beyond)})
+                    "beyond": bool(beyond), "hands_peak_range_n": [min(hand_peaks), max(hand_peaks)],
+                    # where each hand follows its own draw of the path's error, the robot's one draw is one more
+                    # sample of it: its peak inside the hands' range is a difference the path alone can make
+                    "robot_peak_inside_hands": bool(min(hand_peaks) <= stats["robot"][0] <= max(hand_peaks))})
     return out
 
 
