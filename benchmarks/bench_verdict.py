@@ -61,7 +61,7 @@ from tacumi_transfer.retiming import retime_mapped
 from tacumi_transfer.sim.board import LayoutRanges, sample_board_layout
 from tacumi_transfer.sim.dataset import episode_seed
 from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episode
-from tacumi_transfer.sim.reenact import hand_ensemble
+from tacumi_transfer.sim.reenact import ReenactSpec, hand_ensemble
 
 SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "mount_z": (2.0, 5.0, 10.0, 15.0),
                                        "ft_gain": (1.1, 1.2, 1.3, 1.5),
@@ -84,7 +84,7 @@ def _verdict(comparison) -> dict[str, Any]:
 
 
 def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: int, clips: int, workers: int,
-             sizes: dict[str, tuple[float, ...]], engine: str = "pybullet") -> dict[str, Any]:
+             sizes: dict[str, tuple[float, ...]], engine: str = "pybullet", exact_path: bool = False) -> dict[str, Any]:
     t0 = time.perf_counter()
     s = episode_seed(seed, index)
     layout = sample_board_layout(np.random.default_rng(s), LayoutRanges(clips=clips))
@@ -96,7 +96,8 @@ def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: in
     replayed = write_episode(folder / "replayed.h5", replay_retimed(retimed_path, ReplayConfig(engine=engine))[1])
     robot = replay_ensemble(retimed_path, replayed, EnsembleSpec(members=members), ReplayConfig(engine=engine),
                            workers=workers)
-    hands = hand_ensemble(demo, ensemble_dir(replayed), hand_members, workers=workers)
+    hands = hand_ensemble(demo, ensemble_dir(replayed), hand_members, workers=workers,
+                          spec=ReenactSpec(path_error=not exact_path))
     ensembles = Ensembles(robot=robot, reference=hands)
     calibrated = compare_episodes(demo, replayed, rig, ensembles=ensembles)["calibrated"]
     estimate = calibrated.calibration_estimate
@@ -247,6 +248,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--members", type=int, default=4, help="perturbed robot replays beside the replay")
     ap.add_argument("--hand-members", type=int, default=8, help="the hands' re-enactments")
+    ap.add_argument("--exact-path-hands", action="store_true",
+                    help="the baseline: the hands re-enact the exact true path, without the mapped path's error")
     ap.add_argument("--clips", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--engine", choices=ENGINES, default="pybullet",
@@ -264,11 +267,12 @@ def main(argv: list[str] | None = None) -> dict:
             folder = Path(scratch) if args.keep is None else args.keep / f"{args.seed}_{index}"
             folder.mkdir(parents=True, exist_ok=True)
             row = one_demo(folder, args.seed, index, args.members, args.hand_members, args.clips, args.workers, sizes,
-                           args.engine)
+                           args.engine, args.exact_path_hands)
         print(json.dumps(row), flush=True)
         rows.append(row)
     result = {"benchmark": "verdict", "seed": args.seed, "first": args.first, "episodes": args.episodes,
-              "members": args.members, "hand_members": args.hand_members, "clips": args.clips, "engine": args.engine,
+              "members": args.members, "hand_members": args.hand_members, "exact_path_hands": args.exact_path_hands,
+              "clips": args.clips, "engine": args.engine,
               "summary": summary(rows)}
     print(json.dumps(result), flush=True)
     return result
