@@ -62,7 +62,11 @@ mean carries one draw of variance ``sigma_path^2`` that no permutation sees: und
 more than the path's share) joins its measurement sd as ``sigma_path``, scaled by Student's
 ``t(0.975, n_ref - 1) / 1.96`` for a spread estimated from ``n_ref`` runs (:func:`_path_spread`). On
 synthetic runs whose one skill carries a 0.6-N path effect, counting the robot's draw five times over
-flags 21 of 60 demos, counting it once 3 of 60.
+flags 21 of 60 demos, counting it once 3 of 60. On 30 fresh MuJoCo demos (seeds 11600-11800, 8 hands) it
+rated 28 correct transfers `transfers`, against 23 of the same demos with 4 hands on the exact path. The
+draws err towards the hands: in 51 of the 180 skills the robot's true peak force lay below all 8 hands',
+in 10 above them (an exchangeable run: about 20 each), as kinematic hands take each draw rigidly and the
+arm takes its own through its joints' compliance; so the reference is wider than the robot's one draw.
 
 **Practical significance.** With the runs from two embodiments the null is never exactly true,
 so a statistic is *flagged* only when its adjusted p-value is below alpha **and** its effect
@@ -415,7 +419,8 @@ def _path_spread(skills: list[SkillTrace], X_ref: np.ndarray, C_ref: np.ndarray 
     carry their own draw (``path_draws``): the reference runs' sd of each statistic, ``(S, J)`` per skill and
     :data:`FEATURES` entry from their statistics ``X_ref`` (n_ref, S, J - 1), and ``(2,)`` for the whole-demo
     statistics ``C_ref`` (n_ref, 2) or zeros. The trace distance's is the RMS distance of one reference run's
-    force trace from the reference's mean trace (unbiased for the mean's own share). The runs' chaos is in
+    force trace from the reference's mean trace (its mean square times ``n_ref / (n_ref - 1)``, as a sample
+    variance). The runs' chaos is in
     these spreads too, so they overstate the path's share a little: the test errs towards ``transfers``. A spread
     from ``n_ref`` runs is itself uncertain, so each is scaled by ``t(0.975, n_ref - 1) / 1.96`` (1.62 for 4 runs):
     the ``1.96 measurement_sd`` the test allows is then Student's 95 % bound of one more draw."""
