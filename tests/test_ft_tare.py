@@ -55,7 +55,7 @@ def test_the_drift_gap_error_sizes_the_chords_error_across_a_long_hold():
         bias = np.stack([amplitude * np.sin(2 * np.pi * t / 37.5 + p) for p in rng.uniform(0, 2 * np.pi, 6)], axis=1)
         bias += np.linspace(0.0, 0.05, len(t))[:, None]  # a linear creep the chord follows exactly
         reading = bias + rng.normal(0, 0.02, (len(t), 6))
-        chord_error = drift_bias(t, reading, ~held) - bias
+        chord_error = drift_bias(t, reading, ~held, trend=False) - bias
         claimed = drift_gap_error(t, reading, ~held)
         true_rms = np.sqrt(np.mean(chord_error[held] ** 2))
         claimed_rms = np.sqrt(np.mean(claimed[held] ** 2))
@@ -64,3 +64,24 @@ def test_the_drift_gap_error_sizes_the_chords_error_across_a_long_hold():
             assert 0.5 * true_rms <= claimed_rms <= 2.0 * true_rms
         else:
             assert claimed_rms < 0.01
+
+
+def test_the_re_tare_follows_a_curving_drift_across_a_long_hold_where_the_chord_leaves_its_bow():
+    """Regression (seed 11800's seventh MuJoCo demo: the chord's bow read as a force scale of 0.73 on a correct
+    transfer): across a 15-s hold of a 25-s demo, the knots' quadratic trend misses a 0.15-N thermal sine by about
+    half what the chord misses it by, never by more, and still passes through every tare knot."""
+    rng = np.random.default_rng(3)
+    t = np.arange(2500) / 100.0
+    held = (t >= 6) & (t < 21)
+    ratios = []
+    for _ in range(20):
+        bias = np.stack([0.15 * np.sin(2 * np.pi * t / 37.5 + p) for p in rng.uniform(0, 2 * np.pi, 6)], axis=1)
+        reading = bias + rng.normal(0, 0.02, (len(t), 6))
+        reading[held, 1] -= 1.5  # the contact load the tare must not take
+        chord = drift_bias(t, reading, ~held, trend=False)
+        trend = drift_bias(t, reading, ~held)
+        ratios.append(np.sqrt(np.mean((trend - bias)[held] ** 2)) / np.sqrt(np.mean((chord - bias)[held] ** 2)))
+        knots = [int(np.mean(w)) for w in free_windows(t, ~held)]  # a sample inside each knot's window
+        np.testing.assert_allclose(trend[knots], chord[knots], atol=0.01)
+    assert np.median(ratios) < 0.7
+    assert max(ratios) < 1.0

@@ -14,7 +14,8 @@ From the raw handheld F/T ({G}, 1 kHz):
    differentiated, with the hand's tracker latency (``rig.latency_s``) removed;
 3. bias: re-tared in every free-space interval (the hand's ``lock_state``: jaws
    free) and interpolated between them (:mod:`.ft_tare`), since the sensor drifts
-   over a demo; ``retare_free=False`` tares once on the first ``rest_s`` seconds;
+   over a demo, along the knots' quadratic trend where they show the drift curving
+   (``drift_trend``); ``retare_free=False`` tares once on the first ``rest_s`` seconds;
 4. ``w_R = T_R_G.act(w_G)`` with the rig's sensor mount ``T_R_G`` (the gripper model's
    ``T_handle_ft_sensor`` unless calibrated otherwise; the handle is bolted to the
    flange, so {R} = ``handle``).
@@ -59,7 +60,8 @@ class DemoWrench:
     """(6,) the first of those two parts alone (the error that does not follow the drift's bow)."""
     drift_gap_G: np.ndarray | None = None
     """(N, 6) the drift interpolation's uncertainty per sample (:func:`.ft_tare.drift_gap_error`): the bow a
-    curving drift leaves across a hold, whose shape a mass error's tared gravity shares."""
+    curving drift leaves across a hold between the chord and the knots' trend, whose shape a mass error's tared
+    gravity shares."""
     tared_gravity_G: np.ndarray | None = None
     """(N, 3) gravity in {G} (m/s^2) minus what the re-tare absorbs of it (the same :func:`.ft_tare.drift_bias`
     over the same free windows): the only part of a payload-mass error that survives in the contact wrench is
@@ -73,6 +75,9 @@ class DemoWrenchOptions:
     motion_bandwidth_hz: float = 3.0
     pad_s: float = 0.08
     retare_free: bool = True
+    drift_trend: bool = True
+    """The re-tare follows the knots' quadratic trend across holds (:func:`.ft_tare.drift_bias`); False: the
+    chord between them."""
 
 
 def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: DemoWrenchOptions = DemoWrenchOptions(),
@@ -107,12 +112,12 @@ def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: Demo
     compensated = filtered - load
     # Without free windows drift_bias is the single tare on the first rest_s seconds.
     tared = free & ~excluded if options.retare_free else np.zeros(len(t), dtype=bool)
-    external_G = compensated - drift_bias(t, compensated, tared, rest_s=options.rest_s)
+    external_G = compensated - drift_bias(t, compensated, tared, rest_s=options.rest_s, trend=options.drift_trend)
     g_G = np.einsum("nji,j->ni", T_world_sensor[:, :3, :3], np.asarray(GRAVITY_WORLD, float))
     gap = drift_gap_error(t, compensated, tared)
     free_sd, total_sd = measurement_sd(external_G, rate, free & ~excluded, gap)
     return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G, total_sd, free_sd, gap,
-                      g_G - drift_bias(t, g_G, tared, rest_s=options.rest_s))
+                      g_G - drift_bias(t, g_G, tared, rest_s=options.rest_s, trend=options.drift_trend))
 
 
 MIN_FREE_S = 1.0

@@ -47,7 +47,10 @@ reference's mean under those draws (``Effect.measurement_sd``) joins the Welch i
 quadrature. The error drawn is a constant (the free-space part) plus the drift's bow across each
 hold (:func:`.ft_tare.drift_gap_error`) scaled by a standard normal per axis: the bow shares its
 shape with the tared gravity a mass error leaves, so a constant alone let the bow read as 0.18 kg
-of load with the true calibration (seed 5100's first one-clip demo).
+of load with the true calibration (seed 5100's first one-clip demo). The re-tare itself follows the
+drift's curvature across each hold (:mod:`.ft_tare`); before it did, the chord's bow, shared by every
+re-enactment, was what the two false force-scale alarms of 30 fresh demos read (0.82 and 0.73: the
+demo's measured |f| 1.12x its truth on both, 1.00-1.03x on the correct ones).
 
 **The demo's path, known to the tracker's precision.** A robot follows the mapped path, one draw of the
 tracker's jitter left after the mapping's smoothing (0.16-0.19 mm per axis at the TCP on the simulated rig),
@@ -63,10 +66,11 @@ more than the path's share) joins its measurement sd as ``sigma_path``, scaled b
 ``t(0.975, n_ref - 1) / 1.96`` for a spread estimated from ``n_ref`` runs (:func:`_path_spread`). On
 synthetic runs whose one skill carries a 0.6-N path effect, counting the robot's draw five times over
 flags 21 of 60 demos, counting it once 3 of 60. On 30 fresh MuJoCo demos (seeds 11600-11800, 8 hands) it
-rated 28 correct transfers `transfers`, against 23 of the same demos with 4 hands on the exact path. The
-draws err towards the hands: in 51 of the 180 skills the robot's true peak force lay below all 8 hands',
-in 10 above them (an exchangeable run: about 20 each), as kinematic hands take each draw rigidly and the
-arm takes its own through its joints' compliance; so the reference is wider than the robot's one draw.
+rated 28 correct transfers `transfers`, against 23 of the same demos with 4 hands on the exact path (29 of
+30 on seeds 11900-12100 once the re-tare followed the drift's curvature). The draws err towards the hands:
+in 51 of the 180 skills the robot's true peak force lay below all 8 hands', in 10 above them (32 and 17 of
+176 on seeds 11900-12100; an exchangeable run: about 20 each), as kinematic hands take each draw rigidly and
+the arm takes its own through its joints' compliance; so the reference is wider than the robot's one draw.
 
 **Practical significance.** With the runs from two embodiments the null is never exactly true,
 so a statistic is *flagged* only when its adjusted p-value is below alpha **and** its effect

@@ -15,6 +15,19 @@ angular rate ``w`` bows away from the chord over a held gap of ``L`` seconds by 
 as measured against the truth: 0.03-0.10 N RMS per axis in held phases). :func:`drift_gap_error`
 sizes that guess from the knots themselves: where a quadratic through all knots departs from
 the chord, the drift is curving, and the chord is wrong by about as much.
+
+**The bias follows that curvature** (``trend=True``, the default). A thermal drift is slow and
+smooth over a demo, so the bias is the least-squares quadratic in time through all knots plus the
+linear interpolation of the knots' residuals from it: it still passes through every knot, and across
+a hold it bows as the knots on both sides say the drift curves. The chord alone left the bow in the
+contact wrench, shared by every re-enactment of the demo (they keep its measurement), and it read as
+a force scale: on seed 11800's seventh MuJoCo demo the held-phase error was 0.13/0.11/0.08 N RMS per
+axis against the truth, the demo's |f| 1.12x its truth, and a correct transfer's force scale 0.73
+(interval 0.62-0.83, flagged). With the trend the error there is 0.07/0.04/0.05 N and the scale 0.93;
+over the 20 demos of seeds 11700 and 11800 the held-phase error per axis fell from a median of
+0.079 N to 0.042 N (worse on 15 of 60 axes, by up to 0.06 N). The uncertainty the comparison draws
+(:func:`drift_gap_error`) is left at the trend's departure from the chord, about the chord's own error
+and so about twice the trend's on these demos: the test errs towards ``transfers``.
 """
 
 from __future__ import annotations
@@ -37,18 +50,46 @@ def free_windows(t: np.ndarray, free: np.ndarray, *, window_s: float = 1.0,
     return out
 
 
+def _knots(t: np.ndarray, compensated: np.ndarray, free: np.ndarray, window_s: float,
+           guard_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``((K,), (K, C))``: each free window's mean time and median compensated reading (the tare knots)."""
+    windows = free_windows(t, free, window_s=window_s, guard_s=guard_s)
+    if not windows:
+        return np.empty(0), np.empty((0, compensated.shape[1]))
+    return (np.array([t[w].mean() for w in windows]),
+            np.stack([np.median(compensated[w], axis=0) for w in windows]))
+
+
+def _quadratic_trend(knots_t: np.ndarray, knots: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least-squares quadratic in time through the knots: ``(at t (N, C), at the knots (K, C))``, constant
+    beyond the first and last knot."""
+    span = max(knots_t[-1] - knots_t[0], 1e-9)
+    x = (knots_t - knots_t[0]) / span
+    V = np.stack([np.ones_like(x), x, x ** 2], axis=1)
+    coef, *_ = np.linalg.lstsq(V, knots, rcond=None)
+    xs = np.clip((t - knots_t[0]) / span, 0.0, 1.0)
+    return np.stack([np.ones_like(xs), xs, xs ** 2], axis=1) @ coef, V @ coef
+
+
+def _chord(knots_t: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(t, knots_t, values[:, a]) for a in range(values.shape[1])], axis=1)
+
+
 def drift_bias(t: np.ndarray, compensated: np.ndarray, free: np.ndarray, *, window_s: float = 1.0,
-               guard_s: float = 0.15, rest_s: float = 0.5) -> np.ndarray:
-    """``(N, 6)`` bias of ``compensated`` (= reading - payload wrench) at every sample (see module docstring).
+               guard_s: float = 0.15, rest_s: float = 0.5, trend: bool = True) -> np.ndarray:
+    """``(N, 6)`` bias of ``compensated`` (= reading - payload wrench) at every sample (see module docstring):
+    with ``trend`` and at least 4 knots, the knots' quadratic trend plus the chord through their residuals from
+    it; else the chord through the knots.
 
     Falls back to the mean over the first ``rest_s`` when no free window exists.
     """
-    windows = free_windows(t, free, window_s=window_s, guard_s=guard_s)
-    if not windows:
+    knots_t, knots = _knots(t, compensated, free, window_s, guard_s)
+    if not len(knots_t):
         return np.broadcast_to(compensated[t < t[0] + rest_s].mean(axis=0), compensated.shape).copy()
-    knots_t = np.array([t[w].mean() for w in windows])
-    knots = np.stack([np.median(compensated[w], axis=0) for w in windows])
-    return np.stack([np.interp(t, knots_t, knots[:, a]) for a in range(compensated.shape[1])], axis=1)
+    if not trend or len(knots_t) < 4:
+        return _chord(knots_t, knots, t)
+    at_t, at_knots = _quadratic_trend(knots_t, knots, t)
+    return at_t + _chord(knots_t, knots - at_knots, t)
 
 
 def drift_gap_error(t: np.ndarray, compensated: np.ndarray, free: np.ndarray, *, window_s: float = 1.0,
@@ -56,16 +97,7 @@ def drift_gap_error(t: np.ndarray, compensated: np.ndarray, free: np.ndarray, *,
     """``(N, 6)`` how far a least-squares quadratic in time through the tare knots departs from their linear
     interpolation (:func:`drift_bias`), per sample: the size of the interpolation's error between free
     intervals (module docstring). Zeros with fewer than 4 knots (no curvature to tell)."""
-    windows = free_windows(t, free, window_s=window_s, guard_s=guard_s)
-    if len(windows) < 4:
+    knots_t, knots = _knots(t, compensated, free, window_s, guard_s)
+    if len(knots_t) < 4:
         return np.zeros_like(compensated)
-    knots_t = np.array([t[w].mean() for w in windows])
-    knots = np.stack([np.median(compensated[w], axis=0) for w in windows])
-    span = max(knots_t[-1] - knots_t[0], 1e-9)
-    x = (knots_t - knots_t[0]) / span
-    V = np.stack([np.ones_like(x), x, x ** 2], axis=1)
-    coef, *_ = np.linalg.lstsq(V, knots, rcond=None)
-    xs = np.clip((t - knots_t[0]) / span, 0.0, 1.0)
-    quadratic = np.stack([np.ones_like(xs), xs, xs ** 2], axis=1) @ coef
-    linear = np.stack([np.interp(t, knots_t, knots[:, a]) for a in range(compensated.shape[1])], axis=1)
-    return quadratic - linear
+    return _quadratic_trend(knots_t, knots, t)[0] - _chord(knots_t, knots, t)
