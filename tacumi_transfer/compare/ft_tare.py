@@ -5,8 +5,8 @@ tenths of a newton per minute for SensONE-class sensors), so one tare at the
 start leaves the drift in every later sample. In free space the compensated
 reading ``raw - payload`` is the bias alone; this module takes its median over
 windows of ``window_s`` inside each free interval (shrunk by ``guard_s`` at both
-ends, where the jaws are still closing or opening) and interpolates linearly
-between those knots, constant beyond the first and last. Free intervals come
+ends, where the jaws are still closing or opening) and interpolates between
+those knots (along their trend, below), constant beyond the first and last. Free intervals come
 from :func:`tacumi_transfer.sync.gripper_state.free_mask`.
 
 Between free intervals the linear interpolation is a guess: a drift of amplitude ``A`` and
