@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+MAD_TO_SD = 1.4826
+"""sd of a normal distribution per unit of its median absolute deviation."""
+
 
 def spread(values: list[float | None]) -> dict:
     """``{mean, sd, values}``: sample standard deviation (ddof 1); None entries are left out of both, and

@@ -109,6 +109,7 @@ import numpy as np
 from scipy import stats as sps
 
 from ..conventions import DEFAULT_ALPHA
+from ..stats import student_t
 
 MEASUREMENT_DRAWS = 200
 """Draws of the reference's measurement error for the whole-demo statistics' intervals (module docstring)."""
@@ -429,7 +430,7 @@ def _path_spread(skills: list[SkillTrace], X_ref: np.ndarray, C_ref: np.ndarray 
     from ``n_ref`` runs is itself uncertain, so each is scaled by ``t(0.975, n_ref - 1) / 1.96`` (1.62 for 4 runs):
     the ``1.96 measurement_sd`` the test allows is then Student's 95 % bound of one more draw."""
     n_ref = X_ref.shape[0]
-    widen = float(sps.t.ppf(0.975, n_ref - 1)) / 1.96
+    widen = student_t(0.95, n_ref - 1) / 1.96
     out = np.zeros((len(skills), len(FEATURES)))
     out[:, :TRACE] = np.std(X_ref, axis=0, ddof=1)
     for k, s in enumerate(skills):

@@ -34,6 +34,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..sync.episode_sync import interpolate_columns
+
 
 def free_windows(t: np.ndarray, free: np.ndarray, *, window_s: float = 1.0,
                  guard_s: float = 0.15) -> list[np.ndarray]:
@@ -71,10 +73,6 @@ def _quadratic_trend(knots_t: np.ndarray, knots: np.ndarray, t: np.ndarray) -> t
     return np.stack([np.ones_like(xs), xs, xs ** 2], axis=1) @ coef, V @ coef
 
 
-def _chord(knots_t: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    return np.stack([np.interp(t, knots_t, values[:, a]) for a in range(values.shape[1])], axis=1)
-
-
 def drift_bias(t: np.ndarray, compensated: np.ndarray, free: np.ndarray, *, window_s: float = 1.0,
                guard_s: float = 0.15, rest_s: float = 0.5, trend: bool = True) -> np.ndarray:
     """``(N, 6)`` bias of ``compensated`` (= reading - payload wrench) at every sample (see module docstring):
@@ -87,17 +85,17 @@ def drift_bias(t: np.ndarray, compensated: np.ndarray, free: np.ndarray, *, wind
     if not len(knots_t):
         return np.broadcast_to(compensated[t < t[0] + rest_s].mean(axis=0), compensated.shape).copy()
     if not trend or len(knots_t) < 4:
-        return _chord(knots_t, knots, t)
+        return interpolate_columns(knots_t, knots, t)
     at_t, at_knots = _quadratic_trend(knots_t, knots, t)
-    return at_t + _chord(knots_t, knots - at_knots, t)
+    return at_t + interpolate_columns(knots_t, knots - at_knots, t)
 
 
 def drift_gap_error(t: np.ndarray, compensated: np.ndarray, free: np.ndarray, *, window_s: float = 1.0,
                     guard_s: float = 0.15) -> np.ndarray:
     """``(N, 6)`` how far a least-squares quadratic in time through the tare knots departs from their linear
-    interpolation (:func:`drift_bias`), per sample: the size of the interpolation's error between free
-    intervals (module docstring). Zeros with fewer than 4 knots (no curvature to tell)."""
+    interpolation (the chord, :func:`drift_bias` with ``trend=False``), per sample: the size of the chord's error
+    between free intervals (module docstring). Zeros with fewer than 4 knots (no curvature to tell)."""
     knots_t, knots = _knots(t, compensated, free, window_s, guard_s)
     if len(knots_t) < 4:
         return np.zeros_like(compensated)
-    return _quadratic_trend(knots_t, knots, t)[0] - _chord(knots_t, knots, t)
+    return _quadratic_trend(knots_t, knots, t)[0] - interpolate_columns(knots_t, knots, t)

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..conventions import DEFAULT_ALPHA
+from ..stats import MAD_TO_SD
 from .ensemble import (
     FEATURES,
     TRACE,
@@ -51,8 +52,6 @@ from .ensemble import (
 POPULATION_FEATURES = tuple(f for j, f in enumerate(FEATURES) if j != TRACE)
 """The statistics a population test scores (every :data:`.ensemble.FEATURES` entry but the trace distance)."""
 PEAK = [f.name for f in POPULATION_FEATURES].index("f_peak")
-MAD_TO_SD = 1.4826
-"""Median absolute deviation to standard deviation for normal data."""
 
 
 @dataclass(frozen=True)

@@ -29,10 +29,9 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
+from ..stats import MAD_TO_SD
+from .episode_sync import interpolate_columns
 from .resample import zero_phase_lowpass
-
-MAD_TO_SD = 1.4826
-"""sd of a normal distribution per unit of its median absolute deviation."""
 
 
 @dataclass(frozen=True)
@@ -90,7 +89,7 @@ def draw_tcp_path_error(jitter: TrackerJitter, sample_times: np.ndarray, T_track
     M = pin.SE3(np.asarray(T_tracker_tcp, float))
     M_inv = M.inverse()
     twists = np.array([pin.log6(M_inv * pin.exp6(v) * M).vector for v in xi])
-    on_clock = np.stack([np.interp(clock, sample_times, twists[:, k]) for k in range(6)], axis=1)
+    on_clock = interpolate_columns(sample_times, twists, clock)
     if smooth_hz:
         rate = 1.0 / float(np.median(np.diff(clock)))
         on_clock = zero_phase_lowpass(on_clock, rate, smooth_hz)
