@@ -52,6 +52,7 @@ import numpy as np
 from helpers import true_rig
 
 from tacumi_transfer.compare.api import Ensembles, Faults, compare_episodes
+from tacumi_transfer.compare.truth import physics_grasp_ratio, true_skill_differences
 from tacumi_transfer.conventions import ENGINES
 from tacumi_transfer.episode import write_episode
 from tacumi_transfer.mapping import map_episode
@@ -67,7 +68,7 @@ SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "mount_z
                                        "ft_gain": (1.1, 1.2, 1.3, 1.5),
                                        "mass_scale": (1.1, 1.2, 1.5, 2.0)}
 NAMES = {"mount": ("mount",), "mount_z": ("mount",), "ft_gain": ("force_scale",),
-         "mass_scale": ("gravity_load", "demo_error"), "dropped_grasp": ("event",)}
+         "mass_scale": ("payload", "gravity_load", "demo_error"), "dropped_grasp": ("event",)}
 """The first reasons that name each fault: a payload-mass error is named by the load along gravity or by the
 demo's own measurement error, whose reason names a payload-compensation error first."""
 
@@ -81,6 +82,34 @@ def faults_of(kind: str, size: float) -> Faults:
 def _verdict(comparison) -> dict[str, Any]:
     assert comparison.verdict is not None  # compare_episodes always rates
     return {"overall": comparison.verdict.overall, "faults": comparison.verdict.faults}
+
+
+RECORD = "comparisons.json"
+"""What each comparison of a demo leaves for ``bench_rig_faults.py`` (its verdict, whole-demo effects and payload
+check; the mount samples beside it in :data:`RECORD_SAMPLES`), written into the demo's folder."""
+RECORD_SAMPLES = "comparisons.mount.npz"
+
+
+def comparison_record(comparison) -> dict[str, Any]:
+    """One comparison as ``bench_rig_faults.py`` pools it (strict JSON)."""
+    assert comparison.verdict is not None  # compare_episodes always rates
+    return {"verdict": comparison.verdict.as_dict(), "events_ok": not any(e.failed for e in comparison.events),
+            "effects": None if comparison.test is None else [e.as_dict() for e in comparison.test.calibration],
+            "payload": None if comparison.payload is None else comparison.payload.as_dict()}
+
+
+def sample_key(key: str) -> str:
+    """A comparison key (``mount:2``, ``ft_gain:1.5``) as an ``.npz`` name part (no ``:`` or ``.``)."""
+    return key.replace(":", "_").replace(".", "p")
+
+
+def save_records(folder: Path, name: str, comparisons: dict[str, Any], samples: dict) -> None:
+    from tacumi_transfer.compare.dataset import save_mount_samples
+
+    save_mount_samples(folder / RECORD_SAMPLES, samples)
+    tmp = folder / (RECORD + ".tmp")
+    tmp.write_text(json.dumps({"name": name, "comparisons": comparisons}))
+    os.replace(tmp, folder / RECORD)
 
 
 def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: int, clips: int, workers: int,
@@ -117,81 +146,20 @@ def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: in
                                   for hand in ("right", "left")}
     row["truth_skills"] = true_skill_differences([replayed, *robot], list(hands), retimed.metadata.stage.skills)
     row["verdict_wall_s"] = time.perf_counter() - t0  # simulation, ensembles and the calibrated verdict
+    records, samples = {"true": comparison_record(calibrated)}, {"true": calibrated.mount_samples}
     for kind, values in sizes.items():
         for size in values:
             v = compare_episodes(demo, replayed, rig, faults=faults_of(kind, size), ensembles=ensembles)["injected"]
             faults[f"{kind}:{size:g}"] = _verdict(v)
+            records[f"{kind}:{size:g}"] = comparison_record(v)
+            samples[sample_key(f"{kind}:{size:g}")] = v.mount_samples
+    save_records(folder, folder.name, records, {k: v for k, v in samples.items() if v is not None})
     dropped = write_episode(folder / "dropped.h5",
                             replay_retimed(retimed_path, ReplayConfig(drop_grasps=(("left", 0),), engine=engine))[1])
     v = compare_episodes(demo, dropped, rig)["calibrated"]
     faults["dropped_grasp:1"] = _verdict(v)
     row["wall_s"] = time.perf_counter() - t0
     return row
-
-
-def physics_grasp_ratio(robot: list[Path], hands: list[Path], hand: str) -> float | None:
-    """The simulator's truth beside the verdict: the robot runs' mean grasp force on the cable while ``hand``'s jaw
-    holds it, over the hands' (each run's ``ground_truth/physics``). None where a side never holds."""
-    import h5py
-
-    def held(path: Path) -> float:
-        with h5py.File(path) as f:
-            g = f["ground_truth/physics"]
-            mask = g[f"{hand}_grasped"][()].astype(bool)
-            return float(np.linalg.norm(g[f"{hand}_wrench_world"][()][mask, :3], axis=1).mean()) if mask.any() \
-                else float("nan")
-
-    ratio = np.mean([held(p) for p in robot]) / np.mean([held(p) for p in hands])
-    return float(ratio) if np.isfinite(ratio) else None
-
-
-def true_skill_differences(robot: list[Path], hands: list[Path], skills: list, hand: str = "right",
-                           bandwidth_hz: float = 4.0) -> list[dict[str, Any]]:
-    """Per skill, the simulator's truth about what the force test asks: the robot runs' mean peak and mean
-    |contact force| of ``hand``'s jaw on the cable (``ground_truth/physics``, world axes, low-passed at
-    ``bandwidth_hz``, on the demo's clock, each skill less ``1 / bandwidth_hz`` at both ends as the test reads it)
-    minus the hands', and whether either lies beyond the test's own tolerance for a peak force
-    (``compare.ensemble.tolerance``: 0.3 N or 15 % of the hands' level, whichever is larger; ``beyond``).
-    The mean held grasp force (:func:`physics_grasp_ratio`) averages away a difference confined to one skill
-    (seed 11400's second demo: the robot's jaw pressed the held cable into the board with 0.57 N for a second,
-    the hands' with 0.055 N, at a grasp-force ratio of 0.998)."""
-    import h5py
-
-    from tacumi_transfer.compare.ensemble import FEATURES, tolerance
-    from tacumi_transfer.sync.resample import zero_phase_lowpass
-
-    peak_force = next(f for f in FEATURES if f.name == "f_peak")
-
-    def force(path: Path) -> tuple[np.ndarray, np.ndarray]:
-        with h5py.File(path) as f:
-            g = f["ground_truth/physics"]
-            t, w = g["time"][()], g[f"{hand}_wrench_world"][()]
-            demo_t = t  # the hands re-enact on the demo's clock; a robot run carries its map to it
-            if f"streams/{hand}/demo_time" in f:
-                s = f[f"streams/{hand}/demo_time"]
-                demo_t = np.interp(t, s["timestamps"][()], np.ravel(s["data"][()]))
-        rate = 1.0 / float(np.median(np.diff(t)))
-        return demo_t, np.linalg.norm(zero_phase_lowpass(w, rate, bandwidth_hz)[:, :3], axis=1)
-
-    runs = {"robot": [force(p) for p in robot], "hands": [force(p) for p in hands]}
-    out = []
-    for k, skill in enumerate(skills):
-        a, b = skill.demo_start + 1.0 / bandwidth_hz, skill.demo_end - 1.0 / bandwidth_hz
-        inside = {side: [f[(t >= a) & (t <= b)] for t, f in rs] for side, rs in runs.items()}
-        if any(len(x) == 0 for xs in inside.values() for x in xs):  # a skill shorter than the trimmed edges
-            continue
-        stats = {side: (float(np.mean([x.max() for x in xs])), float(np.mean([x.mean() for x in xs])))
-                 for side, xs in inside.items()}
-        peak, mean = (stats["robot"][i] - stats["hands"][i] for i in (0, 1))
-        beyond = any(abs(d) > tolerance(peak_force, ref)
-                     for d, ref in ((peak, stats["hands"][0]), (mean, stats["hands"][1])))
-        hand_peaks = [float(x.max()) for x in inside["hands"]]
-        out.append({"index": k, "class": skill.class_name, "peak_diff_n": peak, "mean_diff_n": mean,
-                    "beyond": bool(beyond), "hands_peak_range_n": [min(hand_peaks), max(hand_peaks)],
-                    # where each hand follows its own draw of the path's error, the robot's one draw is one more
-                    # sample of it: its peak inside the hands' range is a difference the path alone can make
-                    "robot_peak_inside_hands": bool(min(hand_peaks) <= stats["robot"][0] <= max(hand_peaks))})
-    return out
 
 
 PHYSICS_EQUAL = 0.15

@@ -6,14 +6,16 @@ demos (generated in parallel processes) -> sync, map, retime and replay of a dem
 simulated robots -> per-skill wrench comparison, with the true calibration and with an
 injected sensor-frame error -> every other handheld demo mapped, retimed, replayed and
 compared as a dataset (the batch stages; the first demo's outputs seed them, so it is not
-redone), with the mount estimate pooled over all demos -> segmenter trained on handheld episodes, scored on handheld
-and teleop episodes -> the HTML report, ``summary.json`` and a static 3-D replay page.
+redone), with the rig's calibration (F/T mount, payload, force scale) pooled over all demos -> segmenter
+trained on handheld episodes, scored on handheld and teleop episodes -> the HTML report, ``summary.json``
+and a static 3-D replay page.
 
 A killed demo resumes: rerunning the same command starts at the stage the kill interrupted
 (:class:`DemoProgress`).
 
 The demo alone knows the simulator's ground truth; it scores the stages against it for
-the report (calibration errors, latencies), which no stage ever reads.
+the report (calibration errors, latencies, and the first demo's per-skill grasp forces beside its verdict:
+:mod:`.compare.truth`), which no stage ever reads.
 """
 
 from __future__ import annotations
@@ -439,11 +441,29 @@ def _compare(ws: Workspace, demo: Path, stages: dict, images: dict, commands: li
     stages["compare"] = {name: r.summary() for name, r in report.results.items()}
     if report.engines is not None:
         stages["compare"]["engine_agreement"] = report.engines.summary()
+    stages["compare"]["truth"] = _verdict_truth(ws.derived(demo, "replayed"), ws.derived(demo, "retimed"))
     stages["compare"]["thresholds"] = (
         f"match: force-vector NRMSE <= {th.match_nrmse} and peak error <= max({th.peak_error_n} N, "
         f"{th.peak_error_ratio:.0%} of the demo peak); marginal: NRMSE <= {th.marginal_nrmse}; else mismatch. "
         "Both signals low-passed at 4 Hz (below the hand tremor); trigger intervals left out.")
     commands.append(report.command())
+
+
+def _verdict_truth(replayed: Path, retimed: Path) -> dict:
+    """The simulator's truth beside the first demo's verdict (:mod:`.compare.truth`): per skill, the robot runs'
+    true peak and mean grasp force against the hands', and which skills differ beyond the test's tolerance."""
+    from .compare.truth import physics_grasp_ratio, true_skill_differences
+    from .episode import read_episode
+    from .replay.ensemble import ensemble_dir
+
+    members = ensemble_dir(replayed)
+    robot = [replayed, *sorted(members.glob("robot_*.h5"))]
+    hands = sorted(members.glob("hands_*.h5"))
+    if not hands:
+        return {}
+    skills = true_skill_differences(robot, hands, read_episode(retimed).metadata.stage.skills)
+    return {"skills": skills, "beyond": [s["index"] for s in skills if s["beyond"]],
+            "grasp_ratio": {hand: physics_grasp_ratio(robot, hands, hand) for hand in ("right", "left")}}
 
 
 def _dataset_transfer(ws: Workspace, demo: Path, workers: int, stages: dict, commands: list,
@@ -578,10 +598,28 @@ def _headline(stages: dict) -> dict:
         v = block["verdicts"]
         out[f"all {stages['dataset_transfer']['demos']} demos: transfers / marginal / not"] = \
             f"{v['transfers']} / {v['marginal']} / {v['does_not_transfer']}"
+    injected = (stages.get("dataset_transfer", {}).get("dataset") or {}).get("injected")
+    if block and injected and block.get("rig") and injected.get("rig"):
+        out["the rig, demos pooled (true / injected)"] = " / ".join(
+            ", ".join(b["rig"]["faults"]) or "no fault" for b in (block, injected))
     for arch, r in seg.items():
         label = "ours" if r["modalities"] == "ours" else arch
         out[f"{label} acc hand / robot"] = f"{r['hand']['accuracy']:.1f} / {r['robot']['accuracy']:.1f} %"
     return out
+
+
+def _rig_text(block: dict) -> str:
+    """One line on what the dataset's demos pooled say about their one rig (:mod:`.compare.rig`)."""
+    rig, estimate = block["rig"], block.get("calibration_estimate") or {}
+    if rig["reasons"]:
+        return rig["reasons"][0]
+    pooled = [f"{a} {v:+.2f} deg (95 % {ci[0]:+.2f} to {ci[1]:+.2f})"
+              for a, v, ci in zip("xyz", estimate.get("rotation_deg") or [], estimate.get("rotation_ci_deg") or [],
+                                  strict=False) if v is not None]
+    scale = rig["effects"].get("force_scale")
+    return (f"no calibration fault in the {estimate.get('demos_pooled', rig['demos'])} demos pooled"
+            + (f"; mount rotation about {', '.join(pooled)}" if pooled else "")
+            + (f"; force scale {scale['value']:.2f} ({scale['ci'][0]:.2f}-{scale['ci'][1]:.2f})" if scale else ""))
 
 
 def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
@@ -625,6 +663,15 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
         v = part.get("verdict")
         if v:
             print(f"verdict: {v['overall']} ({label}): {v['reasons'][0] if v['reasons'] else ''}")
+    truth = c.get("truth") or {}
+    if truth.get("skills"):
+        flagged = sorted((cal.get("test") or {}).get("flagged_skills") or [])
+        beyond = [s for s in truth["skills"] if s["beyond"]]
+        print("truth:   the simulator's own grasp forces (robot runs against the hands, right jaw): "
+              + ("; ".join(f"#{s['index']} {s['class']} peak {s['peak_diff_n']:+.2f} N, mean {s['mean_diff_n']:+.2f} N"
+                           for s in beyond) + " beyond the test's tolerance" if beyond else
+                 "no skill differs beyond the test's tolerance")
+              + f"; the verdict flagged {', '.join(f'#{i}' for i in flagged) or 'none'}")
     d = s["dataset_transfer"]
     block = (d.get("dataset") or {}).get("calibrated")
     if block:
@@ -635,6 +682,9 @@ def _print_summary(ws: Workspace, summary: dict, report: Path) -> None:
             f"force NRMSE {f['mean']:.3f} +- {f['sd'] or 0:.3f}; task events re-enacted "
             f"{block['events']['re_enacted']}/{block['events']['total']}"
         )
+        for label, part in (("true calibration", block), ("5 deg / 1 cm injected", d["dataset"].get("injected"))):
+            if part and part.get("rig"):
+                print(f"rig:     {_rig_text(part)} ({label})")
     for row in s["segmentation"]["rows"]:
         h, r = row["hand"], row["robot"]
         print(f"segment: {row['modalities'] + ' / ' + row['arch']:22s} hand acc {h['accuracy']:5.1f} "

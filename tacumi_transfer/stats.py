@@ -51,3 +51,36 @@ def widened_percentiles(boot: np.ndarray, k: float) -> tuple[np.ndarray, np.ndar
     as far from the median (:func:`small_sample_widening`)."""
     lo, mid, hi = np.percentile(boot, [2.5, 50.0, 97.5], axis=0)
     return mid - k * (mid - lo), mid + k * (hi - mid)
+
+
+def random_effects_pool(estimates: np.ndarray, sds: np.ndarray, level: float = 0.95) -> tuple[float, float, float,
+                                                                                             float]:
+    """One effect from ``k`` studies' ``estimates`` (k,) with standard errors ``sds`` (k,), each study free to
+    differ from the common effect by its own draw of sd ``tau`` (a random-effects meta-analysis): returns
+    ``(pooled, lo, hi, tau)``.
+
+    ``tau^2`` is DerSimonian and Laird's moment estimate, ``max(0, (Q - (k - 1)) / (S1 - S2 / S1))`` with
+    ``Q = sum w_i (y_i - y_w)^2``, ``w_i = 1 / s_i^2``, ``S1 = sum w_i``, ``S2 = sum w_i^2``; the pooled effect
+    weighs each study by ``1 / (s_i^2 + tau^2)``. Its interval is Hartung and Knapp's, ``pooled +- t(level,
+    k - 1) sqrt(max(1, q) / sum w*)`` with ``q`` the weighted residual variance ``sum w*_i (y_i - pooled)^2 /
+    (k - 1)``: Student's t for the few studies a dataset has (DerSimonian-Laird's normal interval covers far
+    less than 95 % with 5 studies), never narrower than the fixed-effect interval (``max(1, q)``, Roever et
+    al. 2015). One study returns its own estimate and normal interval."""
+    y, s = np.asarray(estimates, float), np.asarray(sds, float)
+    if y.shape != s.shape or y.ndim != 1 or len(y) == 0:
+        raise ValueError(f"estimates {y.shape} and sds {s.shape} must be two equal non-empty vectors")
+    if not (np.all(np.isfinite(y)) and np.all(np.isfinite(s)) and np.all(s > 0)):
+        raise ValueError("estimates must be finite and sds finite and positive")
+    z = 1.959963984540054 if level == 0.95 else student_t(level, 10 ** 9)
+    if len(y) == 1:
+        return float(y[0]), float(y[0] - z * s[0]), float(y[0] + z * s[0]), 0.0
+    k = len(y)
+    w = 1.0 / s**2
+    y_w = float(np.sum(w * y) / np.sum(w))
+    Q = float(np.sum(w * (y - y_w) ** 2))
+    tau2 = max(0.0, (Q - (k - 1)) / (np.sum(w) - np.sum(w**2) / np.sum(w)))
+    ws = 1.0 / (s**2 + tau2)
+    pooled = float(np.sum(ws * y) / np.sum(ws))
+    q = float(np.sum(ws * (y - pooled) ** 2)) / (k - 1)
+    half = student_t(level, k - 1) * float(np.sqrt(max(1.0, q) / np.sum(ws)))
+    return pooled, pooled - half, pooled + half, float(np.sqrt(tau2))

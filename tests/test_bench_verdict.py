@@ -44,3 +44,34 @@ def test_bench_verdict_runs_one_tiny_demo_and_counts_every_fault(capsys, tmp_pat
     assert s["true_transfers"] == 0
     dropped = s["faults"]["dropped_grasp:1"]
     assert dropped == {"demos": 1, "flagged": 1, "named": 1}
+
+    # the rig benchmark re-compares the kept demo (nothing simulated) and pools datasets of it; on its own demo
+    # its "alone" counts are bench_verdict's, computed by the same comparison
+    rig_faults_bench_reads_what_bench_verdict_gave(result, tmp_path)
+
+
+def rig_faults_bench_reads_what_bench_verdict_gave(verdict: dict, tmp_path: Path) -> None:
+    import json
+
+    (tmp_path / "cache").mkdir()
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_rig_faults.py"
+    spec = importlib.util.spec_from_file_location("bench_rig_faults", path)
+    rig = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rig)
+    argv = [str(tmp_path), "--pool", "1", "--draws", "2", "--sizes", "one", "--workers", "1"]
+    scores = rig.main(argv)["scores"]
+    assert set(scores) == {"true", "mount:15", "mount_z:15", "ft_gain:1.5", "mass_scale:2"}
+    for key, row in scores.items():
+        if key != "true":
+            expected = verdict["summary"]["faults"][key]
+            alone = {k: row["alone"][k] for k in ("demos", "flagged", "named")}
+            assert alone == {"demos": expected["demos"], "flagged": expected["flagged"],
+                             "named": expected["named"]}, key
+        assert row["disjoint"]["datasets"] == 1 and row["random"]["datasets"] == 2
+    # a folder kept without bench_verdict's records is compared again from its stored ensembles, to the same records
+    (folder,) = [p for p in tmp_path.iterdir() if (p / "demo.h5").exists()]
+    stored = json.loads((folder / "comparisons.json").read_text())
+    (folder / "comparisons.json").rename(tmp_path / "moved.json")
+    again = rig.compare_one(folder, {k: v[-1:] for k, v in rig.SIZES.items()}, tmp_path / "cache")
+    assert again["comparisons"] == stored["comparisons"]
+    assert (tmp_path / "cache" / f"{folder.name}.json").exists()

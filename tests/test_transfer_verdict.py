@@ -160,6 +160,11 @@ def test_compare_of_a_dataset_folder_pools_the_demos_resumes_and_reports_a_demo_
     assert {e["name"]: e["status"] for e in again["per_episode"]} == {"a": "skipped", "b": "skipped", "c": "done"}
     assert again["dataset"]["calibrated"]["per_demo"]["b"] == data["per_demo"]["b"]
     assert again["dataset"]["calibrated"]["calibration_estimate"]["demos_pooled"] == 3
+    # the rig's answer: three demos' payload checks pooled (the same demo thrice: no spread between them), no fault,
+    # so each demo's verdict in the dataset's answer is its own
+    rig = again["dataset"]["calibrated"]["rig"]
+    assert rig["faults"] == [] and rig["effects"]["payload"]["demos"] == 3 and rig["effects"]["payload"]["tau"] == 0.0
+    assert all(d["overall"] == d["own_overall"] for d in again["dataset"]["calibrated"]["per_demo"].values())
 
 
 def test_compare_tests_the_robot_ensemble_against_the_hands_and_reuses_the_stored_runs(demo_and_replays, tmp_path,
@@ -265,6 +270,36 @@ def test_a_payload_mass_error_shows_as_the_demos_own_measurement_error_and_caps_
     # the size it names is the demo's own: at or beyond the 0.3-N tolerance's half-width, on the axis it names
     sd = float(reason.split("an error of ")[1].split(" N sd")[0])
     assert 1.96 * sd > 0.3
+
+
+def test_the_payload_check_reads_a_wrong_mass_from_the_demos_free_stretches_and_the_verdict_names_it(
+        demo_and_replays):
+    """A payload-mass error leaves its weight and inertia, less what the re-tares absorb, in the free stretches'
+    force; the slope on that per-kilogram regressor is the mass error (PyBullet, this one-clip demo: -0.03 kg
+    with the true mass, -0.19 with 1.2x, -0.44 with 1.5x its 0.80 kg)."""
+    from tacumi_transfer.compare.api import Faults
+    from tacumi_transfer.compare.demo_wrench import mapped_demo_wrench
+    from tacumi_transfer.compare.payload import payload_check
+
+    _, demo, rig, _, replayed, _ = demo_and_replays
+    mass = rig.require_payload().mass
+    true = payload_check(mapped_demo_wrench(demo, rig), mass)
+    assert not true.named and abs(true.delta_kg) < true.tolerance_kg and true.ci_kg[0] < 0.0 < true.ci_kg[1]
+    for scale in (1.2, 1.5):
+        wrong = Faults(mass_scale=scale).rig(rig)
+        check = payload_check(mapped_demo_wrench(demo, wrong), wrong.require_payload().mass)
+        expected = -(scale - 1.0) * mass
+        assert check.delta_kg == pytest.approx(expected, rel=0.25), scale
+        assert check.ci_kg[0] <= expected <= check.ci_kg[1]
+        assert check.tolerance_kg == pytest.approx(0.1 * scale * mass)
+    out = compare_episodes(demo, replayed, rig, faults=Faults(mass_scale=1.5))
+    calibrated, injected = out["calibrated"].verdict, out["injected"].verdict
+    assert "payload" not in calibrated.faults and out["calibrated"].payload.delta_kg == pytest.approx(true.delta_kg)
+    assert injected.overall != "transfers" and "payload" in injected.faults
+    reason = injected.reasons[injected.faults.index("payload")]
+    assert "lighter than the calibrated" in reason and "calibrate ft" in reason
+    summary = out["injected"].summary()["payload_check"]
+    assert summary["named"] and summary["delta_kg"] == pytest.approx(out["injected"].payload.delta_kg)
 
 
 def test_the_demos_own_measurement_error_is_named_only_beyond_the_force_tolerance():

@@ -41,6 +41,7 @@ from .ensemble import GRID_HZ, EnsembleTest, SkillTrace, ensemble_test
 from .events import EventCheck, ExpectedEvent, check_events, demo_events, first_failure, stopped_at
 from .metrics import SkillComparison, VerdictThresholds, compare_skill, signal_ranges
 from .mount import MountEstimate, MountOptions, MountSamples, estimate_mount, mount_samples
+from .payload import PayloadCheck, payload_check
 from .verdict import EnsembleVerdictOptions, TransferVerdict, ensemble_verdict, mark_dependent_skills
 
 SIMULATED_FT = "simulated wrist F/T"
@@ -101,6 +102,8 @@ class WrenchComparison:
     """The ensemble test of the forces (:mod:`.ensemble`); None without an ensemble."""
     faults: dict = field(default_factory=dict)
     """The faults injected into this comparison (``mount_error``, ``ft_gain``, ``mass_scale``)."""
+    payload: PayloadCheck | None = None
+    """The payload mass the demo's free stretches ask for (:mod:`.payload`)."""
 
     def table(self) -> list[dict]:
         tests = {} if self.test is None else {t.index: t for t in self.test.skills}
@@ -131,6 +134,7 @@ class WrenchComparison:
                 "embodiment_limits": [c.as_dict() for c in self.limits],
                 "calibration_estimate": None if self.calibration_estimate is None else
                 self.calibration_estimate.as_dict(),
+                "payload_check": None if self.payload is None else self.payload.as_dict(),
                 "overall": self.overall.as_dict(), "verdicts": self.verdict_counts(),
                 "skill_force_nrmse": self.skill_force_nrmse(),
                 "skills": self.table(), **self.extra}
@@ -369,6 +373,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     out: dict[str, WrenchComparison] = {}
     rigs = {}
     measurement_sd: dict[str, np.ndarray | None] = {}
+    payloads: dict[str, PayloadCheck | None] = {}
     mapped = _MappedOnce(options)
     for name, fault in variants.items():
         rigs[name] = fault.rig(rig)
@@ -400,6 +405,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                     out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(
                         traces, len(robot), rigs[name], demo_w.measurement_sd_G)
         measurement_sd[name] = demo_w.measurement_sd_G
+        payloads[name] = out[name].payload = payload_check(demo_w, rigs[name].require_payload().mass)
     if "injected" in out and faults.mount_error is not None:
         out["injected"].extra["error"] = {"deg": faults.mount_error[0], "offset_m": faults.mount_error[1],
                                           "axis": faults.mount_error[2]}
@@ -432,7 +438,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
             limits_reason=limits_reason(limits, len(limited)), member_failures=member_failures,
             mount_estimate=comparison.calibration_estimate, test=comparison.test,
             unobserved=None if replay.observes_events else _sensing_text(replay),
-            demo_measurement_sd=measurement_sd[name], options=verdict_options)
+            demo_measurement_sd=measurement_sd[name], payload=payloads[name], options=verdict_options)
         comparison.extra["robot_wrench"] = replay.sensing
     return out
 

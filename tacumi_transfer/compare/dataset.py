@@ -16,7 +16,11 @@ The dataset summary (:func:`dataset_summary`):
 - **one F/T-mount estimate** from every demo's usable samples pooled
   (:func:`~tacumi_transfer.compare.mount.pooled_mount_estimate`): one rig has one mount, so the
   demos are repeated measurements of one correction. Each demo's samples keep their own bootstrap
-  blocks, so the interval reflects the spread between demos as well as within them.
+  blocks, so the interval reflects the spread between demos as well as within them;
+- **the rig's faults** (:mod:`.rig`): that mount estimate and the demos' force scales pooled, named once
+  for the rig; a rig fault caps every demo's verdict in the answer at ``marginal`` and leads its
+  calibration reasons (``per_demo``: ``overall`` as the dataset answers, ``own_overall`` as the demo alone
+  did).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from .._atomic import atomic_path
 from ..errors import InputError
 from ..stats import spread
 from .mount import MountOptions, MountSamples, pooled_mount_estimate
+from .rig import rig_faults, with_rig
 
 SAMPLE_FIELDS = ("demo_tcp", "replay_tcp", "time", "T_tcp_G", "demo_bias_sd_G")
 
@@ -75,7 +80,12 @@ def dataset_summary(reports: dict[str, dict], samples: dict[str, dict[str, Mount
         parts = {n: r[comparison] for n, r in reports.items() if r.get(comparison)}
         if not parts:
             continue
-        overall = {n: p["verdict"]["overall"] for n, p in parts.items() if p.get("verdict")}
+        pooled = [samples[n][comparison] for n in sorted(parts) if comparison in samples.get(n, {})]
+        estimate = pooled_mount_estimate(pooled, options or MountOptions()) if pooled else None
+        rig = rig_faults([p["test"]["calibration"] for p in parts.values() if p.get("test")], estimate,
+                         [p.get("payload_check") for p in parts.values()])
+        verdicts = {n: with_rig(p.get("verdict"), rig) for n, p in parts.items()}
+        overall = {n: v["overall"] for n, v in verdicts.items() if v}
         counts = {v: sum(o == v for o in overall.values()) for v in ("transfers", "marginal", "does_not_transfer")}
         nrmse = [p["overall"]["force_nrmse"] for p in parts.values()]
         skill = [p["skill_force_nrmse"]["median"] for p in parts.values()]
@@ -84,20 +94,20 @@ def dataset_summary(reports: dict[str, dict], samples: dict[str, dict[str, Mount
         block = {
             "verdicts": counts,
             "per_demo": {n: {"overall": overall.get(n),
-                             "first_reason": next(iter((parts[n]["verdict"] or {}).get("reasons") or []), None),
+                             "own_overall": (verdicts[n] or {}).get("own_overall", overall.get(n)),
+                             "first_reason": next(iter((verdicts[n] or {}).get("reasons") or []), None),
                              "force_nrmse": parts[n]["overall"]["force_nrmse"],
                              "skill_median": parts[n]["skill_force_nrmse"]["median"]} for n in sorted(parts)},
             "force_nrmse": spread(nrmse) | {"median": _median(nrmse)},
             "skill_median_force_nrmse": spread(skill) | {"median": _median(skill)},
             "events": {"total": len(events), "re_enacted": sum(bool(e["ok"]) for e in events),
                        "demos_with_a_failed_event": lost},
+            "rig": rig.as_dict(),
         }
         floors = [p["floor"]["force_nrmse"] for p in parts.values() if p.get("floor")]
         if floors:
             block["floor_force_nrmse"] = spread(floors) | {"median": _median(floors)}
-        pooled = [samples[n][comparison] for n in sorted(parts) if comparison in samples.get(n, {})]
-        if pooled:
-            estimate = pooled_mount_estimate(pooled, options or MountOptions()).as_dict()
-            block["calibration_estimate"] = estimate | {"demos_pooled": len(pooled)}
+        if estimate is not None:
+            block["calibration_estimate"] = estimate.as_dict() | {"demos_pooled": len(pooled)}
         out[comparison] = block
     return out

@@ -66,6 +66,12 @@ class DemoWrench:
     """(N, 3) gravity in {G} (m/s^2) minus what the re-tare absorbs of it (the same :func:`.ft_tare.drift_bias`
     over the same free windows): the only part of a payload-mass error that survives in the contact wrench is
     ``(m_believed - m_true)`` times this (plus inertia), since every re-tare takes the error's weight as bias."""
+    payload_per_kg_G: np.ndarray | None = None
+    """(N, 3) the payload's force on the sensor per kilogram of its mass (weight minus inertia, m/s^2, {G}) minus
+    what the re-tare absorbs of it: a payload-mass error ``m_true - m_believed`` leaves exactly that times this in
+    the contact force (:mod:`.payload`)."""
+    free: np.ndarray | None = None
+    """(N,) True where the tool holds nothing and no trigger artefact is masked (where the re-tares read)."""
 
 
 @dataclass(frozen=True)
@@ -116,8 +122,11 @@ def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: Demo
     g_G = np.einsum("nji,j->ni", T_world_sensor[:, :3, :3], np.asarray(GRAVITY_WORLD, float))
     gap = drift_gap_error(t, compensated, tared)
     free_sd, total_sd = measurement_sd(external_G, rate, free & ~excluded, gap)
+    per_kg = load[:, :3] / float(payload.mass)  # the payload's force is linear in its mass
     return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G, total_sd, free_sd, gap,
-                      g_G - drift_bias(t, g_G, tared, rest_s=options.rest_s, trend=options.drift_trend))
+                      g_G - drift_bias(t, g_G, tared, rest_s=options.rest_s, trend=options.drift_trend),
+                      per_kg - drift_bias(t, per_kg, tared, rest_s=options.rest_s, trend=options.drift_trend),
+                      free & ~excluded)
 
 
 MIN_FREE_S = 1.0

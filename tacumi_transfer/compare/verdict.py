@@ -20,9 +20,12 @@ simulator's chaos alone failed (the per-skill NRMSE classes stay as descriptive 
    0.03-0.12 N (20 development demos, true calibration); a payload-compensation error adds the
    mass error's weight changing with the tool's tilt, which the re-tares take up knot by knot
    and the drift's bow then carries (a mass 1.5x the true one: 0.06-0.33 N; 2x: 0.09-0.68 N).
-   This is the only trace of a mass error a demo that keeps its tool pointing down leaves:
-   across its free stretches gravity turns by 0.2 m/s^2 (seed 11200's fifth demo), so a
-   fit of the mass itself reads -0.57 +- 0.32 kg with the true one.
+   And the payload's mass itself, fitted to the free stretches on what the re-tares leave of the
+   payload's weight *and inertia* per kilogram (:mod:`.payload`): named where its interval lies
+   beyond 10 % of the calibrated mass. (A fit on gravity alone had too little signal: across the
+   free stretches of a demo that keeps its tool pointing down gravity turns by 0.2 m/s^2, seed
+   11200's fifth demo, and it read -0.57 +- 0.32 kg with the true mass; the hand's accelerations
+   give 0.1-0.3 m/s^2 RMS more.)
 4. **Forces by the ensemble test** (:mod:`.ensemble`): flagged skills make it ``marginal``, or
    ``does_not_transfer`` when they cover more than ``fail_share`` of the skill time. Without an
    ensemble, or with ensembles too small for any p-value to fall below alpha (3 robot against 2
@@ -70,7 +73,8 @@ class TransferVerdict:
     """The force test's design: ``{reference, size, alpha}`` (None: forces untested)."""
     faults: list[str] = field(default_factory=list)
     """What the reasons name, in order, as kinds: ``event``, ``reflex``, ``cell_limit``, ``ensemble_events``,
-    ``mount``, ``force_scale``, ``gravity_load``, ``demo_error``, ``forces``, ``untested``, ``underpowered``,
+    ``mount``, ``force_scale``, ``gravity_load``, ``payload``, ``demo_error``, ``forces``, ``untested``,
+    ``underpowered``, ``rig_*`` (a dataset's pooled rig faults, :mod:`.rig`),
     ``events_unobserved``."""
 
     def as_dict(self) -> dict:
@@ -104,11 +108,13 @@ def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
                      reflex_demo_t: list[float] | None = None, limits_reason: str | None = None,
                      member_failures: list[str] | None = None, mount_estimate=None, test=None,
                      unobserved: str | None = None, demo_measurement_sd: np.ndarray | None = None,
+                     payload=None,
                      options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> TransferVerdict:
     """The verdict of the module docstring. ``reflexes`` with their demo times ``reflex_demo_t``; ``test``: an
     :class:`~.ensemble.EnsembleTest` (None: forces untested); ``unobserved``: where the run's task events were
     not seen (an execution on a real arm), the robot's sensing, named in the reason; ``demo_measurement_sd``:
-    ``(6,)`` the demo's own F/T measurement error per axis of its sensor frame (N, N m; None: not known)."""
+    ``(6,)`` the demo's own F/T measurement error per axis of its sensor frame (N, N m; None: not known);
+    ``payload``: the :class:`.payload.PayloadCheck` of the demo's free stretches (None: not checked)."""
     first: list[tuple[float, str, str]] = []
     for c in (c for c in checks if c.failed):
         first.append((c.demo_t, "event", f"{c.hand} {c.kind} at demo {c.demo_t:.2f} s: "
@@ -150,6 +156,10 @@ def ensemble_verdict(checks: list[EventCheck], *, reflexes: list | None = None,
                     "a payload-mass fault (the demo's gravity compensation or the robot's tool model)")
             cal.append((abs(e.value - (1.0 if e.unit == "x" else 0.0)) / e.tolerance, e.feature,
                         f"over the whole demo the robot's {e.sentence()}: {what}"))
+    if payload is not None and payload.named:
+        cal.append((payload.severity(), "payload",
+                    f"the payload calibration looks off: {payload.sentence()}; the demo's forces were compensated "
+                    f"with the wrong weight (recalibrate with `calibrate ft`)"))
     demo_error = demo_error_fault(demo_measurement_sd, options)
     if demo_error:
         cal.append(demo_error)
