@@ -86,8 +86,49 @@ def compare_one(folder: Path, sizes: dict[str, tuple[float, ...]], cache: Path |
     return {"name": folder.name, "comparisons": comparisons, "samples": samples}
 
 
-def score(records: list[dict], pool: int, draws: int, seed: int = 0) -> dict[str, Any]:
-    """Per comparison key: the demos alone and the disjoint / random datasets of ``pool`` demos (module docstring)."""
+def score_key(key: str, demos: dict[str, tuple[dict, Any]], disjoint: list[list[str]],
+              randoms: list[list[str]]) -> dict[str, Any]:
+    """One comparison key's row (module docstring): ``demos`` maps each name to its comparison record and mount
+    samples under ``key``."""
+    names_of = NAMES.get(key.split(":")[0], ())
+
+    def named(verdict: dict) -> bool:
+        first = (verdict.get("faults") or [""])[0].removeprefix("rig_")
+        return verdict["overall"] != "transfers" and first in names_of
+
+    comps = [c for c, _ in demos.values()]
+    row: dict[str, Any] = {"alone": {
+        "demos": len(comps), "flagged": sum(c["verdict"]["overall"] != "transfers" for c in comps),
+        "named": sum(named(c["verdict"]) for c in comps), "events_ok": sum(c["events_ok"] for c in comps),
+        "events_ok_transfers": sum(c["events_ok"] and c["verdict"]["overall"] == "transfers" for c in comps)}}
+    for label, datasets in (("disjoint", disjoint), ("random", randoms)):
+        counts: dict[str, Any] = {"datasets": len(datasets), "rig_faulted": 0, "rig_named": 0, "rig_first": {},
+                                  "demos": 0, "demo_flagged": 0, "demo_named": 0, "events_ok": 0,
+                                  "events_ok_transfers": 0}
+        for members in datasets:
+            parts = [demos[n][0] for n in members]
+            mount = [demos[n][1] for n in members if demos[n][1] is not None]
+            rig = rig_faults([p["effects"] for p in parts if p["effects"]],
+                             pooled_mount_estimate(mount) if mount else None, [p["payload"] for p in parts])
+            kinds = [k for k, _ in rig.reasons]
+            counts["rig_faulted"] += bool(kinds)
+            counts["rig_named"] += bool(kinds) and kinds[0] in names_of
+            if kinds:
+                counts["rig_first"][kinds[0]] = counts["rig_first"].get(kinds[0], 0) + 1
+            for p in parts:
+                v = with_rig(p["verdict"], rig) or p["verdict"]
+                counts["demos"] += 1
+                counts["demo_flagged"] += v["overall"] != "transfers"
+                counts["demo_named"] += named(v)
+                counts["events_ok"] += p["events_ok"]
+                counts["events_ok_transfers"] += p["events_ok"] and v["overall"] == "transfers"
+        row[label] = counts
+    return row
+
+
+def score(records: list[dict], pool: int, draws: int, seed: int = 0, workers: int = 1) -> dict[str, Any]:
+    """Per comparison key: the demos alone and the disjoint / random datasets of ``pool`` demos (module docstring);
+    the keys scored in ``workers`` processes (each pooled mount estimate is a bootstrap)."""
     by_name = {r["name"]: r for r in records}
     names = sorted(by_name)
     seeds = sorted({n.split("_")[0] for n in names})
@@ -97,43 +138,15 @@ def score(records: list[dict], pool: int, draws: int, seed: int = 0) -> dict[str
         disjoint += [mine[i:i + pool] for i in range(0, len(mine) - pool + 1, pool)]
     rng = np.random.default_rng(seed)
     randoms = [list(rng.choice(names, pool, replace=False)) for _ in range(draws)] if len(names) >= pool else []
-    out: dict[str, Any] = {}
     keys = list(records[0]["comparisons"]) if records else []
-    for key in keys:
-        kind = key.split(":")[0]
-        names_of = NAMES.get(kind, ())
-
-        def named(verdict: dict, names_of: tuple[str, ...] = names_of) -> bool:
-            first = (verdict.get("faults") or [""])[0].removeprefix("rig_")
-            return verdict["overall"] != "transfers" and first in names_of
-
-        comps = [by_name[n]["comparisons"][key] for n in names]
-        row: dict[str, Any] = {"alone": {
-            "demos": len(comps), "flagged": sum(c["verdict"]["overall"] != "transfers" for c in comps),
-            "named": sum(named(c["verdict"]) for c in comps), "events_ok": sum(c["events_ok"] for c in comps),
-            "events_ok_transfers": sum(c["events_ok"] and c["verdict"]["overall"] == "transfers" for c in comps)}}
-        for label, datasets in (("disjoint", disjoint), ("random", randoms)):
-            counts = {"datasets": len(datasets), "rig_faulted": 0, "rig_named": 0, "demos": 0, "demo_flagged": 0,
-                      "demo_named": 0, "events_ok": 0, "events_ok_transfers": 0}
-            for members in datasets:
-                parts = [by_name[n]["comparisons"][key] for n in members]
-                mount = [by_name[n]["samples"][sample_key(key)] for n in members
-                         if sample_key(key) in by_name[n]["samples"]]
-                rig = rig_faults([p["effects"] for p in parts if p["effects"]],
-                                 pooled_mount_estimate(mount) if mount else None, [p["payload"] for p in parts])
-                kinds = [k for k, _ in rig.reasons]
-                counts["rig_faulted"] += bool(kinds)
-                counts["rig_named"] += bool(kinds) and kinds[0] in names_of
-                for p in parts:
-                    v = with_rig(p["verdict"], rig) or p["verdict"]
-                    counts["demos"] += 1
-                    counts["demo_flagged"] += v["overall"] != "transfers"
-                    counts["demo_named"] += named(v)
-                    counts["events_ok"] += p["events_ok"]
-                    counts["events_ok_transfers"] += p["events_ok"] and v["overall"] == "transfers"
-            row[label] = counts
-        out[key] = row
-    return out
+    per_key = [{n: (by_name[n]["comparisons"][k], by_name[n]["samples"].get(sample_key(k))) for n in names}
+               for k in keys]
+    if workers <= 1:
+        rows = [score_key(k, d, disjoint, randoms) for k, d in zip(keys, per_key, strict=True)]
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool_:
+            rows = list(pool_.map(score_key, keys, per_key, [disjoint] * len(keys), [randoms] * len(keys)))
+    return dict(zip(keys, rows, strict=True))
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -157,7 +170,7 @@ def main(argv: list[str] | None = None) -> dict:
             records = list(tqdm(pool.map(compare_one, folders, [sizes] * len(folders), [args.cache] * len(folders)),
                                 total=len(folders), desc="compare", unit="demo"))
     result = {"benchmark": "rig_faults", "demos": [r["name"] for r in records], "pool": args.pool,
-              "draws": args.draws, "scores": score(records, args.pool, args.draws)}
+              "draws": args.draws, "scores": score(records, args.pool, args.draws, workers=args.workers)}
     print(json.dumps(result), flush=True)
     return result
 

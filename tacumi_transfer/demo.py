@@ -616,9 +616,11 @@ def _rig_text(block: dict) -> str:
     pooled = [f"{a} {v:+.2f} deg (95 % {ci[0]:+.2f} to {ci[1]:+.2f})"
               for a, v, ci in zip("xyz", estimate.get("rotation_deg") or [], estimate.get("rotation_ci_deg") or [],
                                   strict=False) if v is not None]
-    scale = rig["effects"].get("force_scale")
+    scale, payload = rig["effects"].get("force_scale"), rig["effects"].get("payload")
     return (f"no calibration fault in the {estimate.get('demos_pooled', rig['demos'])} demos pooled"
             + (f"; mount rotation about {', '.join(pooled)}" if pooled else "")
+            + (f"; payload {payload['value']:+.3f} kg off (95 % {payload['ci'][0]:+.3f} to {payload['ci'][1]:+.3f})"
+               if payload else "")
             + (f"; force scale {scale['value']:.2f} ({scale['ci'][0]:.2f}-{scale['ci'][1]:.2f})" if scale else ""))
 
 

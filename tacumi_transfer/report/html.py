@@ -203,6 +203,19 @@ def _dataset(s: dict) -> str:
         out += "<p class=\"note\">The F/T-mount correction pooled over every demo's usable samples " \
                "(one rig, one mount).</p>" + _table(["comparison", "demos", "samples", "rotation (deg)",
                                                    "offset (mm)", "note"], rows)
+    rig_rows = []
+    for name, block in (("true calibration", cal), ("injected error", inj)):
+        rig = (block or {}).get("rig")
+        if rig:
+            effects = "; ".join(f"{k} {_fmt(e['value'], 3)} ({_fmt(e['ci'][0], 3)} to {_fmt(e['ci'][1], 3)}, "
+                                f"{e['demos']} demos)" for k, e in rig["effects"].items())
+            rig_rows.append([name, ", ".join(rig["faults"]) or "none", effects or "-",
+                             (rig["reasons"] or [""])[0]])
+    if rig_rows:
+        out += "<p class=\"note\">The rig's faults: every demo's payload check and force scale pooled by a " \
+               "random-effects meta-analysis, with the pooled mount (one rig, one calibration); a fault caps " \
+               "every demo at marginal.</p>" + _table(["comparison", "faults named", "pooled effects", "first reason"],
+                                                     rig_rows)
     per = [[n, v["overall"], v["force_nrmse"], v["skill_median"], v["first_reason"] or ""]
            for n, v in cal["per_demo"].items()]
     out += _table(["demo", "verdict", "F NRMSE", "per-skill median", "first reason"], per,
