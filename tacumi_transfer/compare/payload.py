@@ -21,12 +21,12 @@ Student's ``t`` on ``B - 1`` degrees of freedom. On synthetic 12-s free stretche
 noise) that interval covered the true slope 280 times in 300 (1-s blocks: 271); the cluster-robust sandwich
 covered it 227 times in 300 with 1-s blocks, as a sandwich from a dozen blocks does.
 
-Measured on the development demos (MuJoCo, seeds 11700 and 11800, 0.8-kg payload; the probe fitted on
-gravity alone): with the true mass the slope read -0.02, +0.02 and -0.07 kg (standard errors 0.01-0.09);
-with the mass believed 1.1 / 1.2 / 1.5 times the true one, -0.09 to -0.13, -0.19 to -0.21 and -0.40 to
--0.50 kg (expected -0.08, -0.16, -0.40). The gripper's own motion leaves little signal on a demo that
-barely tilts the sensor between re-tares (0.02 m/s^2 RMS on seed 11700's second demo: standard error
-0.09 kg), which the interval says.
+Developed on seeds 11700 and 11800 (MuJoCo one-clip demos, 0.8-kg payload), measured on fresh seeds 12200,
+12300 and 12400 (30 demos, ``benchmarks/bench_verdict.py``): with the true mass the slope read -0.20 to +0.11 kg
+(mean -0.02) and its interval held zero on 29 of 30; with the mass believed 1.2x (expected -0.16 kg) -0.36 to
+-0.03, 1.5x (-0.40) -0.56 to -0.25, 2x (-0.80) -0.93 to -0.61, the intervals holding the expected value on 29,
+28 and 28 of 30. The hand's accelerations give the regressor 0.1-0.3 m/s^2 RMS; gravity alone turns by
+0.2 m/s^2 at most between the re-tares of a tool kept pointing down, which is why a fit on it had no power.
 
 A payload fault is **named** where the whole interval lies beyond ``tolerance_fraction`` of the
 calibrated mass (10 %, as the force scale's tolerance is 10 % of a gain): the demo's forces were then
