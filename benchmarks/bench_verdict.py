@@ -19,8 +19,8 @@ calibration and under each injected fault at several sizes:
 
 A fault counts as *flagged* when the overall verdict is not ``transfers``, and as *named* when,
 besides, the first reason's kind (``verdict.faults[0]``) is the fault's own (``mount``;
-``force_scale``; ``payload``, ``gravity_load`` or ``demo_error``; ``event``). One JSON line per demo, then a summary line with,
-per fault and size, flagged / named counts, and the rate of ``transfers`` among correct demos
+``force_scale``; ``payload``, ``gravity_load`` or ``demo_error``; ``event``). One JSON line per demo, then a
+summary line with, per fault and size, flagged / named counts, and the rate of ``transfers`` among correct demos
 whose events all succeeded, with the wall time per demo. Beside each verdict stands the simulator's truth,
 ``physics_grasp_ratio``: the robot runs' mean grasp force on the cable over the hands', per jaw, so a
 force claim of the verdict can be checked against what the physics did (measured on seed 9100 with the

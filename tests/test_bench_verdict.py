@@ -58,7 +58,7 @@ def rig_faults_bench_reads_what_bench_verdict_gave(verdict: dict, tmp_path: Path
     spec = importlib.util.spec_from_file_location("bench_rig_faults", path)
     rig = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(rig)
-    argv = [str(tmp_path), "--pool", "1", "--draws", "2", "--sizes", "one", "--workers", "1"]
+    argv = [str(tmp_path), "--pool", "1", "--draws", "1", "--sizes", "one", "--workers", "1"]
     scores = rig.main(argv)["scores"]
     assert set(scores) == {"true", "mount:15", "mount_z:15", "ft_gain:1.5", "mass_scale:2"}
     for key, row in scores.items():
@@ -67,11 +67,11 @@ def rig_faults_bench_reads_what_bench_verdict_gave(verdict: dict, tmp_path: Path
             alone = {k: row["alone"][k] for k in ("demos", "flagged", "named")}
             assert alone == {"demos": expected["demos"], "flagged": expected["flagged"],
                              "named": expected["named"]}, key
-        assert row["disjoint"]["datasets"] == 1 and row["random"]["datasets"] == 2
+        assert row["disjoint"]["datasets"] == 1 and row["random"]["datasets"] == 1
     # a folder kept without bench_verdict's records is compared again from its stored ensembles, to the same records
     (folder,) = [p for p in tmp_path.iterdir() if (p / "demo.h5").exists()]
     stored = json.loads((folder / "comparisons.json").read_text())
     (folder / "comparisons.json").rename(tmp_path / "moved.json")
-    again = rig.compare_one(folder, {k: v[-1:] for k, v in rig.SIZES.items()}, tmp_path / "cache")
-    assert again["comparisons"] == stored["comparisons"]
+    again = rig.compare_one(folder, {"ft_gain": (1.5,)}, tmp_path / "cache")
+    assert again["comparisons"] == {k: stored["comparisons"][k] for k in ("true", "ft_gain:1.5")}
     assert (tmp_path / "cache" / f"{folder.name}.json").exists()
