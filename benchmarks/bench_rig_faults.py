@@ -37,10 +37,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the te
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np
-from bench_verdict import NAMES, RECORD, RECORD_SAMPLES, SIZES, comparison_record, faults_of, sample_key
+from bench_verdict import NAMES, RECORD, SIZES, compare_faults, load_records, sample_key, save_records
 from tqdm import tqdm
 
-from tacumi_transfer.compare.dataset import load_mount_samples, save_mount_samples
 from tacumi_transfer.compare.mount import pooled_mount_estimate
 from tacumi_transfer.compare.rig import rig_faults, with_rig
 
@@ -59,30 +58,16 @@ def compare_one(folder: Path, sizes: dict[str, tuple[float, ...]], cache: Path |
     ``cache``, else compared here (and stored in ``cache``)."""
     from helpers import true_rig
 
-    from tacumi_transfer.compare.api import Ensembles, Faults, compare_episodes
+    from tacumi_transfer.compare.api import Ensembles
 
-    for where, name in ((folder, RECORD), (cache, f"{folder.name}.json")):
-        if where is not None and (where / name).exists():
-            stored = json.loads((where / name).read_text())
-            npz = RECORD_SAMPLES if where == folder else f"{folder.name}.mount.npz"
-            return stored | {"samples": load_mount_samples(where / npz)}
+    for where, stem in ((folder, RECORD), (cache, folder.name)):
+        if where is not None and (stored := load_records(where, stem)) is not None:
+            return stored
     demo, replayed, ens = folder / "demo.h5", folder / "replayed.h5", folder / "replayed.ensemble"
     ensembles = Ensembles(robot=sorted(ens.glob("robot_*.h5")), reference=sorted(ens.glob("hands_*.h5")))
-    rig = true_rig(demo)
-    comparisons: dict[str, Any] = {}
-    samples = {}
-    keys = [("true", Faults())] + [(f"{k}:{s:g}", faults_of(k, s)) for k, v in sizes.items() for s in v]
-    for key, faults in keys:
-        c = compare_episodes(demo, replayed, rig, faults=faults, ensembles=ensembles)["injected" if faults else
-                                                                                      "calibrated"]
-        comparisons[key] = comparison_record(c)
-        if c.mount_samples is not None:
-            samples[sample_key(key)] = c.mount_samples
+    comparisons, samples = compare_faults(demo, replayed, true_rig(demo), ensembles, sizes)
     if cache is not None:
-        save_mount_samples(cache / f"{folder.name}.mount.npz", samples)
-        tmp = cache / f"{folder.name}.json.tmp"
-        tmp.write_text(json.dumps({"name": folder.name, "comparisons": comparisons}))
-        os.replace(tmp, cache / f"{folder.name}.json")
+        save_records(cache, folder.name, folder.name, comparisons, samples)
     return {"name": folder.name, "comparisons": comparisons, "samples": samples}
 
 

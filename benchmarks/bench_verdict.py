@@ -84,10 +84,10 @@ def _verdict(comparison) -> dict[str, Any]:
     return {"overall": comparison.verdict.overall, "faults": comparison.verdict.faults}
 
 
-RECORD = "comparisons.json"
-"""What each comparison of a demo leaves for ``bench_rig_faults.py`` (its verdict, whole-demo effects and payload
-check; the mount samples beside it in :data:`RECORD_SAMPLES`), written into the demo's folder."""
-RECORD_SAMPLES = "comparisons.mount.npz"
+RECORD = "comparisons"
+"""The stem of what each comparison of a demo leaves for ``bench_rig_faults.py``: ``comparisons.json`` (its
+verdict, whole-demo effects and payload check) and ``comparisons.mount.npz`` (its mount samples), written into
+the demo's folder."""
 
 
 def comparison_record(comparison) -> dict[str, Any]:
@@ -103,13 +103,37 @@ def sample_key(key: str) -> str:
     return key.replace(":", "_").replace(".", "p")
 
 
-def save_records(folder: Path, name: str, comparisons: dict[str, Any], samples: dict) -> None:
+def compare_faults(demo: Path, replayed: Path, rig, ensembles: Ensembles, sizes: dict[str, tuple[float, ...]],
+                   calibrated=None) -> tuple[dict[str, Any], dict]:
+    """The records (:func:`comparison_record`) and mount samples of the true calibration's comparison
+    (``calibrated``, else compared here) and of every fault size, keyed ``true`` and ``<fault>:<size>``."""
+    runs = {"true": calibrated or compare_episodes(demo, replayed, rig, ensembles=ensembles)["calibrated"]}
+    for kind, values in sizes.items():
+        for size in values:
+            runs[f"{kind}:{size:g}"] = compare_episodes(demo, replayed, rig, faults=faults_of(kind, size),
+                                                        ensembles=ensembles)["injected"]
+    return ({k: comparison_record(c) for k, c in runs.items()},
+            {sample_key(k): c.mount_samples for k, c in runs.items() if c.mount_samples is not None})
+
+
+def save_records(where: Path, stem: str, name: str, comparisons: dict[str, Any], samples: dict) -> None:
+    """``comparisons`` and their mount ``samples`` as ``<stem>.json`` and ``<stem>.mount.npz`` in ``where``."""
     from tacumi_transfer.compare.dataset import save_mount_samples
 
-    save_mount_samples(folder / RECORD_SAMPLES, samples)
-    tmp = folder / (RECORD + ".tmp")
+    save_mount_samples(where / f"{stem}.mount.npz", samples)
+    tmp = where / f"{stem}.json.tmp"
     tmp.write_text(json.dumps({"name": name, "comparisons": comparisons}))
-    os.replace(tmp, folder / RECORD)
+    os.replace(tmp, where / f"{stem}.json")
+
+
+def load_records(where: Path, stem: str) -> dict[str, Any] | None:
+    """What :func:`save_records` wrote, with the samples as ``samples``; None where it wrote nothing."""
+    from tacumi_transfer.compare.dataset import load_mount_samples
+
+    if not (where / f"{stem}.json").exists():
+        return None
+    return json.loads((where / f"{stem}.json").read_text()) | {
+        "samples": load_mount_samples(where / f"{stem}.mount.npz")}
 
 
 def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: int, clips: int, workers: int,
@@ -146,14 +170,10 @@ def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: in
                                   for hand in ("right", "left")}
     row["truth_skills"] = true_skill_differences([replayed, *robot], list(hands), retimed.metadata.stage.skills)
     row["verdict_wall_s"] = time.perf_counter() - t0  # simulation, ensembles and the calibrated verdict
-    records, samples = {"true": comparison_record(calibrated)}, {"true": calibrated.mount_samples}
-    for kind, values in sizes.items():
-        for size in values:
-            v = compare_episodes(demo, replayed, rig, faults=faults_of(kind, size), ensembles=ensembles)["injected"]
-            faults[f"{kind}:{size:g}"] = _verdict(v)
-            records[f"{kind}:{size:g}"] = comparison_record(v)
-            samples[sample_key(f"{kind}:{size:g}")] = v.mount_samples
-    save_records(folder, folder.name, records, {k: v for k, v in samples.items() if v is not None})
+    records, samples = compare_faults(demo, replayed, rig, ensembles, sizes, calibrated)
+    faults.update({k: {"overall": r["verdict"]["overall"], "faults": r["verdict"]["faults"]}
+                   for k, r in records.items() if k != "true"})
+    save_records(folder, RECORD, folder.name, records, samples)
     dropped = write_episode(folder / "dropped.h5",
                             replay_retimed(retimed_path, ReplayConfig(drop_grasps=(("left", 0),), engine=engine))[1])
     v = compare_episodes(demo, dropped, rig)["calibrated"]

@@ -373,7 +373,6 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     out: dict[str, WrenchComparison] = {}
     rigs = {}
     measurement_sd: dict[str, np.ndarray | None] = {}
-    payloads: dict[str, PayloadCheck | None] = {}
     mapped = _MappedOnce(options)
     for name, fault in variants.items():
         rigs[name] = fault.rig(rig)
@@ -405,7 +404,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                     out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(
                         traces, len(robot), rigs[name], demo_w.measurement_sd_G)
         measurement_sd[name] = demo_w.measurement_sd_G
-        payloads[name] = out[name].payload = payload_check(demo_w, rigs[name].require_payload().mass)
+        out[name].payload = payload_check(demo_w, rigs[name].require_payload().mass)
     if "injected" in out and faults.mount_error is not None:
         out["injected"].extra["error"] = {"deg": faults.mount_error[0], "offset_m": faults.mount_error[1],
                                           "axis": faults.mount_error[2]}
@@ -438,7 +437,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
             limits_reason=limits_reason(limits, len(limited)), member_failures=member_failures,
             mount_estimate=comparison.calibration_estimate, test=comparison.test,
             unobserved=None if replay.observes_events else _sensing_text(replay),
-            demo_measurement_sd=measurement_sd[name], payload=payloads[name], options=verdict_options)
+            demo_measurement_sd=measurement_sd[name], payload=comparison.payload, options=verdict_options)
         comparison.extra["robot_wrench"] = replay.sensing
     return out
 

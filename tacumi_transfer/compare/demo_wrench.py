@@ -122,11 +122,11 @@ def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: Demo
     g_G = np.einsum("nji,j->ni", T_world_sensor[:, :3, :3], np.asarray(GRAVITY_WORLD, float))
     gap = drift_gap_error(t, compensated, tared)
     free_sd, total_sd = measurement_sd(external_G, rate, free & ~excluded, gap)
-    per_kg = load[:, :3] / float(payload.mass)  # the payload's force is linear in its mass
+    # gravity and the payload's force per kilogram (linear in its mass), each less what the re-tares take of it
+    regressors = np.hstack([g_G, load[:, :3] / float(payload.mass)])
+    regressors -= drift_bias(t, regressors, tared, rest_s=options.rest_s, trend=options.drift_trend)
     return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G, total_sd, free_sd, gap,
-                      g_G - drift_bias(t, g_G, tared, rest_s=options.rest_s, trend=options.drift_trend),
-                      per_kg - drift_bias(t, per_kg, tared, rest_s=options.rest_s, trend=options.drift_trend),
-                      free & ~excluded)
+                      regressors[:, :3], regressors[:, 3:], free & ~excluded)
 
 
 MIN_FREE_S = 1.0

@@ -96,7 +96,8 @@ def payload_check(demo_w, calibrated_kg: float, *, tolerance_fraction: float = 0
     rr = float(np.sum(r * r))
     if not rr > 0.0:
         return None
-    dm = float(np.sum(r * f) / rr)
+    rf = float(np.sum(r * f))
+    dm = rf / rr
     blocks = np.floor((demo_w.time[free] - demo_w.time[0]) / block_s).astype(int)
     ids, inverse = np.unique(blocks, return_inverse=True)
     B = len(ids)
@@ -108,7 +109,7 @@ def payload_check(demo_w, calibrated_kg: float, *, tolerance_fraction: float = 0
     keep = rr - rr_b > 0.0
     if keep.sum() < MIN_BLOCKS:
         return None
-    loo = (float(np.sum(r * f)) - rf_b[keep]) / (rr - rr_b[keep])
+    loo = (rf - rf_b[keep]) / (rr - rr_b[keep])
     se = float(np.sqrt((B - 1) / B * np.sum((loo - loo.mean()) ** 2)))
     half = student_t(0.95, B - 1) * se
     return PayloadCheck(dm, (dm - half, dm + half), float(calibrated_kg), tolerance_fraction * float(calibrated_kg),

@@ -81,6 +81,16 @@ class PooledEffect:
         return asdict(self) | {"ci": list(self.ci)}
 
 
+def _pool(feature: str, unit: str, y: np.ndarray, s: np.ndarray, tolerances: list[float],
+          nameable: bool) -> PooledEffect:
+    """The random-effects pool of per-demo estimates ``y`` with standard errors ``s``, named where its whole
+    interval lies beyond the demos' median tolerance about 1 (a ratio, ``unit`` ``x``) or 0 and ``nameable``."""
+    value, lo, hi, tau = random_effects_pool(y, s)
+    centre, tol = (1.0 if unit == "x" else 0.0), float(np.median(tolerances))
+    beyond = lo > centre + tol or hi < centre - tol
+    return PooledEffect(feature, unit, value, (lo, hi), tau, tol, len(y), bool(beyond and nameable))
+
+
 def pool_effect(effects: list[dict], *, named_features: tuple[str, ...] = ("force_scale",)) -> PooledEffect | None:
     """Pool one feature's per-demo effects (``Effect.as_dict()`` of each demo's force test, one feature) into
     one (module docstring); None below two demos with an interval."""
@@ -89,12 +99,9 @@ def pool_effect(effects: list[dict], *, named_features: tuple[str, ...] = ("forc
         return None
     y = np.array([e["value"] for e in usable], float)
     s = np.array([(e["ci"][1] - e["ci"][0]) / (2 * Z95) for e in usable], float)
-    value, lo, hi, tau = random_effects_pool(y, s)
     first = usable[0]
-    centre, tol = (1.0 if first["unit"] == "x" else 0.0), float(np.median([e["tolerance"] for e in usable]))
-    beyond = lo > centre + tol or hi < centre - tol
-    return PooledEffect(first["feature"], first["unit"], value, (lo, hi), tau, tol, len(usable),
-                        bool(beyond and first["feature"] in named_features))
+    return _pool(first["feature"], first["unit"], y, s, [e["tolerance"] for e in usable],
+                 first["feature"] in named_features)
 
 
 def pool_payload(checks: list[dict]) -> PooledEffect | None:
@@ -105,9 +112,7 @@ def pool_payload(checks: list[dict]) -> PooledEffect | None:
         return None
     y = np.array([c["delta_kg"] for c in usable], float)
     s = np.array([(c["ci_kg"][1] - c["ci_kg"][0]) / 2 / student_t(0.95, c["blocks"] - 1) for c in usable], float)
-    value, lo, hi, tau = random_effects_pool(y, s)
-    tol = float(np.median([c["tolerance_kg"] for c in usable]))
-    return PooledEffect("payload", "kg", value, (lo, hi), tau, tol, len(usable), bool(lo > tol or hi < -tol))
+    return _pool("payload", "kg", y, s, [c["tolerance_kg"] for c in usable], True)
 
 
 @dataclass
@@ -142,9 +147,9 @@ def rig_faults(calibration_effects: list[list[dict]], mount_estimate=None, paylo
             if pooled is not None:
                 effects[feature] = pooled
     reasons: list[tuple[float, str, str]] = []
-    mount = mount_fault(mount_estimate, options)
+    mount = mount_fault(mount_estimate, options, source="the wrenches of every demo pooled")
     if mount:
-        reasons.append((np.inf, "mount", mount.replace("the wrenches ask", "the wrenches of every demo pooled ask")))
+        reasons.append((np.inf, "mount", mount))
     for e in effects.values():
         if e.named:
             what = ("an F/T gain or scale fault of the rig" if e.feature == "force_scale" else

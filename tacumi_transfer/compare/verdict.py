@@ -81,9 +81,11 @@ class TransferVerdict:
         return asdict(self)
 
 
-def mount_fault(estimate, options: EnsembleVerdictOptions = EnsembleVerdictOptions()) -> str | None:
+def mount_fault(estimate, options: EnsembleVerdictOptions = EnsembleVerdictOptions(),
+                source: str = "the wrenches") -> str | None:
     """The reason naming the mount correction when an identifiable component's 95 % interval (the demo's
-    measurement error included, :mod:`.mount`) lies beyond its tolerance (None otherwise). Components the samples
+    measurement error included, :mod:`.mount`) lies beyond its tolerance (None otherwise); ``source`` says whose
+    wrenches the estimate was fitted to (a dataset's: :mod:`.rig`). Components the samples
     leave unidentifiable are never named: their bootstrap intervals are not to be trusted (on a fresh MuJoCo
     demo, seed 8200's second, the unobservable offset along y read -25.9 mm, interval -67.9 to -5.8, with the
     true mount)."""
@@ -100,7 +102,7 @@ def mount_fault(estimate, options: EnsembleVerdictOptions = EnsembleVerdictOptio
                              f"(95 % interval {ci[0]:+.2f} to {ci[1]:+.2f})")
     if not parts:
         return None
-    return ("the F/T mount calibration looks off: the wrenches ask for a correction of " + ", ".join(parts) +
+    return (f"the F/T mount calibration looks off: {source} ask for a correction of " + ", ".join(parts) +
             " in the sensor frame {G} (T_R_G_true = T_R_G C); recalibrate the mount before trusting the forces")
 
 
