@@ -293,7 +293,10 @@ def test_ctrl_c_stops_the_arm_keeps_the_partial_recording_and_exits_130(fr3_reti
     assert np.allclose(np.diff(commands.timestamps[-stop - 1:]), periods[-stop:], atol=1e-6)
     assert np.abs(commands.data[-1] - commands.data[-2]).max() < 1e-6  # the stop's last command is at rest
     q = ep.streams["right/joint_position"].data
-    assert np.abs(q[-1] - q[-11]).max() < 1e-4  # the recording ends with the arm still (< 0.01 rad/s) ...
+    # the recording ends with the arm still: < 0.01 rad/s over its last 10 cycles in the robot's time, the very
+    # samples the stop was judged on (a sum's rounding aside) ...
+    speed = np.abs(q[-1] - q[-11]).max() / periods[-10:].sum()
+    assert speed < 0.01 * (1 + 1e-9), f"{speed:.5f} rad/s at the end of a {stop}-cycle stop; periods {periods[-10:]}"
     # ... and it rests where the recording last measured and commanded it (within the impedance's steady error)
     assert np.abs(q_rest - q[-1]).max() < 5e-3 and np.abs(q_rest - commands.data[-1]).max() < 5e-3
     assert not list(tmp_path.glob(".*part"))
@@ -323,7 +326,7 @@ class LaggingArm:
         skipped = self.lost.get(self.cycle, 0)
         period = 0.0 if self.cycle == 0 else 1e-3 * (1 + skipped)
         self.time_ms += 0 if self.cycle == 0 else 1 + skipped
-        q_command, finished = command(period)
+        q_command, finished = command(period, self.q.copy())
         state = {
             "q": self.q.copy(),
             "dq": self.dq.copy(),

@@ -58,8 +58,8 @@ def test_regression_ctrl_c_during_an_hdf5_write_keeps_the_old_file_and_raises(tm
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def _start_cli(args, tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+def _start_cli(args, tmp_path, path_before=()):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([*map(str, path_before), str(REPO)]))
     return subprocess.Popen([sys.executable, "-m", "tacumi_transfer", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, env=env, cwd=tmp_path, text=True)
 
@@ -103,6 +103,34 @@ def _tiny_dataset(folder: Path) -> Path:
         entries.append(ManifestEntry(file=f"handheld_{i:04d}.h5", split="train"))
     write_manifest(folder, DatasetManifest(task="cable_mounting", domain="handheld", episodes=entries))
     return folder
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="watches the import through Linux /proc")
+def test_regression_python_m_exits_130_after_a_keyboardinterrupt_once_left_an_exec_string(tmp_path):
+    """CI read -2 (killed by SIGINT) after "interrupted": a Ctrl-C that lands inside an ``exec`` of a string
+    (namedtuple, dataclass creation during a lazy import) sets CPython's ``_Py_UnhandledKeyboardInterrupt``,
+    and a ``-m`` run then kills itself with SIGINT whatever it exits with, unless a later exec of a string
+    clears it. Here a sitecustomize's SIGINT handler raises the ``KeyboardInterrupt`` from inside an exec'd
+    string, where the unlucky Ctrl-C landed, and the interrupted export must still exit 130."""
+    pytest.importorskip("pyarrow")
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(textwrap.dedent("""\
+        import signal
+
+        def raise_inside_an_exec_string(signum, frame):
+            exec("raise KeyboardInterrupt")
+
+        signal.signal(signal.SIGINT, raise_inside_an_exec_string)
+        """))
+    (tmp_path / "data").mkdir()
+    data = _tiny_dataset(tmp_path / "data")
+    proc = _start_cli(["export", "lerobot", str(data), "--out", "lerobot"], tmp_path, path_before=[site])
+    assert _wait_for_mapping(proc, "pyarrow", timeout_s=60.0), "the command never imported pyarrow"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.splitlines()[-1:] == ["tacumi-transfer: interrupted"] and "Traceback" not in err, err
 
 
 @pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="watches the import through Linux /proc")

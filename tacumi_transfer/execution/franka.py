@@ -253,9 +253,10 @@ class FrankaClient:
         raise NotImplementedError
 
     def step(self, command: Command) -> tuple[dict, np.ndarray]:
-        """Wait for the next cycle's state, then send ``command(period_s)``: the joint positions for this cycle and
-        whether they end the motion, given the time since the last cycle libfranka reports (> 1 ms where cycles
-        were lost). Returns the state read (see :data:`STATE_KEYS`) and the positions sent."""
+        """Wait for the next cycle's state, then send ``command(period_s, q)``: the joint positions for this cycle
+        and whether they end the motion, given the time since the last cycle libfranka reports (> 1 ms where
+        cycles were lost) and the joint positions just measured. Returns the state read (see :data:`STATE_KEYS`)
+        and the positions sent."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -263,8 +264,9 @@ class FrankaClient:
 
 
 STATE_KEYS = ("q", "dq", "q_d", "tau_J", "O_F_ext_hat_K", "K_F_ext_hat_K", "period_s", "time_s")
-Command = Callable[[float], tuple[np.ndarray, bool]]
-"""What a client asks each cycle, given the period: the joint positions to send and whether they end the motion."""
+Command = Callable[[float, np.ndarray], tuple[np.ndarray, bool]]
+"""What a client asks each cycle, given the period (s) and the measured joint positions (7,) of that cycle: the
+joint positions to send and whether they end the motion."""
 
 
 class PylibfrankaClient(FrankaClient):
@@ -299,7 +301,7 @@ class PylibfrankaClient(FrankaClient):
 
     def step(self, command: Command) -> tuple[dict, np.ndarray]:
         state, period = self.control.readOnce()
-        q_command, finished = command(period.to_sec())
+        q_command, finished = command(period.to_sec(), np.asarray(state.q, float))
         positions = self.pf.JointPositions([float(x) for x in q_command])
         positions.motion_finished = bool(finished)
         self.control.writeOnce(positions)
@@ -470,11 +472,19 @@ REST_WINDOW = 10
 0.08 rad/s on an arm whose ``q`` stands still, so libfranka's ``dq`` is not trusted for this."""
 
 
-def _at_rest(q_log: list) -> bool:
-    if len(q_log) <= REST_WINDOW:
+def _at_rest(q: np.ndarray, period_s: float, log: dict) -> bool:
+    """Whether the arm measured at ``q`` this cycle (``period_s`` after the last one logged) moved slower than
+    :data:`REST_RAD_S` on every joint over the last :data:`REST_WINDOW` cycles, in the robot's time.
+
+    The window ends at this cycle's reading, the one the recording ends on when the stop ends here: judged one
+    cycle back, the last sample fell outside it, and CI once read 1.97e-4 rad over the recording's last 10
+    samples of a stop judged at rest. It spans the periods libfranka reported, so lost cycles count as elapsed
+    time, not as speed."""
+    if len(log["q"]) < REST_WINDOW:
         return False
-    moved = np.abs(np.asarray(q_log[-1]) - np.asarray(q_log[-1 - REST_WINDOW])).max()
-    return moved < REST_RAD_S * REST_WINDOW * DT
+    elapsed = period_s + sum(log["period_s"][-(REST_WINDOW - 1):])
+    moved = np.abs(np.asarray(q) - np.asarray(log["q"][-REST_WINDOW])).max()
+    return bool(moved < REST_RAD_S * elapsed)
 
 
 def _cycles(period_s: float) -> int:
@@ -501,7 +511,7 @@ def _stream(plan: ExecutionPlan, client: FrankaClient, model: RobotModel, log: d
             log[key].append(state[key])
         log["command"].append(q_command)
 
-    def plan_command(period_s: float) -> tuple[np.ndarray, bool]:
+    def plan_command(period_s: float, _q: np.ndarray) -> tuple[np.ndarray, bool]:
         nonlocal k
         k = 0 if k < 0 else min(n - 1, k + _cycles(period_s))
         return plan.q[k], k == n - 1
@@ -523,10 +533,11 @@ def _stream(plan: ExecutionPlan, client: FrankaClient, model: RobotModel, log: d
                 ramp = stop_commands(plan, k + 1, model.limits)
                 j, done = -1, False
 
-                def stop_command(period_s: float) -> tuple[np.ndarray, bool]:
+                def stop_command(period_s: float, q: np.ndarray) -> tuple[np.ndarray, bool]:
                     nonlocal j, done
                     j = 0 if j < 0 else j + _cycles(period_s)
-                    done = (j >= len(ramp) - 1 and _at_rest(log["q"])) or j >= len(ramp) + SETTLE_CYCLES - 1
+                    done = ((j >= len(ramp) - 1 and _at_rest(q, period_s, log))
+                            or j >= len(ramp) + SETTLE_CYCLES - 1)
                     return ramp[min(j, len(ramp) - 1)], done
 
                 while not done:
