@@ -54,21 +54,33 @@ def demo_folders(paths: list[Path]) -> list[Path]:
 
 def compare_one(folder: Path, sizes: dict[str, tuple[float, ...]], cache: Path | None) -> dict[str, Any]:
     """Every comparison of one kept demo: ``{name, comparisons: {key: record}, samples: {key: MountSamples}}``,
-    read from the demo's folder where ``bench_verdict.py`` left them (:data:`bench_verdict.RECORD`), else from
-    ``cache``, else compared here (and stored in ``cache``)."""
+    read from ``cache``, else from the demo's folder where ``bench_verdict.py`` left them
+    (:data:`bench_verdict.RECORD`); what they lack (a folder kept without records, fault sizes added since) is
+    compared here from the stored ensembles and the whole stored in ``cache``."""
     from helpers import true_rig
 
     from tacumi_transfer.compare.api import Ensembles
 
-    for where, stem in ((folder, RECORD), (cache, folder.name)):
-        if where is not None and (stored := load_records(where, stem)) is not None:
-            return stored
+    stored = {"name": folder.name, "comparisons": {}, "samples": {}}
+    for where, stem in ((cache, folder.name), (folder, RECORD)):
+        if where is not None and (found := load_records(where, stem)) is not None:
+            stored = found
+            break
+    have = stored["comparisons"]
+    missing = {}
+    for kind, values in sizes.items():
+        if todo := tuple(v for v in values if f"{kind}:{v:g}" not in have):
+            missing[kind] = todo
+    if not missing and "true" in have:
+        return stored
     demo, replayed, ens = folder / "demo.h5", folder / "replayed.h5", folder / "replayed.ensemble"
     ensembles = Ensembles(robot=sorted(ens.glob("robot_*.h5")), reference=sorted(ens.glob("hands_*.h5")))
-    comparisons, samples = compare_faults(demo, replayed, true_rig(demo), ensembles, sizes)
+    comparisons, samples = compare_faults(demo, replayed, true_rig(demo), ensembles, missing, true="true" not in have)
+    stored["comparisons"].update(comparisons)
+    stored["samples"].update(samples)
     if cache is not None:
-        save_records(cache, folder.name, folder.name, comparisons, samples)
-    return {"name": folder.name, "comparisons": comparisons, "samples": samples}
+        save_records(cache, folder.name, folder.name, stored["comparisons"], stored["samples"])
+    return stored
 
 
 def score_key(key: str, demos: dict[str, tuple[dict, Any]], disjoint: list[list[str]],

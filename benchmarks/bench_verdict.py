@@ -65,8 +65,10 @@ from tacumi_transfer.sim.handheld import HandheldConfig, generate_handheld_episo
 from tacumi_transfer.sim.reenact import ReenactSpec, hand_ensemble
 
 SIZES: dict[str, tuple[float, ...]] = {"mount": (2.0, 5.0, 10.0, 15.0), "mount_z": (2.0, 5.0, 10.0, 15.0),
-                                       "ft_gain": (1.1, 1.2, 1.3, 1.5),
-                                       "mass_scale": (1.1, 1.2, 1.5, 2.0)}
+                                       "ft_gain": (1.1, 1.2, 1.3, 1.5, 1.6),
+                                       "mass_scale": (1.1, 1.2, 1.4, 1.5, 2.0)}
+"""Each fault's sizes: the issue's listed size (5 deg, gain 1.3, mass 1.2) and twice its departure (10 deg, 1.6,
+1.4), the most the issue allows the smallest size named in 95 % of demos to be."""
 NAMES = {"mount": ("mount",), "mount_z": ("mount",), "ft_gain": ("force_scale",),
          "mass_scale": ("payload", "gravity_load", "demo_error"), "dropped_grasp": ("event",)}
 """The first reasons that name each fault: a payload-mass error is named by the load along gravity or by the
@@ -104,10 +106,13 @@ def sample_key(key: str) -> str:
 
 
 def compare_faults(demo: Path, replayed: Path, rig, ensembles: Ensembles, sizes: dict[str, tuple[float, ...]],
-                   calibrated=None) -> tuple[dict[str, Any], dict]:
+                   calibrated=None, *, true: bool = True) -> tuple[dict[str, Any], dict]:
     """The records (:func:`comparison_record`) and mount samples of the true calibration's comparison
-    (``calibrated``, else compared here) and of every fault size, keyed ``true`` and ``<fault>:<size>``."""
-    runs = {"true": calibrated or compare_episodes(demo, replayed, rig, ensembles=ensembles)["calibrated"]}
+    (``calibrated``, else compared here; left out where not ``true``) and of every fault size, keyed ``true``
+    and ``<fault>:<size>``."""
+    runs = {}
+    if true:
+        runs["true"] = calibrated or compare_episodes(demo, replayed, rig, ensembles=ensembles)["calibrated"]
     for kind, values in sizes.items():
         for size in values:
             runs[f"{kind}:{size:g}"] = compare_episodes(demo, replayed, rig, faults=faults_of(kind, size),

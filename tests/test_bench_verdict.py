@@ -39,7 +39,7 @@ def test_bench_verdict_runs_one_tiny_demo_and_counts_every_fault(capsys, tmp_pat
     assert all(t["peak_diff_n"] == 0.0 and t["mean_diff_n"] == 0.0 and not t["beyond"] for t in same)
     lo, hi = s["physics_grasp_ratio_range"]["right"]  # the simulator's truth: the robot grasps about as the hands
     assert 0.5 < lo <= hi < 2.0
-    assert set(s["faults"]) == {"mount:15", "mount_z:15", "ft_gain:1.5", "mass_scale:2", "dropped_grasp:1"}
+    assert set(s["faults"]) == {"mount:15", "mount_z:15", "ft_gain:1.6", "mass_scale:2", "dropped_grasp:1"}
     # one robot member and one re-enactment (3 splits): the forces are untested, never "transfers"
     assert s["true_transfers"] == 0
     dropped = s["faults"]["dropped_grasp:1"]
@@ -60,7 +60,7 @@ def rig_faults_bench_reads_what_bench_verdict_gave(verdict: dict, tmp_path: Path
     spec.loader.exec_module(rig)
     argv = [str(tmp_path), "--pool", "1", "--draws", "1", "--sizes", "one", "--workers", "1"]
     scores = rig.main(argv)["scores"]
-    assert set(scores) == {"true", "mount:15", "mount_z:15", "ft_gain:1.5", "mass_scale:2"}
+    assert set(scores) == {"true", "mount:15", "mount_z:15", "ft_gain:1.6", "mass_scale:2"}
     for key, row in scores.items():
         if key != "true":
             expected = verdict["summary"]["faults"][key]
@@ -68,10 +68,15 @@ def rig_faults_bench_reads_what_bench_verdict_gave(verdict: dict, tmp_path: Path
             assert alone == {"demos": expected["demos"], "flagged": expected["flagged"],
                              "named": expected["named"]}, key
         assert row["disjoint"]["datasets"] == 1 and row["random"]["datasets"] == 1
-    # a folder kept without bench_verdict's records is compared again from its stored ensembles, to the same records
+    # what a demo's records lack (a fault size added since they were kept) is compared again from its stored
+    # ensembles, to the record bench_verdict gave; what they hold is read (marked here), not compared again
     (folder,) = [p for p in tmp_path.iterdir() if (p / "demo.h5").exists()]
-    stored = json.loads((folder / "comparisons.json").read_text())
-    (folder / "comparisons.json").rename(tmp_path / "moved.json")
-    again = rig.compare_one(folder, {"ft_gain": (1.5,)}, tmp_path / "cache")
-    assert again["comparisons"] == {k: stored["comparisons"][k] for k in ("true", "ft_gain:1.5")}
-    assert (tmp_path / "cache" / f"{folder.name}.json").exists()
+    stored = json.loads((folder / "comparisons.json").read_text())["comparisons"]
+    samples = rig.load_records(folder, "comparisons")["samples"]
+    cache = tmp_path / "cache"
+    rig.save_records(cache, folder.name, folder.name, {"true": stored["true"] | {"read": True}},
+                     {k: v for k, v in samples.items() if k == "true"})
+    again = rig.compare_one(folder, {"ft_gain": (1.6,)}, cache)
+    assert set(again["comparisons"]) == {"true", "ft_gain:1.6"} and again["comparisons"]["true"]["read"]
+    assert again["comparisons"]["ft_gain:1.6"] == stored["ft_gain:1.6"]
+    assert set(json.loads((cache / f"{folder.name}.json").read_text())["comparisons"]) == {"true", "ft_gain:1.6"}
