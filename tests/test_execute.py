@@ -430,6 +430,25 @@ def test_a_skill_that_starts_and_ends_moving_is_joined_to_the_arm_from_rest_to_r
     assert stage.commands_planned == len(commands) == stage.commands_sent
 
 
+def test_regression_a_stop_is_judged_at_rest_on_the_reading_it_ends_on_and_in_the_robots_time():
+    """CI read 1.97e-4 rad over a stop recording's last 10 samples: the stop was judged on the 10 cycles before
+    the reading it ended on, and per sample rather than per second of the robot's clock."""
+    from tacumi_transfer.execution.franka import REST_RAD_S, REST_WINDOW, _at_rest
+
+    def log_of(speed_rad_s: float, period_s: float) -> tuple[dict, np.ndarray]:
+        q = [np.full(7, speed_rad_s * period_s * k) for k in range(REST_WINDOW + 1)]
+        return {"q": q[:-1], "period_s": [period_s] * REST_WINDOW}, q[-1]
+
+    for period_s in (1e-3, 3e-3):  # 1-ms cycles, and every cycle 2 lost
+        log, q = log_of(0.9 * REST_RAD_S, period_s)
+        assert _at_rest(q, period_s, log)
+        log, q = log_of(1.1 * REST_RAD_S, period_s)
+        assert not _at_rest(q, period_s, log)
+    log, q = log_of(0.0, 1e-3)  # still for 10 cycles, then this cycle's reading jumps
+    assert not _at_rest(q + 2e-4, 1e-3, log)
+    assert not _at_rest(q, 1e-3, {"q": log["q"][1:], "period_s": log["period_s"][1:]})  # too few cycles yet
+
+
 def test_after_lost_cycles_the_command_and_the_recording_follow_the_robots_clock(fr3_retimed):
     """Regression: one plan sample went out per control cycle whatever period libfranka reported, and the
     recording was stamped with the plan's times, so after 176 lost cycles the arm ran 0.176 s behind the plan and
