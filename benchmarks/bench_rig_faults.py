@@ -61,7 +61,7 @@ def compare_one(folder: Path, sizes: dict[str, tuple[float, ...]], cache: Path |
 
     from tacumi_transfer.compare.api import Ensembles
 
-    stored = {"name": folder.name, "comparisons": {}, "samples": {}}
+    stored: dict[str, Any] = {"name": folder.name, "comparisons": {}, "samples": {}}
     for where, stem in ((cache, folder.name), (folder, RECORD)):
         if where is not None and (found := load_records(where, stem)) is not None:
             stored = found

@@ -298,3 +298,22 @@ def test_a_real_difference_beyond_the_path_errors_spread_is_still_flagged_with_p
 
 def fy_reference(skill):
     return skill.wrench_tcp[5:, :, 1].mean(axis=1)
+
+
+def test_regression_a_perturbed_run_stopped_by_the_plain_replays_own_reflex_is_not_listed_as_failing_alone():
+    """Seed 12700's third three-clip demo: every robot run tripped the reflex at robot 56.72 s, and the verdict
+    listed the perturbed runs as having "failed where this one did not". A run's reflex is its own failure only
+    where it comes before the plain replay's (or the plain replay had none)."""
+    from types import SimpleNamespace
+
+    from tacumi_transfer.compare.api import _member_failures
+
+    def run(*times: float):
+        return SimpleNamespace(record=SimpleNamespace(reflexes=[
+            ReflexRecord(time=t, arm="left", quantity="force z", value=20.1, threshold=20.0) for t in times]))
+
+    plain = run(56.72).record.reflexes
+    assert _member_failures([], [run(56.72), run(56.75), run(56.65)], [], plain) == []
+    early = _member_failures([], [run(56.72), run(30.0)], [], plain)
+    assert early == ["run 2: Franka's reflex (left force z +20.1) at robot 30.00 s"]
+    assert len(_member_failures([], [run(56.72)], [], [])) == 1  # the plain replay went through: its own failure

@@ -363,7 +363,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
     for p, run in zip(ensembles.robot, robot_runs[1:], strict=True):
         _same_cell(replay, run, p)
         _same_plan(first, p)
-    member_failures = _member_failures(expected, robot_runs[1:], checks)
+    member_failures = _member_failures(expected, robot_runs[1:], checks, reflexes)
     path_draws = False
     if ensembles.reference:
         from ..sim.reenact import carries_path_error
@@ -486,16 +486,25 @@ def _same_plan(first: Replayed | Executed, member: EpisodeSource) -> None:
                              f"{Path(first.retimed).name}", file=source_name(member))
 
 
-def _member_failures(expected: list[ExpectedEvent], members: list[ReplayWrench],
-                     checks: list[EventCheck]) -> list[str]:
-    """Events the plain replay re-enacted that a perturbed robot run failed, or its reflex (one line each)."""
+SAME_REFLEX_S = 0.1
+"""A perturbed run's reflex this close after the plain replay's (robot time) is the same stop, not a failure of
+its own: the runs differ by micrometres and a millisecond of timing."""
+
+
+def _member_failures(expected: list[ExpectedEvent], members: list[ReplayWrench], checks: list[EventCheck],
+                     reflexes: list | None = None) -> list[str]:
+    """Events the plain replay re-enacted that a perturbed robot run failed, or a reflex of the run's before any
+    of the plain replay's ``reflexes`` (one line each). Regression: a run stopped by the plain replay's own
+    reflex, at the same 56.72 s, was listed as failing "where this one did not"."""
     ok = {(c.kind, c.hand, round(c.demo_t, 2)) for c in checks if not c.failed}
+    plain_stop = min((r.time for r in reflexes or []), default=np.inf)
     out = []
     for j, member in enumerate(members, 1):
-        reflexes = list(getattr(member.record, "reflexes", []) or [])
-        if reflexes:
-            r = reflexes[0]
-            out.append(f"run {j}: Franka's reflex ({r.arm} {r.quantity} {r.value:+.1f}) at robot {r.time:.2f} s")
+        own = list(getattr(member.record, "reflexes", []) or [])
+        if own:
+            r = own[0]
+            if r.time + SAME_REFLEX_S < plain_stop:
+                out.append(f"run {j}: Franka's reflex ({r.arm} {r.quantity} {r.value:+.1f}) at robot {r.time:.2f} s")
             continue
         for c in replay_event_checks(expected, member):
             if c.failed and (c.kind, c.hand, round(c.demo_t, 2)) in ok:
