@@ -81,9 +81,9 @@ def faults_of(kind: str, size: float) -> Faults:
     return Faults(ft_gain=size) if kind == "ft_gain" else Faults(mass_scale=size)
 
 
-def _verdict(comparison) -> dict[str, Any]:
-    assert comparison.verdict is not None  # compare_episodes always rates
-    return {"overall": comparison.verdict.overall, "faults": comparison.verdict.faults}
+def _verdict(record: dict[str, Any]) -> dict[str, Any]:
+    """A comparison record's (:func:`comparison_record`) overall answer and the kinds its reasons name."""
+    return {"overall": record["verdict"]["overall"], "faults": record["verdict"]["faults"]}
 
 
 RECORD = "comparisons"
@@ -163,7 +163,7 @@ def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: in
     row: dict[str, Any] = {
            "seed": seed, "episode": index, "engine": engine, "demo_s": float(calibrated.demo_time.max()),
            "events_ok": not any(e.failed for e in calibrated.events),
-           "true": _verdict(calibrated),
+           "true": _verdict(comparison_record(calibrated)),
            "mount_estimate_deg": None if estimate is None else estimate.rotation_deg,
            "calibration_effects": {e.feature: {"value": e.value, "ci": e.ci, "p": e.p_value,
                                                   "measurement_sd": e.measurement_sd, "identifiable": e.identifiable}
@@ -176,13 +176,12 @@ def one_demo(folder: Path, seed: int, index: int, members: int, hand_members: in
     row["truth_skills"] = true_skill_differences([replayed, *robot], list(hands), retimed.metadata.stage.skills)
     row["verdict_wall_s"] = time.perf_counter() - t0  # simulation, ensembles and the calibrated verdict
     records, samples = compare_faults(demo, replayed, rig, ensembles, sizes, calibrated)
-    faults.update({k: {"overall": r["verdict"]["overall"], "faults": r["verdict"]["faults"]}
-                   for k, r in records.items() if k != "true"})
+    faults.update({k: _verdict(r) for k, r in records.items() if k != "true"})
     save_records(folder, RECORD, folder.name, records, samples)
     dropped = write_episode(folder / "dropped.h5",
                             replay_retimed(retimed_path, ReplayConfig(drop_grasps=(("left", 0),), engine=engine))[1])
     v = compare_episodes(demo, dropped, rig)["calibrated"]
-    faults["dropped_grasp:1"] = _verdict(v)
+    faults["dropped_grasp:1"] = _verdict(comparison_record(v))
     row["wall_s"] = time.perf_counter() - t0
     return row
 

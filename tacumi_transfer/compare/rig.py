@@ -30,8 +30,8 @@ Measured (``benchmarks/bench_rig_faults.py --pool 5``, developed on seeds 11700 
 MuJoCo one-clip demos of seeds 12200-12400 in six datasets of five, one seed each): a robot gain of 1.3 named
 in 6 of 6 datasets (each demo alone: 23 of 30), a payload mass of 1.2 in 5 of 6 (alone: 14 of 30), 1.4, 1.5 and
 2 in 6 of 6 (1.4 alone: 23 of 30), a gain of 1.2 in none, a mount of 5-15 deg in none, and the true calibration in
-none. Datasets of
-five drawn across the seeds: gain 1.3 in 15 of 20, mass 1.2 in 20 of 20, the true calibration in none.
+none. Datasets of five drawn across the seeds: gain 1.3 in 15 of 20, mass 1.2 in 20 of 20, the true calibration
+in none.
 
 The pooled answer needs at least ``min_demos`` demos with a force test; with fewer the random-effects
 interval (Student's t on ``k - 1`` degrees of freedom) is too wide to say anything. A rig fault caps
