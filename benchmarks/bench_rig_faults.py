@@ -10,7 +10,9 @@ which ``bench_verdict.py`` writes beside the demo (``comparisons.json``). A fold
 compared again here, from its stored ensembles (nothing is simulated), and ``--cache`` keeps the result.
 Then it forms datasets of ``--pool`` demos that share one rig and one fault:
 
-- **disjoint**: consecutive demos of one seed (``--pool 5``: two datasets per seed of 10);
+- **disjoint**: consecutive demos of one seed (``--pool 5``: two datasets per seed of 10), or, with
+  ``--disjoint across-seeds``, consecutive demos of the whole sorted list (for seeds of fewer demos than
+  ``--pool``, such as the three-clip runs of 3-4 demos each);
 - **random**: ``--draws`` sets of ``--pool`` demos drawn from all of them (overlapping, so not independent,
   but they average over which demos a dataset happens to hold).
 
@@ -123,16 +125,22 @@ def score_key(key: str, demos: dict[str, tuple[dict, Any]], disjoint: list[list[
     return row
 
 
-def score(records: list[dict], pool: int, draws: int, seed: int = 0, workers: int = 1) -> dict[str, Any]:
+def disjoint_datasets(names: list[str], pool: int, across_seeds: bool = False) -> list[list[str]]:
+    """Datasets of ``pool`` consecutive demo names (``<seed>_<episode>``, sorted), no demo in two: within each
+    seed, or ``across_seeds`` over the whole list; a remainder short of ``pool`` is left out."""
+    names = sorted(names, key=lambda n: tuple(int(p) for p in n.split("_")))
+    groups = [names] if across_seeds else [[n for n in names if n.split("_")[0] == s]
+                                           for s in sorted({n.split("_")[0] for n in names}, key=int)]
+    return [g[i:i + pool] for g in groups for i in range(0, len(g) - pool + 1, pool)]
+
+
+def score(records: list[dict], pool: int, draws: int, seed: int = 0, workers: int = 1,
+          across_seeds: bool = False) -> dict[str, Any]:
     """Per comparison key: the demos alone and the disjoint / random datasets of ``pool`` demos (module docstring);
     the keys scored in ``workers`` processes (each pooled mount estimate is a bootstrap)."""
     by_name = {r["name"]: r for r in records}
     names = sorted(by_name)
-    seeds = sorted({n.split("_")[0] for n in names})
-    disjoint = []
-    for s in seeds:
-        mine = [n for n in names if n.split("_")[0] == s]
-        disjoint += [mine[i:i + pool] for i in range(0, len(mine) - pool + 1, pool)]
+    disjoint = disjoint_datasets(names, pool, across_seeds)
     rng = np.random.default_rng(seed)
     randoms = [list(rng.choice(names, pool, replace=False)) for _ in range(draws)] if len(names) >= pool else []
     keys = list(records[0]["comparisons"]) if records else []
@@ -151,6 +159,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("kept", nargs="+", type=Path, help="folders bench_verdict.py --keep wrote (or demo folders)")
     ap.add_argument("--pool", type=int, default=5, help="demos per dataset (one rig, one fault)")
     ap.add_argument("--draws", type=int, default=200, help="random datasets drawn from all demos")
+    ap.add_argument("--disjoint", choices=("within-seed", "across-seeds"), default="within-seed",
+                    help="the disjoint datasets: consecutive demos of one seed (default), or of the sorted list")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache", type=Path, help="keep each demo's comparisons here, and reuse them on a rerun")
     ap.add_argument("--sizes", choices=("all", "one"), default="all",
@@ -167,7 +177,9 @@ def main(argv: list[str] | None = None) -> dict:
             records = list(tqdm(pool.map(compare_one, folders, [sizes] * len(folders), [args.cache] * len(folders)),
                                 total=len(folders), desc="compare", unit="demo"))
     result = {"benchmark": "rig_faults", "demos": [r["name"] for r in records], "pool": args.pool,
-              "draws": args.draws, "scores": score(records, args.pool, args.draws, workers=args.workers)}
+              "draws": args.draws, "disjoint": args.disjoint,
+              "scores": score(records, args.pool, args.draws, workers=args.workers,
+                              across_seeds=args.disjoint == "across-seeds")}
     print(json.dumps(result), flush=True)
     return result
 

@@ -6,9 +6,9 @@ import importlib.util
 from pathlib import Path
 
 
-def _bench():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_verdict.py"
-    spec = importlib.util.spec_from_file_location("bench_verdict", path)
+def _bench(name: str = "bench_verdict"):
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -54,10 +54,7 @@ def rig_faults_bench_reads_what_bench_verdict_gave(verdict: dict, tmp_path: Path
     import json
 
     (tmp_path / "cache").mkdir()
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_rig_faults.py"
-    spec = importlib.util.spec_from_file_location("bench_rig_faults", path)
-    rig = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(rig)
+    rig = _bench("bench_rig_faults")
     argv = [str(tmp_path), "--pool", "1", "--draws", "1", "--sizes", "one", "--workers", "1"]
     scores = rig.main(argv)["scores"]
     assert set(scores) == {"true", "mount:15", "mount_z:15", "ft_gain:1.6", "mass_scale:2"}
@@ -80,3 +77,15 @@ def rig_faults_bench_reads_what_bench_verdict_gave(verdict: dict, tmp_path: Path
     assert set(again["comparisons"]) == {"true", "ft_gain:1.6"} and again["comparisons"]["true"]["read"]
     assert again["comparisons"]["ft_gain:1.6"] == stored["ft_gain:1.6"]
     assert set(json.loads((cache / f"{folder.name}.json").read_text())["comparisons"]) == {"true", "ft_gain:1.6"}
+
+
+def test_rig_benchmark_forms_disjoint_datasets_within_a_seed_or_across_the_sorted_seeds():
+    rig = _bench("bench_rig_faults")
+    names = [f"{s}_{i}" for s in (900, 13000, 12500) for i in range(3)] + ["12500_10"]
+    within = rig.disjoint_datasets(names, 3)
+    assert within == [["900_0", "900_1", "900_2"], ["12500_0", "12500_1", "12500_2"],
+                      ["13000_0", "13000_1", "13000_2"]]  # 12500_10 is a remainder of its seed
+    across = rig.disjoint_datasets(names, 4, across_seeds=True)
+    assert across == [["900_0", "900_1", "900_2", "12500_0"], ["12500_1", "12500_2", "12500_10", "13000_0"]]
+    flat = [n for d in across for n in d]
+    assert len(flat) == len(set(flat))  # no demo in two datasets
