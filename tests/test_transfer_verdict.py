@@ -135,9 +135,12 @@ def test_compare_of_a_dataset_folder_pools_the_demos_resumes_and_reports_a_demo_
     summary = json.loads(captured.out, parse_constant=lambda c: pytest.fail(f"bare {c} in the JSON"))
     assert {e["name"]: e["status"] for e in summary["per_episode"]} == {"a": "done", "b": "done", "c": "failed"}
     assert "c: " in captured.err and "no replay of this demo" in captured.err
-    # each demo's report is what `compare --json` prints for that pair alone
+    # each demo's report is what `compare --json` prints for that pair alone, but for the command it names
     assert main(["compare", str(demo), str(dropped), *files, *latency, "--json"]) == 0
-    assert json.loads((out / "b.json").read_text()) == json.loads(capsys.readouterr().out)
+    alone, in_batch = json.loads(capsys.readouterr().out), json.loads((out / "b.json").read_text())
+    assert in_batch.pop("command").startswith(f"tacumi-transfer compare {demos / 'b.h5'} {replays / 'b.h5'} ")
+    assert alone.pop("command").startswith(f"tacumi-transfer compare {demo} {dropped} ")
+    assert in_batch == alone
     data = summary["dataset"]["calibrated"]
     assert data["per_demo"]["b"]["overall"] == "does_not_transfer" and data["verdicts"]["does_not_transfer"] >= 1
     assert data["events"]["demos_with_a_failed_event"] == ["b"]
@@ -165,6 +168,70 @@ def test_compare_of_a_dataset_folder_pools_the_demos_resumes_and_reports_a_demo_
     rig = again["dataset"]["calibrated"]["rig"]
     assert rig["faults"] == [] and rig["effects"]["payload"]["demos"] == 3 and rig["effects"]["payload"]["tau"] == 0.0
     assert all(d["overall"] == d["own_overall"] for d in again["dataset"]["calibrated"]["per_demo"].values())
+
+
+def test_a_dataset_folder_is_replayed_and_compared_with_ensembles_as_each_demo_alone_and_resumes(demo_and_replays,
+                                                                                                   tmp_path, capsys):
+    """`replay DIR --ensemble K` and `compare DIR DIR --ensemble K` (once refused: "--ensemble replays one retimed
+    file"): each episode's members beside its replay, each demo's verdict the force test the single command gives,
+    and a rerun skips what is whole and redoes what is missing or was made with other options."""
+    import dataclasses
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tacumi_transfer.pipeline.batch import _already_done
+    from tacumi_transfer.pipeline.stages import CompareStage, ReplayStage, parse_latency
+    from tacumi_transfer.replay.ensemble import EnsembleSpec
+
+    _, demo, rig, retimed, _, _ = demo_and_replays
+    files = _calibration_files(rig, tmp_path)
+    latency = ["--tracker-latency-ms", ",".join(f"{h}={rig.latency_s[h] * 1e3:.3f}" for h in ("left", "right"))]
+    demos, plans, replays, out = (tmp_path / n for n in ("demos", "plans", "replays", "out"))
+    for folder, source in ((demos, demo), (plans, retimed)):
+        folder.mkdir()
+        for name in ("a", "b"):
+            shutil.copy(source, folder / f"{name}.h5")
+    # the process pool in a fresh interpreter (a fork of this torch-loaded one was seen to spin)
+    proc = subprocess.run([sys.executable, "-m", "tacumi_transfer", "replay", str(plans), "--out", str(replays),
+                           "--ensemble", "1", "--workers", "2", "--json"], capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1])), timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert {e["name"]: e["status"] for e in json.loads(proc.stdout)["per_episode"]} == {"a": "done", "b": "done"}
+    for name in ("a", "b"):
+        assert sorted(p.name for p in (replays / f"{name}.ensemble").iterdir()) == ["robot_01.h5"]
+    # resumed: a replay whose members are all there is whole; one whose ensemble was interrupted is redone
+    replay_job = ReplayStage(plans / "b.h5", replays / "b.h5", ensemble=EnsembleSpec(members=1))
+    assert _already_done(replays / "b.h5", "replay", replay_job)
+    assert not _already_done(replays / "b.h5", "replay", dataclasses.replace(replay_job,
+                                                                            ensemble=EnsembleSpec(members=2)))
+
+    args = ["compare", str(demos), str(replays), *files, *latency, "--ensemble", "1", "--out", str(out), "--json"]
+    capsys.readouterr()
+    assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"bare {c} in the JSON"))
+    assert {e["name"]: e["status"] for e in summary["per_episode"]} == {"a": "done", "b": "done"}
+    for name in ("a", "b"):
+        assert [p.name for p in (replays / f"{name}.ensemble").glob("hands_*.h5")] == ["hands_01.h5"]
+        test = json.loads((out / f"{name}.json").read_text())["calibrated"]["verdict"]["test"]
+        assert (test["reference"], test["robot_runs"], test["reference_runs"]) == ("hand_ensemble", 2, 1)
+    # the batch's verdict of a is the single command's on the same pair and the same stored runs
+    assert main(["compare", str(demos / "a.h5"), str(replays / "a.h5"), *files, *latency, "--json"]) == 0
+    alone = json.loads(capsys.readouterr().out)["calibrated"]
+    in_batch = json.loads((out / "a.json").read_text())["calibrated"]
+    assert in_batch["verdict"] == alone["verdict"] and in_batch["skills"] == alone["skills"]
+    # the same command again skips both; a report made with other options (a lower alpha) would be redone
+    assert main(args) == 0
+    assert {e["name"]: e["status"] for e in json.loads(capsys.readouterr().out)["per_episode"]} == \
+        {"a": "skipped", "b": "skipped"}
+    made = json.loads((out / "a.json").read_text())["command"]
+    assert made.startswith(f"tacumi-transfer compare {demos / 'a.h5'} {replays / 'a.h5'} ") and "--ensemble 1" in made
+    job = CompareStage(demos / "a.h5", replays / "a.h5", files[1::2], parse_latency(latency[1]), ensemble=1,
+                       out=out / "a.json", samples_out=out / "a.mount.npz")  # the job the batch made for a
+    assert job.command() == made and _already_done(out / "a.json", "compare", job)
+    assert not _already_done(out / "a.json", "compare", dataclasses.replace(job, alpha=0.01))
 
 
 def test_compare_tests_the_robot_ensemble_against_the_hands_and_reuses_the_stored_runs(demo_and_replays, tmp_path,

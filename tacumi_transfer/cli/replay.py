@@ -47,17 +47,16 @@ def cmd_replay(args) -> int:
                           camera=CameraModel(rate_hz=args.camera_rate) if args.camera_rate > 0 else None,
                           nudge_m=args.nudge_um * 1e-6,
                           drop_grasps=tuple(_drop_grasp(d) for d in args.drop_grasp or ()))
-    if is_dataset(args.retimed):
-        if args.ensemble:
-            raise InputError("--ensemble replays one retimed file; give one", file=args.retimed)
-        return run_dataset("replay", ReplayStage(args.retimed, None, config, args.scene), args.retimed, args)
-    check_single_out(args.out)
     ensemble = None
     if args.ensemble:
         from ..replay.ensemble import EnsembleSpec
 
         ensemble = EnsembleSpec(members=args.ensemble, base_sd_m=args.ensemble_base_um * 1e-6,
                                 jitter_s=args.ensemble_jitter_ms * 1e-3)
+    if is_dataset(args.retimed):  # each episode's members in its own process, the episodes on --workers
+        return run_dataset("replay", ReplayStage(args.retimed, None, config, args.scene, ensemble), args.retimed,
+                           args)
+    check_single_out(args.out)
     report = ReplayStage(args.retimed, args.out, config, args.scene, ensemble, args.workers).run(
         progress=not args.json)
     summary = report.summary()
@@ -186,8 +185,10 @@ def _compare_dataset(args) -> int:
     out = dataset_out(args, "compare", args.demo)
     if args.plots:
         raise InputError("--plots draws one demo's comparison; give one demo and its replay", file=args.demo)
+    # each demo's re-enactments (--ensemble) in its own process, the demos on --workers
     template = CompareStage(args.demo, args.replayed, args.calibration or [], parse_latency(args.tracker_latency_ms),
-                            _inject(args.inject_error), None, None, bandwidth_hz=args.bandwidth_hz)
+                            _inject(args.inject_error), None, None, faults=_faults(args),
+                            **options_from_args(CompareStage, args))
     report = run_compare_batch(template, episode_paths(args.demo), Path(args.replayed), out,
                                floor_dir=None if args.floor is None else Path(args.floor), workers=args.workers,
                                progress=not args.json, ray=args.ray)
@@ -245,7 +246,8 @@ def register(sub) -> None:
                    help="fault injection for tests: skip ARM's K-th jaw closing (0-based; repeatable)")
     p.add_argument("--ensemble", type=number(1, 64, integer=True), default=0, metavar="K",
                    help="also write K perturbed replays (bases shifted, command timing jittered) into OUT's "
-                        "ensemble folder (OUT.ensemble/), where `compare` finds them; run on --workers")
+                        "ensemble folder (OUT.ensemble/), where `compare` finds them; run on --workers (with a "
+                        "folder: each episode's beside its replay, OUT/<name>.ensemble/, the episodes on --workers)")
     p.add_argument("--ensemble-base-um", type=number(0.0, 1000.0), default=ENSEMBLE_BASE_SD_M * 1e6,
                    help=f"sd of each ensemble member's base shift per axis, micrometres (default "
                         f"{ENSEMBLE_BASE_SD_M * 1e6:g})")

@@ -19,8 +19,12 @@ Ray's object store would otherwise copy to every worker, and a killed run leaves
 files (outputs are atomic).
 
 - **Resumable**: an output that exists and carries the stage's record (``mapped``, ``retimed``,
-  ``replayed``; a compare report and its samples) is skipped, so rerunning the command after an
-  interruption finishes the rest.
+  ``replayed``, with every ensemble member ``replay --ensemble K`` asks for; a compare report made by the
+  same command, and its samples) is skipped, so rerunning the command after an interruption finishes the
+  rest, and rerunning it with other options (``compare --ensemble K`` after a run without) redoes them.
+- **Ensembles**: ``replay --ensemble K`` writes each episode's K members beside its replay
+  (``OUT/<name>.ensemble/``) and ``compare --ensemble K`` re-enacts each simulated demo there by its hands;
+  each episode's members run in its own worker, the episodes on ``--workers``.
 - **Failures**: an episode that fails (bad input, or any error inside the stage) is reported with its
   one-line reason; the others run on. The command then exits 2, after writing the summary.
 - **Lost workers**: a worker process that dies (killed, out of memory, a crash in a C extension) takes
@@ -84,7 +88,8 @@ class BatchReport:
         return out | ({"dataset": self.dataset} if self.dataset is not None else {})
 
 
-def _already_done(output: Path, stage: str) -> bool:
+def _already_done(output: Path, stage: str, job: Stage | None = None) -> bool:
+    """``output`` is whole and is what ``job`` (the template made this episode's) would write (module docstring)."""
     if not output.is_file():
         return False
     if stage == "compare":
@@ -94,7 +99,8 @@ def _already_done(output: Path, stage: str) -> bool:
             report = json.loads(output.read_text())
         except (OSError, ValueError):
             return False
-        return isinstance(report, dict) and "calibrated" in report and _samples_path(output).is_file()
+        same = job is None or (isinstance(report, dict) and report.get("command") == job.command())
+        return isinstance(report, dict) and "calibrated" in report and _samples_path(output).is_file() and same
     from ..episode.io import EpisodeFile
 
     try:
@@ -102,6 +108,12 @@ def _already_done(output: Path, stage: str) -> bool:
             record = ep.metadata.stage
     except InputError:
         return False  # unreadable: redo it
+    spec = getattr(job, "ensemble", None)
+    if spec is not None:  # a replay's members, each written atomically (replay.ensemble): all there, or redo
+        from ..episode.members import ensemble_dir, member_path
+
+        if not all(member_path(ensemble_dir(output), "robot", j).is_file() for j in range(1, spec.members + 1)):
+            return False
     return record is not None and record.stage == OUTPUT_RECORD[stage]
 
 
@@ -225,10 +237,11 @@ def run_batch(stage: str, template: Stage, inputs: list[Path], out_dir: Path, *,
         jobs = []
         for src in inputs:
             output = out_dir / src.name
-            if _already_done(output, stage):
+            fields = {INPUT_FIELD[stage]: src, "out": output}
+            if _already_done(output, stage, template):
                 report.episodes.append(EpisodeOutcome(src.stem, str(src), str(output), "skipped"))
             else:
-                jobs.append((stage, template, src.stem, {INPUT_FIELD[stage]: src, "out": output}, output))
+                jobs.append((stage, template, src.stem, fields, output))
         return _execute(report, jobs, workers, progress, ray)
 
 
@@ -258,11 +271,14 @@ def _compare_batch(template: CompareStage, demos: list[Path], replayed_dir: Path
             what = "replay" if absent == replayed else "nudged replay (--floor)"
             missing.append(EpisodeOutcome(demo.stem, str(demo), str(output), "failed",
                                           f"{absent}: no {what} of this demo (named like it)"))
-        elif _already_done(output, "compare"):
+            continue
+        fields = {"demo": demo, "replayed": replayed, "floor": floor, "out": output,
+                  "samples_out": _samples_path(output), "plots": None}
+        job = dataclasses.replace(template, demo=demo, replayed=replayed, floor=floor, out=output,
+                                  samples_out=_samples_path(output), plots=None)
+        if _already_done(output, "compare", job):
             report.episodes.append(EpisodeOutcome(demo.stem, str(demo), str(output), "skipped"))
         else:
-            fields = {"demo": demo, "replayed": replayed, "floor": floor, "out": output,
-                      "samples_out": _samples_path(output), "plots": None}
             jobs.append(("compare", template, demo.stem, fields, output))
     report.episodes += missing
     report = _execute(report, jobs, workers, progress, ray, write=False)

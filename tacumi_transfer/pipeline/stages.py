@@ -708,7 +708,8 @@ class CompareReport(StageReport[CompareStage]):
 
     def summary(self) -> dict:
         out = ({name: r.summary() for name, r in self.results.items()}
-               | {"plots": self.plots, "tracker_latency": {h: e.as_dict() for h, e in self.latencies.items()}})
+               | {"plots": self.plots, "tracker_latency": {h: e.as_dict() for h, e in self.latencies.items()},
+                  "command": self.stage.command()})  # what a resumed dataset compare checks (pipeline.batch)
         return out | ({"engine_agreement": self.engines.summary()} if self.engines is not None else {})
 
 
