@@ -37,7 +37,15 @@ a demo with the true mount read -7.3 deg about x (seed 8200, episode 4; -0.3 deg
 demo with an exact sensor). A component is
 **not identifiable** when its interval from the samples alone is wider than ``max_ci_deg`` /
 ``max_ci_mm`` (the forces never leave one direction, say: then the rotation about it and the
-offset along it are unobservable); the estimate then says so instead of giving a number.
+offset along it are unobservable); the estimate then says so instead of giving a number. The bound
+grows with the component (``max_ci_relative`` of its size): a larger mount error also turns the
+payload's weight in the believed sensor frame (0.68 N for the 0.8-kg payload at 5 deg), which the
+re-tares absorb only in part, so the samples alone spread a 10-15 deg rotation a few degrees more
+than a small one, and a fixed 2-deg bound hid the large errors it had named at 5 deg (fresh seed
+13000, episode 2: about x -7.3 deg named at 5 deg, then "not identifiable" at 10 and 15 deg with
+intervals of -17.8 to -6.5 and -22.8 to -11.1 deg). Over 15 three-clip MuJoCo demos (seeds
+12500-12900) the fixed bound named a 10-deg error about x on 8 and a 15-deg one on 9; with the
+relative bound on 12 and 15, and the true mount still on none.
 
 In the cable task the pull runs along the pads (y) through the TCP, so besides the rotation
 about y and the offset along y, the sensor's offset along x cannot be told either: {G} sits
@@ -70,6 +78,9 @@ class MountOptions:
     bootstrap: int = 200
     max_ci_deg: float = 2.0
     max_ci_mm: float = 4.0
+    max_ci_relative: float = 0.5
+    """A component is identifiable where its samples-alone interval is no wider than ``max_ci_deg`` /
+    ``max_ci_mm`` or this share of its own size, whichever is larger (module docstring)."""
     min_samples: int = 200
     iterations: int = 12
     seed: int = 0
@@ -253,14 +264,14 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     # measurement error too, so a wide interval of an identifiable component still keeps its number.
     s_lo, s_hi = widened_percentiles(sampling, k)
     widths = s_hi - s_lo
-    ok_rot = widths[:3] <= options.max_ci_deg
-    ok_off = widths[3:] <= options.max_ci_mm
+    ok_rot = widths[:3] <= np.maximum(options.max_ci_deg, options.max_ci_relative * np.abs(rot))
+    ok_off = widths[3:] <= np.maximum(options.max_ci_mm, options.max_ci_relative * np.abs(off))
     axes = "xyz"
     bad = [f"rotation about {axes[i]}" for i in range(3) if not ok_rot[i]] + \
           [f"offset along {axes[i]}" for i in range(3) if not ok_off[i]]
     note = (f"{n} usable samples in {len(ids)} blocks" +
             (f"; not identifiable: {', '.join(bad)} (95 % interval wider than {options.max_ci_deg:g} deg / "
-             f"{options.max_ci_mm:g} mm)" if bad else ""))
+             f"{options.max_ci_mm:g} mm or {options.max_ci_relative:.0%} of the component)" if bad else ""))
     return MountEstimate([float(v) if ok else None for v, ok in zip(rot, ok_rot, strict=True)],
                          [float(v) if ok else None for v, ok in zip(off, ok_off, strict=True)],
                          [[float(a), float(b)] for a, b in zip(lo[:3], hi[:3], strict=True)],
