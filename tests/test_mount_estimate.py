@@ -170,3 +170,30 @@ def test_a_demo_side_drift_bow_within_its_stated_size_is_not_read_as_a_mount_rot
     def excludes_zero(est):
         return any(lo is not None and (lo > 1.0 or hi < -1.0) for lo, hi in est.rotation_ci_deg)
     assert excludes_zero(bare) and not excludes_zero(given)
+
+
+def test_regression_a_larger_mount_error_is_named_where_a_smaller_one_was_not_hidden_as_not_identifiable():
+    """Fresh seed 13000's second three-clip MuJoCo demo named a 5-deg mount error about x (-7.3 deg) and called 10
+    and 15 deg "not identifiable" (intervals -17.8 to -6.5, -22.8 to -11.1): a larger error spreads the samples a
+    few degrees more, past a fixed 2-deg bound. The bound now grows with the component (half its size), while
+    noise about a right mount is still never given a number."""
+    from dataclasses import replace
+
+    from tacumi_transfer.compare.verdict import mount_fault
+
+    fixed = replace(FAST, max_ci_relative=0.0)  # the bound before
+    for deg in (0.0, 12.0):
+        rng = np.random.default_rng(7)
+        w, t = _contact(rng)
+        demo_G, replay_R = _readings(w, rng)
+        # a slowly varying disagreement (0.3 N, 3.7-s period) widens every component's interval to 2-2.4 deg
+        replay_R[:, :3] += 0.3 * np.stack([np.sin(2 * np.pi * t / 3.7 + ph) for ph in rng.uniform(0, 6.3, 3)], 1)
+        samples = mount_samples(demo_G, replay_R, T_TCP_G @ sensor_mounting_error(deg, 0.0, "z"), T_TCP_R, t)
+        now, before = estimate_mount(samples, FAST), estimate_mount(samples, fixed)
+        lo, hi = now.rotation_ci_deg[2]
+        assert before.rotation_deg[2] is None and mount_fault(before) is None
+        if deg == 0.0:
+            assert now.rotation_deg[2] is None and mount_fault(now) is None and lo < 0.0 < hi
+        else:
+            assert now.rotation_deg[2] == pytest.approx(-deg, abs=0.6) and lo < -deg < hi
+            assert "rotation about z" in mount_fault(now)
