@@ -197,3 +197,25 @@ def test_regression_a_larger_mount_error_is_named_where_a_smaller_one_was_not_hi
         else:
             assert now.rotation_deg[2] == pytest.approx(-deg, abs=0.6) and lo < -deg < hi
             assert "rotation about z" in mount_fault(now)
+
+
+def test_regression_saved_mount_samples_keep_the_drift_bow_so_a_pooled_estimate_is_as_wide_as_in_memory(tmp_path):
+    """The samples `compare` saves beside each report (what a dataset's pooled estimate and the rig benchmark read)
+    dropped ``demo_bow_G``: an ensemble comparison's estimate, re-fitted from the file, drew no drift bow and its
+    intervals came out narrower than the comparison's own."""
+    from dataclasses import replace
+
+    from tacumi_transfer.compare.dataset import load_mount_samples, save_mount_samples
+
+    rng = np.random.default_rng(8)
+    w, t = _contact(rng)
+    samples = mount_samples(*_readings(w, rng), T_TCP_G, T_TCP_R, t, demo_bias_sd_G=np.full(6, 0.02),
+                            demo_bow_G=0.1 * np.sin(t / 4.0)[:, None] * np.ones(6))
+    save_mount_samples(tmp_path / "s.npz", {"calibrated": samples, "plain": replace(samples, demo_bow_G=None)})
+    loaded = load_mount_samples(tmp_path / "s.npz")
+    np.testing.assert_array_equal(loaded["calibrated"].demo_bow_G, samples.demo_bow_G)
+    assert loaded["plain"].demo_bow_G is None
+    again, before = estimate_mount(loaded["calibrated"], FAST), estimate_mount(samples, FAST)
+    assert again.rotation_ci_deg == before.rotation_ci_deg and again.offset_ci_mm == before.offset_ci_mm
+    lost = estimate_mount(loaded["plain"], FAST)  # what the file gave before: no bow drawn, a narrower interval
+    assert sum(hi - lo for lo, hi in lost.rotation_ci_deg) < sum(hi - lo for lo, hi in again.rotation_ci_deg)

@@ -39,9 +39,12 @@ SAMPLE_FIELDS = ("demo_tcp", "replay_tcp", "time", "T_tcp_G", "demo_bias_sd_G")
 
 
 def save_mount_samples(path: str | Path, samples: dict[str, MountSamples]) -> None:
-    """``{comparison: samples}`` (``calibrated``, ``injected``) as one ``.npz``, atomically (no pickles)."""
+    """``{comparison: samples}`` (``calibrated``, ``injected``) as one ``.npz``, atomically (no pickles); the drift
+    bow (``demo_bow_G``) where the samples carry one (an ensemble comparison's)."""
     arrays = {f"{name}.{f}": np.asarray(getattr(s, f), dtype=np.float64)
               for name, s in samples.items() for f in SAMPLE_FIELDS}
+    arrays |= {f"{name}.demo_bow_G": np.asarray(s.demo_bow_G, dtype=np.float64)
+               for name, s in samples.items() if s.demo_bow_G is not None}
     with atomic_path(path) as tmp, open(tmp, "wb") as handle:
         np.savez(handle, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as the allow_pickle flag
 
@@ -53,12 +56,15 @@ def load_mount_samples(path: str | Path) -> dict[str, MountSamples]:
             names = sorted({k.split(".")[0] for k in data.files})
             # files written before demo_bias_sd_G existed load with an exact demo side (zeros)
             out = {n: MountSamples(*(np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else np.zeros(6)
-                                     for f in SAMPLE_FIELDS)) for n in names}
+                                     for f in SAMPLE_FIELDS),
+                                   demo_bow_G=np.asarray(data[f"{n}.demo_bow_G"]) if f"{n}.demo_bow_G" in data.files
+                                   else None) for n in names}
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"unreadable mount samples: {exc}", file=str(path)) from None
     for name, s in out.items():
         n = len(s.time)
-        if s.demo_tcp.shape != (n, 6) or s.replay_tcp.shape != (n, 6) or s.T_tcp_G.shape != (4, 4):
+        if (s.demo_tcp.shape != (n, 6) or s.replay_tcp.shape != (n, 6) or s.T_tcp_G.shape != (4, 4)
+                or (s.demo_bow_G is not None and s.demo_bow_G.shape != (n, 6))):
             raise InputError(f"mount samples of {name!r} are mis-shaped", file=str(path))
     return out
 
