@@ -55,10 +55,12 @@ def load_mount_samples(path: str | Path) -> dict[str, MountSamples]:
         with np.load(path, allow_pickle=False) as data:
             names = sorted({k.split(".")[0] for k in data.files})
             # files written before demo_bias_sd_G existed load with an exact demo side (zeros)
-            out = {n: MountSamples(*(np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else np.zeros(6)
-                                     for f in SAMPLE_FIELDS),
-                                   demo_bow_G=np.asarray(data[f"{n}.demo_bow_G"]) if f"{n}.demo_bow_G" in data.files
-                                   else None) for n in names}
+            out = {}
+            for n in names:
+                fields = {f: np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else np.zeros(6)
+                          for f in SAMPLE_FIELDS}
+                bow = np.asarray(data[f"{n}.demo_bow_G"]) if f"{n}.demo_bow_G" in data.files else None
+                out[n] = MountSamples(**fields, demo_bow_G=bow)
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"unreadable mount samples: {exc}", file=str(path)) from None
     for name, s in out.items():
