@@ -43,9 +43,10 @@ payload's weight in the believed sensor frame (0.68 N for the 0.8-kg payload at 
 re-tares absorb only in part, so the samples alone spread a 10-15 deg rotation a few degrees more
 than a small one, and a fixed 2-deg bound hid the large errors it had named at 5 deg (fresh seed
 13000, episode 2: about x -7.3 deg named at 5 deg, then "not identifiable" at 10 and 15 deg with
-intervals of -17.8 to -6.5 and -22.8 to -11.1 deg). Over 15 three-clip MuJoCo demos (seeds
-12500-12900) the fixed bound named a 10-deg error about x on 8 and a 15-deg one on 9; with the
-relative bound on 12 and 15, and the true mount still on none.
+intervals of -17.8 to -6.5 and -22.8 to -11.1 deg). Refitted on the saved samples of 15 three-clip
+MuJoCo demos (seeds 12500-12900; files that then lacked the drift bow, so both bounds read them
+alike), the fixed bound named a 10-deg error about x on 8 and a 15-deg one on 9, the relative bound
+on 12 and 15, and the true mount on none with either.
 
 In the cable task the pull runs along the pads (y) through the TCP, so besides the rotation
 about y and the offset along y, the sensor's offset along x cannot be told either: {G} sits
