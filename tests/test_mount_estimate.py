@@ -173,10 +173,10 @@ def test_a_demo_side_drift_bow_within_its_stated_size_is_not_read_as_a_mount_rot
 
 
 def test_regression_a_larger_mount_error_is_named_where_a_smaller_one_was_not_hidden_as_not_identifiable():
-    """Fresh seed 13000's third three-clip MuJoCo demo (episode 2) named a 5-deg mount error about x (-7.3 deg) and called 10
-    and 15 deg "not identifiable" (intervals -17.8 to -6.5, -22.8 to -11.1): a larger error spreads the samples a
-    few degrees more, past a fixed 2-deg bound. The bound now grows with the component (half its size), while
-    noise about a right mount is still never given a number."""
+    """Fresh seed 13000's third three-clip MuJoCo demo (episode 2) named a 5-deg mount error about x (-7.3 deg)
+    and called 10 and 15 deg "not identifiable" (intervals -17.8 to -6.5, -22.8 to -11.1): a larger error spreads
+    the samples a few degrees more, past a fixed 2-deg bound. The bound now grows with the component (half its
+    size), while noise about a right mount is still never given a number."""
     from dataclasses import replace
 
     from tacumi_transfer.compare.verdict import mount_fault

@@ -464,9 +464,11 @@ def test_a_dataset_compare_killed_mid_batch_resumes_to_what_an_uninterrupted_run
     assert sorted(e["name"] for e in resumed["per_episode"] if e["status"] == "skipped") == done_before
     assert main(args(tmp_path / "whole")) == 0
     whole = json.loads(capsys.readouterr().out)
-    for name in "abc":
-        assert json.loads((killed / f"{name}.json").read_text()) == json.loads(
-            (tmp_path / "whole" / f"{name}.json").read_text())
+    for name in "abc":  # the same reports, but for the command each names (its --out)
+        got, want = (json.loads((d / f"{name}.json").read_text()) for d in (killed, tmp_path / "whole"))
+        assert got.pop("command").replace(str(killed), "OUT") == want.pop("command").replace(str(tmp_path / "whole"),
+                                                                                              "OUT")
+        assert got == want
     assert resumed["dataset"] == whole["dataset"]
     assert not list(killed.glob(".*.part")) and not list(killed.glob("*.part"))
 
