@@ -44,6 +44,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from .._atomic import folder_lock, write_text_atomic
 from ..errors import InputError, describe
@@ -237,11 +238,10 @@ def run_batch(stage: str, template: Stage, inputs: list[Path], out_dir: Path, *,
         jobs = []
         for src in inputs:
             output = out_dir / src.name
-            fields = {INPUT_FIELD[stage]: src, "out": output}
-            if _already_done(output, stage, template):
+            if _already_done(output, stage, template):  # a replay's members: the template's spec
                 report.episodes.append(EpisodeOutcome(src.stem, str(src), str(output), "skipped"))
             else:
-                jobs.append((stage, template, src.stem, fields, output))
+                jobs.append((stage, template, src.stem, {INPUT_FIELD[stage]: src, "out": output}, output))
         return _execute(report, jobs, workers, progress, ray)
 
 
@@ -272,11 +272,9 @@ def _compare_batch(template: CompareStage, demos: list[Path], replayed_dir: Path
             missing.append(EpisodeOutcome(demo.stem, str(demo), str(output), "failed",
                                           f"{absent}: no {what} of this demo (named like it)"))
             continue
-        fields = {"demo": demo, "replayed": replayed, "floor": floor, "out": output,
-                  "samples_out": _samples_path(output), "plots": None}
-        job = dataclasses.replace(template, demo=demo, replayed=replayed, floor=floor, out=output,
-                                  samples_out=_samples_path(output), plots=None)
-        if _already_done(output, "compare", job):
+        fields: dict[str, Any] = {"demo": demo, "replayed": replayed, "floor": floor, "out": output,
+                                  "samples_out": _samples_path(output), "plots": None}
+        if _already_done(output, "compare", dataclasses.replace(template, **fields)):
             report.episodes.append(EpisodeOutcome(demo.stem, str(demo), str(output), "skipped"))
         else:
             jobs.append(("compare", template, demo.stem, fields, output))
