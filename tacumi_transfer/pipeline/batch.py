@@ -89,7 +89,7 @@ class BatchReport:
         return out | ({"dataset": self.dataset} if self.dataset is not None else {})
 
 
-def _already_done(output: Path, stage: str, job: Stage | None = None) -> bool:
+def _already_done(output: Path, stage: str, job: Stage) -> bool:
     """``output`` is whole and is what ``job`` (the template made this episode's) would write (module docstring)."""
     if not output.is_file():
         return False
@@ -100,8 +100,8 @@ def _already_done(output: Path, stage: str, job: Stage | None = None) -> bool:
             report = json.loads(output.read_text())
         except (OSError, ValueError):
             return False
-        same = job is None or (isinstance(report, dict) and report.get("command") == job.command())
-        return isinstance(report, dict) and "calibrated" in report and _samples_path(output).is_file() and same
+        return (isinstance(report, dict) and "calibrated" in report and report.get("command") == job.command()
+                and _samples_path(output).is_file())
     from ..episode.io import EpisodeFile
 
     try:
