@@ -33,6 +33,7 @@ from ..episode.stages import Executed, Replayed, SkillRecord, require_stage
 from ..errors import InputError
 from ..replay.api import cell_mismatch
 from ..replay.wrench import robot_contact_wrench
+from ..sync.episode_sync import interpolate_columns
 from ..sync.resample import zero_phase_lowpass
 from ..wrench import map_wrench
 from .demo_wrench import DemoWrench, DemoWrenchOptions, mapped_demo_wrench
@@ -93,6 +94,8 @@ class WrenchComparison:
     verdict: TransferVerdict | None = None
     demo_G: np.ndarray | None = None
     """(M, 6) the demo's contact wrench in its own sensor frame {G} at the compared samples."""
+    demo_jacobian_G: np.ndarray | None = None
+    """(M, 6, 3) :attr:`.demo_wrench.DemoWrench.mount_jacobian_G` at the compared samples, low-passed as ``demo_G``."""
     calibration_estimate: MountEstimate | None = None
     mount_samples: MountSamples | None = None
     """The paired samples ``calibration_estimate`` was fitted to (a dataset pools them)."""
@@ -238,6 +241,9 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
     if demo.wrench_G is not None:
         demo_G_f = zero_phase_lowpass(demo.wrench_G, demo.rate_hz, bandwidth_hz)
         demo_G = np.stack([np.interp(t_demo, demo.time, demo_G_f[:, a]) for a in range(6)], axis=1)
+    jacobian_G = None if demo.mount_jacobian_G is None else interpolate_columns(
+        demo.time, zero_phase_lowpass(demo.mount_jacobian_G.reshape(len(demo.time), -1), demo.rate_hz, bandwidth_hz),
+        t_demo).reshape(len(t_demo), 6, 3)
     replay_s = replay_f[idx]
     ranges = signal_ranges(demo_s, thresholds)
     skills = []
@@ -248,7 +254,8 @@ def compare_wrenches(demo: DemoWrench, replay: ReplayWrench, *, bandwidth_hz: fl
         skills.append(compare_skill(i, skill.class_name, skill.demo_start, skill.demo_end, demo_s[sel], replay_s[sel],
                                     None, thresholds))
     overall = compare_skill(-1, "all", float(t_demo.min()), float(t_demo.max()), demo_s, replay_s, ranges, thresholds)
-    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which, demo_G=demo_G)
+    return WrenchComparison(skills, overall, t_demo, demo_s, replay_s, which, demo_G=demo_G,
+                            demo_jacobian_G=jacobian_G)
 
 
 def sensor_mounting_error(yaw_deg: float = 5.0, offset_m: float = 0.01, axis: str = "z") -> np.ndarray:
@@ -402,7 +409,7 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                                                path_draws=path_draws)
                 if ensembles.reference:
                     out[name].extra["ensemble_mount_samples"] = ensemble_mount_samples(
-                        traces, len(robot), rigs[name], demo_w.measurement_sd_G)
+                        traces, len(robot), rigs[name], demo_w.measurement_sd_G, demo_w.free_sd_G)
         measurement_sd[name] = demo_w.measurement_sd_G
         out[name].payload = payload_check(demo_w, rigs[name].require_payload().mass)
     if "injected" in out and faults.mount_error is not None:
@@ -543,7 +550,7 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
     (:attr:`.demo_wrench.DemoWrench.tared_gravity_G`, through the believed ``T_tcp_G``) where it has one: a
     payload-mass error of the demo survives its re-tares only along that (else the robot's gravity in its TCP
     frame). The reference runs share one measurement (:mod:`tacumi_transfer.sim.reenact`), so the first one's
-    tared gravity and drift bow serve them all."""
+    tared gravity, drift bow and mount jacobian serve them all."""
     from ..replay.wrench import ROBOT_SENSOR_FRAME
     from ..robots import default_gripper
 
@@ -553,6 +560,10 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
     tared_gravity = None  # the reference's tared gravity in the TCP frame, on its own clock
     if first is not None and first.tared_gravity_G is not None and T_tcp_G is not None:
         tared_gravity = first.tared_gravity_G @ np.asarray(T_tcp_G, float)[:3, :3].T
+    jacobian_f = None  # the reference's mount jacobian, low-passed as its wrench (flattened to 18 columns)
+    if first is not None and first.mount_jacobian_G is not None:
+        jacobian_f = zero_phase_lowpass(first.mount_jacobian_G.reshape(len(first.time), -1), first.rate_hz,
+                                        bandwidth_hz)
     robot_f = [zero_phase_lowpass(r.wrench_R, r.rate_hz, bandwidth_hz) for r in robot]
     ref_f = [zero_phase_lowpass(d.wrench_R, d.rate_hz, bandwidth_hz) for d in reference]
     edge_s = 1.0 / bandwidth_hz
@@ -588,7 +599,9 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
         bow = None
         if first is not None and first.drift_gap_G is not None:
             bow = np.stack([np.interp(grid[keep], first.time, first.drift_gap_G[:, a]) for a in range(6)], axis=1)
-        out.append(SkillTrace(i, skill.class_name, skill.demo_start, skill.demo_end, grid[keep], W, gravity, bow))
+        jacobian = None if jacobian_f is None else interpolate_columns(first.time, jacobian_f, grid[keep]).reshape(-1, 6, 3)
+        out.append(SkillTrace(i, skill.class_name, skill.demo_start, skill.demo_end, grid[keep], W, gravity, bow,
+                              jacobian))
     return out
 
 
@@ -663,10 +676,18 @@ def _dilate(t: np.ndarray, mask: np.ndarray, by_s: float) -> np.ndarray:
 
 
 def ensemble_mount_samples(traces: list[SkillTrace], n_robot: int, rig: RigCalibration,
-                           demo_bias_sd_G: np.ndarray | None = None) -> MountSamples:
+                           demo_bias_sd_G: np.ndarray | None = None,
+                           free_sd_G: np.ndarray | None = None) -> MountSamples:
     """The mount estimate's pairs from the two ensembles' mean wrenches (chaos averaged out by each ensemble):
     the reference's in {G} through the believed mount, the robot's in the TCP frame. The reference members share
-    the demo's measurement (:mod:`tacumi_transfer.sim.reenact`), so its error ``demo_bias_sd_G`` is theirs."""
+    the demo's measurement (:mod:`tacumi_transfer.sim.reenact`), so its error is theirs: ``demo_bias_sd_G``
+    (:attr:`.demo_wrench.DemoWrench.measurement_sd_G`) where the traces carry no drift bow, else ``free_sd_G``
+    (:attr:`.demo_wrench.DemoWrench.free_sd_G`) beside the bow, as the force test draws it. Regression: the total
+    sd holds the bow's RMS, so drawing it beside the bow counted the drift twice; measured against the simulator's
+    truth on 39 three-clip MuJoCo demos (seeds 12500-13500: the rotation about x that the demo's measurement alone
+    makes of the mount, fitted between its measured and its true contact wrench, sd 0.98 deg), the intervals were
+    1.9-2.3 times too wide with it (the error over the draws' sd: sd 0.44-0.52), 1.7-2 times without it (0.49-0.60;
+    none beyond 1.96 either way)."""
     from ..replay.wrench import ROBOT_SENSOR_FRAME
     from ..robots import default_gripper
 
@@ -675,9 +696,12 @@ def ensemble_mount_samples(traces: list[SkillTrace], n_robot: int, rig: RigCalib
     reference_G = map_wrench(np.linalg.inv(rig.T_R_G) @ T_R_tcp,
                              np.concatenate([s.wrench_tcp[n_robot:].mean(0) for s in traces]))
     bows = [s.reference_bow_G for s in traces if s.reference_bow_G is not None]
+    jacobians = [s.reference_mount_jacobian_G for s in traces if s.reference_mount_jacobian_G is not None]
+    bow = np.concatenate(bows) if bows and len(bows) == len(traces) else None
     return mount_samples(reference_G, robot_R, rig.T_tcp_G, np.linalg.inv(T_R_tcp),
-                         np.concatenate([s.demo_time for s in traces]), demo_bias_sd_G,
-                         np.concatenate(bows) if bows and len(bows) == len(traces) else None)
+                         np.concatenate([s.demo_time for s in traces]),
+                         free_sd_G if bow is not None and free_sd_G is not None else demo_bias_sd_G, bow,
+                         np.concatenate(jacobians) if jacobians and len(jacobians) == len(traces) else None)
 
 
 def re_enacted_samples(comparison: WrenchComparison, checks: list[EventCheck],
@@ -717,8 +741,9 @@ def comparison_mount_samples(comparison: WrenchComparison, rig: RigCalibration, 
     T_tcp_R = default_gripper().T("tcp", ROBOT_SENSOR_FRAME)
     if comparison.demo_G is None:
         raise ValueError("the comparison kept no demo wrench in the sensor frame (demo_G) for the mount estimate")
+    jacobian = None if comparison.demo_jacobian_G is None else comparison.demo_jacobian_G[keep]
     return mount_samples(comparison.demo_G[keep], comparison.replay[keep], rig.T_tcp_G, T_tcp_R,
-                         comparison.demo_time[keep], demo_bias_sd_G)
+                         comparison.demo_time[keep], demo_bias_sd_G, demo_jacobian_G=jacobian)
 
 
 def expected_events(demo: EpisodeSource) -> list[ExpectedEvent]:

@@ -36,15 +36,18 @@ from .mount import MountOptions, MountSamples, pooled_mount_estimate
 from .rig import rig_faults, with_rig
 
 SAMPLE_FIELDS = ("demo_tcp", "replay_tcp", "time", "T_tcp_G", "demo_bias_sd_G")
+OPTIONAL_FIELDS = ("demo_bow_G", "demo_jacobian_G")
+"""Saved where the samples carry them; files written before either existed load without (None)."""
 
 
 def save_mount_samples(path: str | Path, samples: dict[str, MountSamples]) -> None:
     """``{comparison: samples}`` (``calibrated``, ``injected``) as one ``.npz``, atomically (no pickles); the drift
-    bow (``demo_bow_G``) where the samples carry one (an ensemble comparison's)."""
+    bow (``demo_bow_G``) and the payload coupling (``demo_jacobian_G``) where the samples carry them."""
     arrays = {f"{name}.{f}": np.asarray(getattr(s, f), dtype=np.float64)
               for name, s in samples.items() for f in SAMPLE_FIELDS}
-    arrays |= {f"{name}.demo_bow_G": np.asarray(s.demo_bow_G, dtype=np.float64)
-               for name, s in samples.items() if s.demo_bow_G is not None}
+    for f in OPTIONAL_FIELDS:
+        arrays |= {f"{name}.{f}": np.asarray(getattr(s, f), dtype=np.float64)
+                   for name, s in samples.items() if getattr(s, f) is not None}
     with atomic_path(path) as tmp, open(tmp, "wb") as handle:
         np.savez(handle, **arrays)  # type: ignore[arg-type]  # numpy's stub types **kwds as the allow_pickle flag
 
@@ -59,14 +62,16 @@ def load_mount_samples(path: str | Path) -> dict[str, MountSamples]:
             for n in names:
                 fields = {f: np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else np.zeros(6)
                           for f in SAMPLE_FIELDS}
-                bow = np.asarray(data[f"{n}.demo_bow_G"]) if f"{n}.demo_bow_G" in data.files else None
-                out[n] = MountSamples(**fields, demo_bow_G=bow)
+                optional = {f: np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else None
+                            for f in OPTIONAL_FIELDS}
+                out[n] = MountSamples(**fields, **optional)
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"unreadable mount samples: {exc}", file=str(path)) from None
     for name, s in out.items():
         n = len(s.time)
         if (s.demo_tcp.shape != (n, 6) or s.replay_tcp.shape != (n, 6) or s.T_tcp_G.shape != (4, 4)
-                or (s.demo_bow_G is not None and s.demo_bow_G.shape != (n, 6))):
+                or (s.demo_bow_G is not None and s.demo_bow_G.shape != (n, 6))
+                or (s.demo_jacobian_G is not None and s.demo_jacobian_G.shape != (n, 6, 3))):
             raise InputError(f"mount samples of {name!r} are mis-shaped", file=str(path))
     return out
 

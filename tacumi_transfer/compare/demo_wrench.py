@@ -19,6 +19,16 @@ From the raw handheld F/T ({G}, 1 kHz):
 4. ``w_R = T_R_G.act(w_G)`` with the rig's sensor mount ``T_R_G`` (the gripper model's
    ``T_handle_ft_sensor`` unless calibrated otherwise; the handle is bolted to the
    flange, so {R} = ``handle``).
+5. the mount's coupling into step 2 (:attr:`DemoWrench.mount_jacobian_G`): the compensation
+   turns gravity and the hand's motion into {G} through the believed mount, so if the true frame is
+   ``T_world_G C``, each sample keeps ``payload(T_world_G) - payload(T_world_G C)`` on top of the
+   contact wrench. For a rotation vector ``theta`` of ``C``, gravity, acceleration and the body rates in
+   {G} each turn to ``v - theta x v``: the payload's wrench is linear in ``theta`` to first order, its
+   derivative taken by one-sided differences (``1e-4`` rad, three extra payload evaluations), and the
+   re-tares subtract their share of it as of everything else. At 5 deg and the 0.8-kg payload the
+   weight alone turns by 0.68 N; the re-tares leave what the tool's tilt since the last free stretch
+   makes of it, 0.1-0.2 N in a hold, as large as the demo's own measurement error that limits the mount
+   estimate (:mod:`.mount`), so the estimate models it instead of reading it as noise.
 """
 
 from __future__ import annotations
@@ -26,6 +36,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..calibration.rig import RigCalibration
 from ..conventions import COMPARE_BANDWIDTH_HZ
@@ -72,6 +83,11 @@ class DemoWrench:
     the contact force (:mod:`.payload`)."""
     free: np.ndarray | None = None
     """(N,) True where the tool holds nothing and no trigger artefact is masked (where the re-tares read)."""
+    mount_jacobian_G: np.ndarray | None = None
+    """(N, 6, 3) how the contact wrench (in {G}) moves per radian of a correction ``C`` to the sensor's frame
+    (rotation vector in {G}, ``T_world_G_true = T_world_G C``), less what the re-tares absorb of it: the payload
+    compensation computed the payload's weight and inertia in the believed frame, so a mount error leaves
+    ``-(payload(T C) - payload(T))`` in the contact wrench (module docstring, step 5)."""
 
 
 @dataclass(frozen=True)
@@ -125,8 +141,26 @@ def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: Demo
     # gravity and the payload's force per kilogram (linear in its mass), each less what the re-tares take of it
     regressors = np.hstack([g_G, load[:, :3] / float(payload.mass)])
     regressors -= drift_bias(t, regressors, tared, rest_s=options.rest_s, trend=options.drift_trend)
+    jacobian = mount_jacobian(payload, T_world_sensor, 1.0 / rate, load)
+    flat = jacobian.reshape(len(t), 18)
+    flat -= drift_bias(t, flat, tared, rest_s=options.rest_s, trend=options.drift_trend)
     return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G, total_sd, free_sd, gap,
-                      regressors[:, :3], regressors[:, 3:], free & ~excluded)
+                      regressors[:, :3], regressors[:, 3:], free & ~excluded, flat.reshape(len(t), 6, 3))
+
+
+MOUNT_STEP_RAD = 1e-4
+
+
+def mount_jacobian(payload, T_world_sensor: np.ndarray, dt: float, load: np.ndarray) -> np.ndarray:
+    """``(N, 6, 3)``: the derivative of ``-payload_wrench(T_world_sensor C)`` in the rotation vector of ``C`` ({G}
+    axes) at ``C = I`` by one-sided differences (module docstring, step 5); ``load`` is the payload wrench at
+    ``C = I``. Before the re-tares: :func:`mapped_demo_wrench` subtracts their share."""
+    out = np.empty((len(load), 6, 3))
+    for k in range(3):
+        C = np.eye(4)
+        C[:3, :3] = Rotation.from_rotvec(MOUNT_STEP_RAD * np.eye(3)[k]).as_matrix()
+        out[:, :, k] = -(payload_wrench(payload, T_world_sensor @ C, dt, GRAVITY_WORLD) - load) / MOUNT_STEP_RAD
+    return out
 
 
 MIN_FREE_S = 1.0

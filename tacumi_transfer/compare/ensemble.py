@@ -186,6 +186,9 @@ class SkillTrace:
     reference_bow_G: np.ndarray | None = None
     """(T, 6) the reference measurement's drift-interpolation uncertainty on the grid, in {G}
     (:attr:`.demo_wrench.DemoWrench.drift_gap_G`), or None."""
+    reference_mount_jacobian_G: np.ndarray | None = None
+    """(T, 6, 3) the reference measurement's :attr:`.demo_wrench.DemoWrench.mount_jacobian_G` on the grid, low-passed
+    as its wrench, or None."""
 
 
 @dataclass

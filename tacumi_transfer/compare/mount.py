@@ -83,6 +83,14 @@ class MountOptions:
     """A component is identifiable where its samples-alone interval is no wider than ``max_ci_deg`` /
     ``max_ci_mm`` or this share of its own size, whichever is larger (module docstring)."""
     min_samples: int = 200
+    payload_coupling: bool = True
+    """Fit the correction with its effect on the demo's payload compensation (``demo_jacobian_G``, module
+    docstring); False: treat what the believed frame left of the payload as measurement error."""
+    blind_ratio: float = 0.01
+    """With the coupling, rotation directions whose force information is below this share of the largest are held
+    at zero (:func:`_blind_rotations`)."""
+    blind_share: float = 0.05
+    """A {G} component is unidentifiable where more than this share of a held direction lies along it."""
     iterations: int = 12
     seed: int = 0
 
@@ -103,6 +111,18 @@ class MountSamples:
     demo_bow_G: np.ndarray | None = None
     """(N, 6) the demo side's drift-interpolation uncertainty per sample in {G}
     (:attr:`.demo_wrench.DemoWrench.drift_gap_G`), scaled by one ``N(0, 1)`` per axis in every replicate; or None."""
+    demo_jacobian_G: np.ndarray | None = None
+    """(N, 6, 3) how the demo's contact wrench in {G} moves per radian of the correction's rotation vector ({G}
+    axes) through its payload compensation (:attr:`.demo_wrench.DemoWrench.mount_jacobian_G`); or None."""
+
+    def jacobian_tcp(self) -> np.ndarray | None:
+        """``(N, 6, 3)`` the demo wrench's move in the TCP frame per radian of ``C_tcp``'s rotation vector:
+        ``theta_G = R_tcp_G^T theta_tcp``, and the wrench map is linear."""
+        if self.demo_jacobian_G is None:
+            return None
+        T = np.asarray(self.T_tcp_G, float)
+        cols = np.stack([map_wrench(T, self.demo_jacobian_G[:, :, k]) for k in range(3)], axis=2)
+        return cols @ T[:3, :3].T
 
     def usable(self, options: MountOptions) -> np.ndarray:
         n_d = np.linalg.norm(self.demo_tcp[:, :3], axis=1)
@@ -117,9 +137,12 @@ class MountSamples:
             times.append(p.time - p.time.min() + offset)
             offset = times[-1].max() + 10.0
         bows = None if any(p.demo_bow_G is None for p in parts) else np.concatenate([p.demo_bow_G for p in parts])
+        jacobians = (None if any(p.demo_jacobian_G is None for p in parts)
+                     else np.concatenate([p.demo_jacobian_G for p in parts]))
         return MountSamples(np.concatenate([p.demo_tcp for p in parts]), np.concatenate([p.replay_tcp for p in parts]),
                             np.concatenate(times), parts[0].T_tcp_G,
-                            np.sqrt(np.mean([np.asarray(p.demo_bias_sd_G) ** 2 for p in parts], axis=0)), bows)
+                            np.sqrt(np.mean([np.asarray(p.demo_bias_sd_G) ** 2 for p in parts], axis=0)), bows,
+                            jacobians)
 
 
 @dataclass
@@ -158,13 +181,14 @@ def components_text(values: list[float | None]) -> str:
 
 def mount_samples(demo_G: np.ndarray, replay_R: np.ndarray, T_tcp_G: np.ndarray, T_tcp_R: np.ndarray,
                   time: np.ndarray, demo_bias_sd_G: np.ndarray | None = None,
-                  demo_bow_G: np.ndarray | None = None) -> MountSamples:
+                  demo_bow_G: np.ndarray | None = None, demo_jacobian_G: np.ndarray | None = None) -> MountSamples:
     """Pair the demo's wrench in {G} (through the believed ``T_tcp_G``) with the replay's in {R} (through the
     exact ``T_tcp_R``), both in the TCP frame, torque about the TCP."""
     return MountSamples(map_wrench(T_tcp_G, demo_G), map_wrench(T_tcp_R, replay_R), np.asarray(time, float),
                         np.asarray(T_tcp_G, float),
                         np.zeros(6) if demo_bias_sd_G is None else np.asarray(demo_bias_sd_G, float),
-                        None if demo_bow_G is None else np.asarray(demo_bow_G, float))
+                        None if demo_bow_G is None else np.asarray(demo_bow_G, float),
+                        None if demo_jacobian_G is None else np.asarray(demo_jacobian_G, float))
 
 
 def _to_sensor_frame(theta: np.ndarray, p: np.ndarray, T_tcp_G: np.ndarray) -> np.ndarray:
@@ -185,23 +209,32 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
-def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Newton with Tukey re-weighting: the correction's rotation vector (rad) and offset (m)."""
+def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions,
+         B: np.ndarray | None = None, frozen: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton with Tukey re-weighting: the correction's rotation vector (rad) and offset (m); ``B`` (N, 6, 3)
+    the demo wrench's payload coupling in the TCP frame (:meth:`MountSamples.jacobian_tcp`), or None; ``frozen``
+    (3, 3) the projector onto rotation directions held at zero (:func:`_blind_rotations`), or None."""
     theta, p = np.zeros(3), np.zeros(3)
     s = options.torque_scale_m
     weights = w.copy()
     for it in range(options.iterations):
         R = Rotation.from_rotvec(theta).as_matrix()
-        f = d[:, :3] @ R.T
-        tau = d[:, 3:] @ R.T
+        d_now = d if B is None else d + B @ theta  # the demo's wrench compensated in the candidate frame
+        f = d_now[:, :3] @ R.T
+        tau = d_now[:, 3:] @ R.T
         res_f = r[:, :3] - f
         res_t = (r[:, 3:] - tau - np.cross(p, f)) / s
         # The model linearised in (dtheta, dp) with R <- exp(dtheta) R, f = R f_d, tau = R tau_d:
         #   d(R f_d) = -[f]x dtheta,   d(R tau_d + p x R f_d) = (-[tau]x - [p]x [f]x) dtheta - [f]x dp
+        # and, with the coupling, f_d and tau_d move by B dtheta (theta's own step taken as dtheta, first order)
         Sf, St = _skew(f), _skew(tau)
         P = _skew(np.repeat(p[None], len(f), 0))
-        J_f = np.concatenate([-Sf, np.zeros((len(f), 3, 3))], axis=2)
-        J_t = np.concatenate([(-St - P @ Sf) / s, -Sf / s], axis=2)
+        J_rot_f, J_rot_t = -Sf, -St - P @ Sf
+        if B is not None:
+            RB_f, RB_t = R @ B[:, :3], R @ B[:, 3:]
+            J_rot_f, J_rot_t = J_rot_f + RB_f, J_rot_t + RB_t + P @ RB_f
+        J_f = np.concatenate([J_rot_f, np.zeros((len(f), 3, 3))], axis=2)
+        J_t = np.concatenate([J_rot_t / s, -Sf / s], axis=2)
         J = np.concatenate([J_f, J_t], axis=1).reshape(-1, 6)
         res = np.concatenate([res_f, res_t], axis=1).reshape(-1)
         sw = np.repeat(np.sqrt(weights), 6)
@@ -209,7 +242,10 @@ def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> 
         # The 6x6 normal equations: the same least-squares step as lstsq on the (6N, 6) system, min-norm
         # where singular. The bootstrap solves thousands; the tall SVD was 18 % of a compare alone, 66 % with
         # two compares sharing the cores (the demo's dataset stage).
-        dx, *_ = np.linalg.lstsq(A.T @ A, A.T @ (res * sw), rcond=None)
+        N = A.T @ A
+        if frozen is not None:  # a stiff penalty keeps every step out of the frozen directions
+            N[:3, :3] += 1e6 * max(np.trace(N), 1e-12) * frozen
+        dx, *_ = np.linalg.lstsq(N, A.T @ (res * sw), rcond=None)
         theta = (Rotation.from_rotvec(dx[:3]) * Rotation.from_rotvec(theta)).as_rotvec()
         p = p + dx[3:]
         if it >= 2:  # Tukey biweight on the per-sample residual norm, scale from its median
@@ -219,6 +255,30 @@ def _fit(d: np.ndarray, r: np.ndarray, w: np.ndarray, options: MountOptions) -> 
         if np.linalg.norm(dx) < 1e-10:
             break
     return theta, p
+
+
+def _blind_rotations(d: np.ndarray, w: np.ndarray, ratio: float) -> np.ndarray:
+    """``(3, 3)`` the projector onto the rotation directions (TCP axes) the contact forces ``d[:, :3]`` barely turn:
+    the eigenvectors of their information ``sum w [f]x^T [f]x`` below ``ratio`` of its largest eigenvalue (a
+    force that never leaves one direction cannot tell a rotation about it)."""
+    S = _skew(d[:, :3])
+    H = np.einsum("n,nji,njk->ik", w, S, S)
+    vals, vecs = np.linalg.eigh(H)
+    blind = vecs[:, vals < ratio * max(vals[-1], 1e-12)]
+    return blind @ blind.T
+
+
+def _blind_components(frozen: np.ndarray, T_tcp_G: np.ndarray, share: float) -> tuple[np.ndarray, np.ndarray]:
+    """``((3,), (3,))`` the {G} rotation and offset components a held rotation direction leaves unknown: a held
+    ``v`` (TCP axes, ``frozen`` its projector) is the rotation ``R_tcp_G^T v`` in {G}, and it moves {G}'s origin along
+    ``R_tcp_G^T (v x p_tcp_G)`` (the correction is ``C = T_tcp_G^-1 C_tcp T_tcp_G``); a component is blind where
+    more than ``share`` of either direction's square lies along it."""
+    T = np.asarray(T_tcp_G, float)
+    R, p = T[:3, :3], T[:3, 3]
+    rot = np.diag(R.T @ frozen @ R)
+    S = _skew(p[None])[0] / max(np.linalg.norm(p), 1e-9)
+    off = np.diag(R.T @ S @ frozen @ S.T @ R)
+    return rot > share, off > share
 
 
 def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()) -> MountEstimate:
@@ -232,8 +292,14 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
                              "force agrees with the demo's in magnitude")
     d, r, t = samples.demo_tcp[use], samples.replay_tcp[use], samples.time[use]
     bow = None if samples.demo_bow_G is None else samples.demo_bow_G[use]
+    jacobian = samples.jacobian_tcp() if options.payload_coupling else None
+    B = None if jacobian is None else jacobian[use]
     w = np.ones(n)
-    theta, p = _fit(d, r, w, options)
+    # the payload coupling sees every rotation a little (0.1 N/rad); where the contact is blind to one, that
+    # little would set it, by tens of degrees in the bootstrap, and the linear coupling's error would leak into
+    # the rest: hold the blind directions at zero instead
+    frozen = None if B is None else _blind_rotations(d, w, options.blind_ratio)
+    theta, p = _fit(d, r, w, options, B, frozen)
     estimate = _to_sensor_frame(theta, p, samples.T_tcp_G)
     blocks = np.floor((t - t.min()) / options.block_s).astype(int)
     ids = np.unique(blocks)
@@ -244,16 +310,18 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     # contiguous stretches of usable samples (a gap longer than a block starts a new one): one error draw each
     stretch = np.concatenate([[0], np.cumsum(np.diff(t) > options.block_s)])
     quick = MountOptions(**{**options.__dict__, "iterations": 6})
+    errors = bool(np.any(sd > 0) or bow is not None)
     for _ in range(options.bootstrap):
         pick = rng.integers(0, len(ids), len(ids))
         idx = np.concatenate([members[k] for k in pick])
-        th_b, p_b = _fit(d[idx], r[idx], w[idx], quick)
+        B_b = None if B is None else B[idx]
+        th_b, p_b = _fit(d[idx], r[idx], w[idx], quick, B_b, frozen)
         sampling_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
-        if np.any(sd > 0) or bow is not None:
+        if errors:
             error_G = (rng.normal(0.0, 1.0, (stretch[-1] + 1, 6)) * sd)[stretch[idx]]
             if bow is not None:  # the drift's bow across each hold, one scale per axis for the whole demo
                 error_G = error_G + bow[idx] * rng.normal(0.0, 1.0, 6)
-            th_b, p_b = _fit(d[idx] + map_wrench(samples.T_tcp_G, error_G), r[idx], w[idx], quick)
+            th_b, p_b = _fit(d[idx] + map_wrench(samples.T_tcp_G, error_G), r[idx], w[idx], quick, B_b, frozen)
             boot_list.append(_to_sensor_frame(th_b, p_b, samples.T_tcp_G))
     sampling = np.array(sampling_list)
     boot = np.array(boot_list) if boot_list else sampling
@@ -261,12 +329,15 @@ def estimate_mount(samples: MountSamples, options: MountOptions = MountOptions()
     # true mount (seed 8200, episodes 2 and 4) read a rotation about x of -6.0 deg (interval -9.9 to -1.5), -7.3 deg
     lo, hi = widened_percentiles(boot, k)
     rot, off = estimate[:3], estimate[3:]
-    # Identifiability is the samples' geometry (the sampling bootstrap alone); the interval carries the
-    # measurement error too, so a wide interval of an identifiable component still keeps its number.
+    # Identifiability is the samples' geometry (the sampling bootstrap alone, and the directions held at zero);
+    # the interval carries the measurement error too, so a wide interval of an identifiable component still keeps
+    # its number.
     s_lo, s_hi = widened_percentiles(sampling, k)
     widths = s_hi - s_lo
-    ok_rot = widths[:3] <= np.maximum(options.max_ci_deg, options.max_ci_relative * np.abs(rot))
-    ok_off = widths[3:] <= np.maximum(options.max_ci_mm, options.max_ci_relative * np.abs(off))
+    blind_rot, blind_off = (np.zeros(3, bool), np.zeros(3, bool)) if frozen is None else \
+        _blind_components(frozen, samples.T_tcp_G, options.blind_share)
+    ok_rot = (widths[:3] <= np.maximum(options.max_ci_deg, options.max_ci_relative * np.abs(rot))) & ~blind_rot
+    ok_off = (widths[3:] <= np.maximum(options.max_ci_mm, options.max_ci_relative * np.abs(off))) & ~blind_off
     axes = "xyz"
     bad = [f"rotation about {axes[i]}" for i in range(3) if not ok_rot[i]] + \
           [f"offset along {axes[i]}" for i in range(3) if not ok_off[i]]
