@@ -219,3 +219,106 @@ def test_regression_saved_mount_samples_keep_the_drift_bow_so_a_pooled_estimate_
     assert again.rotation_ci_deg == before.rotation_ci_deg and again.offset_ci_mm == before.offset_ci_mm
     lost = estimate_mount(loaded["plain"], FAST)  # what the file gave before: no bow drawn, a narrower interval
     assert sum(hi - lo for lo, hi in lost.rotation_ci_deg) < sum(hi - lo for lo, hi in again.rotation_ci_deg)
+
+
+def _coupled_demo(rng, deg=8.0, axis="x", mass=0.8, follow=0.6):
+    """A demo whose believed sensor frame is off by ``deg`` about ``axis``, so that its payload compensation turned
+    too: the contact wrench it reports is the true one less ``M theta_C`` (``theta_C`` the correction's rotation
+    vector in {G}), with ``M`` the per-radian turn of a payload whose per-kilogram force ``r`` follows the contact
+    force (the hand tilts as the cable pulls; ``follow`` m/s^2 per N) plus a slow swing. Returns the samples, with
+    and without the coupling's jacobian, and ``theta_C`` in degrees."""
+    w, t = _contact(rng, spread=0.6, along=(0.0, -1.0, 0.3))
+    demo_G, replay_R = _readings(w, rng)
+    E = sensor_mounting_error(deg, 0.0, axis)
+    theta_C = Rotation.from_matrix(np.linalg.inv(E)[:3, :3]).as_rotvec()
+    r = follow * demo_G[:, :3] + 0.5 * np.sin(np.stack([t / 3.0, t / 5.0, t / 7.0], axis=1))
+    com = np.array([0.0, 0.0, 0.05])
+    S = np.stack([np.cross(r, e) for e in np.eye(3)], axis=2)  # [r]x, column k = r x e_k
+    M_f = -mass * S  # d(m theta x r)/d(theta): what the true frame's compensation would add back
+    M = np.concatenate([M_f, np.cross(com, M_f, axisa=0, axisb=1, axisc=1)], axis=1)
+    reported_G = demo_G - M @ theta_C
+    coupled = mount_samples(reported_G, replay_R, T_TCP_G @ E, T_TCP_R, t, demo_jacobian_G=M)
+    return coupled, np.degrees(theta_C)
+
+
+def test_a_mount_error_that_also_turned_the_payload_compensation_is_recovered_with_the_coupling():
+    """A wrong mount turns the payload's weight and inertia in the believed frame as well as the contact; where the
+    hand's tilt follows the cable's pull, that turn reads as more (or less) rotation than the mount's. The coupled
+    fit models it (:attr:`.demo_wrench.DemoWrench.mount_jacobian_G`) and recovers the correction; the fit without
+    it is off by degrees."""
+    coupled, expected = _coupled_demo(np.random.default_rng(11))
+    est = estimate_mount(coupled, FAST)
+    plain = estimate_mount(coupled, MountOptions(bootstrap=60, payload_coupling=False))
+    np.testing.assert_allclose(est.rotation_deg_raw, expected, atol=0.3)
+    assert abs(plain.rotation_deg_raw[0] - expected[0]) > 1.5
+    lo, hi = est.rotation_ci_deg[0]
+    assert lo <= expected[0] <= hi
+
+
+def test_with_the_coupling_a_rotation_the_contact_cannot_see_is_held_and_reported_not_identifiable():
+    """The payload's turn sees every rotation a little: where the forces never leave one direction, that little
+    would set the rotation about it by tens of degrees. It is held at zero instead, and the rotation about it and
+    the offset it trades with (the sensor's origin swings about the TCP) are reported not identifiable."""
+    rng = np.random.default_rng(12)
+    w, t = _contact(rng, spread=0.0, along=(0.0, -1.5, 0.0))
+    w[:, :3] *= rng.uniform(0.7, 1.3, (len(w), 1))  # magnitude varies, direction (TCP y) never does
+    demo_G, replay_R = _readings(w, rng)
+    M = np.broadcast_to(0.1 * rng.normal(size=(1, 6, 3)), (len(w), 6, 3)).copy()
+    est = estimate_mount(mount_samples(demo_G, replay_R, T_TCP_G, T_TCP_R, t, demo_jacobian_G=M), FAST)
+    R = T_TCP_G[:3, :3]
+    along_y_in_G = np.argmax(np.abs(R.T @ np.array([0.0, 1.0, 0.0])))
+    assert est.rotation_deg[along_y_in_G] is None
+    swing = np.argmax(np.abs(R.T @ np.cross([0.0, 1.0, 0.0], T_TCP_G[:3, 3])))
+    assert est.offset_mm[swing] is None
+    assert abs(est.rotation_deg_raw[along_y_in_G]) < 1e-3  # held, not roaming
+
+
+def test_saved_mount_samples_keep_the_payload_coupling(tmp_path):
+    from tacumi_transfer.compare.dataset import load_mount_samples, save_mount_samples
+
+    coupled, _ = _coupled_demo(np.random.default_rng(13))
+    save_mount_samples(tmp_path / "s.npz", {"injected": coupled})
+    loaded = load_mount_samples(tmp_path / "s.npz")["injected"]
+    np.testing.assert_array_equal(loaded.demo_jacobian_G, coupled.demo_jacobian_G)
+    assert estimate_mount(loaded, FAST).rotation_deg_raw == estimate_mount(coupled, FAST).rotation_deg_raw
+
+
+def test_regression_the_ensembles_mount_samples_draw_the_drift_bow_once():
+    """The demo's total measurement sd holds the drift bow's RMS; the ensemble's mount samples drew it as a
+    constant beside the bow itself, counting the drift twice. Beside a bow they now carry the free-stretch sd."""
+    from tacumi_transfer.calibration.rig import RigCalibration
+    from tacumi_transfer.compare.api import ensemble_mount_samples
+    from tacumi_transfer.compare.ensemble import SkillTrace
+
+    rng = np.random.default_rng(14)
+    t = np.arange(200) * 0.02
+    trace = SkillTrace(0, "pull", 0.0, 4.0, t, rng.normal(size=(3, 200, 6)), np.zeros((200, 3)),
+                       reference_bow_G=0.05 * np.ones((200, 6)))
+    total, free = np.full(6, 0.05), np.full(6, 0.03)
+    rig = RigCalibration(np.eye(4), np.eye(4))
+    with_bow = ensemble_mount_samples([trace], 1, rig, total, free)
+    np.testing.assert_array_equal(with_bow.demo_bias_sd_G, free)
+    assert with_bow.demo_bow_G is not None
+    trace.reference_bow_G = None
+    np.testing.assert_array_equal(ensemble_mount_samples([trace], 1, rig, total, free).demo_bias_sd_G, total)
+
+
+def test_the_mount_jacobian_is_the_derivative_of_the_payload_wrench():
+    """``mount_jacobian`` against the payload wrench evaluated in a frame turned by 1 deg about each axis, on a
+    swinging, tilting path: the first-order turn of the compensation, to 2 %."""
+    from tacumi_transfer.compare.demo_wrench import mount_jacobian
+    from tacumi_transfer.wrench import payload_wrench
+
+    payload = GRIPPER.payload("ft_sensor")
+    t = np.arange(3000) * 1e-3
+    T = np.repeat(np.eye(4)[None], len(t), axis=0)
+    T[:, :3, :3] = Rotation.from_rotvec(np.stack([0.6 * np.sin(2 * t), 0.4 * np.cos(3 * t), 0.2 * t], 1)).as_matrix()
+    T[:, :3, 3] = np.stack([0.1 * np.sin(4 * t), 0.05 * t ** 2, 0.02 * np.cos(5 * t)], 1)
+    load = payload_wrench(payload, T, 1e-3)
+    J = mount_jacobian(payload, T, 1e-3, load)
+    for k in range(3):
+        C = np.eye(4)
+        C[:3, :3] = Rotation.from_rotvec(np.radians(1.0) * np.eye(3)[k]).as_matrix()
+        change = -(payload_wrench(payload, T @ C, 1e-3) - load)[5:-5]
+        predicted = (J @ (np.radians(1.0) * np.eye(3)[k]))[5:-5]
+        assert np.sqrt(np.mean((change - predicted) ** 2)) < 0.02 * np.sqrt(np.mean(change ** 2)), k

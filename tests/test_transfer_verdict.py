@@ -319,6 +319,31 @@ def test_a_payload_mass_error_survives_the_re_tares_only_along_the_tared_gravity
     assert np.sqrt(np.mean((change - fitted * g) ** 2)) < 0.5 * np.sqrt(np.mean(change ** 2))
 
 
+def test_the_mount_jacobian_predicts_how_a_wrong_mount_moves_the_demos_contact_wrench(demo_and_replays):
+    """A wrong mount turns the payload compensation's gravity and inertia; the jacobian of the contact wrench in the
+    correction's rotation (``DemoWrench.mount_jacobian_G``, re-tares included) predicts what a 5-deg error about
+    each axis does to the whole chain. The re-tares take about 95 % of the turn, and their knots are medians, not
+    linear in the reading: they leave about 1 mN the jacobian cannot follow (PyBullet, this one-clip demo: 6.1 mN
+    RMS of change about x, 1.7 mN left; a three-clip MuJoCo demo: 22 mN, 3.3 mN). Before the re-tares the
+    derivative is exact to 1 % (:func:`test_the_mount_jacobian_is_the_derivative_of_the_payload_wrench`)."""
+    from scipy.spatial.transform import Rotation
+
+    from tacumi_transfer.compare.api import Faults, sensor_mounting_error
+    from tacumi_transfer.compare.demo_wrench import mapped_demo_wrench
+    from tacumi_transfer.sync.resample import zero_phase_lowpass
+
+    _, demo, rig, _, _, _ = demo_and_replays
+    right = mapped_demo_wrench(demo, rig)
+    rms = lambda x: float(np.sqrt(np.mean(x ** 2)))  # noqa: E731
+    for axis in "xz":
+        moved = mapped_demo_wrench(demo, Faults(mount_error=(5.0, 0.0, axis)).rig(rig))
+        change = zero_phase_lowpass(moved.wrench_G - right.wrench_G, right.rate_hz, 4.0)[:, :3]
+        theta = Rotation.from_matrix(sensor_mounting_error(5.0, 0.0, axis)[:3, :3]).as_rotvec()
+        predicted = zero_phase_lowpass(right.mount_jacobian_G @ theta, right.rate_hz, 4.0)[:, :3]
+        assert rms(change) > 3e-3, axis
+        assert rms(change - predicted) < 0.4 * rms(change), axis
+
+
 def test_a_payload_mass_error_shows_as_the_demos_own_measurement_error_and_caps_the_verdict(demo_and_replays):
     """Regression: a 2x payload mass in the demo's compensation swelled the demo's estimated measurement error
     (the re-tares take up its weight knot by knot) until the force test saw through nothing, so the mass fault

@@ -599,7 +599,8 @@ def ensemble_traces(robot: list[ReplayWrench], reference: list[DemoWrench], base
         bow = None
         if first is not None and first.drift_gap_G is not None:
             bow = np.stack([np.interp(grid[keep], first.time, first.drift_gap_G[:, a]) for a in range(6)], axis=1)
-        jacobian = None if jacobian_f is None else interpolate_columns(first.time, jacobian_f, grid[keep]).reshape(-1, 6, 3)
+        jacobian = (None if jacobian_f is None or first is None
+                    else interpolate_columns(first.time, jacobian_f, grid[keep]).reshape(-1, 6, 3))
         out.append(SkillTrace(i, skill.class_name, skill.demo_start, skill.demo_end, grid[keep], W, gravity, bow,
                               jacobian))
     return out

@@ -62,9 +62,9 @@ def load_mount_samples(path: str | Path) -> dict[str, MountSamples]:
             for n in names:
                 fields = {f: np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else np.zeros(6)
                           for f in SAMPLE_FIELDS}
-                optional = {f: np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else None
-                            for f in OPTIONAL_FIELDS}
-                out[n] = MountSamples(**fields, **optional)
+                bow, jacobian = (np.asarray(data[f"{n}.{f}"]) if f"{n}.{f}" in data.files else None
+                                 for f in OPTIONAL_FIELDS)
+                out[n] = MountSamples(**fields, demo_bow_G=bow, demo_jacobian_G=jacobian)
     except (OSError, ValueError, KeyError) as exc:
         raise InputError(f"unreadable mount samples: {exc}", file=str(path)) from None
     for name, s in out.items():

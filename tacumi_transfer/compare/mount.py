@@ -48,6 +48,20 @@ MuJoCo demos (seeds 12500-12900; files that then lacked the drift bow, so both b
 alike), the fixed bound named a 10-deg error about x on 8 and a 15-deg one on 9, the relative bound
 on 12 and 15, and the true mount on none with either.
 
+**The payload compensation turns with the mount.** The demo's chain removed the payload's weight and inertia
+in the believed frame, so a wrong mount leaves ``-(payload(T C) - payload(T))`` in the demo's contact wrench
+besides turning the contact itself; what the re-tares keep of it is linear in the correction's rotation vector
+to first order (:attr:`.demo_wrench.DemoWrench.mount_jacobian_G`, ``J``). The fit therefore compares the replay
+with the demo compensated in the candidate frame, ``d + J theta`` (``payload_coupling``). Without it, what the
+believed frame left of the payload read as a rotation of its own wherever the hand's tilt followed the cable's
+pull: refitted on 15 three-clip MuJoCo demos' ensemble samples (seeds 12500-12900), a 10-deg error about z read
+-4.5 to -33 deg (named on 1 of 15); with the coupling -8.0 to -12.4 deg (mean -10.05, sd 1.13; named on 7), and
+the rotation about x read -5.09 deg on average for 5 deg (sd 1.28) and -0.09 deg for the true mount (sd 1.27).
+The coupling sees every rotation a little (about 0.1 N/rad), so where the contact is blind to one (its force
+information below ``blind_ratio`` of the largest) that little would set it, by tens of degrees in the bootstrap,
+and the linear coupling's error would leak into the rest: such directions are held at zero, and the {G}
+components along them, and the offsets they trade with, are reported not identifiable.
+
 In the cable task the pull runs along the pads (y) through the TCP, so besides the rotation
 about y and the offset along y, the sensor's offset along x cannot be told either: {G} sits
 153 mm behind the TCP along z, so a rotation of the sensor about its y axis moves its origin
