@@ -304,9 +304,9 @@ def test_regression_the_ensembles_mount_samples_draw_the_drift_bow_once():
 
 
 def test_the_mount_jacobian_is_the_derivative_of_the_payload_wrench():
-    """``mount_jacobian`` against the payload wrench evaluated in a frame turned by 1 deg about each axis, on a
-    swinging, tilting path: the first-order turn of the compensation, to 2 %."""
-    from tacumi_transfer.compare.demo_wrench import mount_jacobian
+    """``payload_mount_jacobian`` against the payload wrench evaluated in a frame turned by 1 deg about each axis,
+    on a swinging, tilting path: the first-order turn of the compensation, to 2 %."""
+    from tacumi_transfer.compare.demo_wrench import payload_mount_jacobian
     from tacumi_transfer.wrench import payload_wrench
 
     payload = GRIPPER.payload("ft_sensor")
@@ -315,7 +315,7 @@ def test_the_mount_jacobian_is_the_derivative_of_the_payload_wrench():
     T[:, :3, :3] = Rotation.from_rotvec(np.stack([0.6 * np.sin(2 * t), 0.4 * np.cos(3 * t), 0.2 * t], 1)).as_matrix()
     T[:, :3, 3] = np.stack([0.1 * np.sin(4 * t), 0.05 * t ** 2, 0.02 * np.cos(5 * t)], 1)
     load = payload_wrench(payload, T, 1e-3)
-    J = mount_jacobian(payload, T, 1e-3, load)
+    J = payload_mount_jacobian(payload, T, 1e-3, load)
     for k in range(3):
         C = np.eye(4)
         C[:3, :3] = Rotation.from_rotvec(np.radians(1.0) * np.eye(3)[k]).as_matrix()

@@ -396,7 +396,8 @@ def compare_episodes(demo: EpisodeSource, replayed: EpisodeSource, rig: RigCalib
                                                            options, bandwidth_hz, alpha=ensembles.alpha,
                                                            robot_error=sensing, mapped=mapped)
         elif ensembles.reference:
-            refs = [mapped(m, rigs[name]) for m in ensembles.reference]
+            # the members share the demo's measurement: only the first one's mount jacobian is read
+            refs = [mapped(m, rigs[name], mount_jacobian=i == 0) for i, m in enumerate(ensembles.reference)]
         elif len(robot) >= 2:
             refs = [demo_w]
         if refs is not None:
@@ -613,12 +614,13 @@ class _MappedOnce:
 
     def __init__(self, options: DemoWrenchOptions) -> None:
         self.options = options
-        self._done: dict[tuple[int, int], tuple[object, RigCalibration, DemoWrench]] = {}
+        self._done: dict[tuple[int, int, bool], tuple[object, RigCalibration, DemoWrench]] = {}
 
-    def __call__(self, source: EpisodeSource, rig: RigCalibration) -> DemoWrench:
-        key = (id(source), id(rig))
+    def __call__(self, source: EpisodeSource, rig: RigCalibration, *, mount_jacobian: bool = True) -> DemoWrench:
+        key = (id(source), id(rig), mount_jacobian)
         if key not in self._done:  # the key's objects are kept alive beside the result, so no id is reused
-            self._done[key] = (source, rig, mapped_demo_wrench(source, rig, self.options))
+            self._done[key] = (source, rig, mapped_demo_wrench(source, rig, self.options,
+                                                               mount_jacobian=mount_jacobian))
         return self._done[key][2]
 
 

@@ -87,7 +87,7 @@ class DemoWrench:
     """(N, 6, 3) how the contact wrench (in {G}) moves per radian of a correction ``C`` to the sensor's frame
     (rotation vector in {G}, ``T_world_G_true = T_world_G C``), less what the re-tares absorb of it: the payload
     compensation computed the payload's weight and inertia in the believed frame, so a mount error leaves
-    ``-(payload(T C) - payload(T))`` in the contact wrench (module docstring, step 5)."""
+    ``-(payload(T C) - payload(T))`` in the contact wrench (module docstring, step 5); None where not computed."""
 
 
 @dataclass(frozen=True)
@@ -103,8 +103,11 @@ class DemoWrenchOptions:
 
 
 def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: DemoWrenchOptions = DemoWrenchOptions(),
-                       *, trigger_intervals: list[tuple[float, float]] | None = None) -> DemoWrench:
-    """The demo's external wrench in {R} (see module docstring); ``trigger_intervals`` override the recorded ones."""
+                       *, trigger_intervals: list[tuple[float, float]] | None = None,
+                       mount_jacobian: bool = True) -> DemoWrench:
+    """The demo's external wrench in {R} (see module docstring); ``trigger_intervals`` override the recorded ones;
+    without ``mount_jacobian`` step 5 is skipped (``mount_jacobian_G`` None: it costs as much as the rest, 0.2 s on
+    a 60-s demo, and a reference's members share the first one's)."""
     hand = options.hand
     payload = rig.require_payload()
     key = f"{hand}/ft_wrench"
@@ -141,17 +144,19 @@ def mapped_demo_wrench(source: EpisodeSource, rig: RigCalibration, options: Demo
     # gravity and the payload's force per kilogram (linear in its mass), each less what the re-tares take of it
     regressors = np.hstack([g_G, load[:, :3] / float(payload.mass)])
     regressors -= drift_bias(t, regressors, tared, rest_s=options.rest_s, trend=options.drift_trend)
-    jacobian = mount_jacobian(payload, T_world_sensor, 1.0 / rate, load)
-    flat = jacobian.reshape(len(t), 18)
-    flat -= drift_bias(t, flat, tared, rest_s=options.rest_s, trend=options.drift_trend)
+    jacobian = None
+    if mount_jacobian:
+        flat = payload_mount_jacobian(payload, T_world_sensor, 1.0 / rate, load).reshape(len(t), 18)
+        jacobian = (flat - drift_bias(t, flat, tared, rest_s=options.rest_s, trend=options.drift_trend)).reshape(
+            len(t), 6, 3)
     return DemoWrench(t, map_wrench(rig.T_R_G, external_G), excluded, rate, external_G, total_sd, free_sd, gap,
-                      regressors[:, :3], regressors[:, 3:], free & ~excluded, flat.reshape(len(t), 6, 3))
+                      regressors[:, :3], regressors[:, 3:], free & ~excluded, jacobian)
 
 
 MOUNT_STEP_RAD = 1e-4
 
 
-def mount_jacobian(payload, T_world_sensor: np.ndarray, dt: float, load: np.ndarray) -> np.ndarray:
+def payload_mount_jacobian(payload, T_world_sensor: np.ndarray, dt: float, load: np.ndarray) -> np.ndarray:
     """``(N, 6, 3)``: the derivative of ``-payload_wrench(T_world_sensor C)`` in the rotation vector of ``C`` ({G}
     axes) at ``C = I`` by one-sided differences (module docstring, step 5); ``load`` is the payload wrench at
     ``C = I``. Before the re-tares: :func:`mapped_demo_wrench` subtracts their share."""
