@@ -54,9 +54,10 @@ besides turning the contact itself; what the re-tares keep of it is linear in th
 to first order (:attr:`.demo_wrench.DemoWrench.mount_jacobian_G`, ``J``). The fit therefore compares the replay
 with the demo compensated in the candidate frame, ``d + J theta`` (``payload_coupling``). Without it, what the
 believed frame left of the payload read as a rotation of its own wherever the hand's tilt followed the cable's
-pull: refitted on 15 three-clip MuJoCo demos' ensemble samples (seeds 12500-12900), a 10-deg error about z read
--4.5 to -33 deg (named on 1 of 15); with the coupling -8.0 to -12.4 deg (mean -10.05, sd 1.13; named on 7), and
-the rotation about x read -5.09 deg on average for 5 deg (sd 1.28) and -0.09 deg for the true mount (sd 1.27).
+pull: refitted on three-clip MuJoCo demos' ensemble samples (seeds 12500-12900), a 10-deg error about z read
+-4.5 to -33 deg on the first 12 (named on 1) and -8.0 to -12.4 deg with the coupling; over all 15 with it, mean
+-10.05 deg, sd 1.13 (named on 7), and the rotation about x read -5.09 deg on average for 5 deg (sd 1.28) and
+-0.09 deg for the true mount (sd 1.27).
 The coupling sees every rotation a little (about 0.1 N/rad), so where the contact is blind to one (its force
 information below ``blind_ratio`` of the largest) that little would set it, by tens of degrees in the bootstrap,
 and the linear coupling's error would leak into the rest: such directions are held at zero, and the {G}
