@@ -26,9 +26,11 @@ From the raw handheld F/T ({G}, 1 kHz):
    {G} each turn to ``v - theta x v``: the payload's wrench is linear in ``theta`` to first order, its
    derivative taken by one-sided differences (``1e-4`` rad, three extra payload evaluations), and the
    re-tares subtract their share of it as of everything else. At 5 deg and the 0.8-kg payload the
-   weight alone turns by 0.68 N; the re-tares leave what the tool's tilt since the last free stretch
-   makes of it, 0.1-0.2 N in a hold, as large as the demo's own measurement error that limits the mount
-   estimate (:mod:`.mount`), so the estimate models it instead of reading it as noise.
+   weight alone turns by 0.68 N; the re-tares take about 95 % of that and leave what the tool's tilt
+   since the last free stretch makes of it, 22 mN RMS over a three-clip MuJoCo demo (seed 12500's
+   first; 6 mN over the suite's one-clip PyBullet demo). That is small beside the demo's own 30-50 mN
+   measurement error, but it follows the pull, so the mount estimate read it as rotation of its own
+   (:mod:`.mount`); it now models it instead.
 """
 
 from __future__ import annotations
